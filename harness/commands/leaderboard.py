@@ -1,0 +1,65 @@
+"""``harness leaderboard RUN_DIR [RUN_DIR ...]``: rank the conditions of open-loop runs.
+
+Heavy imports (numpy, scipy, matplotlib, rich) happen inside the command.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+app = typer.Typer(
+    help="Leaderboard of open-loop runs: p̄C / p̄F vs the human baseline (Fig. 2), "
+    "ablation tests (Fig. 5a), action shares (Fig. S9), usage.",
+    no_args_is_help=True,
+)
+
+_FORMATS = ("table", "md", "csv", "json", "html")
+
+
+@app.callback(invoke_without_command=True)
+def leaderboard(
+    run_dirs: list[Path] = typer.Argument(..., help="Run directories (combined, deduplicated)."),
+    sort: str | None = typer.Option(None, "--sort", help="Sort by this column (default: rank)."),
+    fmt: str = typer.Option("table", "--format", help="table | md | csv | json | html."),
+    out: Path | None = typer.Option(None, "--out", help="Write to this file instead of stdout."),
+    holm: bool = typer.Option(False, "--holm", help="Holm-Bonferroni correction."),
+    unpaired: bool = typer.Option(False, "--unpaired", help="Unpaired tests (default: paired)."),
+    baseline: str = typer.Option("human", "--baseline", help="Reference agent."),
+    n_resamples: int = typer.Option(10_000, "--n-resamples", help="Permutation resamples."),
+    seed: int = typer.Option(0, "--seed", help="Seed of every resampling draw."),
+) -> None:
+    """Rank every model × strategy and reference agent of the given runs."""
+    if fmt not in _FORMATS:
+        raise typer.BadParameter(f"--format must be one of {', '.join(_FORMATS)}, got {fmt!r}")
+    from harness.report import COLUMNS, build_leaderboard, render
+    from harness.report.rundir import load_runs
+
+    if sort is not None and sort not in COLUMNS:
+        raise typer.BadParameter(f"--sort must be one of {', '.join(COLUMNS)}, got {sort!r}")
+    try:
+        results, decisions, info = load_runs(run_dirs)
+        lb = build_leaderboard(
+            results, decisions, run_info=info, baseline=baseline, seed=seed,
+            n_resamples=n_resamples, holm=holm, paired=not unpaired,
+        )
+    except (FileNotFoundError, ValueError) as e:
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(2) from None
+    if fmt == "table" and out is None:
+        from rich.console import Console
+
+        from harness.report.formats import to_rich_table
+
+        console = Console()
+        if lb.disclaimer:
+            console.print(f"[bold yellow]!! {lb.disclaimer}[/]")
+        console.print(to_rich_table(lb, sort))
+        return
+    text = render(lb, fmt, sort)
+    if out is None:
+        typer.echo(text, nl=False)
+    else:
+        out.write_text(text, encoding="utf-8")
+        typer.echo(f"wrote {out} ({fmt})", err=True)

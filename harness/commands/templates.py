@@ -1,0 +1,202 @@
+"""``harness templates``: list, show, render and validate prompt templates (Supp. Note 3).
+
+Templates come from the repo's prompt_templates/ plus ``--templates DIR`` (or $HARNESS_TEMPLATES);
+user files override or extend the repo's. Imports of the prompts stage happen inside commands.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+app = typer.Typer(help="Prompt templates: list, show, render, validate (Supp. Note 3).", no_args_is_help=True)
+
+
+@app.callback()
+def _main(
+    ctx: typer.Context,
+    templates: Path | None = typer.Option(
+        None, "--templates", help="Extra templates directory (overrides/extends the repo's; default $HARNESS_TEMPLATES)."
+    ),
+) -> None:
+    ctx.obj = {"templates": templates}
+
+
+def _registry(ctx: typer.Context):
+    from harness.prompts.templates import load_registry
+
+    user = (ctx.obj or {}).get("templates")
+    try:
+        return load_registry(user)
+    except FileNotFoundError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+
+
+def _fail(message: str, code: int = 1) -> None:
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(code)
+
+
+@app.command("list")
+def list_cmd(ctx: typer.Context, as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
+    """List the discovered strategy templates."""
+    from harness.prompts.templates import TemplateError
+
+    reg = _registry(ctx)
+    rows = []
+    for tid in reg.ids():
+        try:
+            info = reg.info(tid)
+            rows.append(
+                {
+                    "id": info.id,
+                    "version": info.version,
+                    "snapshot": info.snapshot,
+                    "augmented_fields": sorted(info.snapshot_fields),
+                    "hash": reg.template_hash(tid)[:12],
+                    "path": str(info.path),
+                    "description": info.description,
+                }
+            )
+        except TemplateError as exc:
+            rows.append({"id": tid, "error": str(exc)})
+    if as_json:
+        typer.echo(json.dumps(rows, indent=2))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table("id", "version", "snapshot", "hash", "description")
+    for r in rows:
+        if "error" in r:
+            table.add_row(r["id"], "-", "-", "-", f"[red]{r['error']}[/red]")
+        else:
+            snap = r["snapshot"] if r["snapshot"] != "partial" else ",".join(r["augmented_fields"])
+            table.add_row(r["id"], r["version"], snap, r["hash"], r["description"])
+    Console().print(table)
+
+
+def _print_prompt(prompt, as_json: bool) -> None:
+    if as_json:
+        typer.echo(
+            json.dumps(
+                {
+                    "template_id": prompt.template_id,
+                    "template_version": prompt.template_version,
+                    "template_hash": prompt.template_hash,
+                    "messages": list(prompt.messages),
+                },
+                indent=2,
+                ensure_ascii=False,
+            )
+        )
+        return
+    typer.echo(f"# template {prompt.template_id} v{prompt.template_version} sha256:{prompt.template_hash}")
+    for m in prompt.messages:
+        typer.echo(f"\n----- {m['role']} -----\n{m['content']}")
+
+
+@app.command("show")
+def show_cmd(
+    ctx: typer.Context,
+    template_id: str = typer.Argument(..., help="Strategy id."),
+    rendered: bool = typer.Option(False, "--rendered", help="Render against the built-in sample context."),
+    role: str = typer.Option("ped", "--role", help="Role for --rendered: ped or veh."),
+) -> None:
+    """Show a template's header, files (template + partials) and source; --rendered renders a sample."""
+    from harness.prompts.context import sample_context
+    from harness.prompts.templates import TemplateError
+
+    reg = _registry(ctx)
+    try:
+        info = reg.info(template_id)
+        deps = reg.dependencies(template_id)
+        digest = reg.template_hash(template_id)
+    except KeyError as exc:
+        _fail(str(exc.args[0]))
+    except TemplateError as exc:
+        _fail(str(exc))
+    typer.echo(f"id:          {info.id}\nversion:     {info.version}\ndescription: {info.description}")
+    typer.echo(f"snapshot:    {info.snapshot} {sorted(info.snapshot_fields) if info.snapshot_fields else ''}".rstrip())
+    typer.echo(f"sha256:      {digest}\nfile:        {info.path}\nincludes:")
+    for name, path in deps:
+        if path != info.path:
+            typer.echo(f"  {name}  ({path})")
+    if rendered:
+        if role not in ("ped", "veh"):
+            _fail("--role must be ped or veh", 2)
+        try:
+            _print_prompt(reg.render(template_id, sample_context(role)), False)
+        except (TemplateError, ValueError) as exc:
+            _fail(str(exc))
+    else:
+        typer.echo("\n" + info.path.read_text(encoding="utf-8"))
+
+
+@app.command("render")
+def render_cmd(
+    ctx: typer.Context,
+    template_id: str = typer.Argument(..., help="Strategy id."),
+    context: Path | None = typer.Option(
+        None, "--context", help="PromptContext as JSON (see docs/prompts.md); default: the built-in sample."
+    ),
+    role: str | None = typer.Option(None, "--role", help="ped or veh (overrides the file's role)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the RenderedPrompt as JSON."),
+) -> None:
+    """Render a template for one decision context."""
+    from harness.prompts.context import load_context, sample_context
+    from harness.prompts.templates import TemplateError
+
+    if role is not None and role not in ("ped", "veh"):
+        _fail("--role must be ped or veh", 2)
+    reg = _registry(ctx)
+    try:
+        ctx_obj = load_context(context, role=role) if context is not None else sample_context(role or "ped")
+        prompt = reg.render(template_id, ctx_obj)
+    except KeyError as exc:
+        _fail(str(exc.args[0]))
+    except (TemplateError, ValueError, OSError) as exc:
+        _fail(str(exc))
+    _print_prompt(prompt, as_json)
+
+
+@app.command("sample-context")
+def sample_context_cmd(
+    role: str = typer.Option("ped", "--role", help="ped or veh."),
+    frames: int = typer.Option(20, "--frames", min=1, help="Number of snapshot frames."),
+) -> None:
+    """Print the built-in sample PromptContext as JSON (a starting point for --context)."""
+    from harness.prompts.context import context_to_dict, sample_context
+
+    if role not in ("ped", "veh"):
+        _fail("--role must be ped or veh", 2)
+    typer.echo(json.dumps(context_to_dict(sample_context(role, n_frames=frames)), indent=2))
+
+
+@app.command("validate")
+def validate_cmd(
+    ctx: typer.Context,
+    path: Path | None = typer.Argument(
+        None, help="Template file or directory; default: every discovered template directory."
+    ),
+) -> None:
+    """Validate templates: header, Jinja syntax, partials, undefined variables (file:line)."""
+    from harness.prompts.templates import template_dirs, validate
+
+    user = (ctx.obj or {}).get("templates")
+    try:
+        dirs = template_dirs(user)
+    except FileNotFoundError as exc:
+        _fail(str(exc), 2)
+    targets = [path] if path is not None else dirs
+    issues = []
+    for t in targets:
+        issues.extend(validate(t, search_dirs=dirs))
+    for issue in issues:
+        typer.echo(str(issue), err=True)
+    if issues:
+        raise typer.Exit(1)
+    typer.echo(f"ok: {', '.join(str(t) for t in targets)}")

@@ -1,0 +1,154 @@
+"""In-memory form of a set of recorded games: columnar, ragged over frames.
+
+The on-disk format (``games.csv`` + ``frames.csv``) is documented in docs/data-format.md and
+read/written by :mod:`harness.data.io`. Real and synthetic games share this structure.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from harness.game import DEFAULT_CONFIG, GameConfig, simulate_actions
+
+#: Required columns of games.csv, in order.
+GAME_COLUMNS: tuple[str, ...] = ("game_id", "ped_x0", "veh_y0", "ped_v0", "veh_v0")
+#: Optional, known columns of games.csv (any further column is kept as text).
+GAME_OPTIONAL: tuple[str, ...] = (
+    "position_condition", "speed_condition", "orientation", "ped_player", "veh_player", "trial",
+)
+#: Required and optional columns of frames.csv.
+FRAME_COLUMNS: tuple[str, ...] = ("game_id", "frame", "ped_action", "veh_action")
+FRAME_OPTIONAL: tuple[str, ...] = ("ped_x", "ped_v", "veh_y", "veh_v")
+
+
+@dataclass
+class Dataset:
+    """N games; frames stored back to back, game i owning rows ``offsets[i]:offsets[i+1]``.
+
+    Attributes:
+        game_id: (N,) str.
+        ped_x0, veh_y0, ped_v0, veh_v0: (N,) float initial states (m, m/s).
+        meta: optional per-game text columns (position_condition, ..., any extra column),
+            each an (N,) object array; "" where absent.
+        offsets: (N + 1,) int64 frame-row offsets.
+        ped_action, veh_action: (M,) int8 action codes (ACC 1, HOLD 0, DEC -1) per frame row.
+        recorded: optional recorded states per frame row: keys ``ped_x, ped_v, veh_y, veh_v``.
+        name: a label for reports (e.g. "synthetic-v1 (seed 0)").
+        synthetic: whether the games come from the synthetic human-proxy population.
+        info: the rest of ``dataset.json`` (description, generator, seed, ...).
+    """
+
+    game_id: np.ndarray
+    ped_x0: np.ndarray
+    veh_y0: np.ndarray
+    ped_v0: np.ndarray
+    veh_v0: np.ndarray
+    offsets: np.ndarray
+    ped_action: np.ndarray
+    veh_action: np.ndarray
+    meta: dict[str, np.ndarray] = field(default_factory=dict)
+    recorded: dict[str, np.ndarray] = field(default_factory=dict)
+    name: str = "dataset"
+    synthetic: bool = False
+    info: dict[str, Any] = field(default_factory=dict)
+    _index: dict[str, int] | None = field(default=None, repr=False, compare=False)
+    _sim: object | None = field(default=None, repr=False, compare=False)
+
+    def __len__(self) -> int:
+        return int(self.game_id.shape[0])
+
+    @property
+    def n_frames(self) -> np.ndarray:
+        """(N,) number of frame rows per game (terminal frame index + 1)."""
+        return np.diff(self.offsets)
+
+    def frame_index(self) -> np.ndarray:
+        """(M,) within-game frame number of every frame row (0 = initial state)."""
+        lens = self.n_frames
+        return (np.arange(int(self.offsets[-1])) - np.repeat(self.offsets[:-1], lens)).astype(
+            np.int64)
+
+    def game_of_row(self) -> np.ndarray:
+        """(M,) game row index of every frame row."""
+        return np.repeat(np.arange(len(self)), self.n_frames)
+
+    def index_of(self, game_id: str) -> int:
+        """Row index of ``game_id``; KeyError with the id if unknown."""
+        if self._index is None:
+            self._index = {g: i for i, g in enumerate(self.game_id.tolist())}
+        try:
+            return self._index[game_id]
+        except KeyError:
+            raise KeyError(f"unknown game_id {game_id!r}") from None
+
+    def frames_of(self, i: int) -> slice:
+        """Frame-row slice of game ``i``."""
+        return slice(int(self.offsets[i]), int(self.offsets[i + 1]))
+
+    def padded_actions(self) -> tuple[np.ndarray, np.ndarray]:
+        """(N, T_max) ped and veh action arrays, HOLD-padded after each game's rows."""
+        n, lens = len(self), self.n_frames
+        t_max = int(lens.max()) if n else 0
+        pa = np.zeros((n, t_max), dtype=np.int8)
+        va = np.zeros((n, t_max), dtype=np.int8)
+        rows = np.repeat(np.arange(n), lens)
+        cols = np.arange(self.offsets[-1]) - np.repeat(self.offsets[:-1], lens)
+        pa[rows, cols] = self.ped_action
+        va[rows, cols] = self.veh_action
+        return pa, va
+
+    def simulate(self, config: GameConfig = DEFAULT_CONFIG):
+        """Re-simulate every game from its initial state and actions (cached).
+
+        Returns:
+            :class:`harness.game.BatchResult` with ``states`` (N, T_max + 1, 4).
+        """
+        if self._sim is None:
+            pa, va = self.padded_actions()
+            # the last recorded frame is terminal: its action is never applied
+            lens = self.n_frames
+            mask = np.arange(pa.shape[1])[None, :] >= (lens[:, None] - 1)
+            pa = np.where(mask, 0, pa)
+            va = np.where(mask, 0, va)
+            self._sim = simulate_actions(self.ped_x0, self.veh_y0, self.ped_v0, self.veh_v0,
+                                         pa, va, config)
+        return self._sim
+
+    def states(self, config: GameConfig = DEFAULT_CONFIG) -> np.ndarray:
+        """(M, 4) simulated ped_x, ped_v, veh_y, veh_v per frame row, aligned with actions."""
+        sim = self.simulate(config)
+        lens = self.n_frames
+        rows = np.repeat(np.arange(len(self)), lens)
+        cols = np.arange(self.offsets[-1]) - np.repeat(self.offsets[:-1], lens)
+        return sim.states[rows, cols]
+
+    def subset(self, idx) -> Dataset:
+        """A new Dataset with games ``idx`` (array of row indices or boolean mask)."""
+        idx = np.arange(len(self))[np.asarray(idx)]
+        lens = self.n_frames[idx]
+        rows = np.concatenate([np.arange(self.offsets[i], self.offsets[i + 1]) for i in idx]) \
+            if len(idx) else np.zeros(0, dtype=np.int64)
+        return Dataset(
+            game_id=self.game_id[idx], ped_x0=self.ped_x0[idx], veh_y0=self.veh_y0[idx],
+            ped_v0=self.ped_v0[idx], veh_v0=self.veh_v0[idx],
+            offsets=np.concatenate([[0], np.cumsum(lens)]).astype(np.int64),
+            ped_action=self.ped_action[rows], veh_action=self.veh_action[rows],
+            meta={k: v[idx] for k, v in self.meta.items()},
+            recorded={k: v[rows] for k, v in self.recorded.items()},
+            name=self.name, synthetic=self.synthetic, info=dict(self.info),
+        )
+
+    def content_hash(self) -> str:
+        """sha256 over initial states and actions (identifies the data in manifests)."""
+        h = hashlib.sha256()
+        h.update("\n".join(self.game_id.tolist()).encode())
+        for a in (self.ped_x0, self.veh_y0, self.ped_v0, self.veh_v0):
+            h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+        h.update(np.ascontiguousarray(self.offsets, dtype=np.int64).tobytes())
+        h.update(np.ascontiguousarray(self.ped_action, dtype=np.int8).tobytes())
+        h.update(np.ascontiguousarray(self.veh_action, dtype=np.int8).tobytes())
+        return h.hexdigest()

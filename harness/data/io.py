@@ -1,0 +1,398 @@
+"""Read and write the trajectory data format (``games.csv`` + ``frames.csv`` + ``dataset.json``).
+
+The format is documented in docs/data-format.md. :func:`load_dataset` validates everything and
+raises :class:`DataFormatError` naming the file, line and column of the first problem; nothing
+is silently dropped. Parsing uses the C ``csv`` reader and numpy (no pandas): ~450k frame rows
+load in about a second.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from harness.data.dataset import (
+    FRAME_COLUMNS,
+    FRAME_OPTIONAL,
+    GAME_COLUMNS,
+    GAME_OPTIONAL,
+    Dataset,
+)
+from harness.game import ACTION_CODES, ACTION_NAMES, DEFAULT_CONFIG, GameConfig
+
+GAMES_FILE = "games.csv"
+FRAMES_FILE = "frames.csv"
+INFO_FILE = "dataset.json"
+#: Keys of dataset.json (all optional).
+INFO_KEYS: tuple[str, ...] = ("name", "synthetic", "description", "generator", "seed")
+#: Fixed float format of the recorded states in frames.csv (verify compares with a tolerance).
+STATE_FORMAT = "%.6f"
+
+
+class DataFormatError(ValueError):
+    """A data file breaks the format; the message names file, line and column.
+
+    Attributes:
+        path: the offending file.
+        line: 1-based line number (1 = the header), or ``None``.
+        column: the column name, or ``None``.
+    """
+
+    def __init__(self, path: Path | str, line: int | None, column: str | None, problem: str):
+        self.path = Path(path)
+        self.line = line
+        self.column = column
+        self.problem = problem
+        where = str(path)
+        if line is not None:
+            where += f":{line}"
+        if column is not None:
+            where += f": column {column!r}"
+        super().__init__(f"{where}: {problem}")
+
+
+# ---------------------------------------------------------------------------------------------
+# low-level CSV table
+# ---------------------------------------------------------------------------------------------
+
+
+class _Table:
+    """A CSV file read into columns of str, with line numbers for error messages."""
+
+    def __init__(self, path: Path, required: tuple[str, ...]):
+        self.path = path
+        if not path.is_file():
+            raise DataFormatError(path, None, None, "file not found")
+        with path.open(newline="", encoding="utf-8-sig") as fh:
+            text = fh.read()
+        reader = csv.reader(text.splitlines() if '"' not in text else _lines(text))
+        try:
+            header = next(reader)
+        except StopIteration:
+            raise DataFormatError(path, 1, None, "empty file (no header)") from None
+        except csv.Error as exc:
+            raise DataFormatError(path, 1, None, f"CSV error: {exc}") from None
+        self.header = [h.strip() for h in header]
+        seen: set[str] = set()
+        for h in self.header:
+            if h == "":
+                raise DataFormatError(path, 1, None, "empty column name in the header")
+            if h in seen:
+                raise DataFormatError(path, 1, h, "duplicate column in the header")
+            seen.add(h)
+        for col in required:
+            if col not in seen:
+                raise DataFormatError(path, 1, col, "missing required column")
+        if '"' not in text:
+            # fast path: one record per physical line; line number = row index + 2
+            try:
+                rows = list(reader)
+            except csv.Error as exc:
+                raise DataFormatError(path, None, None, f"CSV error: {exc}") from None
+            while rows and not rows[-1]:
+                rows.pop()
+            self.lines = None
+        else:
+            rows, lines = [], []
+            try:
+                for row in reader:
+                    rows.append(row)
+                    lines.append(reader.line_num)
+            except csv.Error as exc:
+                raise DataFormatError(path, reader.line_num, None, f"CSV error: {exc}") from None
+            while rows and not rows[-1]:
+                rows.pop()
+                lines.pop()
+            self.lines = np.asarray(lines, dtype=np.int64)
+        ncol = len(self.header)
+        lens = np.fromiter((len(r) for r in rows), dtype=np.int64, count=len(rows))
+        bad = np.flatnonzero(lens != ncol)
+        if bad.size:
+            i = int(bad[0])
+            raise DataFormatError(path, self.line(i), None,
+                                  f"expected {ncol} fields, got {int(lens[i])}")
+        self.n = len(rows)
+        cols = list(zip(*rows, strict=True)) if rows else [() for _ in self.header]
+        self.cols: dict[str, tuple[str, ...]] = dict(zip(self.header, cols, strict=True))
+
+    def line(self, i: int) -> int:
+        """1-based file line of data row ``i``."""
+        return int(self.lines[i]) if self.lines is not None else i + 2
+
+    def fail(self, i: int, col: str | None, problem: str):
+        raise DataFormatError(self.path, self.line(i), col, problem)
+
+    def text(self, col: str, *, required: bool = True) -> np.ndarray:
+        values = np.array(self.cols[col], dtype=object) if self.n else np.zeros(0, dtype=object)
+        if required and self.n:
+            empty = np.flatnonzero(np.array(self.cols[col], dtype=str) == "")
+            if empty.size:
+                self.fail(int(empty[0]), col, "empty required value")
+        return values
+
+    def floats(self, col: str) -> np.ndarray:
+        raw = self.cols[col]
+        try:
+            out = np.array(raw, dtype=float) if self.n else np.zeros(0)
+        except ValueError:
+            out = None
+        if out is None or not np.isfinite(out).all():
+            for i, s in enumerate(raw):
+                if s.strip() == "":
+                    self.fail(i, col, "empty required value")
+                try:
+                    v = float(s)
+                except ValueError:
+                    self.fail(i, col, f"not a number: {s!r}")
+                if not math.isfinite(v):
+                    self.fail(i, col, f"not a finite number: {s!r}")
+        return out
+
+    def ints(self, col: str) -> np.ndarray:
+        raw = self.cols[col]
+        try:
+            out = np.array(raw, dtype=np.int64) if self.n else np.zeros(0, dtype=np.int64)
+        except (ValueError, OverflowError):
+            for i, s in enumerate(raw):
+                if s.strip() == "":
+                    self.fail(i, col, "empty required value")
+                try:
+                    int(s)
+                except ValueError:
+                    self.fail(i, col, f"not an integer: {s!r}")
+            raise
+        return out
+
+    def actions(self, col: str) -> np.ndarray:
+        raw = np.array(self.cols[col], dtype=str) if self.n else np.zeros(0, dtype=str)
+        names, inv = np.unique(raw, return_inverse=True)
+        codes = np.zeros(len(names), dtype=np.int8)
+        for j, name in enumerate(names.tolist()):
+            if name not in ACTION_CODES:
+                i = int(np.flatnonzero(inv == j)[0])
+                problem = "empty required value" if name == "" else (
+                    f"unknown action {name!r}; expected one of acc, dec, hold")
+                self.fail(i, col, problem)
+            codes[j] = ACTION_CODES[name]
+        return codes[inv.reshape(-1)]
+
+
+def _lines(text: str):
+    """Lines keeping their ends, so the csv reader can join quoted multi-line fields."""
+    return text.splitlines(keepends=True)
+
+
+# ---------------------------------------------------------------------------------------------
+# load
+# ---------------------------------------------------------------------------------------------
+
+
+def read_info(path: str | Path) -> dict[str, Any]:
+    """The optional ``dataset.json`` of a data directory (``{}`` if absent).
+
+    Raises:
+        DataFormatError: if the file is not a JSON object or ``synthetic`` is not a boolean.
+    """
+    f = Path(path) / INFO_FILE
+    if not f.is_file():
+        return {}
+    try:
+        info = json.loads(f.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise DataFormatError(f, exc.lineno, None, f"not valid JSON: {exc.msg}") from None
+    if not isinstance(info, dict):
+        raise DataFormatError(f, None, None, "must be a JSON object")
+    if "synthetic" in info and not isinstance(info["synthetic"], bool):
+        raise DataFormatError(f, None, "synthetic", "must be true or false")
+    if "name" in info and not isinstance(info["name"], str):
+        raise DataFormatError(f, None, "name", "must be a string")
+    return info
+
+
+def load_dataset(path: str | Path) -> Dataset:
+    """Load and validate a data directory (docs/data-format.md).
+
+    Args:
+        path: directory holding ``games.csv``, ``frames.csv`` and optionally ``dataset.json``.
+
+    Returns:
+        The :class:`Dataset`, games in ``games.csv`` order. ``dataset.json`` fills ``name``,
+        ``synthetic`` and ``info``; without it ``name`` is the directory name and
+        ``synthetic`` is False.
+
+    Raises:
+        DataFormatError: naming file, line and column of the first problem (missing column,
+            empty required value, non-numeric value, duplicate game_id, unknown game_id in
+            frames.csv, rows of a game not contiguous, frames not starting at 0 / gap / out of
+            order, unknown action, game with no frames).
+    """
+    path = Path(path)
+    if not path.is_dir():
+        raise DataFormatError(path, None, None, "not a directory")
+    info = read_info(path)
+
+    g = _Table(path / GAMES_FILE, GAME_COLUMNS)
+    game_id = g.text("game_id")
+    ids = game_id.tolist()
+    index: dict[str, int] = {}
+    for i, gid in enumerate(ids):
+        if gid in index:
+            g.fail(i, "game_id", f"duplicate game_id {gid!r} (first on line {g.line(index[gid])})")
+        index[gid] = i
+    init = {c: g.floats(c) for c in GAME_COLUMNS[1:]}
+    meta = {c: g.text(c, required=False) for c in g.header if c not in GAME_COLUMNS}
+
+    f = _Table(path / FRAMES_FILE, FRAME_COLUMNS)
+    fid = np.array(f.cols["game_id"], dtype=str) if f.n else np.zeros(0, dtype=str)
+    frame = f.ints("frame")
+    ped_action = f.actions("ped_action")
+    veh_action = f.actions("veh_action")
+    recorded = {c: f.floats(c) for c in FRAME_OPTIONAL if c in f.cols}
+
+    # blocks of contiguous game_id
+    n_rows = f.n
+    if n_rows:
+        change = np.flatnonzero(fid[1:] != fid[:-1]) + 1
+        starts = np.concatenate([[0], change]).astype(np.int64)
+    else:
+        starts = np.zeros(0, dtype=np.int64)
+    ends = np.concatenate([starts[1:], [n_rows]]).astype(np.int64)
+    block_game = np.empty(len(starts), dtype=np.int64)
+    for b, s in enumerate(starts.tolist()):
+        gid = fid[s]
+        if gid == "":
+            f.fail(s, "game_id", "empty required value")
+        j = index.get(gid)
+        if j is None:
+            f.fail(s, "game_id", f"unknown game_id {gid!r} (not in {GAMES_FILE})")
+        block_game[b] = j
+    seen_block = np.full(len(ids), -1, dtype=np.int64)
+    for b, j in enumerate(block_game.tolist()):
+        if seen_block[j] >= 0:
+            f.fail(int(starts[b]), "game_id",
+                   f"rows of game {ids[j]!r} are not contiguous "
+                   f"(its earlier rows end on line {f.line(int(ends[seen_block[j]]) - 1)})")
+        seen_block[j] = b
+    # frames 0..n-1 within each block
+    expected = np.arange(n_rows, dtype=np.int64) - np.repeat(starts, ends - starts)
+    bad = np.flatnonzero(frame != expected)
+    if bad.size:
+        i = int(bad[0])
+        got, exp = int(frame[i]), int(expected[i])
+        gid = fid[i]
+        if exp == 0:
+            problem = f"frames of game {gid!r} must start at 0, got {got}"
+        elif got < exp:
+            problem = f"frame {got} of game {gid!r} out of order or repeated (expected {exp})"
+        else:
+            problem = f"gap in frames of game {gid!r}: expected frame {exp}, got {got}"
+        f.fail(i, "frame", problem)
+    missing = np.flatnonzero(seen_block < 0)
+    if missing.size:
+        j = int(missing[0])
+        g.fail(j, "game_id", f"game {ids[j]!r} has no frames in {FRAMES_FILE}")
+
+    # reorder frame rows into games.csv order
+    lens = (ends - starts)[seen_block]
+    order = np.concatenate([np.arange(starts[b], ends[b]) for b in seen_block.tolist()]) \
+        if len(ids) else np.zeros(0, dtype=np.int64)
+    if len(order) and np.any(order[1:] < order[:-1]):
+        ped_action, veh_action = ped_action[order], veh_action[order]
+        recorded = {k: v[order] for k, v in recorded.items()}
+    offsets = np.concatenate([[0], np.cumsum(lens)]).astype(np.int64)
+
+    ds = Dataset(
+        game_id=np.array(ids, dtype=object), ped_x0=init["ped_x0"], veh_y0=init["veh_y0"],
+        ped_v0=init["ped_v0"], veh_v0=init["veh_v0"], offsets=offsets,
+        ped_action=ped_action.astype(np.int8), veh_action=veh_action.astype(np.int8),
+        meta=meta, recorded=recorded,
+        name=str(info.get("name", path.resolve().name)),
+        synthetic=bool(info.get("synthetic", False)),
+        info={k: v for k, v in info.items() if k not in ("name", "synthetic")},
+    )
+    return ds
+
+
+# ---------------------------------------------------------------------------------------------
+# write
+# ---------------------------------------------------------------------------------------------
+
+
+def _csv_text(value: str) -> str:
+    if any(ch in value for ch in ',"\n\r'):
+        return '"' + value.replace('"', '""') + '"'
+    return value
+
+
+def write_dataset(ds: Dataset, path: str | Path, *, include_states: bool = True,
+                  config: GameConfig = DEFAULT_CONFIG, info: dict[str, Any] | None = None) -> Path:
+    """Write ``ds`` in the data format (docs/data-format.md).
+
+    Initial states are written with ``repr`` (exact round trip); recorded states with the
+    fixed format ``%.6f`` (so verify compares with a tolerance).
+
+    Args:
+        ds: the games.
+        path: output directory (created).
+        include_states: write ``ped_x, ped_v, veh_y, veh_v`` per frame, from re-simulation
+            (:meth:`Dataset.states`) under ``config``.
+        config: game configuration for the re-simulation.
+        info: extra ``dataset.json`` keys (description, generator, seed); ``name`` and
+            ``synthetic`` always come from ``ds``.
+
+    Returns:
+        The directory.
+    """
+    path = Path(path)
+    path.mkdir(parents=True, exist_ok=True)
+    meta_cols = list(ds.meta)
+    with (path / GAMES_FILE).open("w", newline="", encoding="utf-8") as fh:
+        fh.write(",".join([*GAME_COLUMNS, *meta_cols]) + "\n")
+        lines = []
+        for i in range(len(ds)):
+            vals = [_csv_text(str(ds.game_id[i])), repr(float(ds.ped_x0[i])),
+                    repr(float(ds.veh_y0[i])), repr(float(ds.ped_v0[i])),
+                    repr(float(ds.veh_v0[i]))]
+            vals += [_csv_text("" if ds.meta[c][i] is None else str(ds.meta[c][i]))
+                     for c in meta_cols]
+            lines.append(",".join(vals))
+        fh.write("\n".join(lines) + ("\n" if lines else ""))
+
+    lens = ds.n_frames
+    gid = np.repeat(np.array([_csv_text(str(x)) for x in ds.game_id], dtype=object), lens)
+    frame = (np.arange(int(ds.offsets[-1])) - np.repeat(ds.offsets[:-1], lens)).astype(str)
+    names = np.array([ACTION_NAMES[-1], ACTION_NAMES[0], ACTION_NAMES[1]], dtype=object)
+    cols = [gid, frame, names[ds.ped_action.astype(np.int64) + 1],
+            names[ds.veh_action.astype(np.int64) + 1]]
+    header = list(FRAME_COLUMNS)
+    if include_states:
+        st = ds.states(config)
+        for k, c in enumerate(FRAME_OPTIONAL):
+            cols.append(np.char.mod(STATE_FORMAT, st[:, k]).astype(object))
+            header.append(c)
+    with (path / FRAMES_FILE).open("w", newline="", encoding="utf-8") as fh:
+        fh.write(",".join(header) + "\n")
+        if len(gid):
+            body = cols[0]
+            for c in cols[1:]:
+                body = body + "," + c
+            fh.write("\n".join(body.tolist()) + "\n")
+
+    doc = dict(ds.info)
+    doc.update(info or {})
+    doc["name"] = ds.name
+    doc["synthetic"] = bool(ds.synthetic)
+    (path / INFO_FILE).write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n",
+                                  encoding="utf-8")
+    return path
+
+
+__all__ = [
+    "DataFormatError", "FRAMES_FILE", "GAMES_FILE", "INFO_FILE", "INFO_KEYS", "STATE_FORMAT",
+    "load_dataset", "read_info", "write_dataset",
+]

@@ -1,0 +1,235 @@
+"""The outcome prediction model (Supp. Note 6; Methods 4.2): network, inference, save/load.
+
+Architecture (Supp. Note 6.2, Fig. S11): a two-layer LSTM (input 8, hidden 128, dropout 0.2
+between the layers) reads a 20-frame window in temporal order; the final layer's hidden state
+at the last step goes through Linear(128, 64) -> ReLU -> Dropout(0.1) -> Linear(64, 3), giving
+logits z for (P, V, C) = (ped_first, veh_first, collision) (:data:`harness.types.OUTCOME_CLASSES`).
+Inference uses the temperature-scaled softmax p = softmax(z / T), T = 4 (Methods 4.2).
+
+A model directory holds ``weights.npz`` (float32 state dict), ``scaler.json`` (the fitted
+standardisation) and ``metadata.json`` (data set, split, metrics, ``v_mean``, entropy
+thresholds, versions). The project ships one in ``harness/resources/outcome_model/``;
+:func:`load_outcome_model` loads it by default.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from harness.norms.entropy import PAPER_ENTROPY_THRESHOLD
+from harness.norms.features import (
+    N_FEATURES,
+    WINDOW,
+    Scaler,
+    state_features,
+    window_indices,
+)
+
+#: Inference temperature (Methods 4.2, Supp. Note 6.4).
+TEMPERATURE = 4.0
+HIDDEN = 128
+HEAD = 64
+N_CLASSES = 3
+#: Default inference batch size (windows per forward pass).
+INFER_BATCH = 4096
+#: The model shipped with the package.
+DEFAULT_MODEL_DIR = Path(__file__).resolve().parent.parent / "resources" / "outcome_model"
+WEIGHTS_FILE, SCALER_FILE, METADATA_FILE = "weights.npz", "scaler.json", "metadata.json"
+
+
+class OutcomeNet(nn.Module):
+    """Two-layer LSTM + MLP head of Supp. Note 6.2; input (B, 20, 8), output logits (B, 3)."""
+
+    def __init__(self, hidden: int = HIDDEN, head: int = HEAD) -> None:
+        super().__init__()
+        self.lstm = nn.LSTM(N_FEATURES, hidden, num_layers=2, dropout=0.2, batch_first=True)
+        self.head = nn.Sequential(nn.Linear(hidden, head), nn.ReLU(), nn.Dropout(0.1),
+                                  nn.Linear(head, N_CLASSES))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # noqa: D102
+        out, _ = self.lstm(x)
+        return self.head(out[:, -1, :])
+
+
+def _state_hash(state: dict[str, np.ndarray], scaler: Scaler, temperature: float) -> str:
+    h = hashlib.sha256()
+    for k in sorted(state):
+        h.update(k.encode())
+        h.update(np.ascontiguousarray(state[k], np.float32).tobytes())
+    h.update(json.dumps(scaler.to_dict(), sort_keys=True).encode())
+    h.update(repr(float(temperature)).encode())
+    return h.hexdigest()
+
+
+class OutcomeModel:
+    """A trained outcome model with its scaler and metadata, ready for batched inference.
+
+    Attributes:
+        net: the :class:`OutcomeNet` (eval mode).
+        scaler: the fitted :class:`~harness.norms.features.Scaler`.
+        metadata: the ``metadata.json`` content (dict).
+        temperature: inference temperature T (4).
+        path: directory the model was loaded from (``None`` if built in memory).
+    """
+
+    def __init__(self, net: OutcomeNet, scaler: Scaler, metadata: dict | None = None,
+                 temperature: float = TEMPERATURE, path: Path | None = None) -> None:
+        self.net = net.eval()
+        self.scaler = scaler
+        self.metadata = dict(metadata or {})
+        self.temperature = float(temperature)
+        self.path = path
+        self._hash: str | None = None
+        self._mean_t = torch.from_numpy(np.asarray(scaler.mean, np.float32))
+        self._scale_t = torch.from_numpy(np.asarray(scaler.scale, np.float32))
+
+    # -- identity and metadata -------------------------------------------------------------
+    @property
+    def hash(self) -> str:
+        """sha256 over weights, scaler and temperature (keys caches and manifests)."""
+        if self._hash is None:
+            state = {k: v.detach().cpu().numpy() for k, v in self.net.state_dict().items()}
+            self._hash = _state_hash(state, self.scaler, self.temperature)
+        return self._hash
+
+    @property
+    def v_mean(self) -> float:
+        """v_mean of eq. 2 (mean of alpha*v over the training data set), m/s; 3.0 if unknown."""
+        return float(self.metadata.get("v_mean", 3.0))
+
+    @property
+    def entropy_threshold(self) -> float:
+        """Cumulative-entropy threshold recomputed by the paper's rule for this model (bit·s).
+
+        Falls back to the paper's 5.27 when the metadata has none.
+        """
+        v = self.metadata.get("entropy_threshold")
+        return float(v) if v is not None else PAPER_ENTROPY_THRESHOLD
+
+    @property
+    def paper_entropy_threshold(self) -> float:
+        """The paper's threshold, 5.27 bit·s (Fig. 3b)."""
+        return float(self.metadata.get("paper_entropy_threshold", PAPER_ENTROPY_THRESHOLD))
+
+    # -- inference ---------------------------------------------------------------------------
+    def logits_windows(self, windows, batch_size: int = INFER_BATCH, scaled: bool = False
+                       ) -> np.ndarray:
+        """Raw logits z (B, 3) for windows (B, 20, 8) of unscaled features (float32)."""
+        x = np.asarray(windows, np.float32)
+        if x.ndim != 3 or x.shape[1:] != (WINDOW, N_FEATURES):
+            raise ValueError(f"windows must have shape (B, {WINDOW}, {N_FEATURES}), got {x.shape}")
+        out = np.empty((x.shape[0], N_CLASSES), np.float32)
+        with torch.inference_mode():
+            for s in range(0, x.shape[0], batch_size):
+                xb = torch.from_numpy(x[s:s + batch_size])
+                if not scaled:
+                    xb = (xb - self._mean_t) / self._scale_t
+                out[s:s + batch_size] = self.net(xb).numpy()
+        return out
+
+    def predict_windows(self, windows, batch_size: int = INFER_BATCH, scaled: bool = False,
+                        temperature: float | None = None) -> np.ndarray:
+        """Outcome probabilities (B, 3) = softmax(z / T) for windows (B, 20, 8) (Methods 4.2).
+
+        Args:
+            windows: unscaled features (:func:`harness.norms.features.features`), oldest first.
+            batch_size: windows per forward pass.
+            scaled: the windows are already standardised with :attr:`scaler`.
+            temperature: override T (default the model's, 4); 1 gives the raw softmax.
+        """
+        z = self.logits_windows(windows, batch_size, scaled)
+        return softmax(z, self.temperature if temperature is None else temperature)
+
+    def predict_states(self, states, offsets=None, rows=None, batch_size: int = INFER_BATCH,
+                       temperature: float | None = None) -> np.ndarray:
+        """Probabilities for frame rows of whole games.
+
+        Args:
+            states: (M, 4) ped_x, ped_v, veh_y, veh_v per frame row, games back to back.
+            offsets: (N + 1,) frame-row offsets (``None``: one game).
+            rows: rows to predict (default all); the window of each ends at that row.
+
+        Returns:
+            (R, 3) probabilities (p_P, p_V, p_C) at temperature T.
+        """
+        s = np.asarray(states)
+        if offsets is None:
+            offsets = np.array([0, s.shape[0]], np.int64)
+        feats = self.scaler.transform(state_features(s))
+        rows_all = np.arange(s.shape[0]) if rows is None else np.asarray(rows, np.int64)
+        out = np.empty((rows_all.shape[0], N_CLASSES), np.float32)
+        chunk = batch_size * 8
+        for c in range(0, rows_all.shape[0], chunk):
+            idx = window_indices(offsets, rows_all[c:c + chunk])
+            out[c:c + chunk] = self.predict_windows(feats[idx], batch_size, scaled=True,
+                                                    temperature=temperature)
+        return out
+
+    def predict_dataset(self, dataset, temperature: float | None = None) -> np.ndarray:
+        """(M, 3) probabilities for every frame row of a :class:`harness.data.Dataset`."""
+        return self.predict_states(dataset.states(), dataset.offsets, temperature=temperature)
+
+    # -- persistence -------------------------------------------------------------------------
+    def save(self, directory) -> Path:
+        """Write weights.npz, scaler.json and metadata.json into ``directory``."""
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        state = {k: v.detach().cpu().numpy().astype(np.float32)
+                 for k, v in self.net.state_dict().items()}
+        np.savez_compressed(d / WEIGHTS_FILE, **state)
+        self.scaler.save(d / SCALER_FILE)
+        meta = dict(self.metadata)
+        meta["temperature"] = self.temperature
+        meta["model_hash"] = _state_hash(state, self.scaler, self.temperature)
+        meta["n_parameters"] = int(sum(v.size for v in state.values()))
+        (d / METADATA_FILE).write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
+        self.metadata = meta
+        self._hash = meta["model_hash"]
+        return d
+
+
+def softmax(z, temperature: float = TEMPERATURE) -> np.ndarray:
+    """Temperature-scaled softmax over the last axis, exp(z_i/T) / sum_j exp(z_j/T) (Methods 4.2)."""
+    z = np.asarray(z, np.float64) / float(temperature)
+    z = z - z.max(axis=-1, keepdims=True)
+    e = np.exp(z)
+    return (e / e.sum(axis=-1, keepdims=True)).astype(np.float32)
+
+
+def load_outcome_model(path=None) -> OutcomeModel:
+    """Load a model directory (default: the shipped model ``harness/resources/outcome_model``).
+
+    Raises:
+        FileNotFoundError / ValueError: naming the directory and the missing or bad file.
+    """
+    d = DEFAULT_MODEL_DIR if path is None else Path(path)
+    for name in (WEIGHTS_FILE, SCALER_FILE, METADATA_FILE):
+        if not (d / name).is_file():
+            hint = (" (no shipped model yet: train one with `harness outcome train`)"
+                    if path is None else "")
+            raise FileNotFoundError(f"outcome model {d}: missing {name}{hint}")
+    try:
+        meta = json.loads((d / METADATA_FILE).read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{d / METADATA_FILE}: not valid JSON: {exc}") from exc
+    scaler = Scaler.load(d / SCALER_FILE)
+    net = OutcomeNet(hidden=int(meta.get("hidden", HIDDEN)), head=int(meta.get("head", HEAD)))
+    with np.load(d / WEIGHTS_FILE) as z:
+        state = {k: torch.from_numpy(np.asarray(z[k], np.float32)) for k in z.files}
+    try:
+        net.load_state_dict(state)
+    except RuntimeError as exc:
+        raise ValueError(f"{d / WEIGHTS_FILE}: weights do not fit the architecture: {exc}") \
+            from exc
+    model = OutcomeModel(net, scaler, meta, float(meta.get("temperature", TEMPERATURE)), d)
+    stored = meta.get("model_hash")
+    if stored and stored != model.hash:
+        raise ValueError(f"outcome model {d}: weights/scaler hash {model.hash[:12]} does not "
+                         f"match metadata.json model_hash {stored[:12]}")
+    return model

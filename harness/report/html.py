@@ -1,0 +1,163 @@
+"""A self-contained HTML report (one file; figures inline as base64 PNG, CSS inline, no
+external ``src`` or ``href``)."""
+
+from __future__ import annotations
+
+import base64
+import html
+from typing import Any
+
+import numpy as np
+
+from harness.report.figures import (
+    ablation_panel,
+    fig2_panel,
+    label,
+    strategy_sort_key,
+    transition_panel,
+)
+from harness.report.leaderboard import Leaderboard, LeaderboardRow
+from harness.report.formats import DISPLAY, cell, header_lines
+from harness.stats.comparisons import ABLATION_LABELS, ABLATION_ORDER
+
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:2em;color:#222}
+table{border-collapse:collapse;font-size:13px}th,td{border:1px solid #ccc;padding:3px 6px}
+th{background:#f3f3f3}td.num{text-align:right}.disclaimer{background:#fff3cd;border:2px solid
+#e0a800;padding:.8em;font-weight:bold;margin:1em 0}.meta{color:#555;font-size:13px}
+img{max-width:100%;display:block;margin:1em 0}
+"""
+
+
+def _img(png: bytes, alt: str) -> str:
+    b64 = base64.b64encode(png).decode("ascii")
+    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{b64}">'
+
+
+def _table(lb: Leaderboard, rows: list[LeaderboardRow]) -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h, _ in DISPLAY)
+    body = []
+    for r in rows:
+        tds = "".join(
+            f'<td{"" if k == "agent" else " class=num"}>{html.escape(cell(r, k, lb.baseline))}'
+            "</td>"
+            for _, k in DISPLAY
+        )
+        body.append(f"<tr>{tds}</tr>")
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+
+
+def _caption(lb: Leaderboard) -> str:
+    return lb.dataset_line + (f" — {lb.disclaimer}" if lb.disclaimer else "")
+
+
+def to_html(lb: Leaderboard, sort: str | None = None, figures: bool = True) -> str:
+    """Render the report.
+
+    Sections: header (data set, disclaimer, test settings, ranking rule), the leaderboard, Fig. 2
+    panels per model, Fig. 5a ablation panels (models with at least two ablation strategies),
+    ablation tests, Fig. S9 transition heatmaps.
+
+    Args:
+        lb: the leaderboard.
+        sort: optional column to order the table by (default: rank).
+        figures: draw the matplotlib figures (False gives a table-only report).
+
+    Returns:
+        The HTML document as a string.
+    """
+    lines = header_lines(lb)
+    rows = lb.sorted_by(sort) if sort else lb.rows
+    parts: list[str] = [
+        "<!DOCTYPE html><html lang=en><head><meta charset=utf-8>",
+        f"<title>{html.escape(lines[0])}</title><style>{_CSS}</style></head><body>",
+        f"<h1>{html.escape(lines[0])}</h1>",
+    ]
+    if lb.disclaimer:
+        parts.append(f'<div class="disclaimer">{html.escape(lb.disclaimer)}</div>')
+    for ln in lines[2 if lb.disclaimer else 1:]:
+        parts.append(f'<p class="meta">{html.escape(ln)}</p>')
+    parts += ["<h2>Leaderboard</h2>", _table(lb, rows)]
+
+    by_agent: dict[str, LeaderboardRow] = {r.agent: r for r in lb.rows}
+    models = sorted({r.model for r in lb.rows if r.model is not None})
+    cap = _caption(lb)
+    if figures and lb.baseline in lb.scores:
+        parts.append("<h2>Open-loop performance vs the human baseline (Fig. 2)</h2>")
+        for model in models:
+            agents = sorted((r for r in lb.rows if r.model == model),
+                            key=lambda r: strategy_sort_key(r.strategy))
+            conds = [(lb.baseline, label(None, lb.baseline), lb.scores[lb.baseline])]
+            conds += [(r.agent, label(r.strategy, r.agent), lb.scores[r.agent]) for r in agents]
+            marks: dict[tuple[str, str], str] = {}
+            for r in agents:
+                marks[(r.agent, "collision_probability")] = r.p_c_mark
+                marks[(r.agent, "first_passage_probability")] = r.p_f_mark
+            parts.append(_img(fig2_panel(model, conds, marks, cap), f"Fig. 2 panel {model}"))
+        refs = [r for r in lb.rows if r.model is None and r.agent != lb.baseline]
+        if refs:
+            conds = [(lb.baseline, label(None, lb.baseline), lb.scores[lb.baseline])]
+            conds += [(r.agent, r.agent, lb.scores[r.agent]) for r in refs]
+            marks = {}
+            for r in refs:
+                marks[(r.agent, "collision_probability")] = r.p_c_mark
+                marks[(r.agent, "first_passage_probability")] = r.p_f_mark
+            parts.append(_img(fig2_panel("reference agents", conds, marks, cap),
+                              "reference agents"))
+
+    if lb.ablation:
+        parts.append("<h2>Ablation of the three principles (Fig. 5a)</h2>")
+        for model, comps in lb.ablation.items():
+            agents = {r.strategy: r for r in lb.rows if r.model == model}
+            present = [s for s in ABLATION_ORDER if s in agents]
+            if figures and len(present) >= 2:
+                conds = [(s, ABLATION_LABELS[s], lb.scores[agents[s].agent]) for s in present]
+                strat_of = {agents[s].agent: s for s in present}
+                edges = [
+                    (ABLATION_LABELS[strat_of[c.reference]], ABLATION_LABELS[strat_of[c.condition]],
+                     c.metric, c.stars + c.arrow)
+                    for c in comps
+                ]
+                parts.append(_img(ablation_panel(model, conds, edges, cap), f"Fig. 5a {model}"))
+            trs = "".join(
+                f"<tr><td>{html.escape(c.reference)} → {html.escape(c.condition)}</td>"
+                f"<td>{html.escape(c.metric)}</td><td class=num>{c.diff:+.4f}</td>"
+                f"<td class=num>{c.p_adjusted:.4g}</td>"
+                f"<td class=num>{html.escape(c.stars + c.arrow)}</td><td class=num>{c.n}</td></tr>"
+                for c in comps
+            )
+            parts.append(
+                f"<h3>{html.escape(model)}</h3><table><thead><tr><th>left → right</th>"
+                "<th>metric</th><th>Δ (right − left)</th><th>P</th><th>mark</th><th>n</th></tr>"
+                f"</thead><tbody>{trs}</tbody></table>"
+            )
+
+    if lb.transitions:
+        parts.append("<h2>Human → agent action correspondence (Fig. S9)</h2>")
+        if lb.human_shares:
+            hs = ", ".join(
+                f"{k.capitalize()} {100 * v:.1f}%" for k, v in lb.human_shares.items()
+                if v is not None and not np.isnan(v)
+            )
+            parts.append(f'<p class="meta">Human decisions at the same points: {hs}</p>')
+        groups: dict[str, list[tuple[str, Any]]] = {}
+        for agent, tm in lb.transitions.items():
+            r = by_agent.get(agent)
+            key = r.model if r is not None and r.model is not None else "reference agents"
+            lab = label(r.strategy, agent) if r is not None else agent
+            groups.setdefault(key, []).append(
+                (lab, tm, strategy_sort_key(r.strategy if r else None)))
+        for key in sorted(groups):
+            panels = sorted(groups[key], key=lambda t: t[2])
+            if figures:
+                parts.append(_img(
+                    transition_panel(key, [(lab, tm.proportions, tm.counts)
+                                           for lab, tm, _ in panels], cap),
+                    f"Fig. S9 {key}"))
+            else:
+                for lab, tm, _ in panels:
+                    parts.append(f"<p>{html.escape(key)} {html.escape(lab)}: "
+                                 f"{html.escape(str(np.round(tm.proportions, 3).tolist()))}</p>")
+
+    parts.append(f'<p class="meta">{html.escape(cap)}</p></body></html>')
+    return "\n".join(parts)

@@ -1,0 +1,428 @@
+"""Per-model leaderboards of the open-loop evaluation (Fig. 2, Fig. 5a, Fig. S9).
+
+One row per LLM condition (``<model>/<strategy>``) and per reference agent (``human``,
+``hold``, ``robot-*``; ``model is None``). Each row carries p̄C and p̄F (Methods 4.2), their
+difference from the human baseline with the significance marks of Fig. 2, the action shares of
+Supp. Note 4, the protocol-violation rate, and provider usage.
+
+Ranking rule (the paper's reading of Fig. 2: the best condition is the safest one that does not
+pay for safety with assertiveness):
+
+1. Tier 1: the baseline itself and every row whose p̄F is *not significantly below* the
+   baseline's (two-sided permutation test, P ≥ 0.05 — Holm-adjusted when ``holm=True`` — or a
+   difference ≥ 0). Tier 2: rows whose p̄F is significantly below the baseline's, and rows that
+   could not be tested (no keyframe in common with the baseline).
+2. Within a tier: lower mean p̄C first; ties by higher mean p̄F, then by agent name.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any, TypedDict
+
+import numpy as np
+
+from harness.stats.behaviour import (
+    TransitionMatrix,
+    action_shares,
+    group_by_agent,
+    human_action_shares,
+    transition_matrix,
+    usage_summary,
+    violation_rate,
+)
+from harness.stats.comparisons import (
+    METRICS,
+    Comparison,
+    ablation_comparisons,
+    apply_holm,
+    compare_scores,
+    scores_by_agent,
+)
+from harness.stats.permutation import N_RESAMPLES, bootstrap_ci
+from harness.types import DecisionRecord, KeyframeResult
+
+#: Reference agents (no model behind them).
+REFERENCE_AGENTS: tuple[str, ...] = (
+    "human",
+    "hold",
+    "robot-aggressive",
+    "robot-neutral",
+    "robot-yielding",
+)
+
+SYNTHETIC_DISCLAIMER = (
+    "SYNTHETIC DATA: these figures come from synthetic human-proxy data (a simulated "
+    "participant population), not from the paper's human recordings."
+)
+
+
+class RunInfo(TypedDict, total=False):
+    """What a report says about the data behind it.
+
+    Keys: ``data_name`` (data set name), ``synthetic`` (True for the synthetic human-proxy
+    population), ``data_hash``, ``n_keyframes``, ``run_id`` (several joined by ``", "`` when
+    runs are combined).
+    """
+
+    data_name: str
+    synthetic: bool
+    data_hash: str
+    n_keyframes: int
+    run_id: str
+
+
+def dataset_line(run_info: RunInfo | None) -> str:
+    """One line naming the data set, hash, keyframes and run, e.g. for a report header."""
+    info = run_info or {}
+    parts = [f"data set: {info.get('data_name', 'unknown')}"]
+    if info.get("synthetic"):
+        parts.append("(synthetic human-proxy)")
+    if info.get("data_hash"):
+        parts.append(f"hash {info['data_hash']}")
+    if info.get("n_keyframes") is not None:
+        parts.append(f"{info['n_keyframes']} keyframes")
+    if info.get("run_id"):
+        parts.append(f"run {info['run_id']}")
+    return " · ".join(parts)
+
+
+def disclaimer(run_info: RunInfo | None) -> str | None:
+    """The synthetic-data disclaimer when ``run_info['synthetic']``, else ``None``."""
+    return SYNTHETIC_DISCLAIMER if (run_info or {}).get("synthetic") else None
+
+
+@dataclass(slots=True)
+class LeaderboardRow:
+    """One condition of the leaderboard.
+
+    ``p_c`` / ``p_f`` are the mean p̄C / p̄F over the row's ``n_keyframes`` keyframes, with
+    95 % percentile-bootstrap CIs. ``*_diff`` = row − baseline over the ``n_paired`` keyframes
+    both have (paired test) or over all keyframes of each (unpaired); ``*_p`` the two-sided
+    permutation p (Holm-adjusted when the leaderboard says so), ``*_mark`` stars + arrow of
+    Fig. 2. The baseline's own comparison fields are ``None``. Usage fields are ``None`` for
+    reference agents.
+    """
+
+    rank: int
+    agent: str
+    model: str | None
+    strategy: str | None
+    n_keyframes: int
+    n_paired: int | None
+    p_c: float
+    p_c_ci_low: float
+    p_c_ci_high: float
+    p_c_diff: float | None
+    p_c_diff_ci_low: float | None
+    p_c_diff_ci_high: float | None
+    p_c_p: float | None
+    p_c_effect: float | None
+    p_c_mark: str
+    p_f: float
+    p_f_ci_low: float
+    p_f_ci_high: float
+    p_f_diff: float | None
+    p_f_diff_ci_low: float | None
+    p_f_diff_ci_high: float | None
+    p_f_p: float | None
+    p_f_effect: float | None
+    p_f_mark: str
+    acc: float | None
+    con: float | None
+    dec: float | None
+    n_decisions: int
+    violation_rate: float | None
+    calls: int | None
+    tokens: int | None
+    cost_usd: float | None
+    latency_p50_s: float | None
+    latency_p95_s: float | None
+    tier: int = 1
+
+
+COLUMNS: tuple[str, ...] = tuple(f.name for f in fields(LeaderboardRow))
+
+
+@dataclass(slots=True)
+class Leaderboard:
+    """A ranked leaderboard plus what the reports draw.
+
+    Attributes:
+        rows: ranked rows (see the module docstring for the rule).
+        run_info: the data set / run the numbers come from.
+        baseline: the reference agent of the comparisons ("human").
+        paired, holm, n_resamples, seed: how the tests were run.
+        ablation: ``model -> adjacent-condition comparisons`` of Fig. 5a.
+        transitions: ``agent -> human → agent transition matrix`` of Fig. S9.
+        human_shares: Acc / Con / Dec shares of the recorded humans at the decision points.
+        scores: ``agent -> metric -> per-keyframe values`` (for the plots; not serialised).
+    """
+
+    rows: list[LeaderboardRow]
+    run_info: RunInfo
+    baseline: str
+    paired: bool
+    holm: bool
+    n_resamples: int
+    seed: int
+    ablation: dict[str, list[Comparison]] = field(default_factory=dict)
+    transitions: dict[str, TransitionMatrix] = field(default_factory=dict)
+    human_shares: dict[str, float] = field(default_factory=dict)
+    scores: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+
+    @property
+    def disclaimer(self) -> str | None:
+        """Synthetic-data disclaimer, or ``None`` for real data."""
+        return disclaimer(self.run_info)
+
+    @property
+    def dataset_line(self) -> str:
+        """The line naming the data set."""
+        return dataset_line(self.run_info)
+
+    def sorted_by(self, column: str, descending: bool | None = None) -> list[LeaderboardRow]:
+        """Rows sorted by ``column`` (a :data:`COLUMNS` name); ``None`` values last.
+
+        ``descending`` defaults to False except for the share / usage-free "higher is better"
+        column ``p_f``; ``rank`` sorts ascending.
+
+        Raises:
+            ValueError: unknown column.
+        """
+        if column not in COLUMNS:
+            raise ValueError(f"unknown sort column {column!r}; choose one of {', '.join(COLUMNS)}")
+        desc = (column == "p_f") if descending is None else descending
+
+        def present(r: LeaderboardRow) -> bool:
+            v = getattr(r, column)
+            return v is not None and not (isinstance(v, float) and math.isnan(v))
+
+        have = [r for r in self.rows if present(r)]
+        missing = [r for r in self.rows if not present(r)]
+        have.sort(key=lambda r: (getattr(r, column), r.rank), reverse=desc)
+        return have + missing
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict: run info, disclaimer, settings, rows, ablation tests, transitions."""
+        return {
+            "run_info": dict(self.run_info),
+            "dataset": self.dataset_line,
+            "synthetic": bool(self.run_info.get("synthetic", False)),
+            "disclaimer": self.disclaimer,
+            "baseline": self.baseline,
+            "test": "paired sign-flip" if self.paired else "unpaired two-sample",
+            "holm": self.holm,
+            "n_resamples": self.n_resamples,
+            "seed": self.seed,
+            "ranking_rule": RANKING_RULE,
+            "rows": [asdict(r) for r in self.rows],
+            "ablation": {
+                model: [_comparison_dict(c) for c in comps]
+                for model, comps in self.ablation.items()
+            },
+            "transitions": {
+                agent: {
+                    "classes": list(tm.classes),
+                    "counts": tm.counts.tolist(),
+                    "proportions": _nan_to_none(tm.proportions.tolist()),
+                }
+                for agent, tm in self.transitions.items()
+            },
+            "human_shares": self.human_shares,
+        }
+
+
+RANKING_RULE = (
+    "Tier 1 = the baseline and rows whose p̄F is not significantly below the baseline's "
+    "(two-sided permutation test, P >= 0.05, or a non-negative difference); tier 2 = the rest "
+    "(p̄F significantly below, or untestable). Within a tier: lower p̄C first, then higher p̄F, "
+    "then agent name."
+)
+
+
+def _nan_to_none(obj: Any) -> Any:
+    if isinstance(obj, float) and math.isnan(obj):
+        return None
+    if isinstance(obj, list):
+        return [_nan_to_none(o) for o in obj]
+    return obj
+
+
+def _comparison_dict(c: Comparison) -> dict[str, Any]:
+    return {
+        "reference": c.reference,
+        "condition": c.condition,
+        "metric": c.metric,
+        "diff": c.diff,
+        "p_value": c.p_value,
+        "p_adjusted": c.p_adjusted,
+        "mark": c.stars + c.arrow,
+        "n": c.n,
+        "effect_size": _nan_to_none(c.test.effect_size),
+    }
+
+
+def _f(v: float) -> float | None:
+    return None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
+
+
+def rank_rows(rows: Sequence[LeaderboardRow], baseline: str) -> list[LeaderboardRow]:
+    """Assign ``tier`` and ``rank`` by the documented rule; returns the rows in rank order."""
+    for r in rows:
+        if r.agent == baseline:
+            r.tier = 1
+        elif r.p_f_p is None or r.p_f_diff is None:
+            r.tier = 2
+        else:
+            below = r.p_f_p < 0.05 and r.p_f_diff < 0
+            r.tier = 2 if below else 1
+    ordered = sorted(rows, key=lambda r: (r.tier, r.p_c, -r.p_f, r.agent))
+    for i, r in enumerate(ordered, start=1):
+        r.rank = i
+    return ordered
+
+
+def _human_shares(
+    decisions: Sequence[DecisionRecord], baseline: str, by_agent: dict[str, list[DecisionRecord]]
+) -> dict[str, float]:
+    if baseline in by_agent:
+        return action_shares(by_agent[baseline])
+    # the recorded human's class at each decision point, counted once per point
+    seen: dict[tuple[str, int], DecisionRecord] = {}
+    for d in decisions:
+        seen.setdefault((d.keyframe_id, d.decision_index), d)
+    return human_action_shares(seen.values())
+
+
+def build_leaderboard(
+    results: Iterable[KeyframeResult],
+    decisions: Iterable[DecisionRecord] = (),
+    *,
+    run_info: RunInfo | None = None,
+    baseline: str = "human",
+    seed: int = 0,
+    n_resamples: int = N_RESAMPLES,
+    n_boot: int | None = None,
+    holm: bool = False,
+    paired: bool = True,
+    ablation: bool = True,
+) -> Leaderboard:
+    """Build the ranked leaderboard of an open-loop run (Fig. 2 / Fig. 5a / Fig. S9).
+
+    Args:
+        results: per-keyframe scores, every agent including the baseline.
+        decisions: per-decision records (for shares, violations, usage, transitions).
+        run_info: data set / run description shown in every output.
+        baseline: reference agent of the Fig. 2 comparisons.
+        seed: seed of every permutation / bootstrap draw.
+        n_resamples: permutation resamples (10,000 in the paper).
+        n_boot: bootstrap resamples for the CIs (default ``n_resamples``).
+        holm: Holm-Bonferroni correction; the family is every (row, metric) baseline test, and
+            separately each model's ablation edges × metrics.
+        paired: paired sign-flip tests on common keyframes (default) or unpaired tests.
+        ablation: also run the adjacent-condition tests of Fig. 5a.
+
+    Returns:
+        The Leaderboard.
+
+    Raises:
+        ValueError: no results, or the baseline has none.
+    """
+    res = list(results)
+    decs = list(decisions)
+    if not res:
+        raise ValueError("no keyframe results to rank")
+    by_agent = scores_by_agent(res)
+    if baseline not in by_agent:
+        raise ValueError(f"baseline agent {baseline!r} has no results; agents: {sorted(by_agent)}")
+    info: RunInfo = dict(run_info or {})  # type: ignore[assignment]
+    info.setdefault("n_keyframes", len({r.keyframe_id for r in res}))
+    dec_by_agent = group_by_agent(decs)
+    base = by_agent[baseline]
+
+    comps: list[Comparison] = []
+    for agent in sorted(by_agent):
+        if agent == baseline:
+            continue
+        for m in METRICS:
+            c = compare_scores(
+                by_agent[agent], base, m, condition_name=agent, reference_name=baseline,
+                paired=paired, n_resamples=n_resamples, seed=seed, n_boot=n_boot,
+            )
+            if c is not None:
+                comps.append(c)
+    if holm:
+        comps = apply_holm(comps)
+    comp_of = {(c.condition, c.metric): c for c in comps}
+
+    nb = n_resamples if n_boot is None else n_boot
+    rows: list[LeaderboardRow] = []
+    scores: dict[str, dict[str, np.ndarray]] = {}
+    for agent, per in sorted(by_agent.items()):
+        first = next(iter(per.values()))
+        vals = {m: np.array([getattr(r, m) for r in per.values()]) for m in METRICS}
+        scores[agent] = vals
+        fields_: dict[str, Any] = {}
+        n_paired = None
+        for m, key in zip(METRICS, ("p_c", "p_f"), strict=True):
+            c = comp_of.get((agent, m))
+            mean = float(vals[m].mean())
+            if c is not None and c.test.paired and c.n == len(per):
+                ci = c.test.ci_x
+            else:
+                ci = bootstrap_ci(vals[m], n_boot=nb, seed=np.random.default_rng([seed, len(rows)]))
+            fields_[key] = mean
+            fields_[f"{key}_ci_low"], fields_[f"{key}_ci_high"] = _f(ci[0]), _f(ci[1])
+            if c is None:
+                for s in ("diff", "diff_ci_low", "diff_ci_high", "p", "effect"):
+                    fields_[f"{key}_{s}"] = None
+                fields_[f"{key}_mark"] = ""
+            else:
+                n_paired = c.n if paired else None
+                fields_[f"{key}_diff"] = c.diff
+                fields_[f"{key}_diff_ci_low"] = _f(c.test.ci_low)
+                fields_[f"{key}_diff_ci_high"] = _f(c.test.ci_high)
+                fields_[f"{key}_p"] = c.p_adjusted
+                fields_[f"{key}_effect"] = _f(c.test.effect_size)
+                fields_[f"{key}_mark"] = c.stars + c.arrow
+        ds = dec_by_agent.get(agent, [])
+        if ds:
+            sh = action_shares(ds)
+            vr: float | None = violation_rate(ds)
+        elif agent == baseline and decs:
+            sh = _human_shares(decs, baseline, dec_by_agent)
+            vr = None
+        else:
+            sh, vr = {"acc": None, "con": None, "dec": None}, None
+        if first.model is not None and ds:
+            u = usage_summary(ds)
+            usage = dict(calls=u.calls, tokens=u.tokens, cost_usd=u.cost_usd,
+                         latency_p50_s=_f(u.latency_p50_s), latency_p95_s=_f(u.latency_p95_s))
+        else:
+            usage = dict(calls=None, tokens=None, cost_usd=None, latency_p50_s=None,
+                         latency_p95_s=None)
+        rows.append(
+            LeaderboardRow(
+                rank=0, agent=agent, model=first.model, strategy=first.strategy,
+                n_keyframes=len(per), n_paired=n_paired, **fields_,
+                acc=_f(sh["acc"]), con=_f(sh["con"]), dec=_f(sh["dec"]), n_decisions=len(ds),
+                violation_rate=vr, **usage,
+            )
+        )
+    ordered = rank_rows(rows, baseline)
+    abl = (
+        ablation_comparisons(res, paired=paired, n_resamples=n_resamples, seed=seed, n_boot=0,
+                             holm_correction=holm)
+        if ablation else {}
+    )
+    transitions = {a: transition_matrix(ds) for a, ds in sorted(dec_by_agent.items())
+                   if a != baseline}
+    return Leaderboard(
+        rows=ordered, run_info=info, baseline=baseline, paired=paired, holm=holm,
+        n_resamples=n_resamples, seed=seed, ablation=abl, transitions=transitions,
+        human_shares=_human_shares(decs, baseline, dec_by_agent) if decs else {},
+        scores=scores,
+    )

@@ -1,0 +1,59 @@
+"""Small in-memory data for open-loop tests (no files, no trained model)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from harness.data.dataset import Dataset
+from harness.game import BatchGame, factorial_conditions
+
+
+def make_dataset(n: int = 36, seed: int = 0) -> Dataset:
+    """Random-burst games from the nine factorial conditions, cut at their terminal frame."""
+    rng = np.random.default_rng(seed)
+    conds = factorial_conditions()
+    ic = [conds[i % 9] for i in range(n)]
+    g = BatchGame([c.ped_x0 for c in ic], [c.veh_y0 for c in ic], [c.ped_v0 for c in ic],
+                  [c.veh_v0 for c in ic], record=True)
+    acts = []
+    pa = np.zeros(n, dtype=np.int8)
+    va = np.zeros(n, dtype=np.int8)
+    while not g.done:
+        flip = rng.random(n) < 0.08
+        pa = np.where(flip, rng.integers(-1, 2, n), pa).astype(np.int8)
+        flip = rng.random(n) < 0.08
+        va = np.where(flip, rng.integers(-1, 2, n), va).astype(np.int8)
+        acts.append((pa.copy(), va.copy()))
+        g.step(pa, va)
+    lens = g.terminal_frame + 1
+    ped = np.stack([a[0] for a in acts] + [np.zeros(n, np.int8)], axis=1)
+    veh = np.stack([a[1] for a in acts] + [np.zeros(n, np.int8)], axis=1)
+    rows_p = [ped[i, : lens[i]] for i in range(n)]
+    rows_v = [veh[i, : lens[i]] for i in range(n)]
+    return Dataset(
+        game_id=np.array([f"g{i:03d}" for i in range(n)], dtype=object),
+        ped_x0=np.array([c.ped_x0 for c in ic]), veh_y0=np.array([c.veh_y0 for c in ic]),
+        ped_v0=np.array([c.ped_v0 for c in ic]), veh_v0=np.array([c.veh_v0 for c in ic]),
+        offsets=np.concatenate([[0], np.cumsum(lens)]).astype(np.int64),
+        ped_action=np.concatenate(rows_p), veh_action=np.concatenate(rows_v),
+        meta={"position_condition": np.array([c.position_condition for c in ic], dtype=object),
+              "speed_condition": np.array([c.speed_condition for c in ic], dtype=object)},
+        name="toy", synthetic=True,
+    )
+
+
+def heuristic_predict(win: np.ndarray) -> np.ndarray:
+    """A deterministic stand-in for the outcome model: from the last frame's times to the
+    conflict point (ped_x, ped_v, veh_y, veh_v), softmax of simple scores."""
+    last = win[:, -1]
+    tp = np.clip(-last[:, 0] / np.maximum(last[:, 1], 1e-3), 0, 10)
+    tv = np.clip(-last[:, 2] / np.maximum(last[:, 3], 1e-3), 0, 10)
+    z = np.stack([tv - tp, tp - tv, -np.abs(tp - tv) * 2 + 0.5], axis=1)
+    e = np.exp(z - z.max(axis=1, keepdims=True))
+    return e / e.sum(axis=1, keepdims=True)
+
+
+@pytest.fixture
+def toy_dataset() -> Dataset:
+    return make_dataset()

@@ -1,0 +1,161 @@
+"""Cassette record / replay in every mode, crash tolerance, coverage, secrets."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import os
+
+import pytest
+from conftest import make_prompt, make_registry
+
+from harness.providers.cassette import Cassette, cassette_coverage, read_cassette
+from harness.providers.errors import CassetteMiss, ProviderAuthError
+from harness.providers.fake_server import Fault, FakeServer, Reply
+
+M = "mock-assertive"
+META = {"strategy": "hsn", "keyframe_id": "g0042-f117", "decision_index": 2}
+
+
+def run(coro):
+    return asyncio.run(coro)
+
+
+def test_record_then_replay_offline(server, make_client, tmp_path):
+    reg = make_registry(server.base_url)
+    server.enqueue(Reply("2.5", reasoning="push"))
+    rec = make_client(reg, record_mode="new_episodes")
+    live = run(rec.complete(M, make_prompt(), meta=META))
+    rec.close()
+    path = tmp_path / "cassettes" / "mock-assertive.jsonl"
+    (line,) = read_cassette(path)
+    assert line["response"] == "2.5" and line["reasoning"] == "push"
+    assert line["meta"] == META and line["template_hash"] == "h" * 64 and line["model"] == M
+    assert line["messages"][0]["content"].startswith("You are") and line["usage"]["prompt_tokens"] > 0
+    for field in ("key", "litellm_model", "template_id", "params", "cost_usd", "latency_s", "timestamp"):
+        assert field in line
+
+    replay = make_client(reg, offline=True)
+    out = run(replay.complete(M, make_prompt(), meta=META))
+    assert out.source == "cassette" and out.text == "2.5" and out.reasoning == "push"
+    assert out.request_key == live.request_key and out.usage.cost_usd == live.usage.cost_usd
+    assert server.stats.requests == 1 and replay.stats(M).cassette_hits == 1
+
+
+def test_none_mode_miss_names_model_strategy_keyframe_decision(server, make_client):
+    c = make_client(make_registry(server.base_url), record_mode="none")
+    with pytest.raises(CassetteMiss) as e:
+        run(c.complete(M, make_prompt(), meta=META))
+    msg = str(e.value)
+    for word in ("mock-assertive", "hsn", "g0042-f117", "decision 2"):
+        assert word in msg
+    assert server.stats.requests == 0
+
+
+def test_none_mode_does_not_use_cache(server, make_client, tmp_path):
+    reg = make_registry(server.base_url)
+    run(make_client(reg, cassette_dir=tmp_path / "a").complete(M, make_prompt(), meta={}))
+    c = make_client(reg, cassette_dir=tmp_path / "b", record_mode="none")
+    with pytest.raises(CassetteMiss):
+        run(c.complete(M, make_prompt(), meta={}))
+
+
+def test_once_mode(server, make_client):
+    reg = make_registry(server.base_url)
+    c1 = make_client(reg, record_mode="once", use_cache=False)
+    run(c1.complete(M, make_prompt(0), meta={}))
+    run(c1.complete(M, make_prompt(1), meta={}))  # same client: file did not exist -> records
+    c1.close()
+    c2 = make_client(reg, record_mode="once", use_cache=False)
+    assert run(c2.complete(M, make_prompt(1), meta={})).source == "cassette"
+    with pytest.raises(CassetteMiss):  # file exists now: replay only
+        run(c2.complete(M, make_prompt(2), meta=META))
+    assert server.stats.requests == 2
+
+
+def test_new_episodes_replays_hits_records_misses(server, make_client, tmp_path):
+    reg = make_registry(server.base_url)
+    c1 = make_client(reg, record_mode="new", use_cache=False)
+    run(c1.complete(M, make_prompt(0), meta={}))
+    c1.close()
+    c2 = make_client(reg, record_mode="new_episodes", use_cache=False)
+    assert run(c2.complete(M, make_prompt(0), meta={})).source == "cassette"
+    assert run(c2.complete(M, make_prompt(1), meta={})).source == "live"
+    assert server.stats.requests == 2
+    assert len(read_cassette(tmp_path / "cassettes" / "mock-assertive.jsonl")) == 2
+
+
+def test_all_mode_always_live_and_records(server, make_client, tmp_path):
+    reg = make_registry(server.base_url)
+    c = make_client(reg, record_mode="all")
+    a = run(c.complete(M, make_prompt(), meta={}))
+    b = run(c.complete(M, make_prompt(), meta={}))
+    assert a.source == b.source == "live" and server.stats.requests == 2
+    assert len(read_cassette(tmp_path / "cassettes" / "mock-assertive.jsonl")) == 2
+
+
+def test_unknown_mode_rejected(make_client, server):
+    with pytest.raises(ValueError, match="record mode"):
+        make_client(make_registry(server.base_url), record_mode="sometimes")
+
+
+def test_truncated_last_line_ignored_and_appends_stay_valid(server, make_client, tmp_path, caplog):
+    reg = make_registry(server.base_url)
+    c = make_client(reg, use_cache=False)
+    run(c.complete(M, make_prompt(0), meta={}))
+    c.close()
+    path = tmp_path / "cassettes" / "mock-assertive.jsonl"
+    with open(path, "ab") as f:
+        f.write(b'{"v":1,"key":"abc","model":"mock-ass')  # killed mid-write
+    with caplog.at_level(logging.WARNING):
+        c2 = make_client(reg, use_cache=False)
+        assert run(c2.complete(M, make_prompt(0), meta={})).source == "cassette"
+    assert "truncated" in caplog.text and "mock-assertive.jsonl:2" in caplog.text
+    run(c2.complete(M, make_prompt(1), meta={}))  # appended after the broken line
+    c2.close()
+    lines = path.read_bytes().split(b"\n")
+    assert lines[-1] == b"" and json.loads(lines[-2])["response"]
+    assert len(read_cassette(path)) == 2
+
+
+def test_append_is_flushed_per_line(tmp_path):
+    cas = Cassette(tmp_path / "m.jsonl", fsync=True)
+    cas.append({"key": "k1", "template_hash": "t", "response": "1.0"})
+    # readable by another reader before close: nothing is buffered in the process
+    assert [r["key"] for r in read_cassette(tmp_path / "m.jsonl")] == ["k1"]
+    cas.close()
+
+
+def test_coverage(server, make_client, tmp_path):
+    reg = make_registry(server.base_url)
+    c = make_client(reg)
+    for i in range(3):
+        run(c.complete(M, make_prompt(i, template_hash="a" * 64), meta={}))
+    run(c.complete(M, make_prompt(0, template_hash="b" * 64), meta={}))
+    c.close()
+    assert cassette_coverage(tmp_path / "cassettes", M) == {"a" * 64: 3, "b" * 64: 1}
+    assert cassette_coverage(tmp_path / "cassettes", "nobody") == {}
+
+
+def test_planted_key_never_written(make_client, tmp_path, monkeypatch, caplog):
+    secret = "sk-PLANTED-4f2a9c1e7b3d"
+    monkeypatch.setenv("HARNESS_PLANTED_KEY", secret)
+    caplog.set_level(logging.DEBUG)
+    with FakeServer(require_key=secret) as srv:
+        reg = make_registry(srv.base_url, api_key_env="HARNESS_PLANTED_KEY")
+        c = make_client(reg, record_mode="all")
+        srv.enqueue(Fault("rate_limit", retry_after=0.01), Reply("1.1", reasoning="r"))
+        run(c.complete(M, make_prompt(0), meta=META))
+        run(c.complete(M, make_prompt(1), meta=META))
+        srv.enqueue(Fault("status", status=401))
+        with pytest.raises(ProviderAuthError) as e:
+            run(c.complete(M, make_prompt(2), meta=META))
+        c.close()
+        assert srv.stats.auth_headers[0] == f"Bearer {secret}"  # the key was really used
+    assert secret not in str(e.value) and secret not in caplog.text
+    files = [os.path.join(d, f) for d, _, fs in os.walk(tmp_path) for f in fs]
+    assert any(f.endswith(".jsonl") for f in files) and any("cache" in f for f in files)
+    for f in files:
+        with open(f, "rb") as fh:
+            assert secret.encode() not in fh.read(), f

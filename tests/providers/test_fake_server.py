@@ -1,0 +1,78 @@
+from __future__ import annotations
+
+import collections
+
+import httpx
+
+from harness.providers.fake_server import (
+    V_MAX,
+    VIOLATIONS,
+    FakeServer,
+    assertive_policy,
+    cautious_policy,
+    parse_game,
+)
+
+
+def game(role: str, px: float, pv: float, vy: float, vv: float, salt: int = 0):
+    text = (f"... playing the role of {role}. You are at a perpendicular intersection ...\n"
+            f"Frame 1 | Time: 0.00 | Pedestrian: [Position: -9.00, Speed: 0.10, Distance to "
+            f"intersection: 9.00, Estimated time to intersection: 10.00] | Vehicle: [Position: "
+            f"-30.00, Speed: 0.10, Distance to intersection: 30.00, Estimated time to intersection: 10.00]\n"
+            f"Frame 20 (Current frame) | Time: 0.95 | Pedestrian: [Position: {px}, Speed: {pv}, "
+            f"Distance to intersection: {abs(px)}, Estimated time to intersection: 1.0] | Vehicle: "
+            f"[Position: {vy}, Speed: {vv}, Distance to intersection: {abs(vy)}, Estimated time to "
+            f"intersection: 1.0]\n#{salt}")
+    return [{"role": "system", "content": "sys"}, {"role": "user", "content": text}]
+
+
+def test_parse_reads_current_frame_and_role():
+    v = parse_game(game("vehicle", -3.2, 1.4, -10.5, 4.0))
+    assert (v.role, v.ped_x, v.ped_v, v.veh_y, v.veh_v) == ("veh", -3.2, 1.4, -10.5, 4.0)
+    assert parse_game([{"role": "user", "content": "hello"}]) is None
+
+
+def _numbers(policy, role, *state, n=300):
+    out, kinds = [], collections.Counter()
+    for i in range(n):
+        r = policy(game(role, *state, salt=i))
+        try:
+            out.append(float(r.text))
+            kinds["number"] += 1
+        except ValueError:
+            kinds["violation"] += 1
+        kinds["reasoning"] += r.reasoning is not None
+    return out, kinds
+
+
+def test_policies_deterministic_and_differ():
+    msgs = game("pedestrian", -3.0, 1.5, -8.0, 4.0)
+    assert assertive_policy(msgs) == assertive_policy(msgs)
+    a, _ = _numbers(assertive_policy, "pedestrian", -3.0, 1.5, -8.0, 4.0)
+    c, _ = _numbers(cautious_policy, "pedestrian", -3.0, 1.5, -8.0, 4.0)
+    # vehicle arrives at 2.0 s, pedestrian at 2.0 s: cautious yields, assertive pushes
+    assert sum(a) / len(a) > 2.0 and sum(c) / len(c) < 1.0
+
+
+def test_cautious_holds_when_ahead_and_range_respected():
+    c, _ = _numbers(cautious_policy, "vehicle", -3.0, 0.5, -6.0, 5.0)  # ped far in time
+    assert all(0 <= x <= V_MAX["veh"] or x == 7.5 for x in c)
+    assert 4.0 < sorted(c)[len(c) // 2] <= 6.0
+
+
+def test_violations_and_reasoning_occur_rarely():
+    _, kinds = _numbers(assertive_policy, "pedestrian", -3.0, 1.5, -8.0, 4.0, n=1000)
+    assert 5 <= kinds["violation"] <= 100
+    assert 150 <= kinds["reasoning"] <= 450
+    assert "" in VIOLATIONS and "7.5" in VIOLATIONS
+
+
+def test_http_models_and_chat():
+    with FakeServer() as srv:
+        r = httpx.get(srv.base_url + "/models")
+        assert r.status_code == 200 and r.json()["data"][0]["id"] == "mock-assertive"
+        body = {"model": "mock-cautious", "messages": game("pedestrian", -3.0, 1.5, -8.0, 4.0)}
+        j = httpx.post(srv.base_url + "/chat/completions", json=body).json()
+        assert j["usage"]["prompt_tokens"] > 50
+        assert j["choices"][0]["message"]["content"] == cautious_policy(body["messages"]).text
+        assert srv.stats.requests == 1 and srv.stats.by_model["mock-cautious"] == 1

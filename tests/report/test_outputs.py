@@ -1,0 +1,74 @@
+"""Every output format names the data set and carries the synthetic disclaimer."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import re
+
+import pytest
+
+from harness.report import SYNTHETIC_DISCLAIMER, build_leaderboard, render
+
+
+@pytest.fixture(scope="module")
+def html_text(board):
+    return render(board, "html")
+
+
+@pytest.mark.parametrize("fmt", ["table", "md", "csv", "json"])
+def test_text_formats_have_dataset_and_disclaimer(board, fmt):
+    text = render(board, fmt)
+    assert "synthetic-population-v1" in text
+    flat = " ".join(text.split())
+    assert SYNTHETIC_DISCLAIMER in flat
+    assert "m1/hsn" in text
+
+
+def test_html_has_disclaimer_and_is_self_contained(html_text):
+    assert SYNTHETIC_DISCLAIMER.replace("'", "&#x27;") in html_text
+    assert "synthetic-population-v1" in html_text
+    refs = re.findall(r'(?:src|href)\s*=\s*["\']?([^"\' >]+)', html_text, flags=re.I)
+    assert refs, "figures expected"
+    assert all(r.startswith("data:") or r.startswith("#") for r in refs)
+    assert "<link" not in html_text and "<script" not in html_text
+    assert html_text.count("data:image/png;base64,") >= 2 + 1 + 2  # Fig. 2 + 5a + S9 panels
+
+
+def test_real_data_has_no_disclaimer(run):
+    results, decisions = run
+    lb = build_leaderboard(results, decisions, n_resamples=200, n_boot=0, ablation=False,
+                           run_info={"data_name": "paper-recordings", "synthetic": False})
+    for fmt in ("table", "md", "csv", "json"):
+        text = render(lb, fmt)
+        assert "paper-recordings" in text
+        assert "SYNTHETIC" not in text
+
+
+def test_csv_parses(board):
+    text = render(board, "csv")
+    body = [ln for ln in text.splitlines() if not ln.startswith("#")]
+    rows = list(csv.DictReader(io.StringIO("\n".join(body))))
+    assert len(rows) == len(board.rows)
+    assert rows[0]["rank"] == "1"
+
+
+def test_json_roundtrip(board):
+    d = json.loads(render(board, "json", sort="p_c"))
+    assert d["synthetic"] is True and d["disclaimer"] == SYNTHETIC_DISCLAIMER
+    assert d["sorted_by"] == "p_c"
+    pcs = [r["p_c"] for r in d["rows"]]
+    assert pcs == sorted(pcs)
+    assert "m1" in d["ablation"] and d["transitions"]["m1/base"]["counts"]
+
+
+def test_markdown_escapes_stars(board):
+    md = render(board, "md")
+    assert "\\*\\*\\*" in md
+    assert "## Ablation" in md
+
+
+def test_unknown_format(board):
+    with pytest.raises(ValueError, match="unknown format"):
+        render(board, "pdf")
