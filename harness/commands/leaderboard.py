@@ -13,6 +13,8 @@ app = typer.Typer(
     help="Leaderboard of open-loop runs: p̄C / p̄F vs the human baseline (Fig. 2), "
     "ablation tests (Fig. 5a), action shares (Fig. S9), usage.",
     no_args_is_help=True,
+    # options may follow the run directories (the group has no sub-commands)
+    context_settings={"allow_interspersed_args": True},
 )
 
 _FORMATS = ("table", "md", "csv", "json", "html")

@@ -144,17 +144,38 @@ def render_cmd(
         None, "--context", help="PromptContext as JSON (see docs/prompts.md); default: the built-in sample."
     ),
     role: str | None = typer.Option(None, "--role", help="ped or veh (overrides the file's role)."),
+    data: Path | None = typer.Option(None, "--data", help="Data set directory: render the "
+                                     "snapshot of a recorded game (with --game, --frame, --role)."),
+    game: str | None = typer.Option(None, "--game", help="game_id (with --data)."),
+    frame: int | None = typer.Option(None, "--frame", help="Frame index (with --data)."),
+    outcome_model: Path | None = typer.Option(None, "--outcome-model", help="Outcome model "
+                                              "directory for the augmented fields (default: shipped)."),
     as_json: bool = typer.Option(False, "--json", help="Print the RenderedPrompt as JSON."),
 ) -> None:
-    """Render a template for one decision context."""
+    """Render a template for one decision context (a JSON file, a recorded game, or a sample)."""
     from harness.prompts.context import load_context, sample_context
     from harness.prompts.templates import TemplateError
 
     if role is not None and role not in ("ped", "veh"):
         _fail("--role must be ped or veh", 2)
+    if data is not None and (game is None or frame is None or role is None):
+        _fail("--data needs --game, --frame and --role", 2)
     reg = _registry(ctx)
     try:
-        ctx_obj = load_context(context, role=role) if context is not None else sample_context(role or "ped")
+        if data is not None:
+            from harness.data.io import load_dataset
+            from harness.norms.outcome_model import load_outcome_model
+            from harness.openloop.session import context_at, prepare_data
+            from harness.paths import cache_dir
+
+            ds = load_dataset(data)
+            oldata = prepare_data(ds, load_outcome_model(outcome_model),
+                                  cache=cache_dir() / "outcomes")
+            ctx_obj = context_at(oldata, game, frame, role)
+        elif context is not None:
+            ctx_obj = load_context(context, role=role)
+        else:
+            ctx_obj = sample_context(role or "ped")
         prompt = reg.render(template_id, ctx_obj)
     except KeyError as exc:
         _fail(str(exc.args[0]))

@@ -152,3 +152,84 @@ class Dataset:
         h.update(np.ascontiguousarray(self.ped_action, dtype=np.int8).tobytes())
         h.update(np.ascontiguousarray(self.veh_action, dtype=np.int8).tobytes())
         return h.hexdigest()
+
+
+def dataset_from_actions(ped_x0, veh_y0, ped_v0, veh_v0, ped_actions, veh_actions, *,
+                         game_id=None, meta: dict[str, np.ndarray] | None = None,
+                         name: str = "dataset", synthetic: bool = False,
+                         config: GameConfig = DEFAULT_CONFIG) -> Dataset:
+    """Build a :class:`Dataset` from initial states and (N, T) action arrays.
+
+    Each game is simulated and cut at its terminal frame (frames 0..terminal are kept; the
+    action on the terminal frame is kept as given but never applied).
+
+    Raises:
+        ValueError: if a game has not ended within the T frames given (naming it).
+    """
+    pa = np.asarray(ped_actions, dtype=np.int8)
+    va = np.asarray(veh_actions, dtype=np.int8)
+    sim = simulate_actions(ped_x0, veh_y0, ped_v0, veh_v0, pa, va, config, record=False)
+    n = pa.shape[0]
+    ids = np.array([f"g{i:05d}" for i in range(n)] if game_id is None else
+                   [str(g) for g in game_id], dtype=object)
+    term = np.asarray(sim.terminal_frame, dtype=np.int64)
+    if (term < 0).any():
+        i = int(np.flatnonzero(term < 0)[0])
+        raise ValueError(f"game {ids[i]!r} has not ended within {pa.shape[1]} frames")
+    if (term >= pa.shape[1]).any():
+        # the terminal frame's action is needed as a row: pad with HOLD
+        extra = int(term.max()) + 1 - pa.shape[1]
+        pa = np.pad(pa, ((0, 0), (0, extra)))
+        va = np.pad(va, ((0, 0), (0, extra)))
+    lens = term + 1
+    mask = np.arange(pa.shape[1])[None, :] < lens[:, None]
+    return Dataset(
+        game_id=ids,
+        ped_x0=np.asarray(ped_x0, float).reshape(-1).copy(),
+        veh_y0=np.asarray(veh_y0, float).reshape(-1).copy(),
+        ped_v0=np.asarray(ped_v0, float).reshape(-1).copy(),
+        veh_v0=np.asarray(veh_v0, float).reshape(-1).copy(),
+        offsets=np.concatenate([[0], np.cumsum(lens)]).astype(np.int64),
+        ped_action=pa[mask], veh_action=va[mask],
+        meta={k: np.asarray(v, dtype=object) for k, v in (meta or {}).items()},
+        name=name, synthetic=synthetic,
+    )
+
+
+def random_policy_dataset(n_games: int, seed: int = 0, *, persist: float = 0.9,
+                          config: GameConfig = DEFAULT_CONFIG) -> Dataset:
+    """A random-policy data set for tests and benchmarks -- NOT a human-proxy population.
+
+    Games cycle through the nine Table S3 conditions (``position_condition`` /
+    ``speed_condition`` / ``orientation`` meta). Each player keeps its previous action with
+    probability ``persist``, else draws hold / acc / dec with probabilities 0.6 / 0.28 / 0.12.
+    Flagged ``synthetic``.
+    """
+    from harness.game import LEVELS, ORIENTATIONS, factorial_condition
+
+    rng = np.random.default_rng(seed)
+    conds = [factorial_condition(p, s) for p in LEVELS for s in LEVELS]
+    pick = np.arange(n_games) % len(conds)
+    ped_x0 = np.array([conds[i].ped_x0 for i in pick])
+    veh_y0 = np.array([conds[i].veh_y0 for i in pick])
+    ped_v0 = np.array([conds[i].ped_v0 for i in pick])
+    veh_v0 = np.array([conds[i].veh_v0 for i in pick])
+    t = config.max_frames + 1
+    acts = []
+    for _ in range(2):
+        draw = rng.choice(np.array([0, 1, -1], dtype=np.int8), size=(n_games, t),
+                          p=[0.6, 0.28, 0.12])
+        keep = rng.random((n_games, t)) < persist
+        keep[:, 0] = False
+        a = draw.copy()
+        for f in range(1, t):
+            a[:, f] = np.where(keep[:, f], a[:, f - 1], draw[:, f])
+        acts.append(a)
+    meta = {
+        "position_condition": np.array([conds[i].position_condition for i in pick], object),
+        "speed_condition": np.array([conds[i].speed_condition for i in pick], object),
+        "orientation": np.array([ORIENTATIONS[(i // 9) % 2] for i in range(n_games)], object),
+    }
+    return dataset_from_actions(ped_x0, veh_y0, ped_v0, veh_v0, acts[0], acts[1], meta=meta,
+                                name=f"random-policy (seed {seed})", synthetic=True,
+                                config=config)

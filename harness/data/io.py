@@ -9,6 +9,7 @@ load in about a second.
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import math
 from pathlib import Path
@@ -20,7 +21,6 @@ from harness.data.dataset import (
     FRAME_COLUMNS,
     FRAME_OPTIONAL,
     GAME_COLUMNS,
-    GAME_OPTIONAL,
     Dataset,
 )
 from harness.game import ACTION_CODES, ACTION_NAMES, DEFAULT_CONFIG, GameConfig
@@ -138,7 +138,7 @@ class _Table:
     def floats(self, col: str) -> np.ndarray:
         raw = self.cols[col]
         try:
-            out = np.array(raw, dtype=float) if self.n else np.zeros(0)
+            out = np.fromiter(map(float, raw), dtype=float, count=self.n)
         except ValueError:
             out = None
         if out is None or not np.isfinite(out).all():
@@ -156,7 +156,7 @@ class _Table:
     def ints(self, col: str) -> np.ndarray:
         raw = self.cols[col]
         try:
-            out = np.array(raw, dtype=np.int64) if self.n else np.zeros(0, dtype=np.int64)
+            return np.fromiter(map(int, raw), dtype=np.int64, count=self.n)
         except (ValueError, OverflowError):
             for i, s in enumerate(raw):
                 if s.strip() == "":
@@ -166,20 +166,31 @@ class _Table:
                 except ValueError:
                     self.fail(i, col, f"not an integer: {s!r}")
             raise
-        return out
 
     def actions(self, col: str) -> np.ndarray:
-        raw = np.array(self.cols[col], dtype=str) if self.n else np.zeros(0, dtype=str)
-        names, inv = np.unique(raw, return_inverse=True)
-        codes = np.zeros(len(names), dtype=np.int8)
-        for j, name in enumerate(names.tolist()):
-            if name not in ACTION_CODES:
-                i = int(np.flatnonzero(inv == j)[0])
-                problem = "empty required value" if name == "" else (
-                    f"unknown action {name!r}; expected one of acc, dec, hold")
-                self.fail(i, col, problem)
-            codes[j] = ACTION_CODES[name]
-        return codes[inv.reshape(-1)]
+        raw = self.cols[col]
+        try:
+            return np.fromiter(map(ACTION_CODES.__getitem__, raw), dtype=np.int8, count=self.n)
+        except KeyError:
+            for i, name in enumerate(raw):
+                if name not in ACTION_CODES:
+                    problem = "empty required value" if name == "" else (
+                        f"unknown action {name!r}; expected one of acc, dec, hold")
+                    self.fail(i, col, problem)
+            raise
+
+    def lookup(self, col: str, index: dict[str, int], other: str) -> np.ndarray:
+        """Map the values of ``col`` through ``index`` (unknown -> error naming ``other``)."""
+        raw = self.cols[col]
+        try:
+            return np.fromiter(map(index.__getitem__, raw), dtype=np.int64, count=self.n)
+        except KeyError:
+            for i, gid in enumerate(raw):
+                if gid == "":
+                    self.fail(i, col, "empty required value")
+                if gid not in index:
+                    self.fail(i, col, f"unknown game_id {gid!r} (not in {other})")
+            raise
 
 
 def _lines(text: str):
@@ -214,7 +225,68 @@ def read_info(path: str | Path) -> dict[str, Any]:
     return info
 
 
-def load_dataset(path: str | Path) -> Dataset:
+CACHE_FILE = ".cache.npz"
+_CACHE_VERSION = 1
+
+
+def _cache_key(path: Path) -> str:
+    """Identity of the CSV files: size, mtime and sha256 of games.csv, frames.csv, dataset.json."""
+    h = hashlib.sha256(f"harness-data-cache-v{_CACHE_VERSION}".encode())
+    for name in (GAMES_FILE, FRAMES_FILE, INFO_FILE):
+        f = path / name
+        if not f.is_file():
+            h.update(f"{name}:absent".encode())
+            continue
+        st = f.stat()
+        h.update(f"{name}:{st.st_size}:{st.st_mtime_ns}:".encode())
+        with f.open("rb") as fh:
+            for chunk in iter(lambda fh=fh: fh.read(1 << 22), b""):
+                h.update(chunk)
+    return h.hexdigest()
+
+
+def _save_cache(path: Path, key: str, ds: Dataset) -> None:
+    arrays = {
+        "key": np.array(key), "game_id": np.array(ds.game_id.tolist(), dtype=str),
+        "ped_x0": ds.ped_x0, "veh_y0": ds.veh_y0, "ped_v0": ds.ped_v0, "veh_v0": ds.veh_v0,
+        "offsets": ds.offsets, "ped_action": ds.ped_action, "veh_action": ds.veh_action,
+        "meta_names": np.array(json.dumps(list(ds.meta))),
+        "recorded_names": np.array(json.dumps(list(ds.recorded))),
+    }
+    for i, v in enumerate(ds.meta.values()):
+        arrays[f"meta_{i}"] = np.array([str(x) for x in v.tolist()], dtype=str)
+    for i, v in enumerate(ds.recorded.values()):
+        arrays[f"recorded_{i}"] = v
+    tmp = path / (CACHE_FILE + ".tmp.npz")
+    try:
+        np.savez(tmp, **arrays)
+        tmp.replace(path / CACHE_FILE)
+    except OSError:  # read-only data directory: no cache
+        tmp.unlink(missing_ok=True)
+
+
+def _load_cache(path: Path, key: str) -> dict[str, Any] | None:
+    f = path / CACHE_FILE
+    if not f.is_file():
+        return None
+    try:
+        with np.load(f, allow_pickle=False) as z:
+            if str(z["key"]) != key:
+                return None
+            meta_names = json.loads(str(z["meta_names"]))
+            rec_names = json.loads(str(z["recorded_names"]))
+            return dict(
+                game_id=z["game_id"].astype(object), ped_x0=z["ped_x0"], veh_y0=z["veh_y0"],
+                ped_v0=z["ped_v0"], veh_v0=z["veh_v0"], offsets=z["offsets"],
+                ped_action=z["ped_action"], veh_action=z["veh_action"],
+                meta={n: z[f"meta_{i}"].astype(object) for i, n in enumerate(meta_names)},
+                recorded={n: z[f"recorded_{i}"] for i, n in enumerate(rec_names)},
+            )
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def load_dataset(path: str | Path, *, cache: bool = False) -> Dataset:
     """Load and validate a data directory (docs/data-format.md).
 
     Args:
@@ -230,11 +302,28 @@ def load_dataset(path: str | Path) -> Dataset:
             empty required value, non-numeric value, duplicate game_id, unknown game_id in
             frames.csv, rows of a game not contiguous, frames not starting at 0 / gap / out of
             order, unknown action, game with no frames).
+
+    With ``cache=True`` a columnar ``.cache.npz`` beside the CSVs, keyed by their size,
+    mtime and sha256, is used when it matches and (re)written otherwise (skipped silently
+    where the directory is read-only). Only validated data is ever cached.
     """
     path = Path(path)
     if not path.is_dir():
         raise DataFormatError(path, None, None, "not a directory")
     info = read_info(path)
+    key = _cache_key(path) if cache else ""
+    cached = _load_cache(path, key) if cache else None
+    if cached is not None:
+        return Dataset(**cached, name=str(info.get("name", path.resolve().name)),
+                       synthetic=bool(info.get("synthetic", False)),
+                       info={k: v for k, v in info.items() if k not in ("name", "synthetic")})
+    ds = _parse(path, info)
+    if cache:
+        _save_cache(path, key, ds)
+    return ds
+
+
+def _parse(path: Path, info: dict[str, Any]) -> Dataset:
 
     g = _Table(path / GAMES_FILE, GAME_COLUMNS)
     game_id = g.text("game_id")
@@ -248,7 +337,7 @@ def load_dataset(path: str | Path) -> Dataset:
     meta = {c: g.text(c, required=False) for c in g.header if c not in GAME_COLUMNS}
 
     f = _Table(path / FRAMES_FILE, FRAME_COLUMNS)
-    fid = np.array(f.cols["game_id"], dtype=str) if f.n else np.zeros(0, dtype=str)
+    fgame = f.lookup("game_id", index, GAMES_FILE)
     frame = f.ints("frame")
     ped_action = f.actions("ped_action")
     veh_action = f.actions("veh_action")
@@ -257,34 +346,29 @@ def load_dataset(path: str | Path) -> Dataset:
     # blocks of contiguous game_id
     n_rows = f.n
     if n_rows:
-        change = np.flatnonzero(fid[1:] != fid[:-1]) + 1
+        change = np.flatnonzero(fgame[1:] != fgame[:-1]) + 1
         starts = np.concatenate([[0], change]).astype(np.int64)
     else:
         starts = np.zeros(0, dtype=np.int64)
     ends = np.concatenate([starts[1:], [n_rows]]).astype(np.int64)
-    block_game = np.empty(len(starts), dtype=np.int64)
-    for b, s in enumerate(starts.tolist()):
-        gid = fid[s]
-        if gid == "":
-            f.fail(s, "game_id", "empty required value")
-        j = index.get(gid)
-        if j is None:
-            f.fail(s, "game_id", f"unknown game_id {gid!r} (not in {GAMES_FILE})")
-        block_game[b] = j
+    block_game = fgame[starts]
     seen_block = np.full(len(ids), -1, dtype=np.int64)
-    for b, j in enumerate(block_game.tolist()):
-        if seen_block[j] >= 0:
-            f.fail(int(starts[b]), "game_id",
-                   f"rows of game {ids[j]!r} are not contiguous "
-                   f"(its earlier rows end on line {f.line(int(ends[seen_block[j]]) - 1)})")
-        seen_block[j] = b
+    counts = np.bincount(block_game, minlength=len(ids))
+    if (counts > 1).any():
+        for b, j in enumerate(block_game.tolist()):
+            if seen_block[j] >= 0:
+                f.fail(int(starts[b]), "game_id",
+                       f"rows of game {ids[j]!r} are not contiguous "
+                       f"(its earlier rows end on line {f.line(int(ends[seen_block[j]]) - 1)})")
+            seen_block[j] = b
+    seen_block[block_game] = np.arange(len(block_game))
     # frames 0..n-1 within each block
     expected = np.arange(n_rows, dtype=np.int64) - np.repeat(starts, ends - starts)
     bad = np.flatnonzero(frame != expected)
     if bad.size:
         i = int(bad[0])
         got, exp = int(frame[i]), int(expected[i])
-        gid = fid[i]
+        gid = ids[int(fgame[i])]
         if exp == 0:
             problem = f"frames of game {gid!r} must start at 0, got {got}"
         elif got < exp:
@@ -306,7 +390,7 @@ def load_dataset(path: str | Path) -> Dataset:
         recorded = {k: v[order] for k, v in recorded.items()}
     offsets = np.concatenate([[0], np.cumsum(lens)]).astype(np.int64)
 
-    ds = Dataset(
+    return Dataset(
         game_id=np.array(ids, dtype=object), ped_x0=init["ped_x0"], veh_y0=init["veh_y0"],
         ped_v0=init["ped_v0"], veh_v0=init["veh_v0"], offsets=offsets,
         ped_action=ped_action.astype(np.int8), veh_action=veh_action.astype(np.int8),
@@ -315,7 +399,6 @@ def load_dataset(path: str | Path) -> Dataset:
         synthetic=bool(info.get("synthetic", False)),
         info={k: v for k, v in info.items() if k not in ("name", "synthetic")},
     )
-    return ds
 
 
 # ---------------------------------------------------------------------------------------------
@@ -393,6 +476,6 @@ def write_dataset(ds: Dataset, path: str | Path, *, include_states: bool = True,
 
 
 __all__ = [
-    "DataFormatError", "FRAMES_FILE", "GAMES_FILE", "INFO_FILE", "INFO_KEYS", "STATE_FORMAT",
+    "CACHE_FILE", "DataFormatError", "FRAMES_FILE", "GAMES_FILE", "INFO_FILE", "INFO_KEYS", "STATE_FORMAT",
     "load_dataset", "read_info", "write_dataset",
 ]

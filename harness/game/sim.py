@@ -246,7 +246,7 @@ class BatchGame:
         ped_in = self.ped_x >= ped.destination
         veh_in = self.veh_y >= veh.destination
         both = ped_in & veh_in
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             tp = (ped.destination - px) / self.ped_v
             tv = (veh.destination - py) / self.veh_v
         new = np.full(self.n, RUNNING, dtype=np.int8)

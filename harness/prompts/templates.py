@@ -381,6 +381,7 @@ class TemplateRegistry:
         self._loader = _DirsLoader(self.dirs)
         self.env = _make_env(self._loader)
         self._deps_cache: dict[tuple[str, bytes], tuple[str, ...]] = {}
+        self._info_cache: dict[tuple[str, str], TemplateInfo] = {}
 
     # discovery -----------------------------------------------------------------
     def _strategy_paths(self) -> dict[str, Path]:
@@ -409,7 +410,12 @@ class TemplateRegistry:
 
     def info(self, template_id: str) -> TemplateInfo:
         """Header and location of a strategy (raises TemplateError on a bad header)."""
-        return parse_header(self.path(template_id))
+        path = self.path(template_id)
+        text = path.read_text(encoding="utf-8")
+        key = (str(path), text)
+        if key not in self._info_cache:
+            self._info_cache[key] = parse_header(path, text)
+        return self._info_cache[key]
 
     def list(self) -> list[TemplateInfo]:
         """Headers of all strategies."""
@@ -474,17 +480,15 @@ class TemplateRegistry:
 
     def template_hash(self, template_id: str) -> str:
         """sha256 (hex) over the template file and all partials it includes, transitively."""
-        h = hashlib.sha256()
-        for name, _path, data in self._collect(template_id):
-            h.update(name.encode() + b"\0" + data + b"\0")
-        return h.hexdigest()
+        return _digest(self._collect(template_id))
 
     # rendering -----------------------------------------------------------------
-    def render_text(self, template_id: str, context: PromptContext) -> tuple[TemplateInfo, str]:
-        """Render a strategy to raw text (before splitting into messages)."""
+    def render_text(self, template_id: str, context: PromptContext) -> tuple[TemplateInfo, str, str]:
+        """Render a strategy to raw text (before splitting into messages): (info, text, hash)."""
         info = self.info(template_id)
         _check_context(context, info)
-        deps = self.dependencies(template_id)
+        collected = self._collect(template_id)
+        deps = [(n, p) for n, p, _ in collected]
         try:
             template = self.env.get_template(info.name)
             text = template.render(template_variables(context, info))
@@ -499,17 +503,24 @@ class TemplateRegistry:
         except (jinja2.TemplateError, TypeError, ValueError) as exc:
             loc = _template_location(exc, (str(p) for _, p in deps)) or (str(info.path), 0)
             raise TemplateError(loc[0], loc[1], f"{type(exc).__name__}: {exc}") from None
-        return info, text
+        return info, text, _digest(collected)
 
     def render(self, template_id: str, context: PromptContext) -> RenderedPrompt:
         """Render ``template_id`` for ``context`` into chat messages (see :func:`render`)."""
-        info, text = self.render_text(template_id, context)
+        info, text, digest = self.render_text(template_id, context)
         return RenderedPrompt(
             template_id=info.id,
             template_version=info.version,
-            template_hash=self.template_hash(template_id),
+            template_hash=digest,
             messages=split_messages(text, info.path),
         )
+
+
+def _digest(collected: Iterable[tuple[str, Path, bytes]]) -> str:
+    h = hashlib.sha256()
+    for name, _path, data in collected:
+        h.update(name.encode() + b"\0" + data + b"\0")
+    return h.hexdigest()
 
 
 def _order_ids(ids: Iterable[str]) -> list[str]:

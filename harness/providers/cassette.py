@@ -118,15 +118,32 @@ class Cassette:
                 self._fh.write(b"\n")
         return self._fh
 
-    def append(self, record: dict[str, Any]) -> None:
-        """Write one record as one line (flushed, fsync'd) and index it."""
+    def append(self, record: dict[str, Any], *, sync: bool | None = None) -> int | None:
+        """Write one record as one line (unbuffered: in the OS on return) and index it.
+
+        Args:
+            record: the exchange.
+            sync: fsync now; default ``self.fsync``. Pass ``False`` to fsync later yourself
+                (the client does it off the event loop) with the returned file descriptor.
+
+        Returns:
+            The file descriptor to fsync, when ``self.fsync`` and ``sync is False``.
+        """
         line = json.dumps(record, ensure_ascii=False, separators=(",", ":"), default=str) + "\n"
         with self._lock:
             fh = self._open()
             fh.write(line.encode("utf-8"))
-            if self.fsync:
-                os.fsync(fh.fileno())
             self.index.setdefault(record["key"], record)
+            if self.fsync and sync is not False:
+                os.fsync(fh.fileno())
+                return None
+            return fh.fileno() if self.fsync else None
+
+    def sync(self) -> None:
+        """fsync the file (no-op if never opened)."""
+        with self._lock:
+            if self._fh is not None:
+                os.fsync(self._fh.fileno())
 
     def close(self) -> None:
         with self._lock:

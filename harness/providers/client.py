@@ -287,6 +287,7 @@ class ProviderClient:
         self._cassettes: dict[str, Cassette] = {}
         self._stats: dict[str, ModelStats] = {}
         self._limits: dict[str, tuple[Any, asyncio.Semaphore, _RateLimiter]] = {}
+        self._registered: set[str] = set()
 
     # -- helpers --
     @property
@@ -388,7 +389,7 @@ class ProviderClient:
             if hit is not None:
                 st.cache_hits += 1
                 st.replayed_cost_usd += float(hit.get("cost_usd") or 0.0)
-                self._record(spec, prompt, key, messages, params, hit, meta)
+                await self._record(spec, prompt, key, messages, params, hit, meta)
                 return self._completion(hit, "cache", key)
 
         try:
@@ -398,7 +399,7 @@ class ProviderClient:
             raise
         if cache is not None:
             cache.set(key, answer)
-        self._record(spec, prompt, key, messages, params, answer, meta)
+        await self._record(spec, prompt, key, messages, params, answer, meta)
         return self._completion(answer, "live", key)
 
     def _miss_message(self, spec: ModelSpec, prompt: RenderedPrompt, meta: Mapping[str, Any],
@@ -425,7 +426,7 @@ class ProviderClient:
         return Completion(text=str(rec.get("response") or ""), reasoning=rec.get("reasoning"),
                           usage=usage, source=source, request_key=key)  # type: ignore[arg-type]
 
-    def _record(self, spec: ModelSpec, prompt: RenderedPrompt, key: str, messages: list[dict[str, Any]],
+    async def _record(self, spec: ModelSpec, prompt: RenderedPrompt, key: str, messages: list[dict[str, Any]],
                 params: dict[str, Any], answer: Mapping[str, Any], meta: Mapping[str, Any]) -> None:
         if not self._recording(spec.name):
             return
@@ -439,7 +440,27 @@ class ProviderClient:
             "timestamp": datetime.now(UTC).isoformat(timespec="milliseconds"),
             "meta": dict(meta),
         }
-        self.cassette(spec.name).append(rec)
+        cas = self.cassette(spec.name)
+        fd = cas.append(rec, sync=False)  # written (in the OS) before we return
+        if fd is not None:  # durable across power loss too, without blocking the event loop
+            try:
+                await asyncio.to_thread(os.fsync, fd)
+            except OSError:  # closed meanwhile: close() flushes
+                pass
+
+    def _register_prices(self, spec: ModelSpec) -> None:
+        """Tell litellm a model's registry prices once: its own per-call cost lookup then
+        succeeds fast instead of failing through the exception path (~3.5 ms CPU per call)."""
+        if spec.prices is None or spec.litellm_model in self._registered:
+            return
+        self._registered.add(spec.litellm_model)
+        try:
+            _litellm().register_model({spec.litellm_model: {
+                "input_cost_per_token": spec.prices.input / 1e6,
+                "output_cost_per_token": spec.prices.output / 1e6,
+                "litellm_provider": spec.provider, "mode": "chat"}})
+        except Exception:  # noqa: BLE001 - only an optimisation
+            log.debug("litellm.register_model failed for %s", spec.litellm_model)
 
     def _cost(self, spec: ModelSpec, resp: Any, pt: int, ct: int) -> float:
         if spec.prices is not None:
@@ -456,6 +477,7 @@ class ProviderClient:
 
         litellm = _litellm()
         key = self.api_key(spec)  # raises before any call
+        self._register_prices(spec)
         st = self.stats(spec.name)
         sem, limiter = self._limiter(spec)
         kwargs: dict[str, Any] = dict(params)

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from harness.stats.comparisons import ABLATION_LABELS, ABLATION_ORDER, METRIC_LABELS, METRICS
+from harness.stats.comparisons import ABLATION_LABELS, METRIC_LABELS, METRICS
 
 #: Display order of strategies: the paper's Fig. 2 conditions, then the ablations.
 STRATEGY_ORDER: tuple[str, ...] = ("base", "scot", "ra", "hsn", "a", "v", "p", "va", "pa", "pv")
@@ -101,7 +101,11 @@ def fig2_panel(
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(max(5.0, 1.1 * len(conditions)) * 2, 3.6))
+    width = max(5.0, 0.9 * len(conditions))
+    if len(conditions) > 6:  # many conditions: p̄C above p̄F
+        fig, axes = plt.subplots(2, 1, figsize=(width, 7.0))
+    else:
+        fig, axes = plt.subplots(1, 2, figsize=(width * 2, 3.6))
     palette = plt.get_cmap("tab10")
     colors = ["#9e9e9e"] + [palette(i % 10) for i in range(len(conditions) - 1)]
     for ax, m in zip(axes, METRICS, strict=True):
@@ -193,9 +197,15 @@ def transition_panel(
     import matplotlib.pyplot as plt
 
     n = max(1, len(panels))
-    fig, axes = plt.subplots(1, n, figsize=(2.6 * n + 0.6, 2.9), squeeze=False)
+    ncols = min(n, 4)
+    nrows = -(-n // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(2.9 * ncols + 0.6, 3.1 * nrows),
+                             squeeze=False)
     names = ["Acc", "Con", "Dec"]
-    for ax, (lab, props, counts) in zip(axes[0], panels, strict=False):
+    flat = list(axes.ravel())
+    for ax in flat[len(panels):]:
+        ax.axis("off")
+    for k, (ax, (lab, props, counts)) in enumerate(zip(flat, panels, strict=False)):
         shown = np.nan_to_num(props, nan=0.0)
         ax.imshow(shown, vmin=0, vmax=1, cmap="Blues")
         for i in range(3):
@@ -210,7 +220,9 @@ def transition_panel(
         ax.set_yticks(range(3), names)
         ax.set_title(lab, fontsize=9)
         ax.set_xlabel("agent")
-        ax.set_ylabel("human")
+        if k % ncols == 0:
+            ax.set_ylabel("human")
     fig.suptitle(title)
-    fig.text(0.01, -0.06, caption, fontsize=7, ha="left", va="top")
+    fig.tight_layout()
+    fig.text(0.01, -0.02, caption, fontsize=7, ha="left", va="top")
     return _png(fig)

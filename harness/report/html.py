@@ -16,8 +16,8 @@ from harness.report.figures import (
     strategy_sort_key,
     transition_panel,
 )
-from harness.report.leaderboard import Leaderboard, LeaderboardRow
 from harness.report.formats import DISPLAY, cell, header_lines
+from harness.report.leaderboard import Leaderboard, LeaderboardRow
 from harness.stats.comparisons import ABLATION_LABELS, ABLATION_ORDER
 
 _CSS = """

@@ -41,7 +41,7 @@ from harness.stats.comparisons import (
     compare_scores,
     scores_by_agent,
 )
-from harness.stats.permutation import N_RESAMPLES, bootstrap_ci
+from harness.stats.permutation import N_BOOT, N_RESAMPLES, bootstrap_ci
 from harness.types import DecisionRecord, KeyframeResult
 
 #: Reference agents (no model behind them).
@@ -186,8 +186,8 @@ class Leaderboard:
     def sorted_by(self, column: str, descending: bool | None = None) -> list[LeaderboardRow]:
         """Rows sorted by ``column`` (a :data:`COLUMNS` name); ``None`` values last.
 
-        ``descending`` defaults to False except for the share / usage-free "higher is better"
-        column ``p_f``; ``rank`` sorts ascending.
+        ``descending`` defaults to True for ``p_f`` (higher is better) and False for every
+        other column (ascending: lower p̄C, cost, latency first; ``rank`` in rank order).
 
         Raises:
             ValueError: unknown column.
@@ -319,7 +319,7 @@ def build_leaderboard(
         baseline: reference agent of the Fig. 2 comparisons.
         seed: seed of every permutation / bootstrap draw.
         n_resamples: permutation resamples (10,000 in the paper).
-        n_boot: bootstrap resamples for the CIs (default ``n_resamples``).
+        n_boot: bootstrap resamples for the CIs (default 2,000, :data:`~harness.stats.permutation.N_BOOT`).
         holm: Holm-Bonferroni correction; the family is every (row, metric) baseline test, and
             separately each model's ablation edges × metrics.
         paired: paired sign-flip tests on common keyframes (default) or unpaired tests.
@@ -342,6 +342,7 @@ def build_leaderboard(
     info.setdefault("n_keyframes", len({r.keyframe_id for r in res}))
     dec_by_agent = group_by_agent(decs)
     base = by_agent[baseline]
+    hum_shares = _human_shares(decs, baseline, dec_by_agent) if decs else {}
 
     comps: list[Comparison] = []
     for agent in sorted(by_agent):
@@ -358,7 +359,7 @@ def build_leaderboard(
         comps = apply_holm(comps)
     comp_of = {(c.condition, c.metric): c for c in comps}
 
-    nb = n_resamples if n_boot is None else n_boot
+    nb = N_BOOT if n_boot is None else n_boot
     rows: list[LeaderboardRow] = []
     scores: dict[str, dict[str, np.ndarray]] = {}
     for agent, per in sorted(by_agent.items()):
@@ -393,7 +394,7 @@ def build_leaderboard(
             sh = action_shares(ds)
             vr: float | None = violation_rate(ds)
         elif agent == baseline and decs:
-            sh = _human_shares(decs, baseline, dec_by_agent)
+            sh = hum_shares
             vr = None
         else:
             sh, vr = {"acc": None, "con": None, "dec": None}, None
@@ -423,6 +424,6 @@ def build_leaderboard(
     return Leaderboard(
         rows=ordered, run_info=info, baseline=baseline, paired=paired, holm=holm,
         n_resamples=n_resamples, seed=seed, ablation=abl, transitions=transitions,
-        human_shares=_human_shares(decs, baseline, dec_by_agent) if decs else {},
+        human_shares=hum_shares,
         scores=scores,
     )

@@ -119,7 +119,7 @@ def compare_scores(
     """Test ``condition`` against ``reference`` on ``metric``.
 
     Paired: keyframes present in both, sorted by id. Unpaired: every keyframe of each.
-    ``n_boot`` bootstrap resamples for the CIs (default ``n_resamples``; 0 skips them).
+    ``n_boot`` bootstrap resamples for the CIs (default ``N_BOOT`` = 2,000; 0 skips them).
     The generator is seeded from ``seed`` and the two names and the metric, so a test's
     result does not depend on which other tests run. Returns ``None`` when there is nothing
     to compare (no common keyframe).

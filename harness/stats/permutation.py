@@ -29,6 +29,9 @@ import numpy as np
 
 #: Default number of resamples (Fig. 2 / Fig. 5a captions).
 N_RESAMPLES = 10_000
+#: Default bootstrap resamples for the percentile CIs (a 95 % percentile CI is stable at
+#: 2,000; the random gather dominates the cost, so more is slower for little gain).
+N_BOOT = 2_000
 _DEFAULT_CHUNK = 1_000
 
 
@@ -103,7 +106,8 @@ def sign_flip_null(
 
     Returns ``(null, exact)``. Exact enumeration of all ``2**n`` sign patterns when
     ``n_resamples >= 2**n``; otherwise ``n_resamples`` random patterns drawn as packed random
-    bits, ``chunk`` patterns at a time (a ``(chunk, n)`` 0/1 matrix times ``d``).
+    bytes, ``chunk`` patterns at a time (``(chunk, n / 8)`` bytes summed through a per-byte
+    look-up table of partial sums of ``d``).
     """
     n = d.size
     total = d.sum()
@@ -111,13 +115,21 @@ def sign_flip_null(
         patterns = np.array(list(itertools.product((0.0, 1.0), repeat=n)))
         # bit 1 = flip the sign: sum(signs * d) = total - 2 * sum(flipped d)
         return (total - 2.0 * (patterns @ d)) / n, True
-    out = np.empty(n_resamples, dtype=np.float64)
+    # Random sign patterns as packed random bytes; byte j of a pattern flips d[8j : 8j + 8]
+    # (most significant bit first). A table of the 256 possible partial sums per byte turns
+    # sum(flipped d) into n/8 look-ups per pattern instead of an (n_resamples, n) product.
     nbytes = (n + 7) // 8
+    dpad = np.zeros(nbytes * 8)
+    dpad[:n] = d
+    bit_of = ((np.arange(256)[:, None] >> (7 - np.arange(8))[None, :]) & 1).astype(np.float64)
+    table = (bit_of @ dpad.reshape(nbytes, 8).T).T.ravel()  # (nbytes * 256,)
+    offsets = (np.arange(nbytes) * 256).astype(np.intp)
+    out = np.empty(n_resamples, dtype=np.float64)
     pos = 0
     for k in _chunks(n_resamples, chunk):
         raw = rng.integers(0, 256, size=(k, nbytes), dtype=np.uint8)
-        bits = np.unpackbits(raw, axis=1, count=n).astype(np.float64)
-        out[pos : pos + k] = (total - 2.0 * (bits @ d)) / n
+        flipped = table[raw.astype(np.intp) + offsets].sum(axis=1)
+        out[pos : pos + k] = (total - 2.0 * flipped) / n
         pos += k
     return out, False
 
@@ -171,7 +183,7 @@ def bootstrap_ci(
     a: np.ndarray | list[float],
     *,
     confidence: float = 0.95,
-    n_boot: int = N_RESAMPLES,
+    n_boot: int = N_BOOT,
     seed: int | np.random.Generator = 0,
     chunk: int = _DEFAULT_CHUNK,
 ) -> tuple[float, float]:
@@ -212,7 +224,7 @@ def paired_permutation_test(
         n_resamples: sign-flip resamples (exact enumeration when ``>= 2**n``).
         seed: seed or numpy Generator (the test, then the bootstrap, draw from it).
         confidence: level of the bootstrap CIs.
-        n_boot: bootstrap resamples (defaults to ``n_resamples``; 0 skips the CIs, NaN).
+        n_boot: bootstrap resamples (default :data:`N_BOOT`; 0 skips the CIs, NaN).
         chunk: resamples drawn at a time (memory ~ ``chunk * n`` floats).
 
     Returns:
@@ -230,7 +242,7 @@ def paired_permutation_test(
     sd = float(d.std(ddof=1)) if n > 1 else 0.0
     dz = observed / sd if sd > 0 else float("nan")
     # one set of bootstrap indices gives the CIs of both means and of the difference
-    nb = n_resamples if n_boot is None else n_boot
+    nb = N_BOOT if n_boot is None else n_boot
     bx = np.empty(nb)
     by = np.empty(nb)
     pos = 0
@@ -276,7 +288,7 @@ def unpaired_permutation_test(
         n_resamples: random label permutations (exact enumeration when ``>= C(nx+ny, nx)``).
         seed: seed or numpy Generator.
         confidence: level of the bootstrap CIs.
-        n_boot: bootstrap resamples (defaults to ``n_resamples``); each group is resampled on
+        n_boot: bootstrap resamples (default :data:`N_BOOT`); each group is resampled on
             its own.
         chunk: resamples drawn at a time.
 
@@ -296,7 +308,7 @@ def unpaired_permutation_test(
         pooled = 0.0
     sd = math.sqrt(pooled) if pooled > 0 else 0.0
     d = observed / sd if sd > 0 else float("nan")
-    nb = n_resamples if n_boot is None else n_boot
+    nb = N_BOOT if n_boot is None else n_boot
     bx = _boot_means(xa, nb, rng, chunk)
     by = _boot_means(ya, nb, rng, chunk)
     lo, hi = _percentile_ci(bx - by, confidence)

@@ -8,11 +8,11 @@ import logging
 import os
 
 import pytest
-from conftest import make_prompt, make_registry
+from provider_helpers import make_prompt, make_registry
 
 from harness.providers.cassette import Cassette, cassette_coverage, read_cassette
 from harness.providers.errors import CassetteMiss, ProviderAuthError
-from harness.providers.fake_server import Fault, FakeServer, Reply
+from harness.providers.fake_server import FakeServer, Fault, Reply
 
 M = "mock-assertive"
 META = {"strategy": "hsn", "keyframe_id": "g0042-f117", "decision_index": 2}

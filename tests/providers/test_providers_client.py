@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 
 import pytest
-from conftest import FAST_RETRY, make_prompt, make_registry
+from provider_helpers import FAST_RETRY, make_prompt, make_registry
 
 from harness.providers.client import RetryPolicy, _RateLimiter, retry_after_s
 from harness.providers.errors import (
@@ -14,7 +14,7 @@ from harness.providers.errors import (
     ProviderBadRequestError,
     ProviderCallError,
 )
-from harness.providers.fake_server import Fault, FakeServer, Reply
+from harness.providers.fake_server import FakeServer, Fault, Reply
 
 M = "mock-assertive"
 

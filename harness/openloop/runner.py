@@ -1,0 +1,249 @@
+"""``harness run``: the open-loop evaluation of Methods 4.2 across models, strategies and
+reference agents, resumable, with a preflight and a live progress display.
+
+The pieces (data, outcome model, keyframes, templates, provider client) are passed in by the
+caller (``harness/commands/run.py`` wires the defaults), so this module is testable with
+in-memory stand-ins.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import json
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from harness.openloop.rollout import (
+    FrameController,
+    KeyframeBatch,
+    OpenLoopData,
+    Predictor,
+    play_frame_agent,
+    play_human,
+    play_target_agent,
+)
+from harness.openloop.rundir import RunDir
+from harness.types import Decision, DecisionRequest
+
+REFERENCE_AGENTS: tuple[str, ...] = (
+    "human", "hold", "robot-aggressive", "robot-neutral", "robot-yielding",
+)
+
+
+class BudgetExceeded(RuntimeError):
+    """The run reached --max-cost."""
+
+
+@dataclass
+class LLMCondition:
+    """One model x strategy condition of the run."""
+
+    model: str
+    strategy: str
+    mode: str  # "live" | "replay"
+
+    @property
+    def agent(self) -> str:
+        """Agent name in results: ``model/strategy``."""
+        return f"{self.model}/{self.strategy}"
+
+
+@dataclass
+class PreflightRow:
+    """One model's line in the preflight table."""
+
+    model: str
+    credentials: str  # "present", "not needed" or "missing VAR"
+    coverage: int  # cassette exchanges recorded for this model and the selected templates
+    mode: str  # live | replay | skip
+    planned_calls: int
+    estimated_cost_usd: float | None
+    reason: str = ""
+
+
+@dataclass
+class RunStats:
+    """Live counters for the progress display."""
+
+    started: float = field(default_factory=time.monotonic)
+    calls: int = 0
+    live_calls: int = 0
+    retries: int = 0
+    violations: int = 0
+    cost_usd: float = 0.0
+    keyframes_done: dict[str, int] = field(default_factory=dict)
+    failed: dict[str, str] = field(default_factory=dict)
+
+    def calls_per_s(self) -> float:
+        """Decisions per second since the start."""
+        return self.calls / max(time.monotonic() - self.started, 1e-9)
+
+
+def keyframe_batch(keyframes: Sequence[dict[str, Any]], index_of: Callable[[str], int]
+                   ) -> KeyframeBatch:
+    """Arrays for keyframes given as dicts with game_id, frame, role, kind (and id)."""
+    return KeyframeBatch(
+        game=np.array([index_of(k["game_id"]) for k in keyframes], dtype=np.int64),
+        frame=np.array([int(k["frame"]) for k in keyframes], dtype=np.int64),
+        role_is_veh=np.array([k["role"] == "veh" for k in keyframes], dtype=bool),
+        kind=np.array([k["kind"] for k in keyframes], dtype=object),
+        keyframe_id=np.array([k.get("keyframe_id") or f"{k['game_id']}:{k['frame']}:{k['role']}"
+                              for k in keyframes], dtype=object),
+    )
+
+
+def default_run_id(config: dict[str, Any]) -> str:
+    """A stable id from what defines a run, so re-running the same command resumes it."""
+    key = json.dumps({k: config[k] for k in sorted(config)}, sort_keys=True, default=str)
+    return "run-" + hashlib.sha256(key.encode()).hexdigest()[:12]
+
+
+class Runner:
+    """Plays every selected agent on every selected keyframe and logs to a run directory.
+
+    Args:
+        data: the prepared open-loop data.
+        keyframes: ordered keyframes (dicts with game_id, frame, role, kind, keyframe_id).
+        predict: outcome-model predictor on (B, 20, 4) state windows.
+        run_dir: the run directory (opened).
+        references: reference agents to play (subset of REFERENCE_AGENTS).
+        robot_factory: (agent name, keyframe batch) -> per-frame controller for a robot
+            reference agent (a fresh controller per chunk: robots keep per-game state).
+        conditions: LLM conditions to play.
+        make_decide: (condition, stats) -> async decide function for an LLM condition.
+        chunk_size: keyframes per lockstep chunk.
+        chunks_in_flight: chunks of LLM agents played concurrently.
+        max_cost: stop making live calls beyond this many USD.
+        on_progress: called after every chunk with the stats.
+    """
+
+    def __init__(self, data: OpenLoopData, keyframes: Sequence[dict[str, Any]],
+                 predict: Predictor, run_dir: RunDir, *,
+                 references: Sequence[str] = REFERENCE_AGENTS,
+                 robot_factory: Callable[[str, KeyframeBatch], FrameController] | None = None,
+                 conditions: Sequence[LLMCondition] = (),
+                 make_decide: Callable[[LLMCondition, RunStats], Callable] | None = None,
+                 chunk_size: int = 128, chunks_in_flight: int = 4,
+                 max_cost: float | None = None,
+                 on_progress: Callable[[RunStats], None] | None = None) -> None:
+        self.data = data
+        self.keyframes = list(keyframes)
+        self.predict = predict
+        self.run_dir = run_dir
+        self.references = list(references)
+        self.robot_factory = robot_factory
+        self.conditions = list(conditions)
+        self.make_decide = make_decide
+        self.chunk_size = chunk_size
+        self.chunks_in_flight = max(1, chunks_in_flight)
+        self.max_cost = max_cost
+        self.stats = RunStats()
+        self.on_progress = on_progress or (lambda s: None)
+        ids = [k["keyframe_id"] for k in self.keyframes]
+        for name in [*self.references, *(c.agent for c in self.conditions)]:
+            self.stats.keyframes_done[name] = len(run_dir.done.get(name, set()) & set(ids))
+
+    def _todo(self, agent: str) -> list[list[dict[str, Any]]]:
+        done = self.run_dir.done.get(agent, set())
+        rest = [k for k in self.keyframes if k["keyframe_id"] not in done]
+        return [rest[i:i + self.chunk_size] for i in range(0, len(rest), self.chunk_size)]
+
+    def _batch(self, chunk: list[dict[str, Any]]) -> KeyframeBatch:
+        return keyframe_batch(chunk, self.data.dataset.index_of)
+
+    def _commit(self, agent: str, results, decisions) -> None:
+        self.run_dir.write(results, decisions)
+        self.stats.keyframes_done[agent] = self.stats.keyframes_done.get(agent, 0) + len(results)
+        self.on_progress(self.stats)
+
+    def run_references(self) -> None:
+        """Play the reference agents (no network, no template)."""
+        for name in self.references:
+            for chunk in self._todo(name):
+                kb = self._batch(chunk)
+                if name == "human":
+                    res, dec = play_human(self.data, kb)
+                elif name == "hold":
+                    res, dec = asyncio.run(play_target_agent(self.data, kb, "hold", _hold,
+                                                             self.predict))
+                else:
+                    if self.robot_factory is None:
+                        raise KeyError(f"no controller for reference agent {name!r}")
+                    ctrl = self.robot_factory(name, kb)
+                    res, dec = play_frame_agent(self.data, kb, name, ctrl, self.predict)
+                self._commit(name, res, dec)
+
+    async def run_conditions(self) -> None:
+        """Play every LLM condition; chunks of all conditions proceed concurrently."""
+        if not self.conditions:
+            return
+        assert self.make_decide is not None
+        sem = asyncio.Semaphore(self.chunks_in_flight * max(1, len(self.conditions)))
+        stop: dict[str, str] = {}
+
+        async def one(cond: LLMCondition, decide, chunk) -> None:
+            async with sem:
+                if cond.agent in stop or "__budget__" in stop:
+                    return
+                kb = self._batch(chunk)
+                try:
+                    res, dec = await play_target_agent(self.data, kb, cond.agent, decide,
+                                                       self.predict, model=cond.model,
+                                                       strategy=cond.strategy)
+                except BudgetExceeded as exc:
+                    stop["__budget__"] = str(exc)
+                    return
+                except Exception as exc:  # one condition failing does not stop the others
+                    if cond.agent not in stop:
+                        stop[cond.agent] = f"{type(exc).__name__}: {exc}"
+                        self.stats.failed[cond.agent] = stop[cond.agent]
+                        self.run_dir.event("condition_failed", agent=cond.agent,
+                                           error=stop[cond.agent])
+                    return
+                self._commit(cond.agent, res, dec)
+
+        tasks = []
+        for cond in self.conditions:
+            decide = self.make_decide(cond, self.stats)
+            tasks += [one(cond, decide, ch) for ch in self._todo(cond.agent)]
+        await asyncio.gather(*tasks)
+        if "__budget__" in stop:
+            self.stats.failed["__budget__"] = stop["__budget__"]
+            self.run_dir.event("budget_stop", error=stop["__budget__"])
+
+
+async def _hold(req: DecisionRequest) -> Decision:
+    """The ``hold`` reference agent: keep the current speed."""
+    return Decision(target_speed=req.current_speed, raw_answer=None)
+
+
+def estimate_cost(n_calls: int, prompt_tokens: int, completion_tokens: int,
+                  price_in_per_mtok: float | None, price_out_per_mtok: float | None
+                  ) -> float | None:
+    """Estimated USD for ``n_calls`` calls of the given token sizes; None without prices."""
+    if price_in_per_mtok is None or price_out_per_mtok is None:
+        return None
+    return n_calls * (prompt_tokens * price_in_per_mtok + completion_tokens * price_out_per_mtok
+                      ) / 1e6
+
+
+def chunks_for_concurrency(concurrency: int, chunk_size: int) -> int:
+    """Chunks in flight per condition so that the provider's concurrency stays saturated."""
+    return max(2, math.ceil(4 * concurrency / max(chunk_size, 1)))
+
+
+def write_summary(path: Path, stats: RunStats) -> None:
+    """A small JSON summary of the run's counters (overwritten at the end of each invocation)."""
+    path.write_text(json.dumps({
+        "calls": stats.calls, "live_calls": stats.live_calls, "retries": stats.retries,
+        "violations": stats.violations, "cost_usd": stats.cost_usd,
+        "keyframes_done": stats.keyframes_done, "failed": stats.failed,
+        "wall_s": time.monotonic() - stats.started,
+    }, indent=2))

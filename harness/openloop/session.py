@@ -1,0 +1,283 @@
+"""Everything ``harness run`` needs, resolved from its options with the project's defaults.
+
+* data: ``--data DIR``, else the synthetic human-proxy population (generated once with seed 0
+  into the user data directory and reused);
+* outcome model: the shipped one unless ``--outcome-model DIR``;
+* keyframes: the first N of the one seeded 1:1:1 order (Methods 4.2: 6,924);
+* models: registry selectors; strategies: template ids or ``paper`` / ``ablations`` / ``all``.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from harness import __version__
+from harness.data.dataset import Dataset
+from harness.openloop.rollout import KeyframeBatch, OpenLoopData
+from harness.openloop.runner import (
+    REFERENCE_AGENTS,
+    BudgetExceeded,
+    LLMCondition,
+    PreflightRow,
+    RunStats,
+    estimate_cost,
+)
+from harness.paths import data_dir
+from harness.types import Decision, DecisionRequest
+
+DEFAULT_KEYFRAMES = 6924  # Methods 4.2
+DEFAULT_SYNTH_SEED = 0
+DEFAULT_RECORD_MODE = "new_episodes"  # replay what is recorded, record what is new
+
+
+def default_data_path(seed: int = DEFAULT_SYNTH_SEED) -> Path:
+    """Directory of the default synthetic population's human-human games."""
+    return data_dir() / f"synthetic-seed{seed}" / "human-human"
+
+
+def ensure_default_data(seed: int = DEFAULT_SYNTH_SEED,
+                        progress: Callable[[int, int], None] | None = None) -> Path:
+    """Generate the default synthetic population once (both data sets) and return the
+    human-human directory."""
+    path = default_data_path(seed)
+    if (path / "frames.csv").exists() and (path / "games.csv").exists():
+        return path
+    from harness.data.io import write_dataset
+    from harness.population.protocol import generate_population
+
+    pop = generate_population(seed=seed, progress=progress)
+    root = path.parent
+    tmp = root.with_name(root.name + f".tmp{os.getpid()}")
+    write_dataset(pop.human_human, tmp / "human-human")
+    write_dataset(pop.human_robot, tmp / "human-robot")
+    root.parent.mkdir(parents=True, exist_ok=True)
+    if root.exists():  # another process finished first
+        import shutil
+
+        shutil.rmtree(tmp)
+    else:
+        os.replace(tmp, root)
+    return path
+
+
+def make_predictor(model) -> Callable[[np.ndarray], np.ndarray]:
+    """Outcome-model predictor on (B, 20, 4) state windows -> (B, 3), temperature applied."""
+    from harness.norms.features import state_features
+
+    def predict(windows: np.ndarray) -> np.ndarray:
+        return model.predict_windows(state_features(windows))
+
+    return predict
+
+
+def prepare_data(dataset: Dataset, model, *, paper_threshold: bool = False,
+                 cache: Path | None = None) -> OpenLoopData:
+    """Recorded-frame outputs (cached per data and model hash) and the open-loop bundle."""
+    from harness.norms.advantage import opening_advantage
+    from harness.norms.metrics import RecordedOutcomes
+
+    rec = RecordedOutcomes(dataset, model, cache_dir=cache)
+    threshold = model.paper_entropy_threshold if paper_threshold else model.entropy_threshold
+    return OpenLoopData.prepare(dataset, rec.probs, v_mean=model.v_mean,
+                                entropy_threshold=threshold,
+                                opening_advantage=opening_advantage)
+
+
+def select_keyframes(dataset: Dataset, count: int | None, seed: int,
+                     path: Path | None = None) -> list[dict[str, Any]]:
+    """The first ``count`` keyframes of the seeded 1:1:1 order (or of a keyframe file), as
+    dicts."""
+    from harness.data.keyframes import read_keyframes, sample_keyframes
+
+    if path is not None:
+        kfs = read_keyframes(path, dataset)
+        if count is not None:
+            kfs = kfs[:count]
+    else:
+        kfs = sample_keyframes(dataset, count, seed)
+    return [{"game_id": k.game_id, "frame": int(k.frame), "role": k.role, "kind": k.kind,
+             "keyframe_id": k.id} for k in kfs]
+
+
+def robot_factory(dataset: Dataset):
+    """Per-chunk robot controllers for the ``robot-*`` reference agents."""
+    from harness.population.robot import RobotController
+
+    def make(name: str, kb: KeyframeBatch):
+        kind = name.removeprefix("robot-")
+        g = kb.game
+        ctrl = RobotController(kind, kb.role_is_veh, dataset.ped_x0[g], dataset.veh_y0[g],
+                               dataset.ped_v0[g], dataset.veh_v0[g])
+
+        def controller(state, t, role_is_veh, ctx):
+            return ctrl.act(state, t)
+
+        return controller
+
+    return make
+
+
+@dataclass
+class LLMSetup:
+    """The LLM side of a run: templates, provider client and the accounting hooks."""
+
+    templates: Any  # harness.prompts.TemplateRegistry
+    client: Any  # harness.providers.ProviderClient
+    max_cost: float | None = None
+    cost_so_far: float = 0.0
+    violations: dict[str, int] = field(default_factory=dict)
+
+    def make_decide(self, cond: LLMCondition, stats: RunStats):
+        """The async decide function of one model x strategy condition."""
+        from harness.prompts import parse_answer
+
+        templates, client = self.templates, self.client
+        # StrictUndefined templates render from a full context; templates with a standard
+        # snapshot simply ignore the augmented fields.
+
+        async def decide(req: DecisionRequest) -> Decision:
+            if self.max_cost is not None and self.cost_so_far >= self.max_cost:
+                raise BudgetExceeded(f"--max-cost {self.max_cost:.2f} USD reached "
+                                     f"({self.cost_so_far:.2f} USD spent)")
+            prompt = templates.render(cond.strategy, req.context)
+            comp = await client.complete(cond.model, prompt, meta={
+                "strategy": cond.strategy, "keyframe_id": req.keyframe_id,
+                "decision_index": req.decision_index})
+            parsed = parse_answer(comp.text, req.role)
+            u = comp.usage
+            stats.calls += 1
+            stats.retries += u.retries
+            if comp.source == "live":
+                stats.live_calls += 1
+            cost = u.cost_usd + u.failed_cost_usd
+            stats.cost_usd += cost
+            self.cost_so_far += cost
+            if parsed.violation:
+                stats.violations += 1
+                self.violations[cond.agent] = self.violations.get(cond.agent, 0) + 1
+            return Decision(parsed.target_speed, comp.text, parsed.violation, comp.request_key,
+                            comp.reasoning, u, comp.source)
+
+        return decide
+
+
+def preflight(specs, strategies: list[str], templates, *, cassette_dir: Path, offline: bool,
+              n_keyframes: int, sample_context=None) -> list[PreflightRow]:
+    """The preflight table: credentials, cassette coverage, mode, planned calls and cost.
+
+    A model runs ``live`` when its key is present (or it needs none and its endpoint answers)
+    and the run is not offline, ``replay`` when only its cassette can answer, and is skipped
+    otherwise.
+    """
+    from harness.providers.cassette import cassette_coverage
+
+    hashes = {s: templates.template_hash(s) for s in strategies}
+    planned = n_keyframes * 4 * len(strategies)
+    prompt_tokens = 0
+    if sample_context is not None:
+        for s in strategies:
+            text = "".join(m["content"] for m in templates.render(s, sample_context).messages)
+            prompt_tokens = max(prompt_tokens, len(text) // 4)
+    rows = []
+    for spec in specs:
+        cov = cassette_coverage(cassette_dir, spec.name)
+        coverage = sum(cov.get(h, 0) for h in hashes.values())
+        if spec.api_key_env is None:
+            cred_ok, cred = _endpoint_up(spec.api_base), "not needed"
+            if not cred_ok:
+                cred = "not needed (endpoint down)"
+        else:
+            cred_ok = bool(os.environ.get(spec.api_key_env))
+            cred = "present" if cred_ok else f"missing {spec.api_key_env}"
+        if cred_ok and not offline:
+            mode, reason = "live", ""
+        elif coverage > 0:
+            mode = "replay"
+            reason = "offline" if offline else f"{cred}; cassette only"
+        else:
+            mode = "skip"
+            reason = ("offline and no cassette" if offline else f"{cred} and no cassette")
+        price_in = price_out = None
+        if spec.prices is not None:
+            price_in, price_out = spec.prices.input, spec.prices.output
+        calls = 0 if mode == "skip" else planned
+        live_calls = max(calls - coverage, 0) if mode == "live" else 0
+        cost = estimate_cost(live_calls, prompt_tokens, 8, price_in, price_out)
+        if cost is None and mode != "live":
+            cost = 0.0
+        rows.append(PreflightRow(spec.name, cred, coverage, mode, calls, cost, reason))
+    return rows
+
+
+def _endpoint_up(api_base: str | None, timeout_s: float = 1.0) -> bool:
+    if not api_base:
+        return False
+    import httpx
+
+    try:
+        httpx.get(api_base.rstrip("/") + "/models", timeout=timeout_s)
+        return True
+    except httpx.HTTPError:
+        return False
+
+
+def manifest(*, command: str, dataset: Dataset, model, keyframes: list[dict[str, Any]],
+             keyframe_seed: int, conditions: list[LLMCondition], references: list[str],
+             templates=None, specs=(), record_mode: str, offline: bool,
+             entropy_threshold: float) -> dict[str, Any]:
+    """The run manifest (what the run is, for reproduction and for resuming)."""
+    tmpl = {}
+    if templates is not None:
+        for s in sorted({c.strategy for c in conditions}):
+            info = templates.info(s)
+            tmpl[s] = {"version": info.version, "hash": templates.template_hash(s)}
+    return {
+        "command": command,
+        "code_version": __version__,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "data": {"name": dataset.name, "synthetic": bool(dataset.synthetic),
+                 "hash": dataset.content_hash(), "games": len(dataset)},
+        "data_hash": dataset.content_hash(),
+        "outcome_model_hash": model.hash,
+        "outcome_model": dict(getattr(model, "metadata", {}) or {}),
+        "entropy_threshold": entropy_threshold,
+        "keyframe_seed": keyframe_seed,
+        "keyframes": len(keyframes),
+        "references": references,
+        "conditions": [{"agent": c.agent, "model": c.model, "strategy": c.strategy,
+                        "mode": c.mode} for c in conditions],
+        "templates": tmpl,
+        "models": {s.name: {"litellm_model": s.litellm_model, "api_base": s.api_base,
+                            "params": s.params} for s in specs},
+        "record_mode": record_mode,
+        "offline": offline,
+    }
+
+
+__all__ = [
+    "DEFAULT_KEYFRAMES", "DEFAULT_RECORD_MODE", "LLMSetup", "REFERENCE_AGENTS",
+    "default_data_path", "ensure_default_data", "make_predictor", "manifest", "preflight",
+    "prepare_data", "robot_factory", "select_keyframes",
+]
+
+
+def context_at(oldata: OpenLoopData, game_id: str, frame: int, role: str):
+    """The PromptContext an agent taking over ``role`` of ``game_id`` at ``frame`` would see."""
+    from harness.openloop.rollout import Rollout
+    from harness.openloop.runner import keyframe_batch
+
+    g = oldata.dataset.index_of(game_id)
+    last = int(oldata.terminal[g])
+    if not 0 <= frame < last:
+        raise ValueError(f"frame {frame} outside game {game_id!r}: frames 0..{last - 1} can be "
+                         f"taken over (its terminal frame is {last})")
+    kb = keyframe_batch([{"game_id": game_id, "frame": frame, "role": role, "kind": "con"}],
+                        oldata.dataset.index_of)
+    return Rollout(oldata, kb).contexts([0])[0]

@@ -1,0 +1,345 @@
+"""Simulated human participants: latent traits and a vectorised behavioural model.
+
+The model (docs/population.md) is deliberately simple and explainable. Every participant plays
+with discrete + / - / hold inputs at 20 Hz. Per game and per frame:
+
+1. **Perception.** The participant sees the game with a reaction delay of ``delay`` frames. It
+   estimates both players' times to the conflict point as a blend of the current-speed time
+   ``d / v`` (weight ``w_now``) and the time under full acceleration (1 - ``w_now``), with
+   multiplicative log-normal noise of s.d. ``noise`` on the opponent's time.
+2. **Intention.** The perceived lead ``L = T_opp - T_self`` (s) plus an offset
+   ``assertiveness + advantage_gain * A0 - penalty_shift`` gives a decision variable
+   ``D = advantage_sensitivity * L + offset``; ``A0`` is the initial-condition advantage of the
+   participant's role in seconds and ``penalty_shift`` is ``+penalty_sensitivity`` for a
+   pedestrian and ``-penalty_sensitivity / 2`` for a vehicle (the asymmetric collision
+   penalty). At frame 0 the participant goes (``D0 > open_threshold``), else cruises; at every
+   decision moment (every ``decision_period`` frames) it switches to *go* when ``D > hyst``,
+   to *yield* when ``D < -hyst``. Once it is committed (going and its own time to the conflict
+   point is below ``commit_s``), it keeps going.
+3. **Desired speed.** go: ``v_max``; cruise: the current speed; yield: the speed that brings it
+   to the conflict area ``yield_margin_s`` after the opponent will have cleared it (never
+   faster than now).
+4. **Key presses.** The participant tracks the desired speed in bursts: a press lasts about
+   ``press_frames`` frames (stopping early when the desired speed is reached), followed by at
+   least about ``gap_frames`` frames of hold (hesitation) before the next press; a speed error
+   below ``deadband`` m/s is tolerated.
+
+Everything is vectorised over the ``(2, N)`` player slots of N games (slot 0 the pedestrian,
+slot 1 the vehicle): one Python loop over frames, numpy over games.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+from harness.game import ACC, DEC, DEFAULT_CONFIG, HOLD, GameConfig
+from harness.population.robot import time_to_point_full_acc
+
+TRAIT_NAMES: tuple[str, ...] = (
+    "assertiveness", "advantage_sensitivity", "advantage_gain", "penalty_sensitivity",
+    "delay", "noise", "decision_period", "commit_s", "press_frames", "gap_frames",
+    "deadband", "yield_margin_s", "open_threshold", "impatience",
+)
+
+
+@dataclass(frozen=True)
+class TraitDistribution:
+    """Population distribution of the latent traits (fitted: docs/population.md).
+
+    Normal traits are ``(mean, sd)``; ``*_lognormal`` traits are log-normal with the given
+    median and log-s.d.; every trait is clipped to its ``(lo, hi)`` range after drawing.
+
+    Attributes:
+        assertiveness: go/yield threshold shift, s of perceived lead.
+        advantage_sensitivity: weight of the perceived lead (dimensionless).
+        advantage_gain: weight of the initial-condition advantage A0 (dimensionless).
+        penalty_sensitivity: pedestrians' extra caution from the -150 penalty, s.
+        delay: reaction delay, frames (log-normal median, log-s.d.).
+        noise: log-s.d. of the perceived opponent time to the conflict point.
+        decision_period: frames between re-evaluations of the intention (log-normal).
+        commit_s: own time to the conflict point below which a going player keeps going, s.
+        press_frames: typical key-press length, frames (log-normal).
+        gap_frames: typical hold between presses, frames (log-normal).
+        deadband: tolerated speed error, fraction of v_max.
+        yield_margin_s: safety margin of a yielding player behind the opponent, s.
+        open_threshold: D0 above which a player accelerates at the start.
+        impatience: growth of D while yielding, s per s (breaks deadlocks).
+        w_now: population weight of the current-speed time in the perceived times.
+        hyst: hysteresis of the go/yield switch, s.
+        decision_noise: s.d. of a per-decision noise added to D, s.
+        game_noise: s.d. of a per-game, per-player bias added to D, s.
+    """
+
+    assertiveness: tuple[float, float] = (0.0, 0.8)
+    advantage_sensitivity: tuple[float, float] = (1.0, 0.3)
+    advantage_gain: tuple[float, float] = (0.6, 0.3)
+    penalty_sensitivity: tuple[float, float] = (0.4, 0.3)
+    delay: tuple[float, float] = (6.0, 0.3)
+    noise: tuple[float, float] = (0.15, 0.06)
+    decision_period: tuple[float, float] = (8.0, 0.3)
+    commit_s: tuple[float, float] = (1.2, 0.3)
+    press_frames: tuple[float, float] = (8.0, 0.5)
+    gap_frames: tuple[float, float] = (4.0, 0.4)
+    deadband: tuple[float, float] = (0.06, 0.02)
+    yield_margin_s: tuple[float, float] = (0.6, 0.3)
+    open_threshold: tuple[float, float] = (-1.0, 0.8)
+    impatience: tuple[float, float] = (0.6, 0.3)
+    w_now: float = 0.3
+    hyst: float = 0.3
+    decision_noise: float = 0.3
+    game_noise: float = 0.5
+
+    def replace(self, **kw) -> TraitDistribution:
+        """A copy with some fields changed."""
+        d = asdict(self)
+        d.update(kw)
+        return TraitDistribution(**d)
+
+
+DEFAULT_TRAITS = TraitDistribution()
+
+_LOGNORMAL = {"delay", "decision_period", "press_frames", "gap_frames"}
+_RANGES: dict[str, tuple[float, float]] = {
+    "assertiveness": (-3.0, 3.0), "advantage_sensitivity": (0.2, 2.5),
+    "advantage_gain": (0.0, 2.0), "penalty_sensitivity": (-0.5, 2.0), "delay": (2, 14),
+    "noise": (0.02, 0.5), "decision_period": (3, 25), "commit_s": (0.4, 2.5),
+    "press_frames": (2, 40), "gap_frames": (1, 20), "deadband": (0.02, 0.2),
+    "yield_margin_s": (0.0, 2.0), "open_threshold": (-4.0, 3.0), "impatience": (0.0, 3.0),
+}
+
+
+@dataclass(frozen=True)
+class Traits:
+    """Latent traits of P participants, each an (P,) array (see :class:`TraitDistribution`)."""
+
+    assertiveness: np.ndarray
+    advantage_sensitivity: np.ndarray
+    advantage_gain: np.ndarray
+    penalty_sensitivity: np.ndarray
+    delay: np.ndarray
+    noise: np.ndarray
+    decision_period: np.ndarray
+    commit_s: np.ndarray
+    press_frames: np.ndarray
+    gap_frames: np.ndarray
+    deadband: np.ndarray
+    yield_margin_s: np.ndarray
+    open_threshold: np.ndarray
+    impatience: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.assertiveness.shape[0])
+
+    def take(self, idx) -> Traits:
+        """Traits of the participants ``idx`` (any index array shape)."""
+        return Traits(**{f.name: getattr(self, f.name)[idx] for f in fields(self)})
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        """Trait name -> (P,) array."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def draw_traits(rng: np.random.Generator, n: int,
+                dist: TraitDistribution = DEFAULT_TRAITS) -> Traits:
+    """Draw the traits of ``n`` participants from the population distribution."""
+    out = {}
+    for name in TRAIT_NAMES:
+        m, s = getattr(dist, name)
+        z = rng.standard_normal(n)
+        v = m * np.exp(s * z) if name in _LOGNORMAL else m + s * z
+        lo, hi = _RANGES[name]
+        v = np.clip(v, lo, hi)
+        if name in ("delay", "decision_period"):
+            v = np.round(v).astype(np.int64)
+        out[name] = v
+    return Traits(**out)
+
+
+def initial_advantage(ped_x0, veh_y0, ped_v0, veh_v0, config: GameConfig = DEFAULT_CONFIG):
+    """The pedestrian's initial-condition advantage A0 in seconds (> 0: pedestrian ahead).
+
+    The lead in time to the conflict point at the initial speeds, relative to the balanced
+    start, clipped to +-5 s: the situation-dependent asymmetry of Results 2.3.
+    """
+    tp = -np.asarray(ped_x0, float) / np.asarray(ped_v0, float)
+    tv = -np.asarray(veh_y0, float) / np.asarray(veh_v0, float)
+    return np.clip(tv - tp, -5.0, 5.0)
+
+
+class HumanProxyPlayers:
+    """Simulated participants in the (2, N) player slots of N games, stepped frame by frame.
+
+    Args:
+        traits_ped, traits_veh: traits of the player in each game's pedestrian / vehicle slot
+            ((N,) arrays; a slot held by the robot may carry any traits, its actions are
+            overridden by the caller).
+        ped_x0, veh_y0, ped_v0, veh_v0: (N,) initial states.
+        rng: the generator for per-game and per-frame noise.
+        dist: the population distribution (for ``w_now``, ``hyst``, ``decision_noise``).
+    """
+
+    def __init__(self, traits_ped: Traits, traits_veh: Traits, ped_x0, veh_y0, ped_v0, veh_v0,
+                 rng: np.random.Generator, dist: TraitDistribution = DEFAULT_TRAITS,
+                 config: GameConfig = DEFAULT_CONFIG):
+        self.config = config
+        self.dist = dist
+        self.rng = rng
+        n = len(traits_ped)
+        self.n = n
+        tr = {name: np.stack([getattr(traits_ped, name), getattr(traits_veh, name)]).astype(float)
+              for name in TRAIT_NAMES}
+        self.tr = tr
+        pp, vp = config.ped, config.veh
+        col = lambda a, b: np.array([a, b], float)[:, None]  # noqa: E731
+        self.v_max = col(pp.v_max, vp.v_max)
+        self.v_min = col(pp.v_min, vp.v_min)
+        self.a_acc = col(pp.a_acc, vp.a_acc)
+        self.a_dec = col(pp.a_dec, vp.a_dec)
+        # clearing the conflict area along the own path (half hitbox sums)
+        self.clear = col(config.collision_x, config.collision_y)
+        pos0 = np.stack([np.asarray(ped_x0, float), np.asarray(veh_y0, float)])
+        vel0 = np.stack([np.asarray(ped_v0, float), np.asarray(veh_v0, float)])
+        t0 = self._perceived_times(pos0, vel0)
+        self.a0 = np.clip(t0[::-1] - t0, -5.0, 5.0)
+        self.pen_shift = np.stack([tr["penalty_sensitivity"][0],
+                                   -0.5 * tr["penalty_sensitivity"][1]])
+        # per-game mood: a bias of the whole game (outcome randomness without late flip-flops)
+        self.mood = dist.game_noise * rng.standard_normal((2, n))
+        self.offset = (tr["assertiveness"] + tr["advantage_gain"] * self.a0 - self.pen_shift
+                       + self.mood)
+        self.delay = tr["delay"].astype(np.int64)
+        self.max_delay = int(self.delay.max()) if n else 0
+        self.period = np.maximum(tr["decision_period"].astype(np.int64), 1)
+        self.phase = rng.integers(0, 1 << 30, size=(2, n)) % self.period
+        self.intent = np.zeros((2, n), dtype=np.int8)  # 1 go, 0 cruise, -1 yield
+        self.committed = np.zeros((2, n), dtype=bool)
+        self.wait_s = np.zeros((2, n))  # time spent yielding, s
+        self.press_left = np.zeros((2, n), dtype=np.int64)
+        self.press_dir = np.zeros((2, n), dtype=np.int8)
+        self.gap_left = np.zeros((2, n), dtype=np.int64)
+        self.v_des = np.zeros((2, n))
+        self._hist: list[np.ndarray] = []  # (2, 2, N): [pos/vel][slot][game]
+        self._started = False
+
+    # -- perception ------------------------------------------------------------------------
+
+    def _perceived_times(self, pos, vel):
+        """Perceived time to the conflict point of each slot's own agent, (2, N), s."""
+        d = np.maximum(-pos, 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_now = np.where(vel > 0.05, d / np.maximum(vel, 0.05), 20.0)
+        t_now = np.minimum(t_now, 20.0)
+        t_full = time_to_point_full_acc(d, vel, self.v_max, self.a_acc)
+        w = self.dist.w_now
+        t = w * t_now + (1.0 - w) * t_full
+        # an agent already past the conflict area no longer competes
+        return np.where(pos >= self.clear, -5.0, t)
+
+    def _decision_variable(self, pos, vel):
+        t = self._perceived_times(pos, vel)
+        noise = np.exp(self.tr["noise"] * self.rng.standard_normal((2, self.n)))
+        t_opp = t[::-1] * noise
+        lead = t_opp - t
+        eps = self.dist.decision_noise * self.rng.standard_normal((2, self.n))
+        return self.tr["advantage_sensitivity"] * lead + self.offset + eps, t
+
+    # -- one frame -------------------------------------------------------------------------
+
+    def act(self, frame: int, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Actions of both slots for ``frame`` given the true current ``state`` ((N, 4)).
+
+        Returns:
+            ``(ped_action, veh_action)`` int8 arrays of shape (N,).
+        """
+        n = self.n
+        pos_now = np.stack([state[:, 0], state[:, 2]])
+        vel_now = np.stack([state[:, 1], state[:, 3]])
+        self._hist.append(np.stack([pos_now, vel_now]))
+        if len(self._hist) > self.max_delay + 1:
+            self._hist.pop(0)
+        # delayed perception: state at frame - delay (the oldest kept frame before that)
+        h = np.stack(self._hist)  # (K, 2, 2, N)
+        k = h.shape[0]
+        idx = np.clip(k - 1 - self.delay, 0, k - 1)  # (2, N)
+        slots = np.arange(2)[:, None]
+        games = np.arange(n)[None, :]
+        # perceived own and opponent state of slot r: both agents at frame - delay_r
+        pos_seen = np.empty((2, 2, n))
+        vel_seen = np.empty((2, 2, n))
+        for r in range(2):
+            pos_seen[r] = h[idx[r], 0, :, np.arange(n)].T
+            vel_seen[r] = h[idx[r], 1, :, np.arange(n)].T
+        del slots, games
+
+        # decision variable per slot from its own (delayed) view
+        t_self = np.empty((2, n))
+        D = np.empty((2, n))
+        for r in range(2):
+            d_r, t_r = self._decision_variable(pos_seen[r], vel_seen[r])
+            D[r] = d_r[r]
+            t_self[r] = t_r[r]
+        D = D + self.tr["impatience"] * self.wait_s
+
+        if not self._started:
+            self._started = True
+            self.intent = np.where(D > self.tr["open_threshold"], 1, 0).astype(np.int8)
+        else:
+            moment = (frame % self.period) == self.phase
+            self.committed |= (self.intent == 1) & (t_self < self.tr["commit_s"]) & (t_self >= 0)
+            hyst = self.dist.hyst
+            to_go = moment & (D > hyst)
+            to_yield = moment & (D < -hyst) & ~self.committed
+            self.intent = np.where(to_go, 1, np.where(to_yield, -1, self.intent)).astype(np.int8)
+        waiting = self.intent == -1
+        self.wait_s = np.where(waiting, self.wait_s + self.config.dt,
+                               np.where(self.intent == 1, 0.0, self.wait_s))
+
+        # desired speed (own speed is felt without delay)
+        v_own = vel_now
+        opp_pos = np.stack([pos_seen[0][1], pos_seen[1][0]])
+        opp_vel = np.stack([vel_seen[0][1], vel_seen[1][0]])
+        opp_clear = self.clear[::-1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_clear = (opp_clear - opp_pos) / np.maximum(opp_vel, 0.3)
+        t_clear = np.where(opp_pos >= opp_clear, 0.0, t_clear)
+        d_entry = np.maximum(-pos_now - self.clear, 0.0)
+        v_yield = d_entry / np.maximum(t_clear + self.tr["yield_margin_s"], 0.05)
+        v_yield = np.where(opp_pos >= opp_clear, v_own, np.minimum(v_yield, v_own))
+        v_des = np.where(self.intent == 1, self.v_max,
+                         np.where(self.intent == -1, v_yield, v_own))
+        self.v_des = v_des
+
+        # burst key presses
+        err = v_des - v_own
+        band = self.tr["deadband"] * self.v_max
+        want = np.where(err > band, 1, np.where(err < -band, -1, 0)).astype(np.int8)
+        at_limit = ((want == 1) & (v_own >= self.v_max - 1e-9)) | (
+            (want == -1) & (v_own <= self.v_min + 1e-9))
+        want = np.where(at_limit, 0, want)
+        pressing = self.press_left > 0
+        # a press stops early when the desired speed is reached or the direction flips
+        stop = pressing & (want != self.press_dir)
+        end_gap = np.maximum(np.rint(self.tr["gap_frames"]
+                                     * self.rng.uniform(0.5, 1.5, (2, n))), 1).astype(np.int64)
+        self.gap_left = np.where(stop, end_gap, self.gap_left)
+        self.press_left = np.where(stop, 0, self.press_left)
+        pressing &= ~stop
+        start = ~pressing & (self.gap_left <= 0) & (want != 0)
+        length = np.maximum(np.rint(self.tr["press_frames"]
+                                    * self.rng.uniform(0.5, 1.5, (2, n))), 1).astype(np.int64)
+        self.press_dir = np.where(start, want, self.press_dir).astype(np.int8)
+        self.press_left = np.where(start, length, self.press_left)
+        active = self.press_left > 0
+        action = np.where(active, self.press_dir, HOLD).astype(np.int8)
+        self.press_left = np.where(active, self.press_left - 1, self.press_left)
+        finished = active & (self.press_left == 0)
+        self.gap_left = np.where(finished, end_gap, np.maximum(self.gap_left - (~active), 0))
+        return action[0], action[1]
+
+
+__all__ = [
+    "DEFAULT_TRAITS", "HumanProxyPlayers", "TRAIT_NAMES", "TraitDistribution", "Traits",
+    "draw_traits", "initial_advantage", "ACC", "DEC",
+]

@@ -1,0 +1,320 @@
+"""The rule-based robot opponent of the human-human experiment (Supp. Note 1.5).
+
+Three types, ``aggressive`` / ``neutral`` / ``yielding``, with target SVO angles of 30 / 45 /
+60 degrees. The robot plays at 20 Hz with the same discrete inputs as a person (accelerate,
+hold, decelerate):
+
+* **Outside the critical decision zone** it computes its own SVO angle (Methods 4.3, eq. 2-3;
+  :mod:`harness.norms.svo`) and steers its speed so that the angle converges to the target.
+  Eq. 2-3 give ``ln tan(theta) = alpha_o m_o - alpha_s m_s - (alpha_s v_s - v_mean)`` (``m`` the
+  historical mean speed ``s / t``), so the speed that puts the angle on target now is
+  ``v* = (v_mean + alpha_o m_o - alpha_s m_s - ln tan(theta*)) / alpha_s``; the robot
+  accelerates when its speed is more than one acceleration step below ``v*``, decelerates when
+  it is more than one step above, else holds.
+* **The critical decision zone** (a choice documented in docs/population.md): an agent is in the
+  zone when it has not yet cleared the conflict area and its distance to the conflict point is
+  at most ``zone_ped_m`` = 7.5 m (pedestrian) or ``zone_veh_m`` = 15 m (vehicle), half of each
+  role's initial distance. The first frame at which *both* agents are in the zone, the robot
+  makes a one-time decision and keeps it to the end of the game: ``go`` (accelerate to
+  ``v_max``, then hold) or ``yield`` (decelerate to a standstill, then hold).
+* **The decision** compares the opponent's time to the conflict point at its current speed,
+  ``T_o = d_o / v_o``, with the robot's own time to it under full acceleration ``T_s``: the
+  robot goes when ``T_o - T_s > margin`` with ``margin`` = -1.5 s (aggressive: goes unless the
+  opponent is far ahead), +0.3 s (neutral: goes when it would clearly be first) and +3.0 s
+  (yielding: yields unless the opponent is very far behind).
+
+:class:`RobotController` is vectorised over N games (the population generator); for one game
+(the open loop, a reference agent) use :class:`RobotAgent` or the stateless
+:func:`robot_target_speed` / :func:`robot_action`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from harness.game import ACC, DEC, DEFAULT_CONFIG, HOLD, GameConfig
+from harness.types import Role
+
+ROBOT_TYPES: tuple[str, str, str] = ("aggressive", "neutral", "yielding")
+#: Target SVO angle per type, degrees (Supp. Note 1.5).
+TARGET_SVO: dict[str, float] = {"aggressive": 30.0, "neutral": 45.0, "yielding": 60.0}
+#: Go/yield margin per type, s: go when T_opp - T_self_full_acceleration > margin.
+DECISION_MARGIN: dict[str, float] = {"aggressive": -1.5, "neutral": 0.3, "yielding": 3.0}
+
+UNDECIDED, GO, YIELD = 0, 1, -1
+
+
+def robot_player_id(kind: str) -> str:
+    """Player id of a robot type as written in ``ped_player`` / ``veh_player``."""
+    return f"robot-{kind}"
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Parameters of the rule-based robot (Supp. Note 1.5; choices in docs/population.md).
+
+    Attributes:
+        target_svo: target SVO angle per type, degrees.
+        margin: decision margin per type, s.
+        zone_ped_m, zone_veh_m: extent of the critical decision zone before the conflict point,
+            m (pedestrian, vehicle).
+        time_cap_s: cap of the opponent's time to the conflict point (a standing agent), s.
+    """
+
+    target_svo: tuple[float, float, float] = (30.0, 45.0, 60.0)
+    margin: tuple[float, float, float] = (-1.5, 0.3, 3.0)
+    zone_ped_m: float = 7.5
+    zone_veh_m: float = 15.0
+    time_cap_s: float = 20.0
+
+
+DEFAULT_ROBOT = RobotParams()
+
+
+def _kind_codes(kinds, n: int) -> np.ndarray:
+    arr = np.broadcast_to(np.asarray(kinds), (n,))
+    if arr.dtype.kind in "iu":
+        codes = arr.astype(np.int64)
+        if ((codes < 0) | (codes > 2)).any():
+            raise ValueError("robot type codes must be 0 (aggressive), 1 (neutral), 2 (yielding)")
+        return codes.copy()
+    out = np.empty(n, dtype=np.int64)
+    for j, k in enumerate(ROBOT_TYPES):
+        out[arr == k] = j
+    bad = ~np.isin(arr, ROBOT_TYPES)
+    if bad.any():
+        raise ValueError(f"unknown robot type {arr[bad][0]!r}; expected one of "
+                         f"{', '.join(ROBOT_TYPES)}")
+    return out
+
+
+def _role_is_veh(role, n: int) -> np.ndarray:
+    arr = np.broadcast_to(np.asarray(role), (n,))
+    if arr.dtype.kind in "iub":
+        return arr.astype(bool).copy()
+    bad = ~np.isin(arr, ("ped", "veh"))
+    if bad.any():
+        raise ValueError(f"unknown role {arr[bad][0]!r}; expected 'ped' or 'veh'")
+    return arr == "veh"
+
+
+def time_to_point_full_acc(distance, speed, v_max, a_acc):
+    """Time (s) to cover ``distance`` (m) accelerating at ``a_acc`` from ``speed`` up to ``v_max``.
+
+    Vectorised; a non-positive distance gives 0.
+    """
+    d = np.maximum(np.asarray(distance, float), 0.0)
+    v = np.asarray(speed, float)
+    v_max = np.asarray(v_max, float)
+    a = np.asarray(a_acc, float)
+    t_up = np.maximum(v_max - v, 0.0) / a
+    d_up = (v + v_max) / 2.0 * t_up
+    t_short = (-v + np.sqrt(v * v + 2.0 * a * d)) / a
+    t_long = t_up + (d - d_up) / v_max
+    return np.where(d <= d_up, t_short, t_long)
+
+
+class RobotController:
+    """The rule-based robot for N games in lockstep (Supp. Note 1.5).
+
+    Args:
+        kinds: (N,) robot type names (``aggressive``/``neutral``/``yielding``) or codes 0/1/2,
+            or one name for all games.
+        role: the role the robot plays: ``"ped"``/``"veh"``, or an (N,) array of them
+            (or of booleans, True = vehicle).
+        ped_x0, veh_y0, ped_v0, veh_v0: (N,) initial states of the games (for the historical
+            mean speeds of eq. 2).
+        config: game constants.
+        params: robot parameters.
+
+    Attributes:
+        decision: (N,) int8, 0 undecided, 1 go, -1 yield (kept to the end once taken).
+        decision_frame_t: (N,) game time of the decision, s (nan while undecided).
+    """
+
+    def __init__(self, kinds, role, ped_x0, veh_y0, ped_v0, veh_v0,
+                 config: GameConfig = DEFAULT_CONFIG, params: RobotParams = DEFAULT_ROBOT):
+        self.ped_x0 = np.array(ped_x0, float).reshape(-1)
+        n = self.ped_x0.shape[0]
+        self.n = n
+        self.veh_y0 = np.broadcast_to(np.asarray(veh_y0, float), (n,)).copy()
+        self.ped_v0 = np.broadcast_to(np.asarray(ped_v0, float), (n,)).copy()
+        self.veh_v0 = np.broadcast_to(np.asarray(veh_v0, float), (n,)).copy()
+        self.kind = _kind_codes(kinds, n)
+        self.is_veh = _role_is_veh(role, n)
+        self.config = config
+        self.params = params
+        self.decision = np.zeros(n, dtype=np.int8)
+        self.decision_t = np.full(n, np.nan)
+        self._log_tan = np.log(np.tan(np.radians(np.asarray(params.target_svo, float))))
+        self._margin = np.asarray(params.margin, float)
+
+    def reset(self) -> None:
+        """Forget the zone decisions (a new set of games with the same initial states)."""
+        self.decision[:] = UNDECIDED
+        self.decision_t[:] = np.nan
+
+    def _split(self, state, role):
+        st = np.asarray(state, float).reshape(-1, 4)
+        if st.shape[0] != self.n:
+            raise ValueError(f"state has {st.shape[0]} games, the controller {self.n}")
+        is_veh = self.is_veh if role is None else _role_is_veh(role, self.n)
+        return st[:, 0], st[:, 1], st[:, 2], st[:, 3], is_veh
+
+    def target_speed(self, state, t: float | np.ndarray, role=None) -> np.ndarray:
+        """The robot's target speed (m/s) per game; updates the zone decisions.
+
+        Args:
+            state: (N, 4) ``ped_x, ped_v, veh_y, veh_v`` (m, m/s) of the current frame.
+            t: game time of the frame, s (scalar or (N,)).
+            role: overrides the constructor's role for this call.
+        """
+        c, pp, vp = self.config, self.config.ped, self.config.veh
+        px, pv, vy, vv, is_veh = self._split(state, role)
+        t = np.broadcast_to(np.asarray(t, float), (self.n,))
+        # own / opponent path coordinates and speeds
+        s_pos = np.where(is_veh, vy, px)
+        s_v = np.where(is_veh, vv, pv)
+        o_pos = np.where(is_veh, px, vy)
+        o_v = np.where(is_veh, pv, vv)
+        s_x0 = np.where(is_veh, self.veh_y0, self.ped_x0)
+        o_x0 = np.where(is_veh, self.ped_x0, self.veh_y0)
+        s_v0 = np.where(is_veh, self.veh_v0, self.ped_v0)
+        o_v0 = np.where(is_veh, self.ped_v0, self.veh_v0)
+        a_s = np.where(is_veh, vp.svo_alpha, pp.svo_alpha)
+        a_o = np.where(is_veh, pp.svo_alpha, vp.svo_alpha)
+        v_max = np.where(is_veh, vp.v_max, pp.v_max)
+        v_min = np.where(is_veh, vp.v_min, pp.v_min)
+        a_acc = np.where(is_veh, vp.a_acc, pp.a_acc)
+        # clearing the conflict area: past the other's half hitbox sum along own path
+        s_clear = np.where(is_veh, c.collision_y, c.collision_x)
+        o_clear = np.where(is_veh, c.collision_x, c.collision_y)
+        s_zone = np.where(is_veh, self.params.zone_veh_m, self.params.zone_ped_m)
+        o_zone = np.where(is_veh, self.params.zone_ped_m, self.params.zone_veh_m)
+
+        # --- zone decision (one-time) ---
+        s_in = (-s_pos <= s_zone) & (s_pos < s_clear)
+        o_in = (-o_pos <= o_zone) & (o_pos < o_clear)
+        new = (self.decision == UNDECIDED) & s_in & o_in
+        if new.any():
+            cap = self.params.time_cap_s
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t_o = np.where(o_v > 1e-9, np.maximum(-o_pos, 0.0) / np.maximum(o_v, 1e-9), cap)
+            t_o = np.minimum(t_o, cap)
+            t_s = time_to_point_full_acc(-s_pos, s_v, v_max, a_acc)
+            go = (t_o - t_s) > self._margin[self.kind]
+            self.decision = np.where(new, np.where(go, GO, YIELD), self.decision).astype(np.int8)
+            self.decision_t = np.where(new, t, self.decision_t)
+
+        # --- SVO tracking outside the zone (eq. 2-3 solved for the own speed) ---
+        with np.errstate(divide="ignore", invalid="ignore"):
+            m_s = np.where(t > 0, (s_pos - s_x0) / np.where(t > 0, t, 1.0), s_v0)
+            m_o = np.where(t > 0, (o_pos - o_x0) / np.where(t > 0, t, 1.0), o_v0)
+        v_svo = (c.svo_v_mean + a_o * m_o - a_s * m_s - self._log_tan[self.kind]) / a_s
+        v_svo = np.clip(v_svo, v_min, v_max)
+        return np.where(self.decision == GO, v_max,
+                        np.where(self.decision == YIELD, v_min, v_svo))
+
+    def act(self, state, t: float | np.ndarray, role=None) -> np.ndarray:
+        """Actions (int8 ACC 1 / HOLD 0 / DEC -1) per game for the current frame.
+
+        Args:
+            state: (N, 4) ``ped_x, ped_v, veh_y, veh_v`` of the current frame.
+            t: game time, s.
+            role: overrides the constructor's role for this call.
+        """
+        target = self.target_speed(state, t, role)
+        px, pv, vy, vv, is_veh = self._split(state, role)
+        pp, vp, dt = self.config.ped, self.config.veh, self.config.dt
+        v = np.where(is_veh, vv, pv)
+        step_up = np.where(is_veh, vp.a_acc, pp.a_acc) * dt
+        step_dn = np.where(is_veh, vp.a_dec, pp.a_dec) * dt
+        v_max = np.where(is_veh, vp.v_max, pp.v_max)
+        v_min = np.where(is_veh, vp.v_min, pp.v_min)
+        decided = self.decision != UNDECIDED
+        # decided: press until the limit is reached; SVO tracking: one-step dead band
+        acc = np.where(decided, (self.decision == GO) & (v < v_max - 1e-9), target > v + step_up)
+        dec = np.where(decided, (self.decision == YIELD) & (v > v_min + 1e-9),
+                       target < v - step_dn)
+        return np.where(acc, ACC, np.where(dec, DEC, HOLD)).astype(np.int8)
+
+
+class RobotAgent:
+    """The robot for one game (the open loop's reference agent): scalar entry points.
+
+    Args:
+        kind: ``aggressive``, ``neutral`` or ``yielding``.
+        role: ``"ped"`` or ``"veh"``.
+        ped_x0, veh_y0, ped_v0, veh_v0: the game's initial state.
+        decision: a zone decision already taken (0 undecided, 1 go, -1 yield), e.g. from
+            replaying the game's history up to a keyframe with :meth:`observe`.
+    """
+
+    def __init__(self, kind: str, role: Role, ped_x0: float, veh_y0: float, ped_v0: float,
+                 veh_v0: float, config: GameConfig = DEFAULT_CONFIG,
+                 params: RobotParams = DEFAULT_ROBOT, decision: int = UNDECIDED):
+        self.kind = kind
+        self.role = role
+        self.name = robot_player_id(kind)
+        self._c = RobotController(kind, role, [ped_x0], [veh_y0], [ped_v0], [veh_v0], config,
+                                  params)
+        self._c.decision[0] = decision
+
+    @property
+    def decision(self) -> int:
+        """0 undecided, 1 go, -1 yield."""
+        return int(self._c.decision[0])
+
+    def target_speed(self, ped_x: float, ped_v: float, veh_y: float, veh_v: float,
+                     t: float) -> float:
+        """Target speed (m/s) of the robot in this state at game time ``t`` (s)."""
+        return float(self._c.target_speed([[ped_x, ped_v, veh_y, veh_v]], t)[0])
+
+    def act(self, ped_x: float, ped_v: float, veh_y: float, veh_v: float, t: float) -> int:
+        """Action code (ACC 1 / HOLD 0 / DEC -1) of the robot for this frame."""
+        return int(self._c.act([[ped_x, ped_v, veh_y, veh_v]], t)[0])
+
+    def observe(self, states, dt: float = DEFAULT_CONFIG.dt) -> None:
+        """Replay the zone logic over past frames ``states`` ((T, 4), from frame 0) so that a
+        decision taken earlier in the game is known."""
+        for f, st in enumerate(np.asarray(states, float).reshape(-1, 4)):
+            self._c.target_speed(st[None, :], f * dt)
+
+
+def robot_target_speed(kind: str, role: Role, state, t: float, initial,
+                       decision: int = UNDECIDED, config: GameConfig = DEFAULT_CONFIG,
+                       params: RobotParams = DEFAULT_ROBOT) -> tuple[float, int]:
+    """Stateless one-game entry point: the robot's target speed and (updated) zone decision.
+
+    Args:
+        kind: robot type.
+        role: the robot's role.
+        state: ``(ped_x, ped_v, veh_y, veh_v)`` of the current frame.
+        t: game time, s.
+        initial: ``(ped_x0, veh_y0, ped_v0, veh_v0)``.
+        decision: the decision carried from the previous call (0 at the start).
+
+    Returns:
+        ``(target_speed_m_s, decision)``; pass ``decision`` back in on the next call.
+    """
+    a = RobotAgent(kind, role, *initial, config=config, params=params, decision=decision)
+    v = a.target_speed(*state, t)
+    return v, a.decision
+
+
+def robot_action(kind: str, role: Role, state, t: float, initial, decision: int = UNDECIDED,
+                 config: GameConfig = DEFAULT_CONFIG,
+                 params: RobotParams = DEFAULT_ROBOT) -> tuple[int, int]:
+    """Stateless one-game entry point: the robot's action code and (updated) zone decision."""
+    a = RobotAgent(kind, role, *initial, config=config, params=params, decision=decision)
+    act = a.act(*state, t)
+    return act, a.decision
+
+
+__all__ = [
+    "DECISION_MARGIN", "DEFAULT_ROBOT", "GO", "ROBOT_TYPES", "RobotAgent", "RobotController",
+    "RobotParams", "TARGET_SVO", "UNDECIDED", "YIELD", "robot_action", "robot_player_id",
+    "robot_target_speed", "time_to_point_full_acc",
+]
