@@ -24,17 +24,21 @@ def _contexts(n: int) -> list:
     return out
 
 
-def bench(template_id: str, contexts: list, reps: int = 5) -> float:
-    """Best-of-``reps`` µs per render over ``contexts``."""
-    registry = load_registry([])
+def bench(template_id: str, contexts: list, reps: int = 5, registry=None) -> tuple[float, float]:
+    """Best-of-``reps`` µs per render over ``contexts``: (wall clock, process CPU time).
+
+    CPU time is the steadier figure on a shared machine.
+    """
+    registry = registry or load_registry([])
     render(template_id, contexts[0], registry=registry)  # warm-up: compile, hash
-    best = float("inf")
+    best_wall = best_cpu = float("inf")
     for _ in range(reps):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for ctx in contexts:
             render(template_id, ctx, registry=registry)
-        best = min(best, (time.perf_counter() - t0) / len(contexts))
-    return best * 1e6
+        best_wall = min(best_wall, (time.perf_counter() - t0) / len(contexts))
+        best_cpu = min(best_cpu, (time.process_time() - c0) / len(contexts))
+    return best_wall * 1e6, best_cpu * 1e6
 
 
 def main() -> None:
@@ -47,8 +51,9 @@ def main() -> None:
         pstats.Stats("/tmp/bench_prompts.prof").sort_stats("tottime").print_stats(25)
         return
     for tid in ("base", "hsn"):
-        us = bench(tid, contexts)
-        print(f"render {tid:4s} (20 frames): {us:8.1f} µs per render (best of 5 x {len(contexts)})")
+        wall, cpu = bench(tid, contexts)
+        print(f"render {tid:4s} (20 frames): {wall:8.1f} µs wall, {cpu:8.1f} µs CPU per render "
+              f"(best of 5 x {len(contexts)}; target hsn <= 500 µs)")
 
 
 if __name__ == "__main__":

@@ -36,7 +36,7 @@ app.add_typer(norms_cmds.app, name="norms", help="Norm metrics per frame and the
 app.add_typer(templates_cmds.app, name="templates", help="Prompt templates: list, show, render, validate.")
 app.add_typer(models_cmds.app, name="models", help="The model registry: list, check.")
 app.command("run")(run_cmds.run)
-app.command("leaderboard")(leaderboard_cmds.leaderboard)
+app.add_typer(leaderboard_cmds.app, name="leaderboard")
 
 
 def main() -> None:

@@ -77,7 +77,7 @@ def execute(*, command: str, models: str, strategies: str, keyframes: int | None
                 S.ensure_default_data()
         data = path
     try:
-        dataset = load_dataset(data)
+        dataset = load_dataset(data, cache=True)
     except (ValueError, FileNotFoundError) as exc:
         console.print(f"[red]error:[/] {exc}")
         return EXIT_USAGE

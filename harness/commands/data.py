@@ -182,3 +182,113 @@ def keyframes(
 # synthetic population: `synth` and `calibrate` are added here by the population contributor
 # (they reuse harness.data.summary.population_summary / contingency_test for the targets).
 # ---------------------------------------------------------------------------------------------
+
+
+def _population_dirs(path: Path) -> tuple[Path, Path | None]:
+    """(human-human dir, human-robot dir or None) of a `synth` output or a single data dir."""
+    if (path / "human-human" / "games.csv").is_file():
+        hr = path / "human-robot"
+        return path / "human-human", hr if (hr / "games.csv").is_file() else None
+    return path, None
+
+
+@app.command()
+def synth(
+    out: Path = typer.Option(..., "--out", help="output directory (gets human-human/ and "
+                                                "human-robot/ data sets)"),
+    seed: int = typer.Option(0, help="seed of the whole population (traits, schedule, noise)"),
+    groups: int = typer.Option(32, min=1, help="groups of three participants (paper: 32)"),
+    states: bool = typer.Option(True, "--states/--no-states",
+                                help="write the recorded states ped_x, ped_v, veh_y, veh_v"),
+) -> None:
+    """Play the full protocol of Methods 4.1 with the synthetic human-proxy population
+    (docs/population.md): 32 groups x 108 trials, one human-human and one human-robot game
+    per trial. Writes OUT/human-human (the default data set) and OUT/human-robot, each with
+    dataset.json marked synthetic, and OUT/participants.csv (latent traits)."""
+    import csv
+
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from harness.data import write_dataset
+    from harness.population import generate_population
+
+    console = Console(stderr=True, highlight=False)
+    n_games = 2 * 108 * groups
+    with Progress("[progress.description]{task.description}", BarColumn(),
+                  MofNCompleteColumn(), TimeElapsedColumn(), console=console,
+                  transient=False) as bar:
+        task = bar.add_task(f"playing {n_games} games", total=n_games)
+        pop = generate_population(seed, groups,
+                                  progress=lambda done, total: bar.update(task, completed=done))
+        bar.update(task, completed=n_games)
+        wtask = bar.add_task("writing", total=2)
+        for sub, ds in (("human-human", pop.human_human), ("human-robot", pop.human_robot)):
+            write_dataset(ds, out / sub, include_states=states, info=ds.info)
+            bar.advance(wtask)
+    with (out / "participants.csv").open("w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        tr = pop.traits.as_dict()
+        w.writerow(["participant", "cohort", *tr])
+        for i, pid in enumerate(pop.participants.tolist()):
+            w.writerow([pid, pop.cohorts[i], *(f"{float(v[i]):.6g}" for v in tr.values())])
+    typer.echo(f"wrote {len(pop.human_human)} human-human games to {out / 'human-human'} and "
+               f"{len(pop.human_robot)} human-robot games to {out / 'human-robot'} "
+               f"(SYNTHETIC, seed {seed})")
+
+
+@app.command()
+def calibrate(
+    path: Path | None = typer.Argument(None, help="a `synth` output directory (or one data "
+                                                  "set); omit with --synth"),
+    in_process: bool = typer.Option(False, "--synth", help="generate in memory instead"),
+    seed: int = typer.Option(0, help="seed for --synth"),
+    groups: int = typer.Option(32, min=1, help="groups for --synth (paper: 32)"),
+    loose: bool | None = typer.Option(None, "--loose/--strict",
+                                      help="wider bounds (default: loose below 32 groups)"),
+    as_json: bool = typer.Option(False, "--json", help="print the report as JSON"),
+    cache: bool = _CACHE,
+) -> None:
+    """Compare a population with the paper's figures (DESIGN.md calibration table): each
+    target beside the achieved value. Exit code 1 if any target misses."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from harness.population.calibrate import calibration_report, format_report
+
+    if in_process:
+        from harness.population import generate_population
+
+        pop = generate_population(seed, groups)
+        hh, hr = pop.human_human, pop.human_robot
+    elif path is None:
+        typer.echo("error: give a data directory or --synth", err=True)
+        raise typer.Exit(2)
+    else:
+        hh_dir, hr_dir = _population_dirs(path)
+        hh = _load(hh_dir, cache)
+        hr = _load(hr_dir, cache) if hr_dir is not None else None
+    if loose is None:
+        loose = len(hh) < 3456
+    rep = calibration_report(hh, hr, loose=loose)
+    if as_json:
+        typer.echo(json.dumps({"ok": rep.ok, "targets": [
+            {"name": t.name, "paper": t.paper, "lo": t.lo, "hi": t.hi, "value": t.value,
+             "ok": t.ok} for t in rep.targets], "stats": rep.stats}, default=float))
+    else:
+        console = Console(highlight=False)
+        t = Table(title=f"calibration: {_label(hh)} ({len(hh)} games"
+                        f"{', loose bounds' if loose else ''})")
+        for c in ("target", "paper", "bounds", "achieved", ""):
+            t.add_column(c, justify="left" if c in ("target", "") else "right")
+        for name, paper, bounds, val, ok in format_report(rep):
+            t.add_row(name, paper, bounds, val, "[green]ok[/green]" if ok == "ok"
+                      else "[red]MISS[/red]")
+        console.print(t)
+        if rep.ok:
+            console.print("[green]all targets met[/green]")
+        else:
+            console.print(f"[red]{len(rep.misses)} target(s) missed:[/red] "
+                          + "; ".join(m.name for m in rep.misses))
+    if not rep.ok:
+        raise typer.Exit(1)

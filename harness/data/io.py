@@ -199,6 +199,171 @@ def _lines(text: str):
 
 
 # ---------------------------------------------------------------------------------------------
+# fast path for frames.csv: byte-level numpy parsing
+# ---------------------------------------------------------------------------------------------
+
+_DIGIT0 = 48
+
+
+class _FastFrames:
+    """frames.csv parsed with numpy from bytes; ``None`` from :func:`_fast_frames` whenever
+    anything is irregular, so that the csv path (:class:`_Table`) reports the exact error."""
+
+    def __init__(self, path: Path, n: int, header: list[str], fgame, frame, ped, veh, rec):
+        self.path, self.n, self.cols = path, n, dict.fromkeys(header)
+        self.fgame, self.frame, self.ped, self.veh, self.rec = fgame, frame, ped, veh, rec
+
+    def line(self, i: int) -> int:
+        return i + 2
+
+    def fail(self, i: int, col: str | None, problem: str):
+        raise DataFormatError(self.path, self.line(i), col, problem)
+
+
+def _field_matrix(data: np.ndarray, start: np.ndarray, length: np.ndarray, width: int):
+    """(n, width) bytes of each field, zero-padded, and the mask of real bytes."""
+    k = np.arange(width, dtype=np.int64)
+    idx = start[:, None] + k[None, :]
+    np.minimum(idx, len(data) - 1, out=idx)
+    out = data[idx]
+    m = k[None, :] < length[:, None]
+    out[~m] = 0
+    return out, m
+
+
+def _parse_ints(data, start, length):
+    if len(start) == 0:
+        return np.zeros(0, np.int64)
+    if length.min() < 1 or length.max() > 9:
+        return None
+    mat, m = _field_matrix(data, start, length, int(length.max()))
+    dig = mat.astype(np.int64) - _DIGIT0
+    if ((dig < 0) | (dig > 9))[m].any():
+        return None
+    val = np.zeros(len(start), np.int64)
+    for j in range(mat.shape[1]):
+        val = np.where(m[:, j], val * 10 + dig[:, j], val)
+    return val
+
+
+def _parse_decimals(data, start, length):
+    """Plain decimals ``-?d+(.d*)?``; ``None`` if any field is anything else. The value is
+    within one ulp of ``float()`` (integer and fraction parts combined in float64)."""
+    if len(start) == 0:
+        return np.zeros(0)
+    if length.min() < 1 or length.max() > 24:
+        return None
+    mat, m = _field_matrix(data, start, length, int(length.max()))
+    neg = mat[:, 0] == 45
+    m = m.copy()
+    m[:, 0] &= ~neg
+    dot = (mat == 46) & m
+    if (dot.sum(axis=1) > 1).any():
+        return None
+    digit_mask = m & ~dot
+    dig = mat.astype(np.int64) - _DIGIT0
+    if ((dig < 0) | (dig > 9))[digit_mask].any():
+        return None
+    has_dot = dot.any(axis=1)
+    dot_pos = np.where(has_dot, dot.argmax(axis=1), length)
+    n_int = dot_pos - neg
+    n_frac = np.where(has_dot, length - dot_pos - 1, 0)
+    if (n_int < 1).any() or (n_int > 15).any() or (n_frac > 15).any():
+        return None
+    ipart = np.zeros(len(start), np.int64)
+    fpart = np.zeros(len(start), np.int64)
+    cols = np.arange(mat.shape[1])
+    for j in cols.tolist():
+        in_int = digit_mask[:, j] & (j < dot_pos)
+        in_frac = digit_mask[:, j] & (j > dot_pos)
+        ipart = np.where(in_int, ipart * 10 + dig[:, j], ipart)
+        fpart = np.where(in_frac, fpart * 10 + dig[:, j], fpart)
+    val = ipart + fpart / np.power(10.0, n_frac)
+    return np.where(neg, -val, val)
+
+
+_ACTION_BYTES = {b"acc": 1, b"dec": -1, b"hold": 0}
+
+
+def _fast_frames(path: Path, index: dict[str, int]) -> _FastFrames | None:
+    try:
+        raw = path.read_bytes()
+    except OSError:
+        return None
+    if raw.startswith(b"\xef\xbb\xbf"):
+        raw = raw[3:]
+    if b'"' in raw or b"\r" in raw:
+        return None
+    raw = raw.rstrip(b"\n") + b"\n"
+    head_end = raw.find(b"\n")
+    try:
+        header = [h.strip() for h in raw[:head_end].decode("utf-8").split(",")]
+    except UnicodeDecodeError:
+        return None
+    if len(set(header)) != len(header) or any(c not in header for c in FRAME_COLUMNS):
+        return None
+    ncol = len(header)
+    data = np.frombuffer(raw, dtype=np.uint8)
+    body0 = head_end + 1
+    sep = np.flatnonzero((data[body0:] == 44) | (data[body0:] == 10)) + body0
+    if len(sep) % ncol:
+        return None
+    n = len(sep) // ncol
+    is_nl = (data[sep] == 10).reshape(n, ncol)
+    if not (is_nl[:, -1].all() and not is_nl[:, :-1].any()):
+        return None
+    ends = sep.reshape(n, ncol)
+    starts = np.empty_like(ends)
+    starts[:, 1:] = ends[:, :-1] + 1
+    starts[1:, 0] = ends[:-1, -1] + 1
+    if n:
+        starts[0, 0] = body0
+    lens = ends - starts
+    col = {c: j for j, c in enumerate(header)}
+    # game_id -> index, by blocks of equal bytes
+    j = col["game_id"]
+    if n and lens[:, j].min() < 1:
+        return None
+    width = int(lens[:, j].max()) if n else 1
+    mat, _ = _field_matrix(data, starts[:, j], lens[:, j], width)
+    ids = np.ascontiguousarray(mat).view(f"S{width}").reshape(n)
+    change = np.flatnonzero(ids[1:] != ids[:-1]) + 1 if n else np.zeros(0, np.int64)
+    bstart = np.concatenate([[0], change]).astype(np.int64) if n else np.zeros(0, np.int64)
+    try:
+        bgame = np.array([index[ids[b].decode("utf-8")] for b in bstart.tolist()], np.int64)
+    except (KeyError, UnicodeDecodeError):
+        return None
+    blen = np.diff(np.concatenate([bstart, [n]]))
+    fgame = np.repeat(bgame, blen)
+    frame = _parse_ints(data, starts[:, col["frame"]], lens[:, col["frame"]])
+    if frame is None:
+        return None
+    acts = []
+    for c in ("ped_action", "veh_action"):
+        jj = col[c]
+        ln = lens[:, jj]
+        st = starts[:, jj]
+        if n and (ln.min() < 3 or ln.max() > 4):
+            return None
+        mat, _ = _field_matrix(data, st, ln, 4)
+        words = np.ascontiguousarray(mat).view("S4").reshape(n)
+        code = np.full(n, 99, np.int8)
+        for w, v in _ACTION_BYTES.items():
+            code[words == w] = v
+        if (code == 99).any():
+            return None
+        acts.append(code)
+    rec = {}
+    for c in FRAME_OPTIONAL:
+        if c in col:
+            v = _parse_decimals(data, starts[:, col[c]], lens[:, col[c]])
+            if v is None:
+                return None
+            rec[c] = v
+    return _FastFrames(path, n, header, fgame, frame, acts[0], acts[1], rec)
+
+
+# ---------------------------------------------------------------------------------------------
 # load
 # ---------------------------------------------------------------------------------------------
 
@@ -323,7 +488,7 @@ def load_dataset(path: str | Path, *, cache: bool = False) -> Dataset:
     return ds
 
 
-def _parse(path: Path, info: dict[str, Any]) -> Dataset:
+def _parse(path: Path, info: dict[str, Any], fast_path: bool = True) -> Dataset:
 
     g = _Table(path / GAMES_FILE, GAME_COLUMNS)
     game_id = g.text("game_id")
@@ -336,12 +501,18 @@ def _parse(path: Path, info: dict[str, Any]) -> Dataset:
     init = {c: g.floats(c) for c in GAME_COLUMNS[1:]}
     meta = {c: g.text(c, required=False) for c in g.header if c not in GAME_COLUMNS}
 
-    f = _Table(path / FRAMES_FILE, FRAME_COLUMNS)
-    fgame = f.lookup("game_id", index, GAMES_FILE)
-    frame = f.ints("frame")
-    ped_action = f.actions("ped_action")
-    veh_action = f.actions("veh_action")
-    recorded = {c: f.floats(c) for c in FRAME_OPTIONAL if c in f.cols}
+    fast = _fast_frames(path / FRAMES_FILE, index) if fast_path else None
+    if fast is not None:
+        f = fast
+        fgame, frame, ped_action, veh_action = fast.fgame, fast.frame, fast.ped, fast.veh
+        recorded = fast.rec
+    else:
+        f = _Table(path / FRAMES_FILE, FRAME_COLUMNS)
+        fgame = f.lookup("game_id", index, GAMES_FILE)
+        frame = f.ints("frame")
+        ped_action = f.actions("ped_action")
+        veh_action = f.actions("veh_action")
+        recorded = {c: f.floats(c) for c in FRAME_OPTIONAL if c in f.cols}
 
     # blocks of contiguous game_id
     n_rows = f.n
@@ -447,24 +618,24 @@ def write_dataset(ds: Dataset, path: str | Path, *, include_states: bool = True,
         fh.write("\n".join(lines) + ("\n" if lines else ""))
 
     lens = ds.n_frames
-    gid = np.repeat(np.array([_csv_text(str(x)) for x in ds.game_id], dtype=object), lens)
-    frame = (np.arange(int(ds.offsets[-1])) - np.repeat(ds.offsets[:-1], lens)).astype(str)
+    gid = np.repeat(np.array([_csv_text(str(x)) for x in ds.game_id], dtype=object),
+                    lens).tolist()
+    frame = ds.frame_index().tolist()
     names = np.array([ACTION_NAMES[-1], ACTION_NAMES[0], ACTION_NAMES[1]], dtype=object)
-    cols = [gid, frame, names[ds.ped_action.astype(np.int64) + 1],
-            names[ds.veh_action.astype(np.int64) + 1]]
+    cols = [gid, frame, names[ds.ped_action.astype(np.int64) + 1].tolist(),
+            names[ds.veh_action.astype(np.int64) + 1].tolist()]
     header = list(FRAME_COLUMNS)
+    fmt = "%s,%d,%s,%s"
     if include_states:
         st = ds.states(config)
         for k, c in enumerate(FRAME_OPTIONAL):
-            cols.append(np.char.mod(STATE_FORMAT, st[:, k]).astype(object))
+            cols.append(st[:, k].tolist())
             header.append(c)
+            fmt += "," + STATE_FORMAT
     with (path / FRAMES_FILE).open("w", newline="", encoding="utf-8") as fh:
         fh.write(",".join(header) + "\n")
-        if len(gid):
-            body = cols[0]
-            for c in cols[1:]:
-                body = body + "," + c
-            fh.write("\n".join(body.tolist()) + "\n")
+        if gid:
+            fh.write("\n".join(map(fmt.__mod__, zip(*cols, strict=True))) + "\n")
 
     doc = dict(ds.info)
     doc.update(info or {})

@@ -62,9 +62,10 @@ def category_codes(outcome, ped_score, veh_score, config: GameConfig = DEFAULT_C
     hi = 2 * config.r_ini + config.r_first  # 150
     width = (hi - lo) / 3.0
     # band 0 = top third (C1-C2), 1 = middle, 2 = bottom. A total on a band edge (e.g. 40
-    # change frames: 150 - 40 * 50/3 * 0.05 = 116.67) belongs to the higher band; the small
-    # tolerance makes that independent of float rounding (of how the frames split by role).
-    band = np.clip(np.floor((hi - total) / width - 1e-9), 0, 2).astype(int)
+    # change frames: 150 - 40 * 50/3 * 0.05 = 116.67) belongs to the lower band, as in
+    # docs/decisions.md; the small tolerance makes that independent of float rounding (of how
+    # the frames split between the players).
+    band = np.clip(np.floor((hi - total) / width + 1e-9), 0, 2).astype(int)
     code = 2 * band + np.where(outcome == PED_FIRST, 1, 0)
     code = np.where(outcome == COLLISION, 6, code)
     return np.where((outcome == TIMEOUT) | (outcome == RUNNING), -1, code)

@@ -159,3 +159,25 @@ class Scaler:
         except (OSError, json.JSONDecodeError) as exc:
             raise ValueError(f"{path}: cannot read scaler: {exc}") from exc
         return cls.from_dict(d, str(path))
+
+
+def sequence_windows(states_block, first: int = 0, length: int = WINDOW) -> np.ndarray:
+    """Windows for a block of equal-length state sequences (e.g. keyframe rollouts).
+
+    Args:
+        states_block: (K, L, 4) ped_x, ped_v, veh_y, veh_v; each sequence must start at its
+            game's first frame, or carry at least ``length - 1`` frames of history before
+            ``first`` (padding repeats the block's first frame).
+        first: index of the first window end in each sequence.
+
+    Returns:
+        (K * (L - first), length, 8) unscaled feature windows, sequence-major (windows of
+        sequence k are rows ``k*(L-first) .. (k+1)*(L-first)-1``), ready for
+        ``OutcomeModel.predict_windows``.
+    """
+    s = np.asarray(states_block)
+    if s.ndim != 3 or s.shape[-1] != 4:
+        raise ValueError(f"states_block must have shape (K, L, 4), got {s.shape}")
+    f = state_features(s)  # (K, L, 8)
+    idx = sequence_window_indices(s.shape[1], length, first)  # (L-first, length)
+    return f[:, idx].reshape(-1, length, N_FEATURES)

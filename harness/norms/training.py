@@ -106,7 +106,7 @@ def train_outcome_model(dataset, epochs: int = 25, thin: int = 1, seed: int = SE
                         val_frac: float = 0.2, batch_size: int = 256, lr: float = 1e-3,
                         threads: int | None = None,
                         on_step: Callable[[int, int, int, float], None] | None = None,
-                        states=None):
+                        states=None, strict_deterministic: bool = False):
     """Train the outcome model on a :class:`harness.data.Dataset` (Supp. Note 6.3).
 
     Args:
@@ -118,6 +118,10 @@ def train_outcome_model(dataset, epochs: int = 25, thin: int = 1, seed: int = SE
         threads: ``torch.set_num_threads`` (default: leave as is).
         on_step: callback ``(epoch, step, steps_per_epoch, loss)`` after every batch.
         states: precomputed ``dataset.states()`` (optional).
+        strict_deterministic: call ``torch.use_deterministic_algorithms(True)``. Off by
+            default: on CPU it disables the oneDNN LSTM kernel and makes a training step 7-20x
+            slower; with fixed seeds and a fixed thread count the oneDNN path is reproducible
+            run to run (tests/norms check it), see docs/outcome-model.md.
 
     Returns:
         ``(OutcomeModel, TrainResult)``; the model's metadata holds split, metrics, v_mean and
@@ -132,7 +136,8 @@ def train_outcome_model(dataset, epochs: int = 25, thin: int = 1, seed: int = SE
     if threads:
         torch.set_num_threads(int(threads))
     torch.manual_seed(seed)
-    torch.use_deterministic_algorithms(True)
+    np.random.seed(seed)
+    torch.use_deterministic_algorithms(bool(strict_deterministic))
     sim = dataset.simulate()
     labels_game = outcome_labels(sim.outcome)
     train_g, held_g = split_games(dataset.game_id, labels_game >= 0, seed, val_frac)
@@ -218,7 +223,8 @@ def model_metadata(dataset, model, res: TrainResult, thin: int, seed: int, val_f
                      "batch_size": batch_size, "lr": lr, "optimizer": "Adam",
                      "loss": "cross-entropy, equal class weights", "seconds": round(res.seconds, 1),
                      "epoch_losses": [round(v, 5) for v in res.losses],
-                     "torch_threads": torch.get_num_threads()},
+                     "torch_threads": torch.get_num_threads(),
+                     "strict_deterministic": torch.are_deterministic_algorithms_enabled()},
         "metrics": res.heldout,
         "v_mean": v_mean_of(states),
         "entropy_threshold": thr,

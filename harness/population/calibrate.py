@@ -13,8 +13,8 @@ import numpy as np
 
 from harness.data.dataset import Dataset
 from harness.data.summary import condition_levels, game_table, population_summary
-from harness.game import DEC, DEFAULT_CONFIG, HOLD, GameConfig
 from harness.game import ACC as _ACC
+from harness.game import DEC, DEFAULT_CONFIG, HOLD, GameConfig
 
 #: The paper's 6,924 keyframes (Methods 4.2).
 PAPER_KEYFRAMES = 6924
@@ -111,7 +111,12 @@ def population_stats(hh: Dataset, hr: Dataset | None = None,
     veh_first_bal = float(np.mean(t.outcome[nc] == "veh_first")) if nc.any() else float("nan")
     hs = np.array(list(per_participant_scores(hh, config).values())) if "ped_player" in hh.meta \
         else np.array([np.nan])
-    kf = keyframe_candidates(hh)
+    try:  # the data stage's extractor (the one `harness data keyframes` uses)
+        from harness.data.keyframes import extract_candidates
+
+        kf = {k: int(v) for k, v in extract_candidates(hh).counts().items()}
+    except ImportError:  # pragma: no cover - older data stage
+        kf = keyframe_candidates(hh)
     out = {
         "n_games": len(hh),
         "duration_mean_s": s.duration_mean_s, "duration_sd_s": s.duration_sd_s,

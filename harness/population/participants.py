@@ -40,7 +40,7 @@ from harness.population.robot import time_to_point_full_acc
 TRAIT_NAMES: tuple[str, ...] = (
     "assertiveness", "advantage_sensitivity", "advantage_gain", "penalty_sensitivity",
     "delay", "noise", "decision_period", "commit_s", "press_frames", "gap_frames",
-    "deadband", "yield_margin_s", "open_threshold", "impatience",
+    "deadband", "yield_margin_s", "open_threshold", "impatience", "patience_s",
 )
 
 
@@ -65,31 +65,44 @@ class TraitDistribution:
         deadband: tolerated speed error, fraction of v_max.
         yield_margin_s: safety margin of a yielding player behind the opponent, s.
         open_threshold: D0 above which a player accelerates at the start.
-        impatience: growth of D while yielding, s per s (breaks deadlocks).
+        impatience: growth of D while slow and not going, s per s.
+        patience_s: time slow and not going after which the player goes for good (log-normal
+            median, log-s.d.), s: breaks deadlocks.
         w_now: population weight of the current-speed time in the perceived times.
-        hyst: hysteresis of the go/yield switch, s.
+        hyst: with no conflict predicted, a going player cruises when D < -hyst, s.
         decision_noise: s.d. of a per-decision noise added to D, s.
         game_noise: s.d. of a per-game, per-player bias added to D, s.
+        conflict_threshold: when a conflict is predicted, a player goes if D exceeds it, else
+            yields, s.
+        go_threshold: with no conflict predicted, a player who is ahead goes when D exceeds it.
+        w_conflict: weight of the current-speed lead in a predicted conflict.
+        horizon_s: a conflict is considered only when an agent would enter the conflict area
+            within this time, s.
     """
 
-    assertiveness: tuple[float, float] = (0.0, 0.8)
-    advantage_sensitivity: tuple[float, float] = (1.0, 0.3)
-    advantage_gain: tuple[float, float] = (0.6, 0.3)
+    assertiveness: tuple[float, float] = (0.3, 1.0)
+    advantage_sensitivity: tuple[float, float] = (0.7, 0.3)
+    advantage_gain: tuple[float, float] = (0.3, 0.2)
     penalty_sensitivity: tuple[float, float] = (0.4, 0.3)
     delay: tuple[float, float] = (6.0, 0.3)
-    noise: tuple[float, float] = (0.15, 0.06)
-    decision_period: tuple[float, float] = (8.0, 0.3)
-    commit_s: tuple[float, float] = (1.2, 0.3)
-    press_frames: tuple[float, float] = (8.0, 0.5)
-    gap_frames: tuple[float, float] = (4.0, 0.4)
-    deadband: tuple[float, float] = (0.06, 0.02)
+    noise: tuple[float, float] = (0.2, 0.08)
+    decision_period: tuple[float, float] = (6.0, 0.3)
+    commit_s: tuple[float, float] = (0.6, 0.3)
+    press_frames: tuple[float, float] = (20.0, 0.5)
+    gap_frames: tuple[float, float] = (3.0, 0.4)
+    deadband: tuple[float, float] = (0.03, 0.01)
     yield_margin_s: tuple[float, float] = (0.6, 0.3)
-    open_threshold: tuple[float, float] = (-1.0, 0.8)
-    impatience: tuple[float, float] = (0.6, 0.3)
-    w_now: float = 0.3
-    hyst: float = 0.3
+    open_threshold: tuple[float, float] = (-3.0, 0.8)
+    impatience: tuple[float, float] = (0.3, 0.2)
+    patience_s: tuple[float, float] = (0.8, 0.5)
+    w_now: float = 0.15
+    hyst: float = 1.5
     decision_noise: float = 0.3
-    game_noise: float = 0.5
+    game_noise: float = 1.0
+    conflict_threshold: float = 0.9
+    horizon_s: float = 3.0
+    w_conflict: float = 0.8
+    go_threshold: float = -0.3
 
     def replace(self, **kw) -> TraitDistribution:
         """A copy with some fields changed."""
@@ -100,13 +113,14 @@ class TraitDistribution:
 
 DEFAULT_TRAITS = TraitDistribution()
 
-_LOGNORMAL = {"delay", "decision_period", "press_frames", "gap_frames"}
+_LOGNORMAL = {"delay", "decision_period", "press_frames", "gap_frames", "patience_s"}
 _RANGES: dict[str, tuple[float, float]] = {
     "assertiveness": (-3.0, 3.0), "advantage_sensitivity": (0.2, 2.5),
     "advantage_gain": (0.0, 2.0), "penalty_sensitivity": (-0.5, 2.0), "delay": (2, 14),
     "noise": (0.02, 0.5), "decision_period": (3, 25), "commit_s": (0.4, 2.5),
     "press_frames": (2, 40), "gap_frames": (1, 20), "deadband": (0.02, 0.2),
     "yield_margin_s": (0.0, 2.0), "open_threshold": (-4.0, 3.0), "impatience": (0.0, 3.0),
+    "patience_s": (0.3, 6.0),
 }
 
 
@@ -128,6 +142,7 @@ class Traits:
     yield_margin_s: np.ndarray
     open_threshold: np.ndarray
     impatience: np.ndarray
+    patience_s: np.ndarray
 
     def __len__(self) -> int:
         return int(self.assertiveness.shape[0])
@@ -201,7 +216,7 @@ class HumanProxyPlayers:
         self.clear = col(config.collision_x, config.collision_y)
         pos0 = np.stack([np.asarray(ped_x0, float), np.asarray(veh_y0, float)])
         vel0 = np.stack([np.asarray(ped_v0, float), np.asarray(veh_v0, float)])
-        t0 = self._perceived_times(pos0, vel0)
+        t0 = self._potential_times(pos0, vel0)
         self.a0 = np.clip(t0[::-1] - t0, -5.0, 5.0)
         self.pen_shift = np.stack([tr["penalty_sensitivity"][0],
                                    -0.5 * tr["penalty_sensitivity"][1]])
@@ -225,25 +240,24 @@ class HumanProxyPlayers:
 
     # -- perception ------------------------------------------------------------------------
 
-    def _perceived_times(self, pos, vel):
-        """Perceived time to the conflict point of each slot's own agent, (2, N), s."""
+    def _potential_times(self, pos, vel):
+        """Initial-advantage view: blend of the current-speed and the full-acceleration time to
+        the conflict point, (2, N), s (weight ``w_now`` on the current-speed time)."""
         d = np.maximum(-pos, 0.0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_now = np.where(vel > 0.05, d / np.maximum(vel, 0.05), 20.0)
-        t_now = np.minimum(t_now, 20.0)
+        t_now = np.minimum(d / np.maximum(vel, 0.05), 20.0)
         t_full = time_to_point_full_acc(d, vel, self.v_max, self.a_acc)
         w = self.dist.w_now
-        t = w * t_now + (1.0 - w) * t_full
-        # an agent already past the conflict area no longer competes
-        return np.where(pos >= self.clear, -5.0, t)
+        return w * t_now + (1.0 - w) * t_full
 
-    def _decision_variable(self, pos, vel):
-        t = self._perceived_times(pos, vel)
-        noise = np.exp(self.tr["noise"] * self.rng.standard_normal((2, self.n)))
-        t_opp = t[::-1] * noise
-        lead = t_opp - t
-        eps = self.dist.decision_noise * self.rng.standard_normal((2, self.n))
-        return self.tr["advantage_sensitivity"] * lead + self.offset + eps, t
+    def _windows(self, pos, vel):
+        """Constant-speed prediction of each agent's conflict-area window, (2, N) each, s:
+        ``(t_center, t_entry, t_exit, cleared)``; a standing agent gets 20 s."""
+        v = np.maximum(vel, 0.05)
+        t_c = np.minimum(np.maximum(-pos, 0.0) / v, 20.0)
+        t_in = np.minimum(np.maximum(-pos - self.clear, 0.0) / v, 20.0)
+        t_out = np.minimum(np.maximum(-pos + self.clear, 0.0) / v, 40.0)
+        cleared = pos >= self.clear
+        return t_c, t_in, t_out, cleared
 
     # -- one frame -------------------------------------------------------------------------
 
@@ -254,59 +268,76 @@ class HumanProxyPlayers:
             ``(ped_action, veh_action)`` int8 arrays of shape (N,).
         """
         n = self.n
+        dist = self.dist
         pos_now = np.stack([state[:, 0], state[:, 2]])
         vel_now = np.stack([state[:, 1], state[:, 3]])
         self._hist.append(np.stack([pos_now, vel_now]))
         if len(self._hist) > self.max_delay + 1:
             self._hist.pop(0)
-        # delayed perception: state at frame - delay (the oldest kept frame before that)
-        h = np.stack(self._hist)  # (K, 2, 2, N)
+        # delayed perception: slot r sees both agents as they were ``delay_r`` frames ago
+        h = np.stack(self._hist)  # (K, 2 [pos, vel], 2 [agent], N)
         k = h.shape[0]
         idx = np.clip(k - 1 - self.delay, 0, k - 1)  # (2, N)
-        slots = np.arange(2)[:, None]
-        games = np.arange(n)[None, :]
-        # perceived own and opponent state of slot r: both agents at frame - delay_r
-        pos_seen = np.empty((2, 2, n))
-        vel_seen = np.empty((2, 2, n))
-        for r in range(2):
-            pos_seen[r] = h[idx[r], 0, :, np.arange(n)].T
-            vel_seen[r] = h[idx[r], 1, :, np.arange(n)].T
-        del slots, games
+        ar = np.arange(n)
+        own_pos = np.stack([h[idx[0], 0, 0, ar], h[idx[1], 0, 1, ar]])
+        own_vel = np.stack([h[idx[0], 1, 0, ar], h[idx[1], 1, 1, ar]])
+        opp_pos = np.stack([h[idx[0], 0, 1, ar], h[idx[1], 0, 0, ar]])
+        opp_vel = np.stack([h[idx[0], 1, 1, ar], h[idx[1], 1, 0, ar]])
+        opp_clear = self.clear[::-1]
 
-        # decision variable per slot from its own (delayed) view
-        t_self = np.empty((2, n))
-        D = np.empty((2, n))
-        for r in range(2):
-            d_r, t_r = self._decision_variable(pos_seen[r], vel_seen[r])
-            D[r] = d_r[r]
-            t_self[r] = t_r[r]
-        D = D + self.tr["impatience"] * self.wait_s
+        sc, s_in, s_out, s_cleared = self._windows(own_pos, own_vel)
+        v_o = np.maximum(opp_vel, 0.05)
+        noise = np.exp(self.tr["noise"] * self.rng.standard_normal((2, n)))
+        oc = np.minimum(np.maximum(-opp_pos, 0.0) / v_o, 20.0) * noise
+        o_in = np.minimum(np.maximum(-opp_pos - opp_clear, 0.0) / v_o, 20.0) * noise
+        o_out = np.minimum(np.maximum(-opp_pos + opp_clear, 0.0) / v_o, 40.0) * noise
+        o_cleared = opp_pos >= opp_clear
+        # perceived lead: the constant-speed lead blended with the full-acceleration one
+        pt_s = self._potential_times(own_pos, own_vel)
+        pt_o = self._potential_times(opp_pos[::-1], opp_vel[::-1])[::-1] * noise  # agent params
+        lead = np.where(s_cleared, 20.0, np.where(o_cleared, -20.0, pt_o - pt_s))
+        lead_now = np.where(s_cleared, 20.0, np.where(o_cleared, -20.0, oc - sc))
+        eps = dist.decision_noise * self.rng.standard_normal((2, n))
+        base = self.offset + self.tr["impatience"] * self.wait_s + eps
+        D = self.tr["advantage_sensitivity"] * lead + base
+        # in a predicted conflict the lead at the current speeds counts too (an opponent who
+        # slows down is seen to give way)
+        wc = dist.w_conflict
+        D_conf = self.tr["advantage_sensitivity"] * ((1 - wc) * lead + wc * lead_now) + base
+        margin = self.tr["yield_margin_s"]
+        conflict = ((s_in < o_out + margin) & (o_in < s_out + margin) & ~s_cleared & ~o_cleared
+                    & (np.minimum(s_in, o_in) < dist.horizon_s))
 
         if not self._started:
             self._started = True
-            self.intent = np.where(D > self.tr["open_threshold"], 1, 0).astype(np.int8)
+            d0 = self.tr["advantage_sensitivity"] * self.a0 + self.offset + eps
+            self.intent = np.where(d0 > self.tr["open_threshold"], 1, 0).astype(np.int8)
         else:
             moment = (frame % self.period) == self.phase
-            self.committed |= (self.intent == 1) & (t_self < self.tr["commit_s"]) & (t_self >= 0)
-            hyst = self.dist.hyst
-            to_go = moment & (D > hyst)
-            to_yield = moment & (D < -hyst) & ~self.committed
-            self.intent = np.where(to_go, 1, np.where(to_yield, -1, self.intent)).astype(np.int8)
-        waiting = self.intent == -1
-        self.wait_s = np.where(waiting, self.wait_s + self.config.dt,
-                               np.where(self.intent == 1, 0.0, self.wait_s))
+            self.committed |= (self.intent == 1) & (sc < self.tr["commit_s"])
+            go_c = conflict & (D_conf > dist.conflict_threshold)
+            yield_c = conflict & ~go_c & ~self.committed
+            # no conflict predicted: the clear leader goes, a clearly behind goer or a yielder
+            # whose conflict has disappeared cruises
+            go_n = ~conflict & (D > dist.go_threshold) & (lead > 0)
+            cruise_n = ~conflict & ~go_n & (((self.intent == 1) & (D < -dist.hyst)
+                                             & ~self.committed) | (self.intent == -1))
+            new = np.where(go_c | go_n, 1, np.where(yield_c, -1, np.where(cruise_n, 0,
+                                                                            self.intent)))
+            self.intent = np.where(moment, new, self.intent).astype(np.int8)
+        # waiting: not going and slow while the opponent is seen slow too (a deadlock)
+        slow = ((self.intent != 1) & (vel_now < 0.3 * self.v_max)
+                & (opp_vel < 0.3 * self.v_max[::-1]))
+        self.wait_s = np.where(slow, self.wait_s + self.config.dt, self.wait_s)
+        fed_up = slow & (self.wait_s > self.tr["patience_s"])
+        self.intent = np.where(fed_up, 1, self.intent).astype(np.int8)
+        self.committed |= fed_up
 
         # desired speed (own speed is felt without delay)
         v_own = vel_now
-        opp_pos = np.stack([pos_seen[0][1], pos_seen[1][0]])
-        opp_vel = np.stack([vel_seen[0][1], vel_seen[1][0]])
-        opp_clear = self.clear[::-1]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_clear = (opp_clear - opp_pos) / np.maximum(opp_vel, 0.3)
-        t_clear = np.where(opp_pos >= opp_clear, 0.0, t_clear)
         d_entry = np.maximum(-pos_now - self.clear, 0.0)
-        v_yield = d_entry / np.maximum(t_clear + self.tr["yield_margin_s"], 0.05)
-        v_yield = np.where(opp_pos >= opp_clear, v_own, np.minimum(v_yield, v_own))
+        v_yield = d_entry / np.maximum(o_out + margin, 0.05)
+        v_yield = np.where(o_cleared, v_own, np.minimum(v_yield, v_own))
         v_des = np.where(self.intent == 1, self.v_max,
                          np.where(self.intent == -1, v_yield, v_own))
         self.v_des = v_des

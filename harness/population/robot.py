@@ -41,7 +41,7 @@ ROBOT_TYPES: tuple[str, str, str] = ("aggressive", "neutral", "yielding")
 #: Target SVO angle per type, degrees (Supp. Note 1.5).
 TARGET_SVO: dict[str, float] = {"aggressive": 30.0, "neutral": 45.0, "yielding": 60.0}
 #: Go/yield margin per type, s: go when T_opp - T_self_full_acceleration > margin.
-DECISION_MARGIN: dict[str, float] = {"aggressive": -1.5, "neutral": 0.3, "yielding": 3.0}
+DECISION_MARGIN: dict[str, float] = {"aggressive": -3.0, "neutral": -0.6, "yielding": 1.0}
 
 UNDECIDED, GO, YIELD = 0, 1, -1
 
@@ -64,9 +64,9 @@ class RobotParams:
     """
 
     target_svo: tuple[float, float, float] = (30.0, 45.0, 60.0)
-    margin: tuple[float, float, float] = (-1.5, 0.3, 3.0)
-    zone_ped_m: float = 7.5
-    zone_veh_m: float = 15.0
+    margin: tuple[float, float, float] = (-3.0, -0.6, 1.0)
+    zone_ped_m: float = 10.0
+    zone_veh_m: float = 20.0
     time_cap_s: float = 20.0
 
 

@@ -18,9 +18,10 @@ from __future__ import annotations
 import hashlib
 import os
 import re
+import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -56,7 +57,9 @@ PAPER_STRATEGIES: tuple[str, ...] = ("base", "scot", "ra", "hsn")
 ABLATION_STRATEGIES: tuple[str, ...] = ("base", "a", "v", "p", "va", "pa", "pv", "hsn")
 
 _ID_RE = re.compile(r"^[a-z0-9][a-z0-9_\-]*$")
-_MESSAGE_RE = re.compile(r"^<\|message:(system|user|assistant)\|>[ \t]*$", re.MULTILINE)
+# no leading ``^`` (it defeats the regex engine's literal-prefix search); line start checked in code
+_MESSAGE_RE = re.compile(r"<\|message:(system|user|assistant)\|>[ \t]*$", re.MULTILINE)
+_BLANK_RUN_RE = re.compile(r"\n\n\n+")
 
 
 def repo_templates_dir() -> Path:
@@ -227,10 +230,15 @@ def parse_header(path: str | Path, text: str | None = None) -> TemplateInfo:
 
 
 class _DirsLoader(jinja2.BaseLoader):
-    """Loads ``name`` from the first directory that has it; strips front matter."""
+    """Loads ``name`` from the first directory that has it; strips front matter.
+
+    ``sources`` (name -> (path, bytes)) is filled by the registry with the exact bytes it
+    hashed; a name found there is served from it, so the compiled text is the hashed text.
+    """
 
     def __init__(self, dirs: Sequence[Path]):
         self.dirs = tuple(dirs)
+        self.sources: dict[str, tuple[Path, bytes]] = {}
 
     def find(self, name: str) -> Path | None:
         parts = split_template_path(name)
@@ -241,6 +249,10 @@ class _DirsLoader(jinja2.BaseLoader):
         return None
 
     def get_source(self, environment: jinja2.Environment, template: str) -> tuple[str, str, Callable[[], bool]]:
+        known = self.sources.get(template)
+        if known is not None:
+            path, data = known
+            return _strip_front_matter(data.decode("utf-8")), str(path), lambda: True
         path = self.find(template)
         if path is None:
             raise jinja2.TemplateNotFound(template)
@@ -272,17 +284,114 @@ def format_number(value: Any, digits: int = 2) -> str:
     return s
 
 
+def _num(value: Any) -> str:
+    """Filter ``num``: :func:`format_number` with 2 digits, without the generic overhead."""
+    if value is None:
+        raise jinja2.TemplateRuntimeError("a number to format is None (missing snapshot field?)")
+    s = f"{float(value):.2f}"
+    return "0.00" if s == "-0.00" else s
+
+
+def _deg(value: Any) -> str:
+    """Filter ``deg``: :func:`format_number` with 1 digit (SVO angles, degrees)."""
+    if value is None:
+        raise jinja2.TemplateRuntimeError("a number to format is None (missing snapshot field?)")
+    s = f"{float(value):.1f}"
+    return "0.0" if s == "-0.0" else s
+
+
+#: SnapshotFrame fields written with 1 decimal (degrees); every other number gets 2 (Fig. S5).
+DEGREE_FIELDS: frozenset[str] = frozenset({"svo_ped", "svo_veh", "svo_sum"})
+_BASE_FIELDS = ("t", "ped_x", "ped_v", "ped_dist", "ped_ttc", "veh_y", "veh_v", "veh_dist", "veh_ttc")
+_AUG_FIELDS = ("svo_ped", "svo_veh", "cum_entropy", "svo_sum")
+_BASE_FMT = "\x00".join(["%.2f"] * len(_BASE_FIELDS))
+_AUG_FMT = "\x00".join("%.1f" if n in DEGREE_FIELDS else "%.2f" for n in _AUG_FIELDS)
+
+
+class FrameText(dict):
+    """One snapshot frame as already-formatted text (the ``frames_text`` template variable).
+
+    Keys: every :class:`~harness.types.SnapshotFrame` field formatted as the ``num`` / ``deg``
+    filters would (2 decimals; SVO fields 1 decimal; ``frame`` as an integer), null augmented
+    fields left out (using one is an undefined-variable error), plus ``index`` (1-based
+    position in the snapshot, text) and ``current`` (true for the last frame). Only strings
+    and bools inside, so the environment reads its keys as attributes without the sandbox's
+    per-access checks.
+    """
+
+    __slots__ = ()
+
+
+def frames_text(frames: Sequence[Any]) -> list[FrameText]:
+    """Pre-format a snapshot's frames for the templates (see :class:`FrameText`).
+
+    One ``%``-format per frame and group of fields; ``-0.00`` / ``-0.0`` become ``0.00`` / ``0.0``
+    exactly as in :func:`format_number`.
+    """
+    out: list[FrameText] = []
+    last = len(frames)
+    for i, f in enumerate(frames, start=1):
+        try:
+            text = _BASE_FMT % (f.t, f.ped_x, f.ped_v, f.ped_dist, f.ped_ttc, f.veh_y, f.veh_v, f.veh_dist, f.veh_ttc)
+        except TypeError:  # a null field: leave it out (an undefined variable if used)
+            row = FrameText(_format_fields(f, _BASE_FIELDS))
+        else:
+            row = FrameText(zip(_BASE_FIELDS, _no_minus_zero(text), strict=True))
+        aug = (f.svo_ped, f.svo_veh, f.cum_entropy, f.svo_sum)
+        if None not in aug:
+            row.update(zip(_AUG_FIELDS, _no_minus_zero(_AUG_FMT % aug), strict=True))
+        elif aug != (None, None, None, None):
+            row.update(_format_fields(f, _AUG_FIELDS))
+        row["frame"] = str(f.frame)
+        row["index"] = str(i)
+        row["current"] = i == last
+        out.append(row)
+    return out
+
+
+def _no_minus_zero(text: str) -> list[str]:
+    parts = text.split("\x00")
+    if "-0.0" in text:
+        parts = [p[1:] if p.startswith("-") and float(p) == 0.0 else p for p in parts]
+    return parts
+
+
+def _format_fields(frame: Any, names: Iterable[str]) -> dict[str, str]:
+    out = {}
+    for name in names:
+        value = getattr(frame, name)
+        if value is not None:
+            out[name] = format_number(value, 1 if name in DEGREE_FIELDS else 2)
+    return out
+
+
+class _Environment(SandboxedEnvironment):
+    """The sandbox, with a fast attribute path for :class:`FrameText` (plain str/bool data)."""
+
+    def getattr(self, obj: Any, attribute: str) -> Any:
+        if type(obj) is FrameText:
+            try:
+                return obj[attribute]
+            except KeyError:
+                pass
+        return SandboxedEnvironment.getattr(self, obj, attribute)
+
+
 def _make_env(loader: jinja2.BaseLoader) -> SandboxedEnvironment:
-    env = SandboxedEnvironment(
+    # auto_reload off: the registry checks the files itself (stat signature, see
+    # TemplateRegistry._entry) and clears the compiled cache when any source changed.
+    env = _Environment(
         loader=loader,
         undefined=jinja2.StrictUndefined,
         trim_blocks=True,
         lstrip_blocks=True,
         keep_trailing_newline=True,
         autoescape=False,
+        auto_reload=False,
+        cache_size=-1,
     )
-    env.filters["num"] = format_number
-    env.filters["deg"] = lambda v: format_number(v, 1)
+    env.filters["num"] = _num
+    env.filters["deg"] = _deg
     env.globals["fail"] = _fail
     return env
 
@@ -298,9 +407,8 @@ def _template_location(exc: BaseException, known: Iterable[str]) -> tuple[str, i
 
 
 def _normalise(text: str) -> str:
-    lines = [ln.rstrip() for ln in text.split("\n")]
-    out = re.sub(r"\n{3,}", "\n\n", "\n".join(lines))
-    return out.strip()
+    out = "\n".join([ln.rstrip() for ln in text.split("\n")])
+    return _BLANK_RUN_RE.sub("\n\n", out).strip()
 
 
 def split_messages(text: str, file: str | Path = "<template>") -> tuple[dict[str, str], ...]:
@@ -309,7 +417,7 @@ def split_messages(text: str, file: str | Path = "<template>") -> tuple[dict[str
     Text without markers is one user message. Each message is normalised: trailing spaces cut,
     runs of blank lines collapsed to one, leading/trailing blank lines removed.
     """
-    marks = list(_MESSAGE_RE.finditer(text))
+    marks = [m for m in _MESSAGE_RE.finditer(text) if m.start() == 0 or text[m.start() - 1] == "\n"]
     if not marks:
         body = _normalise(text)
         if not body:
@@ -340,6 +448,7 @@ def template_variables(context: PromptContext, info: TemplateInfo) -> dict[str, 
         "ped_initial_speed": context.ped_v0,
         "veh_initial_speed": context.veh_v0,
         "frames": list(context.frames),
+        "frames_text": frames_text(context.frames),
         "n_frames": len(context.frames),
         "opening_advantage": bool(context.opening_advantage),
         "entropy_threshold": context.entropy_threshold,
@@ -382,6 +491,7 @@ class TemplateRegistry:
         self.env = _make_env(self._loader)
         self._deps_cache: dict[tuple[str, bytes], tuple[str, ...]] = {}
         self._info_cache: dict[tuple[str, str], TemplateInfo] = {}
+        self._entries: dict[str, _Entry] = {}
 
     # discovery -----------------------------------------------------------------
     def _strategy_paths(self) -> dict[str, Path]:
@@ -480,30 +590,85 @@ class TemplateRegistry:
 
     def template_hash(self, template_id: str) -> str:
         """sha256 (hex) over the template file and all partials it includes, transitively."""
-        return _digest(self._collect(template_id))
+        return self._entry(template_id).digest
+
+    # per-process cache ---------------------------------------------------------
+    def _entry(self, template_id: str) -> _Entry:
+        """Header, hash, dependencies and compiled template of a strategy, cached.
+
+        The cache is valid while a stat signature is unchanged: (mtime, size, inode) of every
+        file the strategy uses and of every directory a dependency could be found in (all
+        search directories, so a new or overriding file shows up). Files changed less than
+        ``_RACY_NS`` before they were read are "racy" (a later edit within the filesystem's
+        timestamp granularity could keep mtime and size): such an entry is rebuilt, i.e. the
+        files are re-read and re-hashed, on every use until it is old enough.
+        """
+        e = self._entries.get(template_id)
+        if e is not None and e.trusted and _stat_signature(e.watch) == e.signature:
+            return e
+        return self._rebuild(template_id)
+
+    def _rebuild(self, template_id: str) -> _Entry:
+        started = time.time_ns()
+        path = self.path(template_id)
+        text = path.read_bytes().decode("utf-8")
+        key = (str(path), text)
+        info = self._info_cache.get(key)
+        if info is None:
+            info = self._info_cache[key] = parse_header(path, text)
+        collected = self._collect(template_id)
+        changed = False
+        for name, p, data in collected:
+            if self._loader.sources.get(name) != (p, data):
+                self._loader.sources[name] = (p, data)
+                changed = True
+        if changed:
+            self.env.cache.clear()  # recompile from the new sources
+        watch: dict[str, None] = dict.fromkeys(str(d) for d in self.dirs)
+        for name, _p, _data in collected:
+            parts = split_template_path(name)
+            for d in self.dirs:
+                for k in range(1, len(parts)):
+                    watch[str(d.joinpath(*parts[:k]))] = None
+        watch.update(dict.fromkeys(str(p) for _n, p, _d in collected))
+        paths = tuple(watch)
+        signature = _stat_signature(paths)
+        trusted = all(s is None or s[0] < started - _RACY_NS for s in signature)
+        entry = _Entry(
+            info=info,
+            digest=_digest(collected),
+            deps=tuple(str(p) for _n, p, _d in collected),
+            watch=paths,
+            signature=signature,
+            trusted=trusted,
+        )
+        self._entries[template_id] = entry
+        return entry
 
     # rendering -----------------------------------------------------------------
     def render_text(self, template_id: str, context: PromptContext) -> tuple[TemplateInfo, str, str]:
         """Render a strategy to raw text (before splitting into messages): (info, text, hash)."""
-        info = self.info(template_id)
+        entry = self._entry(template_id)
+        info = entry.info
         _check_context(context, info)
-        collected = self._collect(template_id)
-        deps = [(n, p) for n, p, _ in collected]
+        deps = entry.deps
         try:
-            template = self.env.get_template(info.name)
+            template = entry.template
+            if template is None:
+                template = entry.template = self.env.get_template(info.name)
             text = template.render(template_variables(context, info))
         except jinja2.TemplateSyntaxError as exc:
             raise TemplateError(exc.filename or info.path, exc.lineno, f"Jinja syntax error: {exc.message}") from None
         except jinja2.TemplateNotFound as exc:
-            loc = _template_location(exc, (str(p) for _, p in deps)) or (str(info.path), 0)
+            loc = _template_location(exc, deps) or (str(info.path), 0)
             raise TemplateError(loc[0], loc[1], f"missing partial {exc.name!r}") from None
         except jinja2.UndefinedError as exc:
-            loc = _template_location(exc, (str(p) for _, p in deps)) or (str(info.path), 0)
+            loc = _template_location(exc, deps) or (str(info.path), 0)
             raise TemplateError(loc[0], loc[1], f"undefined variable: {exc.message}") from None
         except (jinja2.TemplateError, TypeError, ValueError) as exc:
-            loc = _template_location(exc, (str(p) for _, p in deps)) or (str(info.path), 0)
+            loc = _template_location(exc, deps) or (str(info.path), 0)
             raise TemplateError(loc[0], loc[1], f"{type(exc).__name__}: {exc}") from None
-        return info, text, _digest(collected)
+        return info, text, entry.digest
 
     def render(self, template_id: str, context: PromptContext) -> RenderedPrompt:
         """Render ``template_id`` for ``context`` into chat messages (see :func:`render`)."""
@@ -514,6 +679,35 @@ class TemplateRegistry:
             template_hash=digest,
             messages=split_messages(text, info.path),
         )
+
+
+#: Files modified less than this before being read are re-checked by content (ns; 2 s).
+_RACY_NS = 2_000_000_000
+
+
+@dataclass(eq=False, slots=True)
+class _Entry:
+    """A strategy's cached resolution (see :meth:`TemplateRegistry._entry`)."""
+
+    info: TemplateInfo
+    digest: str
+    deps: tuple[str, ...]
+    watch: tuple[str, ...]
+    signature: tuple[tuple[int, int, int] | None, ...]
+    trusted: bool
+    template: jinja2.Template | None = field(default=None)
+
+
+def _stat_signature(paths: Iterable[str]) -> tuple[tuple[int, int, int] | None, ...]:
+    out: list[tuple[int, int, int] | None] = []
+    for p in paths:
+        try:
+            st = os.stat(p)
+        except OSError:
+            out.append(None)
+            continue
+        out.append((st.st_mtime_ns, st.st_size, st.st_ino))
+    return tuple(out)
 
 
 def _digest(collected: Iterable[tuple[str, Path, bytes]]) -> str:

@@ -288,6 +288,7 @@ class ProviderClient:
         self._stats: dict[str, ModelStats] = {}
         self._limits: dict[str, tuple[Any, asyncio.Semaphore, _RateLimiter]] = {}
         self._registered: set[str] = set()
+        self._inflight: dict[str, asyncio.Future[dict[str, Any]]] = {}
 
     # -- helpers --
     @property
@@ -392,11 +393,24 @@ class ProviderClient:
                 await self._record(spec, prompt, key, messages, params, hit, meta)
                 return self._completion(hit, "cache", key)
 
+        pending = self._inflight.get(key) if mode != "all" else None
+        if pending is not None:  # the same request is already on the wire: share its answer
+            answer = await asyncio.shield(pending)
+            st.cache_hits += 1
+            st.replayed_cost_usd += float(answer.get("cost_usd") or 0.0)
+            return self._completion(answer, "cache", key)
+        fut: asyncio.Future[dict[str, Any]] = asyncio.get_running_loop().create_future()
+        self._inflight[key] = fut
         try:
             answer = await self._live(spec, messages, params)
-        except BaseException:
+        except BaseException as exc:
             st.errors += 1
+            fut.set_exception(exc)
+            fut.exception()  # mark retrieved: no "never retrieved" warning without followers
             raise
+        finally:
+            self._inflight.pop(key, None)
+        fut.set_result(answer)
         if cache is not None:
             cache.set(key, answer)
         await self._record(spec, prompt, key, messages, params, answer, meta)

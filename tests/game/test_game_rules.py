@@ -238,10 +238,11 @@ def test_categories_hand_examples():
 
 
 def test_category_band_edges_do_not_depend_on_role_split():
-    # 40 change frames cost 33.33 in total: the edge 116.67 belongs to the top band whatever
-    # the split between the players; 41 frames fall into the middle band
-    for n_total, first, expect in [(40, VEH_FIRST, 0), (40, PED_FIRST, 1), (41, VEH_FIRST, 2),
-                                   (80, PED_FIRST, 3), (81, VEH_FIRST, 4)]:
+    # 40 change frames cost 33.33 in total: the edge 116.67 belongs to the lower band
+    # (docs/decisions.md: (116.7, 150] -> C1/C2) whatever the split between the players
+    for n_total, first, expect in [(39, VEH_FIRST, 0), (40, VEH_FIRST, 2), (40, PED_FIRST, 3),
+                                   (41, VEH_FIRST, 2), (79, PED_FIRST, 3), (80, PED_FIRST, 5),
+                                   (81, VEH_FIRST, 4)]:
         codes = set()
         for n_ped in range(0, min(n_total, 60) + 1):
             if n_total - n_ped > 60:

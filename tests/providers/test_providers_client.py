@@ -173,3 +173,28 @@ def test_rate_limiter_rpm_window():
 
 def test_retry_policy_is_configurable():
     assert RetryPolicy().max_attempts >= 3 and FAST_RETRY.initial_s < 0.01
+
+
+def test_identical_concurrent_requests_share_one_call(make_client):
+    with FakeServer(latency_s=0.05) as srv:
+        c = make_client(make_registry(srv.base_url), use_cache=False)
+
+        async def go():
+            return await asyncio.gather(*(c.complete(M, make_prompt(7), meta={}) for _ in range(5)))
+
+        outs = run(go())
+        assert srv.stats.requests == 1 and len({o.text for o in outs}) == 1
+        assert sorted(o.source for o in outs) == ["cache"] * 4 + ["live"]
+
+
+def test_identical_concurrent_failure_propagates(make_client):
+    with FakeServer(latency_s=0.05) as srv:
+        srv.enqueue(Fault("status", status=400))
+        c = make_client(make_registry(srv.base_url), use_cache=False)
+
+        async def go():
+            return await asyncio.gather(*(c.complete(M, make_prompt(7), meta={}) for _ in range(3)),
+                                        return_exceptions=True)
+
+        outs = run(go())
+        assert all(isinstance(o, ProviderBadRequestError) for o in outs) and srv.stats.requests == 1

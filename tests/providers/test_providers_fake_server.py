@@ -3,6 +3,7 @@ from __future__ import annotations
 import collections
 
 import httpx
+import pytest
 
 from harness.providers.fake_server import (
     V_MAX,
@@ -76,3 +77,14 @@ def test_http_models_and_chat():
         assert j["usage"]["prompt_tokens"] > 50
         assert j["choices"][0]["message"]["content"] == cautious_policy(body["messages"]).text
         assert srv.stats.requests == 1 and srv.stats.by_model["mock-cautious"] == 1
+
+
+def test_policies_read_the_real_templates():
+    templates = pytest.importorskip("harness.prompts.templates")
+    context = pytest.importorskip("harness.prompts.context")
+    reg = templates.load_registry()
+    for role, name in (("ped", "ped"), ("veh", "veh")):
+        for strategy in ("base", "hsn"):
+            p = reg.render(strategy, context.sample_context(role=role))
+            view = parse_game(list(p.messages))
+            assert view is not None and view.role == name, (strategy, role)

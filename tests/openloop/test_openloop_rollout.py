@@ -6,7 +6,7 @@ import asyncio
 
 import numpy as np
 import pytest
-from conftest import heuristic_predict, make_dataset
+from openloop_helpers import heuristic_predict, make_dataset
 
 from harness.openloop.rollout import (
     HORIZON,

@@ -54,6 +54,6 @@ def heuristic_predict(win: np.ndarray) -> np.ndarray:
     return e / e.sum(axis=1, keepdims=True)
 
 
-@pytest.fixture
-def toy_dataset() -> Dataset:
-    return make_dataset()
+
+
+

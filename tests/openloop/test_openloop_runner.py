@@ -7,8 +7,8 @@ import json
 
 import numpy as np
 import pytest
-from conftest import heuristic_predict, make_dataset
-from test_rollout import _data
+from openloop_helpers import heuristic_predict, make_dataset
+from test_openloop_rollout import _data
 
 from harness.openloop.rundir import RunDir, RunDirError, read_jsonl
 from harness.openloop.runner import BudgetExceeded, LLMCondition, Runner

@@ -1,0 +1,74 @@
+"""`harness norms ...`: per-frame norm metrics and the Fig. 3 analysis (Methods 4.3,
+Results 2.3). Heavy imports stay inside the command functions."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+app = typer.Typer(help="Norm metrics (entropy, cumulative entropy, SVO) per frame and the "
+                       "Fig. 3 analysis (docs/norms.md).", no_args_is_help=True)
+
+_MODEL = typer.Option(None, "--model", help="outcome model directory (default: shipped model)")
+
+
+def _load(data_dir: Path, model_dir: Path | None):
+    from harness.data import DataFormatError, load_dataset
+    from harness.norms.outcome_model import load_outcome_model
+
+    try:
+        ds = load_dataset(data_dir)
+    except (DataFormatError, FileNotFoundError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    try:
+        model = load_outcome_model(model_dir)
+    except (FileNotFoundError, ValueError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    return ds, model
+
+
+@app.command()
+def frames(
+    data_dir: Path = typer.Argument(..., help="data directory (games.csv + frames.csv)"),
+    out: Path = typer.Option(..., "--out", help="CSV file to write"),
+    games: str | None = typer.Option(None, "--games", help="comma-separated game ids "
+                                                           "(default: all)"),
+    model_dir: Path | None = _MODEL,
+) -> None:
+    """Write p_ped, p_veh, p_col, entropy, cum_entropy, svo_ped, svo_veh, svo_sum per frame."""
+    from harness.norms.metrics import frames_table, write_frames_csv
+
+    ds, model = _load(data_dir, model_dir)
+    ids = [g.strip() for g in games.split(",") if g.strip()] if games else None
+    try:
+        table = frames_table(ds, model, ids)
+    except KeyError as exc:
+        typer.echo(f"error: {data_dir}: {exc.args[0]}", err=True)
+        raise typer.Exit(2) from None
+    write_frames_csv(table, out)
+    typer.echo(f"wrote {out}: {len(table['frame'])} frames of "
+               f"{len(ids) if ids else len(ds)} games (model {model.hash[:12]})")
+
+
+@app.command()
+def analyze(
+    data_dir: Path = typer.Argument(..., help="data directory (games.csv + frames.csv)"),
+    out: Path = typer.Option(..., "--out", help="output directory"),
+    model_dir: Path | None = _MODEL,
+    points: int = typer.Option(50, help="normalised-time resampling points"),
+    plots: bool = typer.Option(True, "--plots/--no-plots", help="write the PNG figures"),
+) -> None:
+    """The analysis of Fig. 3: curves per category, cumulative entropy, vehicle-first shares."""
+    from harness.norms.analysis import analyze as run_analysis
+    from harness.norms.analysis import write_analysis
+
+    ds, model = _load(data_dir, model_dir)
+    a = run_analysis(ds, model, points)
+    files = write_analysis(a, out, plots)
+    for k, v in a.findings.items():
+        typer.echo(f"{'yes' if v.get('holds') else 'no ':>3}  {k.replace('_', ' ')}")
+    typer.echo(f"wrote {len(files)} files to {out}"
+               + (" (data are SYNTHETIC)" if ds.synthetic else ""))
