@@ -40,7 +40,7 @@ def execute(*, command: str, models: str, strategies: str, keyframes: int | None
     """Run the open loop; return the exit code."""
     os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
     console = Console(stderr=True, quiet=quiet)
-    out = Console()
+    out = Console() if Console().is_terminal else Console(width=220)
     t0 = time.monotonic()
 
     from harness.data.io import load_dataset

@@ -55,6 +55,8 @@ def leaderboard(
         from harness.report.formats import to_rich_table
 
         console = Console()
+        if not console.is_terminal:  # piped: do not squeeze the table into 80 columns
+            console = Console(width=220)
         if lb.disclaimer:
             console.print(f"[bold yellow]!! {lb.disclaimer}[/]")
         console.print(to_rich_table(lb, sort))

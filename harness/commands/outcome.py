@@ -53,8 +53,9 @@ def train(
     seed: int = typer.Option(42, help="seed of split, shuffling, init and dropout"),
     val_frac: float = typer.Option(0.2, help="held-out fraction of games"),
     threads: int = typer.Option(2, help="torch.set_num_threads"),
-    strict_deterministic: bool = typer.Option(
-        False, help="torch.use_deterministic_algorithms(True) (much slower on CPU)"),
+    deterministic: bool = typer.Option(
+        True, "--deterministic/--no-deterministic",
+        help="torch.use_deterministic_algorithms(True) while training"),
 ) -> None:
     """Train on a data set's games (timeouts excluded) and write weights, scaler, metadata."""
     from rich.console import Console
@@ -85,7 +86,7 @@ def train(
 
         model, res = train_outcome_model(ds, epochs=epochs, thin=thin, seed=seed,
                                          val_frac=val_frac, threads=threads, on_step=on_step,
-                                         strict_deterministic=strict_deterministic)
+                                         deterministic=deterministic)
     model.metadata["data_dir"] = str(data_dir)
     model.save(out)
     m = model.metadata["metrics"]

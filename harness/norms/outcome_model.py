@@ -37,7 +37,7 @@ HIDDEN = 128
 HEAD = 64
 N_CLASSES = 3
 #: Default inference batch size (windows per forward pass).
-INFER_BATCH = 1024
+INFER_BATCH = 512
 #: The model shipped with the package.
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parent.parent / "resources" / "outcome_model"
 WEIGHTS_FILE, SCALER_FILE, METADATA_FILE = "weights.npz", "scaler.json", "metadata.json"

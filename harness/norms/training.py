@@ -106,7 +106,7 @@ def train_outcome_model(dataset, epochs: int = 25, thin: int = 1, seed: int = SE
                         val_frac: float = 0.2, batch_size: int = 256, lr: float = 1e-3,
                         threads: int | None = None,
                         on_step: Callable[[int, int, int, float], None] | None = None,
-                        states=None, strict_deterministic: bool = False):
+                        states=None, deterministic: bool = True):
     """Train the outcome model on a :class:`harness.data.Dataset` (Supp. Note 6.3).
 
     Args:
@@ -118,10 +118,9 @@ def train_outcome_model(dataset, epochs: int = 25, thin: int = 1, seed: int = SE
         threads: ``torch.set_num_threads`` (default: leave as is).
         on_step: callback ``(epoch, step, steps_per_epoch, loss)`` after every batch.
         states: precomputed ``dataset.states()`` (optional).
-        strict_deterministic: call ``torch.use_deterministic_algorithms(True)``. Off by
-            default: on CPU it disables the oneDNN LSTM kernel and makes a training step 7-20x
-            slower; with fixed seeds and a fixed thread count the oneDNN path is reproducible
-            run to run (tests/norms check it), see docs/outcome-model.md.
+        deterministic: ``torch.use_deterministic_algorithms(True)`` during training (the
+            previous setting is restored afterwards). On CPU it costs nothing measurable
+            (benchmarks/bench_outcome.py).
 
     Returns:
         ``(OutcomeModel, TrainResult)``; the model's metadata holds split, metrics, v_mean and
@@ -137,7 +136,30 @@ def train_outcome_model(dataset, epochs: int = 25, thin: int = 1, seed: int = SE
         torch.set_num_threads(int(threads))
     torch.manual_seed(seed)
     np.random.seed(seed)
-    torch.use_deterministic_algorithms(bool(strict_deterministic))
+    was_det = torch.are_deterministic_algorithms_enabled()
+    torch.use_deterministic_algorithms(bool(deterministic))
+    try:
+        net, res_parts = _fit(torch, nn, OutcomeNet, dataset, epochs, thin, seed, val_frac,
+                              batch_size, lr, on_step, states)
+    finally:
+        deterministic_used = torch.are_deterministic_algorithms_enabled()
+        torch.use_deterministic_algorithms(was_det)
+    scaler, train_g, held_g, labels_game, states, n, losses = res_parts
+    model = OutcomeModel(net, scaler)
+    seconds = time.perf_counter() - t0
+    res = TrainResult(train_g, held_g, int(n), epochs, seconds, losses)
+    offsets = dataset.offsets
+    probs_all = model.predict_states(states, offsets)
+    if held_g.size:
+        res.heldout = evaluate_probs(probs_all, dataset, held_g, labels_game)
+    model.metadata = model_metadata(dataset, model, res, thin, seed, val_frac, probs_all,
+                                    states, batch_size, lr)
+    model.metadata["training"]["deterministic_algorithms"] = deterministic_used
+    return model, res
+
+
+def _fit(torch, nn, OutcomeNet, dataset, epochs, thin, seed, val_frac, batch_size, lr, on_step,
+         states):
     sim = dataset.simulate()
     labels_game = outcome_labels(sim.outcome)
     train_g, held_g = split_games(dataset.game_id, labels_game >= 0, seed, val_frac)
@@ -181,15 +203,7 @@ def train_outcome_model(dataset, epochs: int = 25, thin: int = 1, seed: int = SE
                 on_step(ep, s, steps, lv)
         losses.append(total / max(n, 1))
     net.eval()
-    model = OutcomeModel(net, scaler)
-    seconds = time.perf_counter() - t0
-    res = TrainResult(train_g, held_g, int(n), epochs, seconds, losses)
-    probs_all = model.predict_states(states, offsets)
-    if held_g.size:
-        res.heldout = evaluate_probs(probs_all, dataset, held_g, labels_game)
-    model.metadata = model_metadata(dataset, model, res, thin, seed, val_frac, probs_all,
-                                    states, batch_size, lr)
-    return model, res
+    return net, (scaler, train_g, held_g, labels_game, states, n, losses)
 
 
 def model_metadata(dataset, model, res: TrainResult, thin: int, seed: int, val_frac: float,
@@ -223,8 +237,7 @@ def model_metadata(dataset, model, res: TrainResult, thin: int, seed: int, val_f
                      "batch_size": batch_size, "lr": lr, "optimizer": "Adam",
                      "loss": "cross-entropy, equal class weights", "seconds": round(res.seconds, 1),
                      "epoch_losses": [round(v, 5) for v in res.losses],
-                     "torch_threads": torch.get_num_threads(),
-                     "strict_deterministic": torch.are_deterministic_algorithms_enabled()},
+                     "torch_threads": torch.get_num_threads()},
         "metrics": res.heldout,
         "v_mean": v_mean_of(states),
         "entropy_threshold": thr,

@@ -1,28 +1,39 @@
 """Simulated human participants: latent traits and a vectorised behavioural model.
 
-The model (docs/population.md) is deliberately simple and explainable. Every participant plays
-with discrete + / - / hold inputs at 20 Hz. Per game and per frame:
+The model (docs/population.md) is simple and explainable. Every participant plays with
+discrete + / - / hold inputs at 20 Hz; what it does in a frame follows from four steps.
 
-1. **Perception.** The participant sees the game with a reaction delay of ``delay`` frames. It
-   estimates both players' times to the conflict point as a blend of the current-speed time
-   ``d / v`` (weight ``w_now``) and the time under full acceleration (1 - ``w_now``), with
-   multiplicative log-normal noise of s.d. ``noise`` on the opponent's time.
-2. **Intention.** The perceived lead ``L = T_opp - T_self`` (s) plus an offset
-   ``assertiveness + advantage_gain * A0 - penalty_shift`` gives a decision variable
-   ``D = advantage_sensitivity * L + offset``; ``A0`` is the initial-condition advantage of the
-   participant's role in seconds and ``penalty_shift`` is ``+penalty_sensitivity`` for a
-   pedestrian and ``-penalty_sensitivity / 2`` for a vehicle (the asymmetric collision
-   penalty). At frame 0 the participant goes (``D0 > open_threshold``), else cruises; at every
-   decision moment (every ``decision_period`` frames) it switches to *go* when ``D > hyst``,
-   to *yield* when ``D < -hyst``. Once it is committed (going and its own time to the conflict
-   point is below ``commit_s``), it keeps going.
-3. **Desired speed.** go: ``v_max``; cruise: the current speed; yield: the speed that brings it
-   to the conflict area ``yield_margin_s`` after the opponent will have cleared it (never
-   faster than now).
-4. **Key presses.** The participant tracks the desired speed in bursts: a press lasts about
-   ``press_frames`` frames (stopping early when the desired speed is reached), followed by at
-   least about ``gap_frames`` frames of hold (hesitation) before the next press; a speed error
-   below ``deadband`` m/s is tolerated.
+1. **Perception.** A participant sees both agents as they were ``delay`` frames ago (its own
+   speed it feels without delay). It predicts each agent's passage through the conflict area
+   at constant speed (entry / centre / exit times) and also judges each agent's *potential*
+   time to the conflict point, a blend of the constant-speed time (weight ``w_now``) and the
+   time under full acceleration. The opponent's times carry multiplicative log-normal noise
+   (``noise``), redrawn every frame.
+2. **Decision variable.** ``D = advantage_sensitivity * lead + offset`` (seconds), where
+   ``lead`` is the opponent's potential time minus the own one, and ``offset`` is the
+   participant's ``assertiveness`` plus ``advantage_gain * A0`` (``A0``: the potential lead
+   given by the initial condition, kept in mind all game) plus a per-game mood (s.d.
+   ``game_noise``) minus the penalty shift (``+penalty_sensitivity`` for a pedestrian,
+   ``-penalty_sensitivity / 2`` for a vehicle: the asymmetric collision penalty), plus
+   ``impatience`` x time spent waiting.
+   Inside a predicted conflict the constant-speed lead is blended in (weight ``w_conflict``),
+   so an opponent who slows down is seen to give way.
+3. **Intention** (go / cruise / yield). At frame 0 a participant goes when
+   ``advantage_sensitivity * A0 + offset > open_threshold`` and otherwise cruises. Then, at
+   decision moments every ``decision_period`` frames: if a conflict is predicted (the two constant-speed windows,
+   widened by ``yield_margin_s``, overlap and one agent would enter within ``horizon_s``) it
+   goes when ``D > conflict_threshold`` and yields otherwise; with no conflict a player who is
+   ahead goes when ``D > go_threshold``, a goer clearly behind (``D < -hyst``) cruises, and a
+   yielder whose conflict has gone cruises. A goer whose own time to the conflict point is
+   below ``commit_s`` is committed and no longer yields. A participant waiting (not going,
+   below 30 % of its top speed, opponent slow too) for longer than ``patience_s`` goes for
+   good: this breaks deadlocks.
+4. **Key presses.** Desired speed: go -> ``v_max``; cruise -> the current speed; yield -> the
+   speed that brings it to the conflict area ``yield_margin_s`` after the opponent will have
+   left it (never faster than now). The participant tracks it in bursts: a press lasts about
+   ``press_frames`` frames (ending early when the desired speed is reached or flips), then it
+   holds for about ``gap_frames`` frames before the next press; a speed error below
+   ``deadband`` x ``v_max`` is tolerated.
 
 Everything is vectorised over the ``(2, N)`` player slots of N games (slot 0 the pedestrian,
 slot 1 the vehicle): one Python loop over frames, numpy over games.
@@ -34,7 +45,7 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from harness.game import ACC, DEC, DEFAULT_CONFIG, HOLD, GameConfig
+from harness.game import DEFAULT_CONFIG, HOLD, GameConfig
 from harness.population.robot import time_to_point_full_acc
 
 TRAIT_NAMES: tuple[str, ...] = (
@@ -48,13 +59,15 @@ TRAIT_NAMES: tuple[str, ...] = (
 class TraitDistribution:
     """Population distribution of the latent traits (fitted: docs/population.md).
 
-    Normal traits are ``(mean, sd)``; ``*_lognormal`` traits are log-normal with the given
-    median and log-s.d.; every trait is clipped to its ``(lo, hi)`` range after drawing.
+    Per-participant traits are ``(mean, sd)`` of a normal distribution, except ``delay``,
+    ``decision_period``, ``press_frames``, ``gap_frames`` and ``patience_s``: ``(median,
+    log-s.d.)`` of a log-normal one; every trait is clipped to its range after drawing
+    (``_RANGES``). The scalar fields are population constants.
 
     Attributes:
         assertiveness: go/yield threshold shift, s of perceived lead.
         advantage_sensitivity: weight of the perceived lead (dimensionless).
-        advantage_gain: weight of the initial-condition advantage A0 (dimensionless).
+        advantage_gain: weight of the initial-condition advantage A0, kept in D all game.
         penalty_sensitivity: pedestrians' extra caution from the -150 penalty, s.
         delay: reaction delay, frames (log-normal median, log-s.d.).
         noise: log-s.d. of the perceived opponent time to the conflict point.
@@ -170,17 +183,6 @@ def draw_traits(rng: np.random.Generator, n: int,
             v = np.round(v).astype(np.int64)
         out[name] = v
     return Traits(**out)
-
-
-def initial_advantage(ped_x0, veh_y0, ped_v0, veh_v0, config: GameConfig = DEFAULT_CONFIG):
-    """The pedestrian's initial-condition advantage A0 in seconds (> 0: pedestrian ahead).
-
-    The lead in time to the conflict point at the initial speeds, relative to the balanced
-    start, clipped to +-5 s: the situation-dependent asymmetry of Results 2.3.
-    """
-    tp = -np.asarray(ped_x0, float) / np.asarray(ped_v0, float)
-    tv = -np.asarray(veh_y0, float) / np.asarray(veh_v0, float)
-    return np.clip(tv - tp, -5.0, 5.0)
 
 
 class HumanProxyPlayers:
@@ -372,5 +374,5 @@ class HumanProxyPlayers:
 
 __all__ = [
     "DEFAULT_TRAITS", "HumanProxyPlayers", "TRAIT_NAMES", "TraitDistribution", "Traits",
-    "draw_traits", "initial_advantage", "ACC", "DEC",
+    "draw_traits",
 ]

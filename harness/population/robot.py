@@ -12,16 +12,18 @@ hold, decelerate):
   accelerates when its speed is more than one acceleration step below ``v*``, decelerates when
   it is more than one step above, else holds.
 * **The critical decision zone** (a choice documented in docs/population.md): an agent is in the
-  zone when it has not yet cleared the conflict area and its distance to the conflict point is
-  at most ``zone_ped_m`` = 7.5 m (pedestrian) or ``zone_veh_m`` = 15 m (vehicle), half of each
-  role's initial distance. The first frame at which *both* agents are in the zone, the robot
-  makes a one-time decision and keeps it to the end of the game: ``go`` (accelerate to
-  ``v_max``, then hold) or ``yield`` (decelerate to a standstill, then hold).
+  zone when it has not yet cleared the conflict area (ped x < 1.5 m, veh y < 3.0 m) and its
+  distance to the conflict point is at most ``zone_ped_m`` = 10 m (pedestrian) or
+  ``zone_veh_m`` = 20 m (vehicle): two thirds of each role's initial distance, i.e. about 6.7 s
+  away at the average initial speed. The first frame at which *both* agents are in the zone,
+  the robot makes a one-time decision and keeps it to the end of the game: ``go`` (accelerate
+  to ``v_max``, then hold) or ``yield`` (decelerate to a standstill, then hold).
 * **The decision** compares the opponent's time to the conflict point at its current speed,
-  ``T_o = d_o / v_o``, with the robot's own time to it under full acceleration ``T_s``: the
-  robot goes when ``T_o - T_s > margin`` with ``margin`` = -1.5 s (aggressive: goes unless the
-  opponent is far ahead), +0.3 s (neutral: goes when it would clearly be first) and +3.0 s
-  (yielding: yields unless the opponent is very far behind).
+  ``T_o = d_o / v_o`` (20 s for a standing agent), with the robot's own time to it under full
+  acceleration ``T_s``: the robot goes when ``T_o - T_s > margin`` with ``margin`` = -3.0 s
+  (aggressive: goes unless the opponent is far ahead), -0.6 s (neutral: goes unless the
+  opponent is clearly ahead) and +1.0 s (yielding: yields unless it is clearly ahead). The
+  margins were fitted so that people score 38.7 against the robot on average (Table S6).
 
 :class:`RobotController` is vectorised over N games (the population generator); for one game
 (the open loop, a reference agent) use :class:`RobotAgent` or the stateless
@@ -38,11 +40,6 @@ from harness.game import ACC, DEC, DEFAULT_CONFIG, HOLD, GameConfig
 from harness.types import Role
 
 ROBOT_TYPES: tuple[str, str, str] = ("aggressive", "neutral", "yielding")
-#: Target SVO angle per type, degrees (Supp. Note 1.5).
-TARGET_SVO: dict[str, float] = {"aggressive": 30.0, "neutral": 45.0, "yielding": 60.0}
-#: Go/yield margin per type, s: go when T_opp - T_self_full_acceleration > margin.
-DECISION_MARGIN: dict[str, float] = {"aggressive": -3.0, "neutral": -0.6, "yielding": 1.0}
-
 UNDECIDED, GO, YIELD = 0, 1, -1
 
 
@@ -57,13 +54,13 @@ class RobotParams:
 
     Attributes:
         target_svo: target SVO angle per type, degrees.
-        margin: decision margin per type, s.
+        margin: decision margin per type (aggressive, neutral, yielding), s.
         zone_ped_m, zone_veh_m: extent of the critical decision zone before the conflict point,
             m (pedestrian, vehicle).
         time_cap_s: cap of the opponent's time to the conflict point (a standing agent), s.
     """
 
-    target_svo: tuple[float, float, float] = (30.0, 45.0, 60.0)
+    target_svo: tuple[float, float, float] = (30.0, 45.0, 60.0)  # aggressive, neutral, yielding
     margin: tuple[float, float, float] = (-3.0, -0.6, 1.0)
     zone_ped_m: float = 10.0
     zone_veh_m: float = 20.0
@@ -71,6 +68,10 @@ class RobotParams:
 
 
 DEFAULT_ROBOT = RobotParams()
+#: Target SVO angle per type, degrees (Supp. Note 1.5).
+TARGET_SVO: dict[str, float] = dict(zip(ROBOT_TYPES, DEFAULT_ROBOT.target_svo, strict=True))
+#: Go/yield margin per type, s: go when T_opp - T_self_full_acceleration > margin.
+DECISION_MARGIN: dict[str, float] = dict(zip(ROBOT_TYPES, DEFAULT_ROBOT.margin, strict=True))
 
 
 def _kind_codes(kinds, n: int) -> np.ndarray:
