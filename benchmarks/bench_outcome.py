@@ -77,8 +77,8 @@ def main() -> None:
             step()
         ms = (time.perf_counter() - t0) / args.train_steps * 1000
         print(f"training step (batch 256), deterministic={det}: {ms:.0f} ms "
-              f"-> 25 epochs of 372k windows (thin 1) ~ {ms * 25 * 372000 / 256 / 6e4:.0f} min, "
-              f"thin 8 ~ {ms * 25 * 46500 / 256 / 6e4:.1f} min")
+              f"-> 25 epochs of 355k windows (thin 1) ~ {ms * 25 * 355000 / 256 / 6e4:.0f} min, "
+              f"thin 8 ~ {ms * 25 * 48000 / 256 / 6e4:.1f} min")
     torch.use_deterministic_algorithms(False)
 
 

@@ -40,6 +40,8 @@ def execute(*, command: str, models: str, strategies: str, keyframes: int | None
     """Run the open loop; return the exit code."""
     os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
     console = Console(stderr=True, quiet=quiet)
+    if not console.is_terminal:  # logs and pipes: do not squeeze tables into 80 columns
+        console = Console(stderr=True, quiet=quiet, width=160)
     out = Console() if Console().is_terminal else Console(width=220)
     t0 = time.monotonic()
 

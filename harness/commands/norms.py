@@ -11,6 +11,10 @@ app = typer.Typer(help="Norm metrics (entropy, cumulative entropy, SVO) per fram
                        "Fig. 3 analysis (docs/norms.md).", no_args_is_help=True)
 
 _MODEL = typer.Option(None, "--model", help="outcome model directory (default: shipped model)")
+_CACHE = typer.Option(Path(".harness-cache") / "outcomes", "--cache-dir",
+                      help="cache of recorded frames' outcome probabilities (per data + model "
+                           "hash)")
+_NO_CACHE = typer.Option(False, "--no-cache", help="do not read or write the cache")
 
 
 def _load(data_dir: Path, model_dir: Path | None):
@@ -37,14 +41,17 @@ def frames(
     games: str | None = typer.Option(None, "--games", help="comma-separated game ids "
                                                            "(default: all)"),
     model_dir: Path | None = _MODEL,
+    cache_dir: Path = _CACHE,
+    no_cache: bool = _NO_CACHE,
 ) -> None:
     """Write p_ped, p_veh, p_col, entropy, cum_entropy, svo_ped, svo_veh, svo_sum per frame."""
-    from harness.norms.metrics import frames_table, write_frames_csv
+    from harness.norms.metrics import RecordedOutcomes, frames_table, write_frames_csv
 
     ds, model = _load(data_dir, model_dir)
     ids = [g.strip() for g in games.split(",") if g.strip()] if games else None
+    rec = None if (no_cache or ids) else RecordedOutcomes(ds, model, cache_dir)
     try:
-        table = frames_table(ds, model, ids)
+        table = frames_table(ds, model, ids, recorded=rec)
     except KeyError as exc:
         typer.echo(f"error: {data_dir}: {exc.args[0]}", err=True)
         raise typer.Exit(2) from None
@@ -60,13 +67,17 @@ def analyze(
     model_dir: Path | None = _MODEL,
     points: int = typer.Option(50, help="normalised-time resampling points"),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="write the PNG figures"),
+    cache_dir: Path = _CACHE,
+    no_cache: bool = _NO_CACHE,
 ) -> None:
     """The analysis of Fig. 3: curves per category, cumulative entropy, vehicle-first shares."""
     from harness.norms.analysis import analyze as run_analysis
     from harness.norms.analysis import write_analysis
+    from harness.norms.metrics import RecordedOutcomes
 
     ds, model = _load(data_dir, model_dir)
-    a = run_analysis(ds, model, points)
+    rec = RecordedOutcomes(ds, model, None if no_cache else cache_dir)
+    a = run_analysis(ds, model, points, recorded=rec)
     files = write_analysis(a, out, plots)
     for k, v in a.findings.items():
         typer.echo(f"{'yes' if v.get('holds') else 'no ':>3}  {k.replace('_', ' ')}")

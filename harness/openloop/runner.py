@@ -32,6 +32,7 @@ from harness.openloop.rollout import (
 from harness.openloop.rundir import RunDir
 from harness.types import Decision, DecisionRequest
 
+REFERENCE_CHUNK = 512  # keyframes per chunk for the reference agents
 REFERENCE_AGENTS: tuple[str, ...] = (
     "human", "hold", "robot-aggressive", "robot-neutral", "robot-yielding",
 )
@@ -150,10 +151,11 @@ class Runner:
         for name in [*self.references, *(c.agent for c in self.conditions)]:
             self.stats.keyframes_done[name] = len(run_dir.done.get(name, set()) & set(ids))
 
-    def _todo(self, agent: str) -> list[list[dict[str, Any]]]:
+    def _todo(self, agent: str, chunk_size: int | None = None) -> list[list[dict[str, Any]]]:
         done = self.run_dir.done.get(agent, set())
         rest = [k for k in self.keyframes if k["keyframe_id"] not in done]
-        return [rest[i:i + self.chunk_size] for i in range(0, len(rest), self.chunk_size)]
+        n = chunk_size or self.chunk_size
+        return [rest[i:i + n] for i in range(0, len(rest), n)]
 
     def _batch(self, chunk: list[dict[str, Any]]) -> KeyframeBatch:
         return keyframe_batch(chunk, self.data.dataset.index_of)
@@ -166,7 +168,8 @@ class Runner:
     def run_references(self) -> None:
         """Play the reference agents (no network, no template)."""
         for name in self.references:
-            for chunk in self._todo(name):
+            # no provider to keep busy: bigger chunks, less per-chunk overhead
+            for chunk in self._todo(name, max(self.chunk_size, REFERENCE_CHUNK)):
                 kb = self._batch(chunk)
                 if name == "human":
                     res, dec = play_human(self.data, kb)
