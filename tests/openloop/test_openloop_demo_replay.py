@@ -88,5 +88,8 @@ def test_offline_replay_matches_the_recorded_answers(tmp_path, monkeypatch, cass
 def test_second_replay_is_bit_identical(tmp_path, monkeypatch):
     a = _replay(tmp_path, "a", monkeypatch)
     b = _replay(tmp_path, "b", monkeypatch)
-    for name in ("results.jsonl", "decisions.jsonl", "leaderboard.csv"):
+    for name in ("results.jsonl", "decisions.jsonl"):
         assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    # the leaderboard names its run directory; everything else must match exactly
+    la, lb = (json.loads((d / "leaderboard.json").read_text()) for d in (a, b))
+    assert la["rows"] == lb["rows"]
