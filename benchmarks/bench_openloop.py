@@ -66,6 +66,7 @@ def main() -> None:
     ap.add_argument("--keyframes", type=int, default=6924)
     ap.add_argument("--live-keyframes", type=int, default=160)
     ap.add_argument("--skip-fresh", action="store_true")
+    ap.add_argument("--skip-replay", action="store_true")
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench-openloop-"))
     env = {k: v for k, v in os.environ.items() if not k.endswith("_API_KEY")}
@@ -86,10 +87,18 @@ def main() -> None:
         print(f"[1] fresh run, reference agents on {n} keyframes: cold {figures['fresh_cold_s']} s"
               f" (incl. generating the population), warm {figures['fresh_warm_s']} s,"
               f" peak RSS {rss} MiB")
-    else:
-        harness(["data", "summary", "--help"], env)
+    else:  # the live and replay runs need the default data: generate it outside the timing
+        harness(["data", "synth", "--out", str(tmp / "data" / "synthetic-seed0"), "--seed", "0"],
+                env)
 
-    # [2] record one model x HSN against the fake server (no latency), then replay offline
+    if not a.skip_replay:
+        replay(a, tmp, env, n, figures)
+    live(a, tmp, env, figures)
+    print(json.dumps(figures))
+
+
+def replay(a, tmp: Path, env, n: str, figures: dict) -> None:
+    """[2] record one model x HSN against the fake server (no latency), then replay offline."""
     cas = tmp / "cassettes"
     srv = server(0.0, env)
     try:
@@ -112,7 +121,10 @@ def main() -> None:
           f"{wall:.1f} s wall (whole command), peak RSS {rss} MiB (recording took "
           f"{figures['record_s']} s)")
 
-    # [3] live against 500 ms latency, concurrency 32
+
+
+def live(a, tmp: Path, env, figures: dict) -> None:
+    """[3] live against 500 ms latency, concurrency 32."""
     srv = server(0.5, env)
     try:
         wall, _, _ = harness(["run", "--models", "mock-cautious", "--strategies", "base",
@@ -129,7 +141,6 @@ def main() -> None:
     print(f"[3] live, 500 ms latency, concurrency 32: {summ['calls']} decisions in "
           f"{summ['wall_s']:.1f} s of play = {rate:.1f} decisions/s = {rate / 64:.0%} of the "
           f"64/s bound (command wall {wall:.1f} s)")
-    print(json.dumps(figures))
 
 
 if __name__ == "__main__":

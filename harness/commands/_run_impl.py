@@ -48,7 +48,13 @@ def execute(*, command: str, models: str, strategies: str, keyframes: int | None
     from harness.data.io import load_dataset
     from harness.openloop import session as S
     from harness.openloop.rundir import RunDir, RunDirError
-    from harness.openloop.runner import LLMCondition, Runner, chunks_for_concurrency, default_run_id
+    from harness.openloop.runner import (
+        LLMCondition,
+        Runner,
+        chunks_for_concurrency,
+        default_run_id,
+        llm_chunk_size,
+    )
     from harness.paths import runs_dir
     from harness.prompts import load_registry as load_templates
     from harness.prompts import resolve_strategies
@@ -162,9 +168,12 @@ def execute(*, command: str, models: str, strategies: str, keyframes: int | None
         client = ProviderClient(reg, cassette_dir=cassette_dir, record_mode=mode,
                                 offline=offline, use_cache=use_cache)
         setup = S.LLMSetup(treg, client, max_cost=max_cost)
-    chunk = 128
     per_model = max((s.concurrency for s in reg.models if any(c.model == s.name
                                                                for c in conditions)), default=32)
+    # live calls: small chunks, many in flight, to keep the provider saturated; replay only:
+    # big chunks (the outcome model and the vectorised simulation then dominate)
+    live = any(c.mode == "live" for c in conditions)
+    chunk = llm_chunk_size(per_model) if live else 128
     runner = Runner(oldata, kfs, S.make_predictor(model), rd, references=refs,
                     robot_factory=S.robot_factory(dataset), conditions=conditions,
                     make_decide=setup.make_decide if setup else None, chunk_size=chunk,

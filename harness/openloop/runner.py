@@ -238,8 +238,19 @@ def estimate_cost(n_calls: int, prompt_tokens: int, completion_tokens: int,
 
 
 def chunks_for_concurrency(concurrency: int, chunk_size: int) -> int:
-    """Chunks in flight per condition so that the provider's concurrency stays saturated."""
+    """Chunks in flight per condition so that the provider's concurrency stays saturated.
+
+    A chunk waits for all its decisions of a phase before simulating the next 0.5 s, so one
+    chunk alone leaves the provider idle at every phase's tail; several chunks out of step fill
+    those gaps. Four times the concurrency in outstanding decisions keeps it busy.
+    """
     return max(2, math.ceil(4 * concurrency / max(chunk_size, 1)))
+
+
+def llm_chunk_size(concurrency: int) -> int:
+    """Keyframes per chunk for LLM conditions: one provider 'wave' (its concurrency), at least
+    16 keyframes so that the outcome model still gets batches of hundreds of windows."""
+    return max(8, min(128, concurrency // 4))
 
 
 def write_summary(path: Path, stats: RunStats) -> None:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from harness.data.dataset import Dataset
 from harness.game import BatchGame, factorial_conditions

@@ -5,7 +5,6 @@ from __future__ import annotations
 import asyncio
 
 import numpy as np
-import pytest
 from openloop_helpers import heuristic_predict, make_dataset
 
 from harness.openloop.rollout import (

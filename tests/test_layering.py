@@ -1,0 +1,43 @@
+"""Data flows one way: a lower stage never imports a higher one (DESIGN.md)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PKG = Path(__file__).resolve().parents[1] / "harness"
+#: Stages in order; a module may import its own stage and those before it.
+ORDER = ["game", "data", "norms", "population", "prompts", "providers", "openloop", "stats",
+         "report"]
+SHARED = {"types", "paths", "__init__"}  # importable by every stage, import no stage
+
+
+def _imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("harness."):
+            out.add(node.module.split(".")[1])
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.startswith("harness."):
+                    out.add(a.name.split(".")[1])
+    return out
+
+
+@pytest.mark.parametrize("stage", ORDER)
+def test_stage_imports_only_lower_stages(stage):
+    allowed = set(ORDER[: ORDER.index(stage) + 1]) | SHARED
+    bad = {}
+    for path in (PKG / stage).rglob("*.py"):
+        wrong = _imports(path) - allowed
+        if wrong:
+            bad[str(path.relative_to(PKG))] = sorted(wrong)
+    assert not bad, f"imports of higher stages: {bad}"
+
+
+def test_shared_modules_import_no_stage():
+    for name in ("types", "paths"):
+        assert not (_imports(PKG / f"{name}.py") & set(ORDER)), name
