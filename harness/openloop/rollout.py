@@ -25,6 +25,7 @@ import numpy as np
 from harness.data.dataset import Dataset
 from harness.game import ACC, DEC, DEFAULT_CONFIG, HOLD, BatchGame, GameConfig, ttc
 from harness.game.scoring import COLLISION, PED_FIRST, RUNNING, TIMEOUT, VEH_FIRST
+from harness.norms.entropy import cumulative_entropy, game_entropy
 from harness.norms.svo import svo_angles
 from harness.types import (
     ActionClass,
@@ -47,14 +48,6 @@ CON_THRESHOLD = 0.05  # |residual| / v_max below which a decision is Con (Supp. 
 Predictor = Callable[[np.ndarray], np.ndarray]
 #: Frame controller (robots): (state (B, 4), t (B,), role_is_veh (B,), ctx) -> actions (B,).
 FrameController = Callable[[np.ndarray, np.ndarray, np.ndarray, dict], np.ndarray]
-
-
-def entropy_bits(p: np.ndarray) -> np.ndarray:
-    """Shannon entropy in bits of distributions along the last axis (Methods 4.3, eq. 1)."""
-    p = np.asarray(p, float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        terms = np.where(p > 0, p * np.log2(np.where(p > 0, p, 1.0)), 0.0)
-    return -terms.sum(axis=-1)
 
 
 def action_class(residual_over_vmax) -> np.ndarray:
@@ -99,12 +92,7 @@ class OpenLoopData:
         """Build from a data set and the recorded frames' probabilities (M, 3)."""
         sim = dataset.simulate(config)
         states = dataset.states(config)
-        h = entropy_bits(probs) * config.dt
-        cum = np.cumsum(h)
-        starts = dataset.offsets[:-1]
-        # restart the cumulative sum at each game's first frame
-        before = np.concatenate([[0.0], cum])[starts]
-        cum = cum - np.repeat(before, dataset.n_frames)
+        cum = cumulative_entropy(game_entropy(probs), dataset.offsets, config.dt)
         return cls(dataset, states, np.asarray(probs, float), cum, sim.outcome.copy(),
                    dataset.n_frames - 1, v_mean, entropy_threshold, opening_advantage, config)
 
@@ -235,8 +223,8 @@ class Rollout:
         sim = ~rec
         if sim.any():
             steps = self.step_no + 1
-            h = entropy_bits(self.probs[i, :steps]) * d.config.dt
-            cum = self.cum_before[i] + np.cumsum(h)
+            cum = cumulative_entropy(game_entropy(self.probs[i, :steps]), dt=d.config.dt,
+                                     start=self.cum_before[i])
             out[sim] = cum[frames[sim] - k]
         return out
 
