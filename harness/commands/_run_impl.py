@@ -177,8 +177,7 @@ def execute(*, command: str, models: str, strategies: str, keyframes: int | None
     runner = Runner(oldata, kfs, S.make_predictor(model), rd, references=refs,
                     robot_factory=S.robot_factory(dataset), conditions=conditions,
                     make_decide=setup.make_decide if setup else None, chunk_size=chunk,
-                    chunks_in_flight=chunks_for_concurrency(per_model, chunk),
-                    max_cost=max_cost)
+                    chunks_in_flight=chunks_for_concurrency(per_model, chunk))
     agents = [*refs, *(c.agent for c in conditions)]
     code = EXIT_OK
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn

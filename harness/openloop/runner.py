@@ -121,7 +121,6 @@ class Runner:
         make_decide: (condition, stats) -> async decide function for an LLM condition.
         chunk_size: keyframes per lockstep chunk.
         chunks_in_flight: chunks of LLM agents played concurrently.
-        max_cost: stop making live calls beyond this many USD.
         on_progress: called after every chunk with the stats.
     """
 
@@ -132,7 +131,6 @@ class Runner:
                  conditions: Sequence[LLMCondition] = (),
                  make_decide: Callable[[LLMCondition, RunStats], Callable] | None = None,
                  chunk_size: int = 128, chunks_in_flight: int = 4,
-                 max_cost: float | None = None,
                  on_progress: Callable[[RunStats], None] | None = None) -> None:
         self.data = data
         self.keyframes = list(keyframes)
@@ -144,7 +142,6 @@ class Runner:
         self.make_decide = make_decide
         self.chunk_size = chunk_size
         self.chunks_in_flight = max(1, chunks_in_flight)
-        self.max_cost = max_cost
         self.stats = RunStats()
         self.on_progress = on_progress or (lambda s: None)
         ids = [k["keyframe_id"] for k in self.keyframes]

@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -132,15 +132,13 @@ class LLMSetup:
     client: Any  # harness.providers.ProviderClient
     max_cost: float | None = None
     cost_so_far: float = 0.0
-    violations: dict[str, int] = field(default_factory=dict)
 
     def make_decide(self, cond: LLMCondition, stats: RunStats):
         """The async decide function of one model x strategy condition."""
         from harness.prompts import parse_answer
 
         templates, client = self.templates, self.client
-        # StrictUndefined templates render from a full context; templates with a standard
-        # snapshot simply ignore the augmented fields.
+        # contexts always carry the augmented fields; a template shows those its header names
 
         async def decide(req: DecisionRequest) -> Decision:
             if self.max_cost is not None and self.cost_so_far >= self.max_cost:
@@ -154,14 +152,13 @@ class LLMSetup:
             u = comp.usage
             stats.calls += 1
             stats.retries += u.retries
-            if comp.source == "live":
+            if comp.source == "live":  # replayed answers carry their recorded cost: not spent now
                 stats.live_calls += 1
-            cost = u.cost_usd + u.failed_cost_usd
-            stats.cost_usd += cost
-            self.cost_so_far += cost
+                cost = u.cost_usd + u.failed_cost_usd
+                stats.cost_usd += cost
+                self.cost_so_far += cost
             if parsed.violation:
                 stats.violations += 1
-                self.violations[cond.agent] = self.violations.get(cond.agent, 0) + 1
             return Decision(parsed.target_speed, comp.text, parsed.violation, comp.request_key,
                             comp.reasoning, u, comp.source)
 
