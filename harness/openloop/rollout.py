@@ -24,7 +24,7 @@ import numpy as np
 
 from harness.data.dataset import Dataset
 from harness.game import ACC, DEC, DEFAULT_CONFIG, HOLD, BatchGame, GameConfig, ttc
-from harness.game.scoring import COLLISION, PED_FIRST, RUNNING, TIMEOUT, VEH_FIRST
+from harness.game.scoring import COLLISION, OUTCOME_NAMES, PED_FIRST, RUNNING, VEH_FIRST
 from harness.norms.entropy import cumulative_entropy, game_entropy
 from harness.norms.svo import svo_angles
 from harness.types import (
@@ -109,6 +109,12 @@ class KeyframeBatch:
 
     def __len__(self) -> int:
         return int(self.game.shape[0])
+
+
+def _outcome_name(code) -> str | None:
+    """Outcome name of a code (``None`` while running)."""
+    code = int(code)
+    return OUTCOME_NAMES[code] if code != RUNNING else None
 
 
 def _one_hot(outcome: np.ndarray) -> np.ndarray:
@@ -282,9 +288,7 @@ class Rollout:
 
     def outcomes(self) -> list[str | None]:
         """Realised outcome name where the simulated game ended inside the window."""
-        names = {PED_FIRST: "ped_first", VEH_FIRST: "veh_first", COLLISION: "collision",
-                 TIMEOUT: "timeout"}
-        return [names.get(int(o)) for o in self.game.outcome]
+        return [_outcome_name(o) for o in self.game.outcome]
 
 
 DecideFn = Callable[[DecisionRequest], Awaitable[Decision]]
@@ -366,8 +370,6 @@ def play_human(data: OpenLoopData, kb: KeyframeBatch) -> tuple[list[KeyframeResu
                                             "veh" if kb.role_is_veh[i] else "ped",
                                             float(speed[i]), None, c, c))
     ended = kb.frame + HORIZON >= data.terminal[kb.game]
-    names = {PED_FIRST: "ped_first", VEH_FIRST: "veh_first", COLLISION: "collision",
-             TIMEOUT: "timeout"}
     res = []
     ds = data.dataset
     for i in range(len(kb)):
@@ -376,7 +378,7 @@ def play_human(data: OpenLoopData, kb: KeyframeBatch) -> tuple[list[KeyframeResu
                                   str(ds.game_id[g]), int(kb.frame[i]),
                                   "veh" if kb.role_is_veh[i] else "ped", str(kb.kind[i]),
                                   float(p_c[i]), float(p_f[i]),
-                                  names.get(int(data.outcome[g])) if ended[i] else None))
+                                  _outcome_name(data.outcome[g]) if ended[i] else None))
     return res, decisions
 
 
