@@ -9,8 +9,11 @@ Roles are the strings ``"ped"`` and ``"veh"``.
 
 from __future__ import annotations
 
+from collections.abc import Awaitable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal, Protocol, runtime_checkable
+
+import numpy as np
 
 Role = Literal["ped", "veh"]
 ROLES: tuple[Role, Role] = ("ped", "veh")
@@ -125,19 +128,12 @@ class Completion:
 
 
 @dataclass(frozen=True, slots=True)
-class DecisionRequest:
-    """What an agent is asked at one decision point of the open loop."""
-
-    keyframe_id: str
-    decision_index: int  # 0..3 for +0, +0.5, +1.0, +1.5 s
-    role: Role
-    current_speed: float
-    context: PromptContext
-
-
-@dataclass(frozen=True, slots=True)
 class Decision:
-    """An agent's answer: a target speed (m/s) or ``None`` to hold the current speed."""
+    """One answer of a target-speed policy at one decision point (an LLM's, typically).
+
+    ``target_speed`` is the decision in m/s, or ``None`` to hold the current speed; the rest is
+    what the decision log keeps of the exchange.
+    """
 
     target_speed: float | None
     raw_answer: str | None = None
@@ -148,13 +144,123 @@ class Decision:
     source: str | None = None
 
 
+# --- Policies: every agent (Methods 4.2, 4.4) -----------------------------------------------
+
+#: What a policy returns at its decision points: per-frame actions (ACC 1 / HOLD 0 / DEC -1) or
+#: target speeds (m/s) that the episode loop tracks frame by frame.
+PolicyOutput = Literal["action", "target"]
+
+
+@dataclass(frozen=True)
+class Seats:
+    """The (game, role) slots a policy plays in one batch of games, one row per slot.
+
+    Attributes:
+        game: (k,) index of each slot's game in the batch.
+        role_is_veh: (k,) True where the slot is the vehicle.
+        initial: (k, 4) the games' initial conditions ``ped_x0, veh_y0, ped_v0, veh_v0``
+            (m, m/s).
+        start_frame: (k,) frame index play starts from (0 = the game's start; the keyframe in
+            the open loop).
+        game_id: (k,) the games' ids.
+        meta: per-slot extras, each a (k,) array (``keyframe_id`` in the open loop, the
+            data-set row ``dataset_row`` where games come from a recording, ...).
+        seed: seed for stochastic policies (set once by the caller).
+    """
+
+    game: np.ndarray
+    role_is_veh: np.ndarray
+    initial: np.ndarray
+    start_frame: np.ndarray
+    game_id: np.ndarray
+    meta: Mapping[str, np.ndarray] = field(default_factory=dict)
+    seed: int = 0
+
+    def __len__(self) -> int:
+        return int(self.game.shape[0])
+
+    @property
+    def roles(self) -> list[Role]:
+        """Role names per slot."""
+        return ["veh" if v else "ped" for v in self.role_is_veh.tolist()]
+
+
+class Observation(Protocol):
+    """What a player may see at one frame, for each of its k slots (Supp. Notes 3.2, 5.1).
+
+    Attributes:
+        frame: (k,) current frame index in each game.
+        step: frames since play started (0 at the start frame); the same for every slot.
+        running: (k,) whether each game is still running (a finished game's slot may answer
+            anything: it is only recorded as the terminal frame's unapplied action).
+        state: (k, 4) current ``ped_x, ped_v, veh_y, veh_v`` (m, m/s).
+        window: (k, 20, 4) the states of the last 20 frames, oldest first, ending at the
+            current one; before frame 19 of a game it is left-padded with the game's first
+            available frame.
+        n_frames: (k,) how many of the window's frames are real (``min(frame + 1, 20)`` in a
+            game played from its start).
+        probs: (k, 20, 3) outcome-model probabilities (P, V, C; temperature applied) of the
+            window's frames, or ``None`` when the episode has no outcome model.
+        cum_entropy: (k, 20) cumulative game entropy (bit·s) of the window's frames, or
+            ``None`` likewise.
+        current_speed: (k,) the slot's own speed, m/s.
+    """
+
+    frame: np.ndarray
+    step: int
+    running: np.ndarray
+    state: np.ndarray
+    window: np.ndarray
+    n_frames: np.ndarray
+    probs: np.ndarray | None
+    cum_entropy: np.ndarray | None
+    current_speed: np.ndarray
+
+
+@dataclass(frozen=True)
+class Choice:
+    """A player's answer for its k slots at one decision point.
+
+    Attributes:
+        values: (k,) int action codes (output ``"action"``) or float target speeds in m/s
+            (output ``"target"``; NaN = hold the current speed).
+        decisions: optional per-slot details for the decision log (``None`` where a slot was
+            not asked, e.g. its game has ended).
+    """
+
+    values: np.ndarray
+    decisions: Sequence[Decision | None] | None = None
+
+
 @runtime_checkable
-class Agent(Protocol):
-    """An agent turns a decision request into a target speed."""
+class Player(Protocol):
+    """A policy playing its slots of one batch of games; it may keep per-game state."""
+
+    def act(self, obs: Observation) -> Choice | Awaitable[Choice]:  # pragma: no cover
+        """Answer at a decision point (synchronously, or as an awaitable for remote models)."""
+        ...
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """An agent: turns what a player sees into actions or target speeds (Methods 4.2, 4.4).
+
+    Attributes:
+        name: the registry name (``hold``, ``robot-neutral``, ``llm:<model>/<strategy>``, ...).
+        output: ``"action"`` (per-frame accelerate / hold / decelerate) or ``"target"``
+            (target speeds tracked by the episode loop).
+        interval: frames between decisions (1 = every frame; 10 = every 0.5 s).
+        needs_outcomes: whether observations must carry outcome-model probabilities and
+            cumulative entropy (the HSN snapshot, Fig. S5).
+    """
 
     name: str
+    output: PolicyOutput
+    interval: int
+    needs_outcomes: bool
 
-    async def decide(self, request: DecisionRequest) -> Decision:  # pragma: no cover - protocol
+    def start(self, seats: Seats) -> Player:  # pragma: no cover - protocol
+        """A fresh player for these slots (per-game state starts empty)."""
         ...
 
 

@@ -9,8 +9,8 @@ import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "harness"
 #: Stages in order; a module may import its own stage and those before it.
-ORDER = ["game", "data", "norms", "population", "prompts", "providers", "openloop", "stats",
-         "report"]
+ORDER = ["game", "data", "norms", "population", "prompts", "providers", "policies", "openloop",
+         "closedloop", "distill", "rl", "stats", "report", "web"]
 SHARED = {"types", "paths", "__init__"}  # importable by every stage, import no stage
 
 
@@ -31,6 +31,8 @@ def _imports(path: Path) -> set[str]:
 def test_stage_imports_only_lower_stages(stage):
     allowed = set(ORDER[: ORDER.index(stage) + 1]) | SHARED
     bad = {}
+    if not (PKG / stage).is_dir():
+        pytest.skip(f"no stage {stage} yet")
     for path in (PKG / stage).rglob("*.py"):
         wrong = _imports(path) - allowed
         if wrong:

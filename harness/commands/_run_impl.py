@@ -16,7 +16,7 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_BUDGET = 0, 1, 2, 3
 
 
 def _references(spec: str) -> list[str]:
-    from harness.openloop.runner import REFERENCE_AGENTS
+    from harness.policies import REFERENCE_NAMES as REFERENCE_AGENTS
 
     if spec == "all":
         return list(REFERENCE_AGENTS)
@@ -110,10 +110,10 @@ def execute(*, command: str, models: str, strategies: str, keyframes: int | None
     if specs:
         sample = None
         if kfs:
-            from harness.openloop.rollout import Rollout
+            from harness.openloop.rollout import keyframe_context
             from harness.openloop.runner import keyframe_batch
 
-            sample = Rollout(oldata, keyframe_batch(kfs[:1], dataset.index_of)).contexts([0])[0]
+            sample = keyframe_context(oldata, keyframe_batch(kfs[:1], dataset.index_of))
         rows = S.preflight(specs, strats, treg, cassette_dir=cassette_dir, offline=offline,
                            n_keyframes=len(kfs), sample_context=sample)
         table = Table(title="preflight", title_justify="left")
@@ -167,17 +167,23 @@ def execute(*, command: str, models: str, strategies: str, keyframes: int | None
             reg = _with_concurrency(reg, concurrency)
         client = ProviderClient(reg, cassette_dir=cassette_dir, record_mode=mode,
                                 offline=offline, use_cache=use_cache)
-        setup = S.LLMSetup(treg, client, max_cost=max_cost)
+        setup = S.LLMSetup(treg, client, oldata, max_cost=max_cost)
     per_model = max((s.concurrency for s in reg.models if any(c.model == s.name
                                                                for c in conditions)), default=32)
     # live calls: small chunks, many in flight, to keep the provider saturated; replay only:
     # big chunks (the outcome model and the vectorised simulation then dominate)
     live = any(c.mode == "live" for c in conditions)
     chunk = llm_chunk_size(per_model) if live else 128
-    runner = Runner(oldata, kfs, S.make_predictor(model), rd, references=refs,
-                    robot_factory=S.robot_factory(dataset), conditions=conditions,
-                    make_decide=setup.make_decide if setup else None, chunk_size=chunk,
+    from harness.policies import PolicyContext, resolve
+
+    pctx = PolicyContext(config=oldata.config, dataset=dataset)
+    runner = Runner(oldata, kfs, S.make_predictor(model), rd,
+                    references=[resolve(r, pctx) for r in refs], conditions=conditions,
+                    policy_for=(lambda c: setup.llm_policy(c.model, c.strategy)) if setup
+                    else None, chunk_size=chunk,
                     chunks_in_flight=chunks_for_concurrency(per_model, chunk))
+    if setup is not None:
+        setup.stats = runner.stats
     agents = [*refs, *(c.agent for c in conditions)]
     code = EXIT_OK
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn

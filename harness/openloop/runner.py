@@ -20,22 +20,11 @@ from typing import Any
 
 import numpy as np
 
-from harness.openloop.rollout import (
-    FrameController,
-    KeyframeBatch,
-    OpenLoopData,
-    Predictor,
-    play_frame_agent,
-    play_human,
-    play_target_agent,
-)
+from harness.openloop.rollout import KeyframeBatch, OpenLoopData, Predictor, play_keyframes
 from harness.openloop.rundir import RunDir
-from harness.types import Decision, DecisionRequest
+from harness.types import Policy
 
 REFERENCE_CHUNK = 512  # keyframes per chunk for the reference agents
-REFERENCE_AGENTS: tuple[str, ...] = (
-    "human", "hold", "robot-aggressive", "robot-neutral", "robot-yielding",
-)
 
 
 class BudgetExceeded(RuntimeError):
@@ -107,29 +96,26 @@ def default_run_id(config: dict[str, Any]) -> str:
 
 
 class Runner:
-    """Plays every selected agent on every selected keyframe and logs to a run directory.
+    """Plays every selected policy on every selected keyframe and logs to a run directory.
 
     Args:
         data: the prepared open-loop data.
         keyframes: ordered keyframes (dicts with game_id, frame, role, kind, keyframe_id).
         predict: outcome-model predictor on (B, 20, 4) state windows.
         run_dir: the run directory (opened).
-        references: reference agents to play (subset of REFERENCE_AGENTS).
-        robot_factory: (agent name, keyframe batch) -> per-frame controller for a robot
-            reference agent (a fresh controller per chunk: robots keep per-game state).
+        references: reference policies to play (no network: played first, in big chunks);
+            their results are named by the policy's name.
         conditions: LLM conditions to play.
-        make_decide: (condition, stats) -> async decide function for an LLM condition.
+        policy_for: condition -> its policy (an :class:`~harness.policies.llm.LLMPolicy`).
         chunk_size: keyframes per lockstep chunk.
         chunks_in_flight: chunks of LLM agents played concurrently.
         on_progress: called after every chunk with the stats.
     """
 
     def __init__(self, data: OpenLoopData, keyframes: Sequence[dict[str, Any]],
-                 predict: Predictor, run_dir: RunDir, *,
-                 references: Sequence[str] = REFERENCE_AGENTS,
-                 robot_factory: Callable[[str, KeyframeBatch], FrameController] | None = None,
+                 predict: Predictor, run_dir: RunDir, *, references: Sequence[Policy] = (),
                  conditions: Sequence[LLMCondition] = (),
-                 make_decide: Callable[[LLMCondition, RunStats], Callable] | None = None,
+                 policy_for: Callable[[LLMCondition], Policy] | None = None,
                  chunk_size: int = 128, chunks_in_flight: int = 4,
                  on_progress: Callable[[RunStats], None] | None = None) -> None:
         self.data = data
@@ -137,15 +123,14 @@ class Runner:
         self.predict = predict
         self.run_dir = run_dir
         self.references = list(references)
-        self.robot_factory = robot_factory
         self.conditions = list(conditions)
-        self.make_decide = make_decide
+        self.policy_for = policy_for
         self.chunk_size = chunk_size
         self.chunks_in_flight = max(1, chunks_in_flight)
         self.stats = RunStats()
         self.on_progress = on_progress or (lambda s: None)
         ids = [k["keyframe_id"] for k in self.keyframes]
-        for name in [*self.references, *(c.agent for c in self.conditions)]:
+        for name in [*(p.name for p in self.references), *(c.agent for c in self.conditions)]:
             self.stats.keyframes_done[name] = len(run_dir.done.get(name, set()) & set(ids))
 
     def _todo(self, agent: str, chunk_size: int | None = None) -> list[list[dict[str, Any]]]:
@@ -163,40 +148,31 @@ class Runner:
         self.on_progress(self.stats)
 
     def run_references(self) -> None:
-        """Play the reference agents (no network, no template)."""
-        for name in self.references:
+        """Play the reference policies (no network, no template)."""
+        for policy in self.references:
             # no provider to keep busy: bigger chunks, less per-chunk overhead
-            for chunk in self._todo(name, max(self.chunk_size, REFERENCE_CHUNK)):
-                kb = self._batch(chunk)
-                if name == "human":
-                    res, dec = play_human(self.data, kb)
-                elif name == "hold":
-                    res, dec = asyncio.run(play_target_agent(self.data, kb, "hold", _hold,
-                                                             self.predict))
-                else:
-                    if self.robot_factory is None:
-                        raise KeyError(f"no controller for reference agent {name!r}")
-                    ctrl = self.robot_factory(name, kb)
-                    res, dec = play_frame_agent(self.data, kb, name, ctrl, self.predict)
-                self._commit(name, res, dec)
+            for chunk in self._todo(policy.name, max(self.chunk_size, REFERENCE_CHUNK)):
+                res, dec = asyncio.run(play_keyframes(self.data, self._batch(chunk), policy,
+                                                      self.predict))
+                self._commit(policy.name, res, dec)
 
     async def run_conditions(self) -> None:
         """Play every LLM condition; chunks of all conditions proceed concurrently."""
         if not self.conditions:
             return
-        assert self.make_decide is not None
+        assert self.policy_for is not None
         sem = asyncio.Semaphore(self.chunks_in_flight * max(1, len(self.conditions)))
         stop: dict[str, str] = {}
 
-        async def one(cond: LLMCondition, decide, chunk) -> None:
+        async def one(cond: LLMCondition, policy: Policy, chunk) -> None:
             async with sem:
                 if cond.agent in stop or "__budget__" in stop:
                     return
                 kb = self._batch(chunk)
                 try:
-                    res, dec = await play_target_agent(self.data, kb, cond.agent, decide,
-                                                       self.predict, model=cond.model,
-                                                       strategy=cond.strategy)
+                    res, dec = await play_keyframes(self.data, kb, policy, self.predict,
+                                                    agent=cond.agent, model=cond.model,
+                                                    strategy=cond.strategy)
                 except BudgetExceeded as exc:
                     stop["__budget__"] = str(exc)
                     return
@@ -211,17 +187,12 @@ class Runner:
 
         tasks = []
         for cond in self.conditions:
-            decide = self.make_decide(cond, self.stats)
-            tasks += [one(cond, decide, ch) for ch in self._todo(cond.agent)]
+            policy = self.policy_for(cond)
+            tasks += [one(cond, policy, ch) for ch in self._todo(cond.agent)]
         await asyncio.gather(*tasks)
         if "__budget__" in stop:
             self.stats.failed["__budget__"] = stop["__budget__"]
             self.run_dir.event("budget_stop", error=stop["__budget__"])
-
-
-async def _hold(req: DecisionRequest) -> Decision:
-    """The ``hold`` reference agent: keep the current speed."""
-    return Decision(target_speed=req.current_speed, raw_answer=None)
 
 
 def estimate_cost(n_calls: int, prompt_tokens: int, completion_tokens: int,

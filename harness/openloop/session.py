@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -20,9 +20,8 @@ import numpy as np
 
 from harness import __version__
 from harness.data.dataset import Dataset
-from harness.openloop.rollout import KeyframeBatch, OpenLoopData
+from harness.openloop.rollout import OpenLoopData
 from harness.openloop.runner import (
-    REFERENCE_AGENTS,
     BudgetExceeded,
     LLMCondition,
     PreflightRow,
@@ -30,7 +29,6 @@ from harness.openloop.runner import (
     estimate_cost,
 )
 from harness.paths import data_dir
-from harness.types import Decision, DecisionRequest
 
 DEFAULT_KEYFRAMES = 6924  # Methods 4.2
 DEFAULT_SYNTH_SEED = 0
@@ -106,63 +104,51 @@ def select_keyframes(dataset: Dataset, count: int | None, seed: int,
              "keyframe_id": k.id} for k in kfs]
 
 
-def robot_factory(dataset: Dataset):
-    """Per-chunk robot controllers for the ``robot-*`` reference agents."""
-    from harness.population.robot import RobotController
-
-    def make(name: str, kb: KeyframeBatch):
-        kind = name.removeprefix("robot-")
-        g = kb.game
-        ctrl = RobotController(kind, kb.role_is_veh, dataset.ped_x0[g], dataset.veh_y0[g],
-                               dataset.ped_v0[g], dataset.veh_v0[g])
-
-        def controller(state, t, role_is_veh, ctx):
-            return ctrl.act(state, t)
-
-        return controller
-
-    return make
-
-
 @dataclass
 class LLMSetup:
-    """The LLM side of a run: templates, provider client and the accounting hooks."""
+    """The LLM side of a run: templates, provider client and the accounting hooks.
+
+    It builds the ``llm:<model>/<strategy>`` policies (:meth:`llm_policy`) and is their
+    :class:`~harness.policies.llm.CallObserver`: it counts calls, retries, violations and live
+    spend into the run's :class:`RunStats` and stops live calls at ``--max-cost``.
+    """
 
     templates: Any  # harness.prompts.TemplateRegistry
     client: Any  # harness.providers.ProviderClient
+    data: OpenLoopData
+    stats: RunStats = field(default_factory=RunStats)
     max_cost: float | None = None
     cost_so_far: float = 0.0
 
-    def make_decide(self, cond: LLMCondition, stats: RunStats):
-        """The async decide function of one model x strategy condition."""
+    def llm_policy(self, model: str, strategy: str):
+        """The policy of one model x strategy condition."""
+        from harness.policies.llm import LLMPolicy
         from harness.prompts import parse_answer
 
-        templates, client = self.templates, self.client
-        # contexts always carry the augmented fields; a template shows those its header names
+        d = self.data
+        return LLMPolicy(model, strategy, self.templates, self.client,
+                         entropy_threshold=d.entropy_threshold, v_mean=d.v_mean,
+                         opening_advantage=d.opening_advantage, parse=parse_answer,
+                         observer=self, config=d.config)
 
-        async def decide(req: DecisionRequest) -> Decision:
-            if self.max_cost is not None and self.cost_so_far >= self.max_cost:
-                raise BudgetExceeded(f"--max-cost {self.max_cost:.2f} USD reached "
-                                     f"({self.cost_so_far:.2f} USD spent)")
-            prompt = templates.render(cond.strategy, req.context)
-            comp = await client.complete(cond.model, prompt, meta={
-                "strategy": cond.strategy, "keyframe_id": req.keyframe_id,
-                "decision_index": req.decision_index})
-            parsed = parse_answer(comp.text, req.role)
-            u = comp.usage
-            stats.calls += 1
-            stats.retries += u.retries
-            if comp.source == "live":  # replayed answers carry their recorded cost: not spent now
-                stats.live_calls += 1
-                cost = u.cost_usd + u.failed_cost_usd
-                stats.cost_usd += cost
-                self.cost_so_far += cost
-            if parsed.violation:
-                stats.violations += 1
-            return Decision(parsed.target_speed, comp.text, parsed.violation, comp.request_key,
-                            comp.reasoning, u, comp.source)
+    def before_call(self, agent: str) -> None:
+        """Refuse further calls once ``--max-cost`` is reached."""
+        if self.max_cost is not None and self.cost_so_far >= self.max_cost:
+            raise BudgetExceeded(f"--max-cost {self.max_cost:.2f} USD reached "
+                                 f"({self.cost_so_far:.2f} USD spent)")
 
-        return decide
+    def after_call(self, agent: str, completion, parsed) -> None:
+        """Count the call; replayed answers carry their recorded cost: not spent now."""
+        st, u = self.stats, completion.usage
+        st.calls += 1
+        st.retries += u.retries
+        if completion.source == "live":
+            st.live_calls += 1
+            cost = u.cost_usd + u.failed_cost_usd
+            st.cost_usd += cost
+            self.cost_so_far += cost
+        if parsed.violation:
+            st.violations += 1
 
 
 def preflight(specs, strategies: list[str], templates, *, cassette_dir: Path, offline: bool,
@@ -259,15 +245,15 @@ def manifest(*, command: str, dataset: Dataset, model, keyframes: list[dict[str,
 
 
 __all__ = [
-    "DEFAULT_KEYFRAMES", "DEFAULT_RECORD_MODE", "LLMSetup", "REFERENCE_AGENTS",
-    "default_data_path", "ensure_default_data", "make_predictor", "manifest", "preflight",
-    "prepare_data", "robot_factory", "select_keyframes",
+    "DEFAULT_KEYFRAMES", "DEFAULT_RECORD_MODE", "LLMSetup", "default_data_path",
+    "ensure_default_data", "make_predictor", "manifest", "preflight", "prepare_data",
+    "select_keyframes",
 ]
 
 
 def context_at(oldata: OpenLoopData, game_id: str, frame: int, role: str):
     """The PromptContext an agent taking over ``role`` of ``game_id`` at ``frame`` would see."""
-    from harness.openloop.rollout import Rollout
+    from harness.openloop.rollout import keyframe_context
     from harness.openloop.runner import keyframe_batch
 
     g = oldata.dataset.index_of(game_id)
@@ -277,4 +263,4 @@ def context_at(oldata: OpenLoopData, game_id: str, frame: int, role: str):
                          f"taken over (its terminal frame is {last})")
     kb = keyframe_batch([{"game_id": game_id, "frame": frame, "role": role, "kind": "con"}],
                         oldata.dataset.index_of)
-    return Rollout(oldata, kb).contexts([0])[0]
+    return keyframe_context(oldata, kb)

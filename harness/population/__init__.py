@@ -5,6 +5,7 @@ from harness.population.participants import (
     DEFAULT_TRAITS,
     TRAIT_NAMES,
     HumanProxyPlayers,
+    ProxyPolicy,
     TraitDistribution,
     Traits,
     draw_traits,
@@ -17,23 +18,22 @@ from harness.population.protocol import (
     generate_population,
     participant_id,
     play_games,
+    population_traits,
 )
 from harness.population.robot import (
     DEFAULT_ROBOT,
     ROBOT_TYPES,
     TARGET_SVO,
-    RobotAgent,
     RobotController,
     RobotParams,
-    robot_action,
+    RobotPolicy,
     robot_player_id,
-    robot_target_speed,
 )
 
 __all__ = [
     "COHORTS", "DEFAULT_ROBOT", "DEFAULT_TRAITS", "GENERATOR_VERSION", "HumanProxyPlayers",
-    "Population", "ROBOT_TYPES", "RobotAgent", "RobotController", "RobotParams", "TARGET_SVO",
-    "TRAIT_NAMES", "TraitDistribution", "Traits", "build_schedule", "draw_traits",
-    "generate_population", "participant_id", "play_games", "robot_action", "robot_player_id",
-    "robot_target_speed",
+    "Population", "ProxyPolicy", "ROBOT_TYPES", "RobotController", "RobotParams", "RobotPolicy",
+    "TARGET_SVO", "TRAIT_NAMES", "TraitDistribution", "Traits", "build_schedule", "draw_traits",
+    "generate_population", "participant_id", "play_games", "population_traits",
+    "robot_player_id",
 ]

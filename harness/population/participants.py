@@ -47,6 +47,7 @@ import numpy as np
 
 from harness.game import DEFAULT_CONFIG, HOLD, GameConfig
 from harness.population.robot import time_to_point_full_acc
+from harness.types import Choice
 
 TRAIT_NAMES: tuple[str, ...] = (
     "assertiveness", "advantage_sensitivity", "advantage_gain", "penalty_sensitivity",
@@ -372,7 +373,51 @@ class HumanProxyPlayers:
         return action[0], action[1]
 
 
+class ProxyPolicy:
+    """One synthetic participant as a :class:`~harness.types.Policy` (per-frame key presses).
+
+    Each slot gets its own copy of the participant (its own perception history, intent and
+    key-press state, and its own per-game mood), so one participant can play many games at once.
+
+    Args:
+        participant: the participant's id (e.g. ``H01-1``), used in the policy's name.
+        traits: the participant's traits (a :class:`Traits` of length 1).
+        dist: the population distribution (``w_now``, ``hyst``, noise levels).
+        config: game constants.
+    """
+
+    output = "action"
+    interval = 1
+    needs_outcomes = False
+
+    def __init__(self, participant: str, traits: Traits, dist: TraitDistribution = DEFAULT_TRAITS,
+                 config: GameConfig = DEFAULT_CONFIG) -> None:
+        if len(traits) != 1:
+            raise ValueError("ProxyPolicy takes the traits of exactly one participant")
+        self.name = f"proxy:{participant}"
+        self.participant = participant
+        self.traits, self.dist, self.config = traits, dist, config
+
+    def start(self, seats) -> _ProxyPlayer:
+        """A copy of the participant per slot, seeded from ``seats.seed``."""
+        k = len(seats)
+        tr = self.traits.take(np.zeros(k, dtype=np.int64))
+        i = seats.initial
+        players = HumanProxyPlayers(tr, tr, i[:, 0], i[:, 1], i[:, 2], i[:, 3],
+                                    np.random.default_rng(seats.seed), self.dist, self.config)
+        return _ProxyPlayer(players, seats.role_is_veh)
+
+
+class _ProxyPlayer:
+    def __init__(self, players: HumanProxyPlayers, role_is_veh: np.ndarray) -> None:
+        self.players, self.role_is_veh = players, role_is_veh
+
+    def act(self, obs) -> Choice:
+        pa, va = self.players.act(obs.frame, obs.state)
+        return Choice(np.where(self.role_is_veh, va, pa))
+
+
 __all__ = [
-    "DEFAULT_TRAITS", "HumanProxyPlayers", "TRAIT_NAMES", "TraitDistribution", "Traits",
-    "draw_traits",
+    "DEFAULT_TRAITS", "HumanProxyPlayers", "ProxyPolicy", "TRAIT_NAMES", "TraitDistribution",
+    "Traits", "draw_traits",
 ]

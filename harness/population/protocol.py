@@ -21,8 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from harness.data.dataset import Dataset
-from harness.game import DEFAULT_CONFIG, LEVELS, ORIENTATIONS, BatchGame, GameConfig
+from harness.game import DEFAULT_CONFIG, LEVELS, ORIENTATIONS, GameConfig
 from harness.game.conditions import POSITION_TABLE, SPEED_TABLE
+from harness.game.episode import Assignment, GameBatch, play_sync
 from harness.population.participants import (
     DEFAULT_TRAITS,
     HumanProxyPlayers,
@@ -33,10 +34,11 @@ from harness.population.participants import (
 from harness.population.robot import (
     DEFAULT_ROBOT,
     ROBOT_TYPES,
-    RobotController,
     RobotParams,
+    RobotPolicy,
     robot_player_id,
 )
+from harness.types import Choice
 
 GENERATOR_VERSION = "harness-population-1"
 COHORTS: tuple[str, str, str, str] = ("M<30", "F<30", "M>=30", "F>=30")
@@ -120,12 +122,48 @@ class Population:
     seed: int | None
 
 
+class _Participants:
+    """Every human slot of a protocol batch: one :class:`HumanProxyPlayers` over all its games.
+
+    The players of both slots of a game are stepped together (their noise is drawn as (2, N)
+    arrays), so the synthetic data depend only on the seed; a slot the robot holds carries the
+    member's traits too, and its actions are the robot's.
+    """
+
+    name = "participants"
+    output = "action"
+    interval = 1
+    needs_outcomes = False
+
+    def __init__(self, ped_traits: Traits, veh_traits: Traits, rng: np.random.Generator,
+                 dist: TraitDistribution, config: GameConfig) -> None:
+        self.ped_traits, self.veh_traits = ped_traits, veh_traits
+        self.rng, self.dist, self.config = rng, dist, config
+
+    def start(self, seats):
+        self.seats = seats
+        n = len(self.ped_traits)
+        init = np.zeros((n, 4))
+        init[seats.game] = seats.initial
+        self.players = HumanProxyPlayers(self.ped_traits, self.veh_traits, init[:, 0],
+                                         init[:, 1], init[:, 2], init[:, 3], self.rng,
+                                         self.dist, self.config)
+        self._state = np.zeros((n, 4))
+        return self
+
+    def act(self, obs) -> Choice:
+        self._state[self.seats.game] = obs.state
+        pa, va = self.players.act(obs.step, self._state)
+        g = self.seats.game
+        return Choice(np.where(self.seats.role_is_veh, va[g], pa[g]))
+
+
 def play_games(ped_traits: Traits, veh_traits: Traits, ped_x0, veh_y0, ped_v0, veh_v0,
                rng: np.random.Generator, robot_role: np.ndarray | None = None,
                robot_type: np.ndarray | None = None, dist: TraitDistribution = DEFAULT_TRAITS,
                robot_params: RobotParams = DEFAULT_ROBOT, config: GameConfig = DEFAULT_CONFIG,
                progress: Callable[[int, int], None] | None = None):
-    """Play N games in lockstep (one loop over frames, numpy over games).
+    """Play N games in the episode loop (:func:`harness.game.episode.play`).
 
     Args:
         ped_traits, veh_traits: (N,) traits of the players in each slot.
@@ -140,35 +178,31 @@ def play_games(ped_traits: Traits, veh_traits: Traits, ped_x0, veh_y0, ped_v0, v
         (the terminal frame's action included, never applied), (T, N, 4) states, (N,) ends.
     """
     n = len(ped_traits)
-    g = BatchGame(ped_x0, veh_y0, ped_v0, veh_v0, config)
-    humans = HumanProxyPlayers(ped_traits, veh_traits, ped_x0, veh_y0, ped_v0, veh_v0, rng,
-                               dist, config)
+    batch = GameBatch.from_initial(ped_x0, veh_y0, ped_v0, veh_v0)
     if robot_role is None:
         robot_role = np.full(n, -1)
-    has_robot = robot_role >= 0
-    robot = RobotController(np.where(has_robot, robot_type if robot_type is not None else 1, 1),
-                            robot_role == 1, ped_x0, veh_y0, ped_v0, veh_v0, config,
-                            robot_params)
-    pa_list, va_list, st_list = [], [], []
-    frame = 0
-    while True:
-        st = g.state()
-        st_list.append(st)
-        pa, va = humans.act(frame, st)
-        if has_robot.any():
-            ra = robot.act(st, frame * config.dt)
-            pa = np.where(has_robot & (robot_role == 0), ra, pa)
-            va = np.where(has_robot & (robot_role == 1), ra, va)
-        pa_list.append(pa)
-        va_list.append(va)
-        if g.done:
-            break
-        g.step(pa, va)
-        frame += 1
+    robot_role = np.asarray(robot_role)
+    games = np.arange(n)
+    human_ped = robot_role != 0
+    human_veh = robot_role != 1
+    people = _Participants(ped_traits, veh_traits, rng, dist, config)
+    seats = [Assignment(people, np.concatenate([games[human_ped], games[human_veh]]),
+                        np.concatenate([np.zeros(int(human_ped.sum()), bool),
+                                        np.ones(int(human_veh.sum()), bool)]))]
+    types = np.asarray(robot_type) if robot_type is not None else np.ones(n, np.int64)
+    for code, kind in enumerate(ROBOT_TYPES):
+        sel = (robot_role >= 0) & (types == code)
+        if sel.any():
+            seats.append(Assignment(RobotPolicy(kind, config, robot_params), games[sel],
+                                    robot_role[sel] == 1))
+
+    def on_step(step: int, running: np.ndarray) -> None:
         if progress is not None:
-            progress(int(np.count_nonzero(~g.running)), n)
-    return (np.stack(pa_list, 1).astype(np.int8), np.stack(va_list, 1).astype(np.int8),
-            np.stack(st_list), g.terminal_frame.copy())
+            progress(int(np.count_nonzero(~running)), n)
+
+    ep = play_sync(batch, seats, config=config, record=True, on_step=on_step)
+    return (ep.ped_actions.astype(np.int8), ep.veh_actions.astype(np.int8),
+            ep.states.transpose(1, 0, 2), ep.terminal_frame.copy())
 
 
 def _to_dataset(ids, ped_x0, veh_y0, ped_v0, veh_v0, pa, va, states, term, meta, name,
@@ -188,6 +222,16 @@ def _to_dataset(ids, ped_x0, veh_y0, ped_v0, veh_v0, pa, va, states, term, meta,
         ped_action=pa[rows, cols].astype(np.int8), veh_action=va[rows, cols].astype(np.int8),
         meta=meta, recorded=recorded, name=name, synthetic=True, info=info,
     )
+
+
+def population_traits(seed: int | None = 0, n_groups: int = N_GROUPS,
+                      dist: TraitDistribution = DEFAULT_TRAITS) -> tuple[np.ndarray, Traits]:
+    """The participant ids and latent traits of the population :func:`generate_population`
+    draws with this seed (the traits are its first draw), without playing any game."""
+    traits = draw_traits(np.random.default_rng(seed), 3 * n_groups, dist)
+    pids = np.array([participant_id(g, m) for g in range(1, n_groups + 1) for m in (1, 2, 3)],
+                    dtype=object)
+    return pids, traits
 
 
 def generate_population(seed: int | None = 0, n_groups: int = N_GROUPS,
@@ -281,4 +325,5 @@ def generate_population(seed: int | None = 0, n_groups: int = N_GROUPS,
 __all__ = [
     "COHORTS", "GENERATOR_VERSION", "N_GROUPS", "PAIRINGS", "Population", "Schedule",
     "build_schedule", "cohort_of_group", "generate_population", "participant_id", "play_games",
+    "population_traits",
 ]

@@ -25,9 +25,8 @@ hold, decelerate):
   opponent is clearly ahead) and +1.0 s (yielding: yields unless it is clearly ahead). The
   margins were fitted so that people score 38.7 against the robot on average (Table S6).
 
-:class:`RobotController` is vectorised over N games (the population generator); for one game
-(the open loop, a reference agent) use :class:`RobotAgent` or the stateless
-:func:`robot_target_speed` / :func:`robot_action`.
+:class:`RobotController` is vectorised over N games; :class:`RobotPolicy` seats it in the episode
+loop (:mod:`harness.game.episode`) as the ``robot-<type>`` policies.
 """
 
 from __future__ import annotations
@@ -37,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from harness.game import ACC, DEC, DEFAULT_CONFIG, HOLD, GameConfig
-from harness.types import Role
+from harness.types import Choice, Observation, Seats
 
 ROBOT_TYPES: tuple[str, str, str] = ("aggressive", "neutral", "yielding")
 UNDECIDED, GO, YIELD = 0, 1, -1
@@ -242,80 +241,50 @@ class RobotController:
         return np.where(acc, ACC, np.where(dec, DEC, HOLD)).astype(np.int8)
 
 
-class RobotAgent:
-    """The robot for one game (the open loop's reference agent): scalar entry points.
+class RobotPolicy:
+    """The rule-based robot as a :class:`~harness.types.Policy` (per-frame actions).
+
+    A fresh robot takes over each slot: its zone decision starts undecided, and its SVO tracking
+    uses the game's initial state and the game time (docs/decisions.md).
 
     Args:
         kind: ``aggressive``, ``neutral`` or ``yielding``.
-        role: ``"ped"`` or ``"veh"``.
-        ped_x0, veh_y0, ped_v0, veh_v0: the game's initial state.
-        decision: a zone decision already taken (0 undecided, 1 go, -1 yield), e.g. from
-            replaying the game's history up to a keyframe with :meth:`observe`.
+        config: game constants.
+        params: robot parameters.
     """
 
-    def __init__(self, kind: str, role: Role, ped_x0: float, veh_y0: float, ped_v0: float,
-                 veh_v0: float, config: GameConfig = DEFAULT_CONFIG,
-                 params: RobotParams = DEFAULT_ROBOT, decision: int = UNDECIDED):
+    output = "action"
+    interval = 1
+    needs_outcomes = False
+
+    def __init__(self, kind: str, config: GameConfig = DEFAULT_CONFIG,
+                 params: RobotParams = DEFAULT_ROBOT) -> None:
+        if kind not in ROBOT_TYPES:
+            raise ValueError(f"unknown robot type {kind!r}; expected one of "
+                             f"{', '.join(ROBOT_TYPES)}")
         self.kind = kind
-        self.role = role
         self.name = robot_player_id(kind)
-        self._c = RobotController(kind, role, [ped_x0], [veh_y0], [ped_v0], [veh_v0], config,
-                                  params)
-        self._c.decision[0] = decision
+        self.config = config
+        self.params = params
 
-    @property
-    def decision(self) -> int:
-        """0 undecided, 1 go, -1 yield."""
-        return int(self._c.decision[0])
-
-    def target_speed(self, ped_x: float, ped_v: float, veh_y: float, veh_v: float,
-                     t: float) -> float:
-        """Target speed (m/s) of the robot in this state at game time ``t`` (s)."""
-        return float(self._c.target_speed([[ped_x, ped_v, veh_y, veh_v]], t)[0])
-
-    def act(self, ped_x: float, ped_v: float, veh_y: float, veh_v: float, t: float) -> int:
-        """Action code (ACC 1 / HOLD 0 / DEC -1) of the robot for this frame."""
-        return int(self._c.act([[ped_x, ped_v, veh_y, veh_v]], t)[0])
-
-    def observe(self, states, dt: float = DEFAULT_CONFIG.dt) -> None:
-        """Replay the zone logic over past frames ``states`` ((T, 4), from frame 0) so that a
-        decision taken earlier in the game is known."""
-        for f, st in enumerate(np.asarray(states, float).reshape(-1, 4)):
-            self._c.target_speed(st[None, :], f * dt)
+    def start(self, seats: Seats) -> _RobotPlayer:
+        """A robot per slot."""
+        i = seats.initial
+        ctrl = RobotController(self.kind, seats.role_is_veh, i[:, 0], i[:, 1], i[:, 2], i[:, 3],
+                               self.config, self.params)
+        return _RobotPlayer(ctrl, self.config.dt)
 
 
-def robot_target_speed(kind: str, role: Role, state, t: float, initial,
-                       decision: int = UNDECIDED, config: GameConfig = DEFAULT_CONFIG,
-                       params: RobotParams = DEFAULT_ROBOT) -> tuple[float, int]:
-    """Stateless one-game entry point: the robot's target speed and (updated) zone decision.
+class _RobotPlayer:
+    def __init__(self, ctrl: RobotController, dt: float) -> None:
+        self.ctrl, self.dt = ctrl, dt
 
-    Args:
-        kind: robot type.
-        role: the robot's role.
-        state: ``(ped_x, ped_v, veh_y, veh_v)`` of the current frame.
-        t: game time, s.
-        initial: ``(ped_x0, veh_y0, ped_v0, veh_v0)``.
-        decision: the decision carried from the previous call (0 at the start).
-
-    Returns:
-        ``(target_speed_m_s, decision)``; pass ``decision`` back in on the next call.
-    """
-    a = RobotAgent(kind, role, *initial, config=config, params=params, decision=decision)
-    v = a.target_speed(*state, t)
-    return v, a.decision
-
-
-def robot_action(kind: str, role: Role, state, t: float, initial, decision: int = UNDECIDED,
-                 config: GameConfig = DEFAULT_CONFIG,
-                 params: RobotParams = DEFAULT_ROBOT) -> tuple[int, int]:
-    """Stateless one-game entry point: the robot's action code and (updated) zone decision."""
-    a = RobotAgent(kind, role, *initial, config=config, params=params, decision=decision)
-    act = a.act(*state, t)
-    return act, a.decision
+    def act(self, obs: Observation) -> Choice:
+        return Choice(self.ctrl.act(obs.state, obs.frame * self.dt))
 
 
 __all__ = [
-    "DECISION_MARGIN", "DEFAULT_ROBOT", "GO", "ROBOT_TYPES", "RobotAgent", "RobotController",
-    "RobotParams", "TARGET_SVO", "UNDECIDED", "YIELD", "robot_action", "robot_player_id",
-    "robot_target_speed", "time_to_point_full_acc",
+    "DECISION_MARGIN", "DEFAULT_ROBOT", "GO", "ROBOT_TYPES", "RobotController", "RobotParams",
+    "RobotPolicy", "TARGET_SVO", "UNDECIDED", "YIELD", "robot_player_id",
+    "time_to_point_full_acc",
 ]

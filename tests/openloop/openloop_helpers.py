@@ -56,3 +56,35 @@ def heuristic_predict(win: np.ndarray) -> np.ndarray:
 
 
 
+
+
+class FnPolicy:
+    """A test policy: ``fn(obs, seats) -> values`` (sync or async), target speeds by default."""
+
+    def __init__(self, fn, name="fn", output="target", interval=10, needs_outcomes=False):
+        self.fn, self.name, self.output = fn, name, output
+        self.interval, self.needs_outcomes = interval, needs_outcomes
+
+    def start(self, seats):
+        pol = self
+
+        class _P:
+            def act(self, obs):
+                return pol.fn(obs, seats)
+
+        return _P()
+
+
+def make_data(ds=None):
+    """Open-loop data over toy games, recorded outputs from :func:`heuristic_predict`."""
+    from harness.openloop.rollout import OpenLoopData
+
+    ds = ds or make_dataset()
+    st = ds.states()
+    probs = np.concatenate([
+        heuristic_predict(np.stack([st[ds.offsets[g] + np.clip(np.arange(f - 19, f + 1), 0, None)]
+                                    for f in range(ds.n_frames[g])]))
+        for g in range(len(ds))
+    ])
+    return OpenLoopData.prepare(ds, probs, v_mean=3.0, entropy_threshold=5.27,
+                                opening_advantage=lambda role, *a: role == "veh")

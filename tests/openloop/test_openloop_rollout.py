@@ -5,32 +5,24 @@ from __future__ import annotations
 import asyncio
 
 import numpy as np
-from openloop_helpers import heuristic_predict, make_dataset
+from openloop_helpers import FnPolicy, heuristic_predict, make_data
 
+from harness.game.episode import play
 from harness.openloop.rollout import (
     HORIZON,
     KeyframeBatch,
-    OpenLoopData,
-    Rollout,
     action_class,
-    play_frame_agent,
+    keyframe_context,
+    keyframe_games,
     play_human,
-    play_target_agent,
-    recorded_action,
+    play_keyframes,
 )
-from harness.types import Decision
+from harness.policies import HoldPolicy, ReplayPolicy
+from harness.policies.llm import observation_contexts
 
 
 def _data(ds=None):
-    ds = ds or make_dataset()
-    st = ds.states()
-    probs = np.concatenate([
-        heuristic_predict(np.stack([st[ds.offsets[g] + np.clip(np.arange(f - 19, f + 1), 0, None)]
-                                    for f in range(ds.n_frames[g])]))
-        for g in range(len(ds))
-    ])
-    return OpenLoopData.prepare(ds, probs, v_mean=3.0, entropy_threshold=5.27,
-                                opening_advantage=lambda role, *a: role == "veh")
+    return make_data(ds)
 
 
 def _kb(data, frames=30, n=12):
@@ -40,16 +32,16 @@ def _kb(data, frames=30, n=12):
                          np.array([f"k{i}" for i in range(n)], dtype=object))
 
 
+class _SimulatedReplay(ReplayPolicy):
+    reproduces_recording = False  # force the simulation path
+
+
 def test_replaying_the_human_reproduces_the_human_baseline():
-    """A frame controller that presses the recorded keys must score exactly as the human."""
+    """Replaying the recorded keys through the simulation must score exactly as the human."""
     data = _data()
     kb = _kb(data)
-
-    def replay(state, t, role_is_veh, ctx):
-        f = np.rint(t / data.config.dt).astype(int)
-        return recorded_action(data, kb.game, f, role_is_veh)
-
-    res, _ = play_frame_agent(data, kb, "replay", replay, heuristic_predict)
+    res, _ = asyncio.run(play_keyframes(data, kb, _SimulatedReplay(data.dataset),
+                                        heuristic_predict, agent="replay"))
     human, _ = play_human(data, kb)
     np.testing.assert_allclose([r.collision_probability for r in res],
                                [h.collision_probability for h in human], atol=1e-12)
@@ -60,60 +52,58 @@ def test_replaying_the_human_reproduces_the_human_baseline():
 def test_hold_agent_keeps_its_speed_and_is_con():
     data = _data()
     kb = _kb(data)
-
-    async def hold(req):
-        return Decision(target_speed=req.current_speed)
-
-    ro_speeds = []
-
-    async def spy(req):
-        ro_speeds.append((req.keyframe_id, req.decision_index, req.current_speed))
-        return await hold(req)
-
-    _, dec = asyncio.run(play_target_agent(data, kb, "hold", spy, heuristic_predict))
-    assert all(d.agent_class == "con" for d in dec)
+    _, dec = asyncio.run(play_keyframes(data, kb, HoldPolicy(), heuristic_predict))
+    assert dec and all(d.agent_class == "con" for d in dec)
     by_kf: dict[str, list[float]] = {}
-    for kf, _, v in ro_speeds:
-        by_kf.setdefault(kf, []).append(v)
+    for d in dec:
+        by_kf.setdefault(d.keyframe_id, []).append(d.current_speed)
+        assert d.target_speed == d.current_speed
     for speeds in by_kf.values():
         assert np.allclose(speeds, speeds[0])
+    assert {d.decision_index for d in dec} == {0, 1, 2, 3}
 
 
 def test_target_tracking_lands_exactly_and_decisions_see_simulated_frames():
     data = _data()
     kb = _kb(data, frames=25)
     seen = []
-    targets: dict[tuple[str, int], float] = {}
 
-    async def go(req):
-        seen.append(req)
+    def go(obs, seats):
+        ctxs = observation_contexts(obs, seats, np.nonzero(obs.running)[0], v_mean=3.0,
+                                    entropy_threshold=5.27, opening_advantage=lambda *a: False)
+        seen.append((obs.step, np.nonzero(obs.running)[0], ctxs))
         # reachable within 10 frames: veh 3.0 m/s^2 * 0.5 s = 1.5 m/s, ped 0.75 m/s
-        tgt = min(req.current_speed + (0.5 if req.role == "veh" else 0.3),
-                  6.0 if req.role == "veh" else 3.0)
-        targets[(req.keyframe_id, req.decision_index)] = tgt
-        return Decision(target_speed=tgt)
+        up = np.where(seats.role_is_veh, 0.5, 0.3)
+        return np.minimum(obs.current_speed + up, np.where(seats.role_is_veh, 6.0, 3.0))
 
-    asyncio.run(play_target_agent(data, kb, "up", go, heuristic_predict))
-    later = [r for r in seen if r.decision_index == 1]
-    assert later, "games should still run at +0.5 s"
-    for r in later:
-        own_v = r.context.frames[-1].veh_v if r.role == "veh" else r.context.frames[-1].ped_v
-        assert own_v == targets[(r.keyframe_id, 0)]  # landed exactly, no overshoot
-        assert len(r.context.frames) == 20
-        assert r.context.frames[-1].frame == int(kb.frame[int(r.keyframe_id[1:])]) + 10
+    asyncio.run(play_keyframes(data, kb, FnPolicy(go, needs_outcomes=True), heuristic_predict))
+    first = {int(i): c for i, c in zip(seen[0][1], seen[0][2], strict=True)}
+    later = [(int(i), c) for i, c in zip(seen[1][1], seen[1][2], strict=True)]
+    assert seen[1][0] == 10 and later, "games should still run at +0.5 s"
+    for i, ctx in later:
+        f0 = first[i].frames[-1]
+        own0 = f0.veh_v if ctx.role == "veh" else f0.ped_v
+        own = ctx.frames[-1].veh_v if ctx.role == "veh" else ctx.frames[-1].ped_v
+        tgt = min(own0 + (0.5 if ctx.role == "veh" else 0.3), 6.0 if ctx.role == "veh" else 3.0)
+        assert own == tgt  # landed exactly, no overshoot
+        assert len(ctx.frames) == 20
+        assert ctx.frames[-1].frame == int(kb.frame[i]) + 10
+        assert all(f.cum_entropy is not None for f in ctx.frames)
 
 
 def test_snapshot_starts_with_recorded_frames_and_is_capped_at_20():
     data = _data()
     kb = _kb(data, frames=5)
-    ro = Rollout(data, kb)
-    ctx = ro.contexts([0])[0]
+    ctx = keyframe_context(data, kb, 0)
     assert len(ctx.frames) == 6  # frames 0..5: fewer than 20 at the opening
     st = data.states[data.dataset.offsets[0] + 5]
     assert ctx.frames[-1].ped_x == st[0] and ctx.frames[-1].veh_v == st[3]
     assert ctx.frames[0].t == 0.0
     assert all(f.svo_sum is not None and f.cum_entropy is not None for f in ctx.frames)
     assert ctx.opening_advantage == (ctx.role == "veh")
+    # recorded frames before the keyframe carry the recording's cumulative entropy
+    rec = data.cum_entropy[data.dataset.offsets[0] + np.arange(5)]
+    assert [f.cum_entropy for f in ctx.frames[:5]] == list(rec)
 
 
 def test_window_after_the_end_is_one_hot_of_the_realised_outcome():
@@ -123,26 +113,27 @@ def test_window_after_the_end_is_one_hot_of_the_realised_outcome():
     kb = KeyframeBatch(games, np.maximum(data.terminal[games] - 30, 0), games % 2 == 1,
                        np.array(["acc"] * n, dtype=object),
                        np.array([f"k{i}" for i in range(n)], dtype=object))
-
-    async def rush(req):
-        return Decision(target_speed=6.0 if req.role == "veh" else 3.0)
-
-    res, _ = asyncio.run(play_target_agent(data, kb, "rush", rush, heuristic_predict))
+    rush = FnPolicy(lambda obs, seats: np.where(seats.role_is_veh, 6.0, 3.0))
+    res, _ = asyncio.run(play_keyframes(data, kb, rush, heuristic_predict))
     ended = [r for r in res if r.outcome is not None]
     assert ended, "some rushed games should end inside the 2 s window"
-    ro = Rollout(data, kb)
     for r in res:
         assert 0.0 <= r.collision_probability <= 1.0
         assert 0.0 <= r.first_passage_probability <= 1.0
-    # re-play one ended game step by step and check the tail of its window is one-hot
+    # the same games through the loop directly: the tail of an ended window is one-hot
+    from harness.game.episode import Assignment
+
+    batch = keyframe_games(data, kb)
+    seats = [Assignment(rush, games, kb.role_is_veh.copy()),
+             Assignment(ReplayPolicy(data.dataset), games, ~kb.role_is_veh)]
+    ep = asyncio.run(play(batch, seats, horizon=HORIZON, predictor=heuristic_predict,
+                          keep_probs=True))
     i = int(ended[0].keyframe_id[1:])
-    target = np.where(kb.role_is_veh, 6.0, 3.0)
-    for _ in range(4):
-        ro.advance(target, 10, heuristic_predict)
-    end = ro.ended_at[i]
+    end = ep.end_step[i]
     assert 1 <= end <= 40
-    tail = ro.probs[i, end:]
+    tail = ep.probs[i, end:]
     assert np.all((tail == 0) | (tail == 1)) and np.allclose(tail.sum(axis=1), 1)
+    assert ep.probs.shape == (n, HORIZON + 1, 3)
 
 
 def test_action_class_threshold():

@@ -7,12 +7,16 @@ import json
 
 import numpy as np
 import pytest
-from openloop_helpers import heuristic_predict, make_dataset
-from test_openloop_rollout import _data
+from openloop_helpers import heuristic_predict, make_data, make_dataset
 
 from harness.openloop.rundir import RunDir, RunDirError, read_jsonl
 from harness.openloop.runner import BudgetExceeded, LLMCondition, Runner
-from harness.types import Decision
+from harness.policies import HoldPolicy, ReplayPolicy
+from harness.types import Choice, Decision
+
+
+def _data(ds=None):
+    return make_data(ds)
 
 
 def _keyframes(data, n=20):
@@ -33,27 +37,57 @@ def _manifest(data):
             "keyframe_seed": 0, "data": {"name": "toy", "synthetic": True}}
 
 
+class _DecidePolicy:
+    """A target-speed policy asking ``decide(current_speed)`` per running slot (an LLM stand-in)."""
+
+    output, interval, needs_outcomes = "target", 10, False
+
+    def __init__(self, name, decide):
+        self.name, self.decide = name, decide
+
+    def start(self, seats):
+        pol = self
+
+        class _P:
+            async def act(self, obs):
+                idx = np.nonzero(obs.running)[0]
+                answers = await asyncio.gather(*(pol.decide(float(obs.current_speed[i]))
+                                                 for i in idx))
+                vals = np.full(len(seats), np.nan)
+                decs = [None] * len(seats)
+                for i, a in zip(idx, answers, strict=True):
+                    decs[i] = a
+                    if a.target_speed is not None:
+                        vals[i] = a.target_speed
+                return Choice(vals, decs)
+
+        return _P()
+
+
 class Counter:
     def __init__(self, speed=None, fail=False):
         self.calls = 0
         self.speed = speed
         self.fail = fail
 
-    def make(self, cond, stats):
-        async def decide(req):
+    def policy(self, cond):
+        async def decide(cur):
             self.calls += 1
-            stats.calls += 1
             if self.fail:
                 raise RuntimeError("provider down")
             await asyncio.sleep(0)
-            return Decision(target_speed=self.speed if self.speed is not None
-                            else req.current_speed, raw_answer="1.0")
-        return decide
+            return Decision(target_speed=self.speed if self.speed is not None else cur,
+                            raw_answer="1.0")
+        return _DecidePolicy(cond.agent, decide)
+
+
+def _refs(data, names=("human", "hold")):
+    return [ReplayPolicy(data.dataset) if n == "human" else HoldPolicy() for n in names]
 
 
 def _runner(data, kfs, rd, counter, conds, **kw):
-    return Runner(data, kfs, heuristic_predict, rd, references=["human", "hold"],
-                  conditions=conds, make_decide=counter.make, chunk_size=6, **kw)
+    return Runner(data, kfs, heuristic_predict, rd, references=_refs(data),
+                  conditions=conds, policy_for=counter.policy, chunk_size=6, **kw)
 
 
 def test_resume_repeats_no_call(tmp_path):
@@ -112,14 +146,14 @@ def test_failing_condition_does_not_stop_others(tmp_path):
     kfs = _keyframes(data, 12)
     good, bad = Counter(speed=0.5), Counter(fail=True)
 
-    def make(cond, stats):
-        return (bad if cond.model == "bad" else good).make(cond, stats)
+    def make(cond):
+        return (bad if cond.model == "bad" else good).policy(cond)
 
     rd = RunDir(tmp_path / "run", _manifest(data))
-    r = Runner(data, kfs, heuristic_predict, rd, references=["human"],
+    r = Runner(data, kfs, heuristic_predict, rd, references=_refs(data, ["human"]),
                conditions=[LLMCondition("bad", "base", "live"),
                            LLMCondition("good", "base", "live")],
-               make_decide=make, chunk_size=4)
+               policy_for=make, chunk_size=4)
     r.run_references()
     asyncio.run(r.run_conditions())
     rd.close()
@@ -135,17 +169,17 @@ def test_budget_stop_keeps_finished_chunks(tmp_path):
     kfs = _keyframes(data, 24)
     spent = {"n": 0}
 
-    def make(cond, stats):
-        async def decide(req):
+    def make(cond):
+        async def decide(cur):
             spent["n"] += 1
             if spent["n"] > 30:
                 raise BudgetExceeded("--max-cost reached")
-            return Decision(target_speed=req.current_speed)
-        return decide
+            return Decision(target_speed=cur)
+        return _DecidePolicy(cond.agent, decide)
 
     rd = RunDir(tmp_path / "run", _manifest(data))
     r = Runner(data, kfs, heuristic_predict, rd, references=[],
-               conditions=[LLMCondition("m", "base", "live")], make_decide=make,
+               conditions=[LLMCondition("m", "base", "live")], policy_for=make,
                chunk_size=4, chunks_in_flight=1)
     asyncio.run(r.run_conditions())
     rd.close()

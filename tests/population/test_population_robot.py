@@ -13,10 +13,7 @@ from harness.population.robot import (
     TARGET_SVO,
     UNDECIDED,
     YIELD,
-    RobotAgent,
     RobotController,
-    robot_action,
-    robot_target_speed,
 )
 
 X0 = (-15.0, -30.0, 1.5, 3.0)  # balanced start
@@ -120,23 +117,35 @@ def test_types_are_ordered_by_target_svo():
     assert TARGET_SVO["aggressive"] < TARGET_SVO["neutral"] < TARGET_SVO["yielding"]
 
 
-def test_scalar_entry_points_match_the_vectorised_controller():
-    agent = RobotAgent("neutral", "ped", *X0)
+def test_robot_policy_in_the_episode_loop_matches_the_controller():
+    """RobotPolicy seated by the loop plays exactly the vectorised controller's actions."""
+    from harness.game.episode import Assignment, GameBatch, play_sync
+    from harness.population import RobotPolicy
+    from harness.types import Choice
+
+    class _Accelerate:
+        name, output, interval, needs_outcomes = "acc", "action", 1, False
+
+        def start(self, seats):
+            class _P:
+                def act(self, obs):
+                    return Choice(np.full(len(seats), ACC, np.int8))
+            return _P()
+
     ctrl = RobotController("neutral", "ped", *[[v] for v in X0])
     g = BatchGame(*[[v] for v in X0])
-    decision = UNDECIDED
+    expected = []
     f = 0
     while not g.done:
-        st = g.state()
-        a_vec = int(ctrl.act(st, f * 0.05)[0])
-        a_one = agent.act(*st[0], f * 0.05)
-        a_fn, decision = robot_action("neutral", "ped", tuple(st[0]), f * 0.05, X0, decision)
-        assert a_vec == a_one == a_fn
-        v, dec2 = robot_target_speed("neutral", "ped", tuple(st[0]), f * 0.05, X0, decision)
-        assert 0.0 <= v <= 3.0 and dec2 == decision
-        g.step(a_vec, ACC)
+        a = int(ctrl.act(g.state(), f * 0.05)[0])
+        expected.append(a)
+        g.step(a, ACC)
         f += 1
-    assert agent.decision == int(ctrl.decision[0])
+    batch = GameBatch.from_initial(*[[v] for v in X0])
+    ep = play_sync(batch, [Assignment.role(RobotPolicy("neutral"), False, 1),
+                           Assignment.role(_Accelerate(), True, 1)], record=True)
+    assert list(ep.ped_actions[0, :-1]) == expected
+    assert ep.terminal_frame[0] == len(expected) == g.terminal_frame[0]
 
 
 def test_controller_validates_inputs():

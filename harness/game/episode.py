@@ -1,0 +1,490 @@
+"""The one episode loop: B games stepped at 20 Hz, every (game, role) slot played by a policy.
+
+Both evaluations of the paper are this loop (docs/decisions.md, "Episode loop"):
+
+* the **open loop** of Methods 4.2 starts each game at a keyframe of a recording, the agent in
+  one slot and the recording's replay in the other, for a 40-frame horizon, with the outcome
+  model scoring every frame;
+* the **closed loop** of Methods 4.4 starts each game at frame 0 and plays it to its end with
+  two policies, scored by the game's own scores (eq. S1, Table S4).
+
+Two clocks (as in HighwayEnv): the simulation clock advances one frame (dt = 0.05 s) per step;
+each policy decides on its own clock, every ``Policy.interval`` frames since the start (1 for the
+robot, the human proxies and RL policies; 10 = 0.5 s for LLM and distilled policies). A policy
+whose ``output`` is ``"action"`` chooses accelerate / hold / decelerate for every frame until its
+next decision; one whose output is ``"target"`` chooses a target speed, which the loop tracks
+frame by frame (the role's fixed acceleration or deceleration, landing exactly on the target,
+then holding: :meth:`harness.game.BatchGame.step`).
+
+Per step, in order: every policy due to decide is asked (concurrently when it answers with an
+awaitable); the chosen actions are recorded; the loop stops when every game has ended or the
+horizon is reached; otherwise the frame is simulated. So each game's terminal frame has a
+recorded (never applied) action, as the data format requires, and a finished game's slots are
+still shown to their policies (``Observation.running`` is False) until the whole batch ends.
+
+With an outcome model (``predictor``), the loop scores every new frame from its 20-frame window
+(Supp. Note 6.1), in blocks of ``score_every`` frames aligned on the start and before any
+decision of a policy that ``needs_outcomes``. From a game's terminal frame on, frames take the
+realised outcome as a one-hot distribution. Cumulative entropy (Methods 4.3) runs from the
+game's start: ``cum(f) = dt * sum_{j=start..f} h_j + cum_entropy_before``.
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+
+from harness.game.config import DEFAULT_CONFIG, GameConfig
+from harness.game.scoring import COLLISION, PED_FIRST, RUNNING, VEH_FIRST
+from harness.game.sim import ACC, DEC, HOLD, BatchGame
+from harness.types import Choice, Policy, Seats
+
+#: Frames of a window: the snapshot (Supp. Note 3.2), the student's and the outcome model's
+#: input (Supp. Notes 5.1, 6.1).
+WINDOW = 20
+#: Frames between outcome-model blocks (one decision interval, 0.5 s).
+SCORE_EVERY = 10
+
+#: Predictor: (n, 20, 4) state windows -> (n, 3) probabilities (P, V, C), temperature applied.
+Predictor = Callable[[np.ndarray], np.ndarray]
+
+
+def _entropy_bits(p: np.ndarray) -> np.ndarray:
+    """Shannon entropy in bits of (..., 3) distributions (eq. 1; 0 log 0 = 0)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        terms = np.where(p > 0, -p * np.log2(np.where(p > 0, p, 1.0)), 0.0)
+    return terms.sum(axis=-1)
+
+
+def one_hot_outcome(outcome: np.ndarray) -> np.ndarray:
+    """(n, 3) one-hot (P, V, C) of outcome codes; a timeout or a running game is all zero."""
+    out = np.zeros((outcome.shape[0], 3))
+    for code, col in ((PED_FIRST, 0), (VEH_FIRST, 1), (COLLISION, 2)):
+        out[outcome == code, col] = 1.0
+    return out
+
+
+@dataclass(frozen=True)
+class GameBatch:
+    """B games to play and the state each starts from.
+
+    Attributes:
+        initial: (B, 4) initial conditions ``ped_x0, veh_y0, ped_v0, veh_v0`` (m, m/s).
+        game_id: (B,) game ids.
+        start_frame: (B,) frame index of the start state (0 = the game's start).
+        history: (B, 20, 4) states ``ped_x, ped_v, veh_y, veh_v`` of frames start-19..start,
+            left-padded with the game's first frame; ``None`` = play from frame 0 (the initial
+            state repeated).
+        history_probs: (B, 20, 3) outcome-model probabilities of those frames (a recording's
+            cached outputs); ``None`` = predicted for the start frame and repeated.
+        history_cum_entropy: (B, 20) cumulative entropy of those frames (bit·s), or ``None``.
+        cum_entropy_before: (B,) cumulative entropy of the frames before the start frame.
+        meta: per-game extras handed to the policies' :class:`~harness.types.Seats`.
+    """
+
+    initial: np.ndarray
+    game_id: np.ndarray
+    start_frame: np.ndarray
+    history: np.ndarray | None = None
+    history_probs: np.ndarray | None = None
+    history_cum_entropy: np.ndarray | None = None
+    cum_entropy_before: np.ndarray | None = None
+    meta: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.initial.shape[0])
+
+    @classmethod
+    def from_initial(cls, ped_x0, veh_y0, ped_v0, veh_v0, game_id=None,
+                     meta: dict[str, np.ndarray] | None = None) -> GameBatch:
+        """Games played from frame 0 of the given initial conditions ((B,) arrays)."""
+        init = np.stack([np.asarray(a, float).reshape(-1) for a in
+                         (ped_x0, veh_y0, ped_v0, veh_v0)], axis=1)
+        b = init.shape[0]
+        ids = (np.array([f"game-{i:06d}" for i in range(b)], dtype=object) if game_id is None
+               else np.asarray(game_id, dtype=object))
+        return cls(init, ids, np.zeros(b, dtype=np.int64), meta=dict(meta or {}))
+
+    def start_state(self) -> np.ndarray:
+        """(B, 4) the state play starts from (``ped_x, ped_v, veh_y, veh_v``)."""
+        if self.history is not None:
+            return self.history[:, -1]
+        i = self.initial
+        return np.stack([i[:, 0], i[:, 2], i[:, 1], i[:, 3]], axis=1)
+
+
+@dataclass(frozen=True)
+class Assignment:
+    """A policy seated in slots of a batch: game indices and roles, one row per slot."""
+
+    policy: Policy
+    game: np.ndarray
+    role_is_veh: np.ndarray
+    seed: int = 0
+
+    @classmethod
+    def role(cls, policy: Policy, role_is_veh, n_games: int, seed: int = 0) -> Assignment:
+        """``policy`` in one role (scalar or (B,) booleans) of every game of the batch."""
+        return cls(policy, np.arange(n_games), np.broadcast_to(np.asarray(role_is_veh, bool),
+                                                              (n_games,)).copy(), seed)
+
+
+def pairing(ped: Policy, veh: Policy, n_games: int, seed: int = 0) -> list[Assignment]:
+    """``ped`` as the pedestrian and ``veh`` as the vehicle in every game (self-play when the
+    same object is given twice: one player then holds both slots)."""
+    if ped is veh:
+        g = np.arange(n_games)
+        return [Assignment(ped, np.concatenate([g, g]),
+                           np.concatenate([np.zeros(n_games, bool), np.ones(n_games, bool)]),
+                           seed)]
+    return [Assignment.role(ped, False, n_games, seed), Assignment.role(veh, True, n_games,
+                                                                        seed + 1)]
+
+
+@dataclass
+class Episode:
+    """What :func:`play` returns, per game (B,) unless said otherwise.
+
+    Attributes:
+        outcome: outcome codes (``RUNNING`` where the horizon came first).
+        end_step: step at which each game ended (-1 = still running).
+        terminal_frame: frame index of the end in the game (-1 = still running).
+        steps: steps played.
+        ped_change_frames, veh_change_frames: acc/dec frames applied (eq. S2).
+        ped_score, veh_score: scores (eq. S1; a running game scored as a timeout).
+        probs: (B, steps + 1, 3) outcome probabilities of steps 0..steps (``keep_probs``).
+        ped_actions, veh_actions: (B, steps + 1) chosen actions per step, the last one never
+            applied (``record``).
+        states: (B, steps + 1, 4) states per step (``record``).
+        cum_entropy: cumulative entropy at the last step (bit·s), with an outcome model.
+    """
+
+    outcome: np.ndarray
+    end_step: np.ndarray
+    terminal_frame: np.ndarray
+    steps: int
+    ped_change_frames: np.ndarray
+    veh_change_frames: np.ndarray
+    ped_score: np.ndarray
+    veh_score: np.ndarray
+    probs: np.ndarray | None = None
+    ped_actions: np.ndarray | None = None
+    veh_actions: np.ndarray | None = None
+    states: np.ndarray | None = None
+    cum_entropy: np.ndarray | None = None
+
+
+class _Ring:
+    """The last ``length`` steps of states, probabilities and cumulative entropy per game."""
+
+    def __init__(self, history: np.ndarray, probs: np.ndarray, cum: np.ndarray, length: int):
+        b = history.shape[0]
+        self.length = length
+        self.states = np.zeros((b, length, 4))
+        self.probs = np.zeros((b, length, 3))
+        self.cum = np.zeros((b, length))
+        steps = np.arange(-WINDOW + 1, 1)
+        idx = self.index(steps)
+        self.states[:, idx] = history
+        self.probs[:, idx] = probs
+        self.cum[:, idx] = cum
+
+    def index(self, steps) -> np.ndarray:
+        return (np.asarray(steps) + WINDOW - 1) % self.length
+
+    def window_index(self, step: int) -> np.ndarray:
+        return self.index(np.arange(step - WINDOW + 1, step + 1))
+
+
+class _Obs:
+    """An :class:`~harness.types.Observation` of one player's slots, built lazily."""
+
+    def __init__(self, loop: _Loop, rows: np.ndarray, role_is_veh: np.ndarray, step: int,
+                 state: np.ndarray) -> None:
+        self._loop, self._rows, self.step = loop, rows, step
+        self._role_is_veh = role_is_veh
+        self.frame = loop.start_frame[rows] + step
+        self.running = loop.game.outcome[rows] == RUNNING
+        self.state = state[rows]
+
+    @cached_property
+    def current_speed(self) -> np.ndarray:
+        return np.where(self._role_is_veh, self.state[:, 3], self.state[:, 1])
+
+    @cached_property
+    def window(self) -> np.ndarray:
+        return self._loop.ring.states[self._rows[:, None],
+                                      self._loop.ring.window_index(self.step)[None, :]]
+
+    @cached_property
+    def n_frames(self) -> np.ndarray:
+        return np.minimum(self.frame + 1, WINDOW)
+
+    @cached_property
+    def probs(self) -> np.ndarray | None:
+        if not self._loop.scored:
+            return None
+        return self._loop.ring.probs[self._rows[:, None],
+                                     self._loop.ring.window_index(self.step)[None, :]]
+
+    @cached_property
+    def cum_entropy(self) -> np.ndarray | None:
+        if not self._loop.scored:
+            return None
+        return self._loop.ring.cum[self._rows[:, None],
+                                   self._loop.ring.window_index(self.step)[None, :]]
+
+
+class _Loop:
+    """State of one :func:`play` call."""
+
+    def __init__(self, batch: GameBatch, config: GameConfig, predictor: Predictor | None,
+                 score_every: int) -> None:
+        self.batch, self.config, self.predictor = batch, config, predictor
+        self.score_every = score_every
+        self.scored = predictor is not None or (batch.history_probs is not None
+                                                and batch.history_cum_entropy is not None)
+        b = len(batch)
+        self.start_frame = np.asarray(batch.start_frame, np.int64).reshape(-1)
+        s0 = batch.start_state()
+        self.game = BatchGame(s0[:, 0], s0[:, 2], s0[:, 1], s0[:, 3], config,
+                              frame0=self.start_frame)
+        hist = batch.history if batch.history is not None else np.repeat(s0[:, None], WINDOW, 1)
+        self.end_step = np.full(b, -1, dtype=np.int64)
+        self.h_sum = np.zeros(b)
+        self.cum_before = (np.zeros(b) if batch.cum_entropy_before is None
+                           else np.asarray(batch.cum_entropy_before, float))
+        probs = np.zeros((b, WINDOW, 3))
+        cum = np.zeros((b, WINDOW))
+        if self.scored:
+            if batch.history_probs is not None:
+                probs = np.asarray(batch.history_probs, float)
+            else:
+                probs = np.repeat(np.asarray(predictor(hist), float)[:, None], WINDOW, 1)
+            self.h_sum = _entropy_bits(probs[:, -1])
+            cum = (np.asarray(batch.history_cum_entropy, float)
+                   if batch.history_cum_entropy is not None else np.zeros((b, WINDOW)))
+            cum = cum.copy()
+            cum[:, -1] = self.h_sum * config.dt + self.cum_before
+        self.ring = _Ring(hist, probs, cum, WINDOW + score_every)
+        self.scored_to = 0  # last step whose probabilities are known
+
+    def push(self, step: int, state: np.ndarray) -> None:
+        self.ring.states[:, self.ring.index(step)] = state
+
+    def score(self, upto: int, keep: np.ndarray | None) -> None:
+        """Outcome-model probabilities of steps scored_to+1 .. upto (one batched call)."""
+        if not self.scored or upto <= self.scored_to:
+            return
+        if self.predictor is None:
+            raise ValueError("an outcome model is needed to score simulated frames")
+        steps = np.arange(self.scored_to + 1, upto + 1)
+        ended = self.end_step
+        need = (ended[:, None] < 0) | (steps[None, :] < ended[:, None])
+        bi, si = np.nonzero(need)
+        r = self.ring
+        probs = np.empty((len(self.batch), steps.size, 3))
+        if bi.size:
+            sn = steps[si]
+            win_idx = r.index(sn[:, None] + np.arange(-WINDOW + 1, 1)[None, :])
+            probs[bi, si] = self.predictor(r.states[bi[:, None], win_idx])
+        eb, es = np.nonzero(~need)
+        if eb.size:
+            probs[eb, es] = one_hot_outcome(self.game.outcome.astype(int))[eb]
+        h = _entropy_bits(probs)
+        dt = self.config.dt
+        for j, s in enumerate(steps):
+            self.h_sum = self.h_sum + h[:, j]
+            idx = r.index(s)
+            r.probs[:, idx] = probs[:, j]
+            r.cum[:, idx] = self.h_sum * dt + self.cum_before
+        if keep is not None:
+            keep[:, steps] = probs
+        self.scored_to = upto
+
+
+def _target_action(v: np.ndarray, target: np.ndarray) -> np.ndarray:
+    return np.where(target > v, ACC, np.where(target < v, DEC, HOLD)).astype(np.int8)
+
+
+async def play(batch: GameBatch, assignments: Sequence[Assignment], *,
+               config: GameConfig = DEFAULT_CONFIG, horizon: int | None = None,
+               predictor: Predictor | None = None, score_every: int = SCORE_EVERY,
+               keep_probs: bool = False, record: bool = False,
+               on_choice: Callable[[int, int, Any, Choice], None] | None = None,
+               on_step: Callable[[int, np.ndarray], None] | None = None) -> Episode:
+    """Play B games, every (game, role) slot held by exactly one of ``assignments``.
+
+    Args:
+        batch: the games and their start states.
+        assignments: policies and their slots.
+        config: game constants.
+        horizon: steps to play at most (``None``: until every game has ended; the game's own
+            timeout, ``GameConfig.max_duration_s``, bounds it).
+        predictor: the outcome model on (n, 20, 4) state windows; needed by policies that
+            ``needs_outcomes`` and by ``keep_probs``.
+        score_every: steps per outcome-model block.
+        keep_probs: return the probabilities of every step (the open loop's scores).
+        record: return per-step actions and states (closed-loop games as data).
+        on_choice: ``(assignment index, step, observation, choice)`` after every decision.
+        on_step: ``(step, running mask)`` after every simulated frame (progress bars).
+
+    Returns:
+        The :class:`Episode`.
+
+    Raises:
+        ValueError: a slot with no policy or with two; a policy needs outcomes and no
+            predictor is given.
+    """
+    b = len(batch)
+    cover = np.zeros((b, 2), dtype=np.int64)
+    for a in assignments:
+        np.add.at(cover, (np.asarray(a.game), np.asarray(a.role_is_veh, int)), 1)
+    if (cover != 1).any():
+        g, r = np.argwhere(cover != 1)[0]
+        raise ValueError(f"game {batch.game_id[g]!r}, {'vehicle' if r else 'pedestrian'}: "
+                         f"{cover[g, r]} policies seated (exactly one is needed)")
+    if predictor is None and (keep_probs or any(a.policy.needs_outcomes for a in assignments)):
+        names = [a.policy.name for a in assignments if a.policy.needs_outcomes]
+        raise ValueError(f"an outcome model is needed ({', '.join(names) or 'keep_probs'})")
+
+    if keep_probs and horizon is None:
+        raise ValueError("keep_probs needs a horizon (the open loop's 40 frames)")
+    loop = _Loop(batch, config, predictor, score_every)
+    loop.scored = predictor is not None
+    game = loop.game
+    pp, vp = config.ped, config.veh
+    players, seat_rows = [], []
+    for a in assignments:
+        rows = np.asarray(a.game, np.int64)
+        veh = np.asarray(a.role_is_veh, bool)
+        seats = Seats(rows, veh, batch.initial[rows], loop.start_frame[rows],
+                      batch.game_id[rows], {k: v[rows] for k, v in batch.meta.items()}, a.seed)
+        players.append(a.policy.start(seats))
+        seat_rows.append((rows, veh))
+    # per-slot targets of target policies: start at the current speed
+    s0 = game.state()
+    targets = [np.where(veh, s0[rows, 3], s0[rows, 1]) if a.policy.output == "target" else None
+               for a, (rows, veh) in zip(assignments, seat_rows, strict=True)]
+    last_actions = [np.zeros(len(rows), np.int8) for rows, _ in seat_rows]
+    any_target = any(t is not None for t in targets)
+    keep = None
+    if keep_probs:
+        keep = np.zeros((b, horizon + 1, 3))
+        keep[:, 0] = loop.ring.probs[:, loop.ring.index(0)]
+    rec_pa: list[np.ndarray] = []
+    rec_va: list[np.ndarray] = []
+    rec_st: list[np.ndarray] = []
+
+    step = 0
+    while True:
+        if horizon is not None and step >= horizon:
+            break
+        state = game.state()
+        due = [i for i, a in enumerate(assignments) if step % a.policy.interval == 0]
+        if loop.scored and any(assignments[i].policy.needs_outcomes for i in due):
+            loop.score(step, keep)
+        obs_of, pending = {}, {}
+        for i in due:
+            rows, veh = seat_rows[i]
+            obs = _Obs(loop, rows, veh, step, state)
+            obs_of[i] = obs
+            res = players[i].act(obs)
+            pending[i] = res
+        awaitables = {i: r for i, r in pending.items() if inspect.isawaitable(r)}
+        if awaitables:
+            import asyncio
+
+            done = await asyncio.gather(*awaitables.values())
+            pending.update(dict(zip(awaitables, done, strict=True)))
+        for i in due:
+            choice = pending[i]
+            if not isinstance(choice, Choice):
+                choice = Choice(np.asarray(choice))
+            a = assignments[i]
+            rows, veh = seat_rows[i]
+            if a.policy.output == "target":
+                obs = obs_of[i]
+                vals = np.asarray(choice.values, float)
+                lo = np.where(veh, vp.v_min, pp.v_min)
+                hi = np.where(veh, vp.v_max, pp.v_max)
+                cur = obs.current_speed
+                tgt = np.where(np.isnan(vals), cur, np.clip(np.nan_to_num(vals, nan=0.0), lo, hi))
+                targets[i] = np.where(obs.running, tgt, targets[i])
+            else:
+                last_actions[i] = np.asarray(choice.values, np.int8)
+            if on_choice is not None:
+                on_choice(i, step, obs_of[i], choice)
+        pa = np.zeros(b, np.int8)
+        va = np.zeros(b, np.int8)
+        pt = vt = None
+        if any_target:
+            pt = np.full(b, np.nan)
+            vt = np.full(b, np.nan)
+        for i, (rows, veh) in enumerate(seat_rows):
+            if targets[i] is not None:
+                v = np.where(veh, state[rows, 3], state[rows, 1])
+                act = _target_action(v, targets[i])
+                pt[rows[~veh]] = targets[i][~veh]
+                vt[rows[veh]] = targets[i][veh]
+            else:
+                act = last_actions[i]
+            pa[rows[~veh]] = act[~veh]
+            va[rows[veh]] = act[veh]
+        if record:
+            rec_pa.append(pa)
+            rec_va.append(va)
+            rec_st.append(state)
+        if game.done:
+            break
+        game.step(pa, va, pt, vt)
+        step += 1
+        loop.push(step, game.state())
+        newly = (game.outcome != RUNNING) & (loop.end_step < 0)
+        loop.end_step[newly] = step
+        if loop.scored and (step % score_every == 0 or game.done
+                            or step - loop.scored_to >= score_every):
+            loop.score(step, keep)
+        if on_step is not None:
+            on_step(step, game.running)
+    if loop.scored:
+        loop.score(step, keep)
+    probs = None
+    if keep is not None:
+        last = horizon if horizon is not None else step
+        if last > step:  # every game ended early: the rest of the horizon is the outcome
+            keep[:, step + 1:last + 1] = one_hot_outcome(game.outcome.astype(int))[:, None]
+        probs = keep[:, :last + 1]
+    ps, vs = game.scores()
+    terminal = np.where(loop.end_step >= 0, loop.start_frame + loop.end_step, -1)
+    ep = Episode(game.outcome.copy(), loop.end_step.copy(), terminal, step,
+                 game.ped_change_frames.copy(), game.veh_change_frames.copy(), ps, vs, probs)
+    if record:
+        ep.ped_actions = np.stack(rec_pa, 1)
+        ep.veh_actions = np.stack(rec_va, 1)
+        ep.states = np.stack(rec_st, 1)
+    if loop.scored:
+        ep.cum_entropy = loop.ring.cum[:, loop.ring.index(step)].copy()
+    return ep
+
+
+def first_observation(batch: GameBatch, rows, role_is_veh,
+                      config: GameConfig = DEFAULT_CONFIG):
+    """The :class:`~harness.types.Observation` of slots ``(rows, role_is_veh)`` at the start
+    frame, without playing (e.g. to render the prompt an agent taking over would see). With
+    the batch's history probabilities and cumulative entropy, its outcome fields are set."""
+    loop = _Loop(batch, config, None, SCORE_EVERY)
+    rows = np.asarray(rows, np.int64)
+    return _Obs(loop, rows, np.asarray(role_is_veh, bool), 0, loop.game.state())
+
+
+def play_sync(batch: GameBatch, assignments: Sequence[Assignment], **kw) -> Episode:
+    """:func:`play` for policies that answer synchronously (no event loop needed)."""
+    import asyncio
+
+    return asyncio.run(play(batch, assignments, **kw))
