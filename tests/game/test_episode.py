@@ -131,3 +131,25 @@ def test_outcome_model_scores_every_frame_and_cumulative_entropy_runs():
     assert calls == [(1, 20, 4)] + [(10, 20, 4)] * 4
     h = 1.5  # bits: -(0.5 log2 0.5 + 2 * 0.25 log2 0.25)
     assert ep.cum_entropy[0] == pytest.approx(41 * h * 0.05)
+
+
+def test_external_slots_are_driven_step_by_step():
+    from harness.game.episode import Episode, ExternalPolicy
+
+    you = ExternalPolicy("you")
+    ep = Episode(_adv_batch(), [Assignment.role(you, False, 1),
+                                Assignment.role(HoldPolicy(), True, 1)], record=True)
+    presses = [ACC] * 5 + [HOLD] * 3
+    for a in presses:
+        you.values[:] = a
+        assert ep.step_sync() is False
+    assert ep.step_no == 8
+    obs = ep.observation(0)
+    assert obs.current_speed[0] == pytest.approx(min(1.8 + 5 * 1.5 * 0.05, 3.0))
+    assert obs.window.shape == (1, 20, 4) and obs.n_frames[0] == 9
+    you.values[:] = HOLD
+    while not ep.step_sync():
+        pass
+    res = ep.result()
+    assert list(res.ped_actions[0, :8]) == presses
+    assert res.ped_change_frames[0] == 5
