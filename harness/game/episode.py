@@ -159,7 +159,7 @@ class EpisodeResult:
         ped_score, veh_score: scores (eq. S1; a running game scored as a timeout).
         probs: (B, steps + 1, 3) outcome probabilities of steps 0..steps (``keep_probs``).
         ped_actions, veh_actions: (B, steps + 1) chosen actions per step, the last one never
-            applied (``record``).
+            applied (``record``; HOLD at the last step when the horizon stopped play).
         states: (B, steps + 1, 4) states per step (``record``).
         cum_entropy: cumulative entropy at the last step (bit·s), with an outcome model.
     """
@@ -525,10 +525,15 @@ class Episode:
         ep = EpisodeResult(game.outcome.copy(), loop.end_step.copy(), terminal, step,
                            game.ped_change_frames.copy(), game.veh_change_frames.copy(), ps, vs,
                            probs)
-        if self.record and self._rec[0]:
-            ep.ped_actions = np.stack(self._rec[0], 1)
-            ep.veh_actions = np.stack(self._rec[1], 1)
-            ep.states = np.stack(self._rec[2], 1)
+        if self.record:
+            pa, va, st = (list(x) for x in self._rec)
+            if len(st) == step:  # stopped by the horizon: the last state had no decision
+                st.append(game.state())
+                pa.append(np.zeros(len(self.batch), np.int8))
+                va.append(np.zeros(len(self.batch), np.int8))
+            ep.ped_actions = np.stack(pa, 1)
+            ep.veh_actions = np.stack(va, 1)
+            ep.states = np.stack(st, 1)
         if loop.scored:
             ep.cum_entropy = loop.ring.cum[:, loop.ring.index(step)].copy()
         return ep
