@@ -14,6 +14,7 @@ import typer
 # litellm must never fetch its price map from the network: users are offline too, sometimes.
 os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
 
+from harness.commands import closedloop as closedloop_cmds  # noqa: E402
 from harness.commands import data as data_cmds  # noqa: E402
 from harness.commands import leaderboard as leaderboard_cmds  # noqa: E402
 from harness.commands import models as models_cmds  # noqa: E402
@@ -36,6 +37,9 @@ app.add_typer(norms_cmds.app, name="norms", help="Norm metrics per frame and the
 app.add_typer(templates_cmds.app, name="templates", help="Prompt templates: list, show, render, validate.")
 app.add_typer(models_cmds.app, name="models", help="The model registry: list, check.")
 app.command("run")(run_cmds.run)
+app.command("match")(closedloop_cmds.match)
+app.command("tournament")(closedloop_cmds.tournament)
+app.command("humanai")(closedloop_cmds.humanai)
 app.add_typer(leaderboard_cmds.app, name="leaderboard")
 
 

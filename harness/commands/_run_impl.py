@@ -167,7 +167,7 @@ def execute(*, command: str, models: str, strategies: str, keyframes: int | None
             reg = _with_concurrency(reg, concurrency)
         client = ProviderClient(reg, cassette_dir=cassette_dir, record_mode=mode,
                                 offline=offline, use_cache=use_cache)
-        setup = S.LLMSetup(treg, client, oldata, max_cost=max_cost)
+        setup = S.LLMSetup.for_data(treg, client, oldata, max_cost=max_cost)
     per_model = max((s.concurrency for s in reg.models if any(c.model == s.name
                                                                for c in conditions)), default=32)
     # live calls: small chunks, many in flight, to keep the provider saturated; replay only:

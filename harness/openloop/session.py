@@ -20,6 +20,7 @@ import numpy as np
 
 from harness import __version__
 from harness.data.dataset import Dataset
+from harness.game import DEFAULT_CONFIG, GameConfig
 from harness.openloop.rollout import OpenLoopData
 from harness.openloop.runner import (
     BudgetExceeded,
@@ -115,21 +116,39 @@ class LLMSetup:
 
     templates: Any  # harness.prompts.TemplateRegistry
     client: Any  # harness.providers.ProviderClient
-    data: OpenLoopData
+    entropy_threshold: float
+    v_mean: float
+    opening_advantage: Any  # (role, ped_x0, veh_y0, ped_v0, veh_v0) -> bool
+    config: GameConfig = DEFAULT_CONFIG
     stats: RunStats = field(default_factory=RunStats)
     max_cost: float | None = None
     cost_so_far: float = 0.0
 
+    @classmethod
+    def for_data(cls, templates: Any, client: Any, data: OpenLoopData, **kw: Any) -> LLMSetup:
+        """The setup of an open-loop run over ``data`` (its threshold, v_mean and rules)."""
+        return cls(templates, client, data.entropy_threshold, data.v_mean,
+                   data.opening_advantage, data.config, **kw)
+
+    @classmethod
+    def for_model(cls, templates: Any, client: Any, model: Any, *,
+                  paper_threshold: bool = False, config: GameConfig = DEFAULT_CONFIG,
+                  **kw: Any) -> LLMSetup:
+        """The setup for closed-loop play with an outcome model (threshold, v_mean)."""
+        from harness.norms.advantage import opening_advantage
+
+        thr = model.paper_entropy_threshold if paper_threshold else model.entropy_threshold
+        return cls(templates, client, thr, model.v_mean, opening_advantage, config, **kw)
+
     def llm_policy(self, model: str, strategy: str):
-        """The policy of one model x strategy condition."""
+        """The policy of one model x strategy condition (``llm:<model>/<strategy>``)."""
         from harness.policies.llm import LLMPolicy
         from harness.prompts import parse_answer
 
-        d = self.data
         return LLMPolicy(model, strategy, self.templates, self.client,
-                         entropy_threshold=d.entropy_threshold, v_mean=d.v_mean,
-                         opening_advantage=d.opening_advantage, parse=parse_answer,
-                         observer=self, config=d.config)
+                         entropy_threshold=self.entropy_threshold, v_mean=self.v_mean,
+                         opening_advantage=self.opening_advantage, parse=parse_answer,
+                         observer=self, config=self.config)
 
     def before_call(self, agent: str) -> None:
         """Refuse further calls once ``--max-cost`` is reached."""

@@ -31,7 +31,7 @@ def _decide(setup, model, strategy):
 
 def test_decision_is_parsed_and_meta_names_the_call():
     client = FakeClient("I will go 7.5 m/s", "live", 0.01)
-    setup = LLMSetup(load_registry([]), client, make_data())
+    setup = LLMSetup.for_data(load_registry([]), client, make_data())
     dec = _decide(setup, "m", "hsn")()
     assert dec.target_speed == 6.0 and dec.violation is not None  # clamped to the vehicle's v_max
     _, prompt, meta = client.prompts[0]
@@ -43,11 +43,11 @@ def test_decision_is_parsed_and_meta_names_the_call():
 
 def test_budget_counts_live_spend_only():
     data = make_data()
-    replay = LLMSetup(load_registry([]), FakeClient("1.0", "cassette", 5.0), data, max_cost=1.0)
+    replay = LLMSetup.for_data(load_registry([]), FakeClient("1.0", "cassette", 5.0), data, max_cost=1.0)
     decide = _decide(replay, "m", "base")
     for _ in range(3):
         decide()  # recorded costs are not spent again
-    live = LLMSetup(load_registry([]), FakeClient("1.0", "live", 0.6), data, max_cost=1.0)
+    live = LLMSetup.for_data(load_registry([]), FakeClient("1.0", "live", 0.6), data, max_cost=1.0)
     decide = _decide(live, "m", "base")
     decide()
     decide()

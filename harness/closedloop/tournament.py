@@ -1,0 +1,234 @@
+"""The round-robin tournament of Methods 4.4 (Figs. 4b-c, 5b, S13, S14).
+
+Every ordered pair of policies (A as the pedestrian, B as the vehicle), self-play included,
+plays ``games`` complete games; so every unordered pair meets under both role assignments.
+All pairings share the same seeded initial conditions (uniform over Supp. Note 1.3's ranges by
+default), so differences between pairings are not differences of luck in the draws. Each
+pairing's games are appended to ``games.csv`` in the output directory when the pairing ends;
+an interrupted tournament resumes with the pairings not yet written. The directory's
+``manifest.json`` holds the configuration, and a resume with another configuration is refused.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from harness import __version__
+from harness.closedloop.matches import CONDITION_SETS, PairingResult, play_pairing
+from harness.game import DEFAULT_CONFIG, GameConfig
+from harness.game.episode import Predictor
+from harness.game.scoring import OUTCOME_NAMES
+from harness.types import Policy
+
+GAMES_FILE = "games.csv"
+DECISIONS_FILE = "decisions.jsonl"
+MANIFEST_FILE = "manifest.json"
+GAME_FIELDS = ("ped", "veh", "game", "ped_x0", "veh_y0", "ped_v0", "veh_v0", "outcome",
+               "ped_score", "veh_score", "terminal_frame")
+
+
+class TournamentConfig(BaseModel):
+    """A tournament, validated (every field has the paper's default).
+
+    Attributes:
+        policies: registry names, in the order given (at least one; self-play included).
+        games: games per ordered pairing (Methods 4.4: 1,000).
+        seed: seeds the initial conditions and the policies' randomness.
+        conditions: ``uniform`` (Supp. Note 1.3, the paper's round robin) or ``paper`` (the
+            nine Table S3 conditions).
+        self_play: include A-vs-A pairings (Fig. 5b).
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    policies: tuple[str, ...] = Field(min_length=1)
+    games: int = Field(1000, ge=1, le=1_000_000)
+    seed: int = 0
+    conditions: str = "uniform"
+    self_play: bool = True
+
+    @field_validator("conditions")
+    @classmethod
+    def _known(cls, v: str) -> str:
+        if v not in CONDITION_SETS:
+            raise ValueError(f"unknown conditions {v!r}; expected one of "
+                             f"{', '.join(CONDITION_SETS)}")
+        return v
+
+    @field_validator("policies")
+    @classmethod
+    def _unique(cls, v: tuple[str, ...]) -> tuple[str, ...]:
+        dup = sorted({p for p in v if v.count(p) > 1})
+        if dup:
+            raise ValueError(f"policy listed twice: {', '.join(dup)}")
+        return v
+
+    def pairings(self) -> list[tuple[str, str]]:
+        """Ordered pairings (pedestrian, vehicle), row-major over the policies."""
+        return [(a, b) for a in self.policies for b in self.policies
+                if self.self_play or a != b]
+
+    def identity(self) -> str:
+        """Hash of everything that determines the games."""
+        blob = json.dumps(self.model_dump(), sort_keys=True)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+class TournamentError(ValueError):
+    """The output directory belongs to another tournament, or its files are damaged."""
+
+
+@dataclass
+class TournamentGames:
+    """Every game of a tournament, as columns (one row per game)."""
+
+    ped: np.ndarray
+    veh: np.ndarray
+    outcome: np.ndarray  # names
+    ped_score: np.ndarray
+    veh_score: np.ndarray
+    terminal_frame: np.ndarray
+    initial: np.ndarray  # (n, 4)
+
+    def __len__(self) -> int:
+        return int(self.ped.shape[0])
+
+
+def read_games(path: Path) -> TournamentGames:
+    """Read ``games.csv`` (a torn last line from a kill is dropped).
+
+    Raises:
+        TournamentError: a malformed line before the last one (naming file and line).
+    """
+    rows = []
+    if path.exists():
+        lines = path.read_text(encoding="utf-8").splitlines()
+        for no, line in enumerate(lines[1:], start=2):
+            parts = next(csv.reader([line]))
+            if len(parts) != len(GAME_FIELDS):
+                if no == len(lines):
+                    continue
+                raise TournamentError(f"{path}:{no}: expected {len(GAME_FIELDS)} fields, got "
+                                      f"{len(parts)}")
+            rows.append(parts)
+    col = {f: [r[i] for r in rows] for i, f in enumerate(GAME_FIELDS)}
+    try:
+        return TournamentGames(
+            np.array(col["ped"], object), np.array(col["veh"], object),
+            np.array(col["outcome"], object), np.array(col["ped_score"], float),
+            np.array(col["veh_score"], float), np.array(col["terminal_frame"], np.int64),
+            np.array([col[k] for k in ("ped_x0", "veh_y0", "ped_v0", "veh_v0")],
+                     float).T.reshape(-1, 4))
+    except ValueError as exc:
+        raise TournamentError(f"{path}: bad number: {exc}") from exc
+
+
+def _open_dir(out: Path, config: TournamentConfig) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    man = out / MANIFEST_FILE
+    want = {"kind": "tournament", "config": config.model_dump(mode="json"),
+            "identity": config.identity(), "code_version": __version__}
+    if man.exists():
+        try:
+            have = json.loads(man.read_text())
+        except json.JSONDecodeError as exc:
+            raise TournamentError(f"{man}: not valid JSON: {exc}") from exc
+        if have.get("identity") != want["identity"]:
+            raise TournamentError(
+                f"{out} holds another tournament ({have.get('config')}); use another --out "
+                "or delete it")
+        return
+    tmp = man.with_suffix(".tmp")
+    tmp.write_text(json.dumps({**want, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")},
+                              indent=2) + "\n")
+    os.replace(tmp, man)
+    (out / GAMES_FILE).write_text(",".join(GAME_FIELDS) + "\n")
+
+
+def _append(path: Path, res: PairingResult) -> None:
+    ep, i = res.episode, res.initial
+    out = []
+    for g in range(len(res.game_id)):
+        out.append([res.ped, res.veh, str(res.game_id[g]), repr(float(i[g, 0])),
+                    repr(float(i[g, 1])), repr(float(i[g, 2])), repr(float(i[g, 3])),
+                    OUTCOME_NAMES[int(ep.outcome[g])] if ep.outcome[g] >= 0 else "running",
+                    repr(float(ep.ped_score[g])), repr(float(ep.veh_score[g])),
+                    str(int(ep.terminal_frame[g]))])
+    import io
+
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerows(out)
+    with path.open("a", encoding="utf-8") as fh:
+        fh.write(buf.getvalue())
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def _append_jsonl(path: Path, rows: list[dict]) -> None:
+    with path.open("a", encoding="utf-8") as fh:
+        fh.write("".join(json.dumps(r) + "\n" for r in rows))
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def _done_pairings(games: TournamentGames, n: int) -> set[tuple[str, str]]:
+    from collections import Counter
+
+    c = Counter(zip(games.ped.tolist(), games.veh.tolist(), strict=True))
+    return {k for k, v in c.items() if v >= n}
+
+
+async def run_tournament(config: TournamentConfig, policies: Sequence[Policy], out: Path, *,
+                         game_config: GameConfig = DEFAULT_CONFIG,
+                         predictor: Predictor | None = None,
+                         on_pairing: Callable[[int, int, str, str], None] | None = None
+                         ) -> TournamentGames:
+    """Play (or resume) a tournament into ``out`` and return all its games.
+
+    Args:
+        config: the tournament.
+        policies: the resolved policies, in ``config.policies`` order.
+        out: the output directory.
+        game_config: game constants.
+        predictor: the outcome model (LLM policies need it).
+        on_pairing: progress hook ``(done, total, ped, veh)`` after each pairing.
+    """
+    if [p.name for p in policies] != list(config.policies):
+        raise ValueError("policies must be given in the order of config.policies")
+    _open_dir(out, config)
+    path = out / GAMES_FILE
+    games = read_games(path)
+    done = _done_pairings(games, config.games)
+    if len(games) and len(done) * config.games != len(games):  # a partly written pairing
+        keep = [i for i in range(len(games)) if (games.ped[i], games.veh[i]) in done]
+        lines = path.read_text(encoding="utf-8").splitlines()
+        path.write_text("\n".join([lines[0], *[lines[i + 1] for i in keep]]) + "\n")
+    by_name = {p.name: p for p in policies}
+    todo = config.pairings()
+    for k, (a, b) in enumerate(todo):
+        if (a, b) not in done:
+            # the same seed for every pairing's initial conditions; the policies' randomness
+            # is seeded per pairing
+            log: list[dict] = []
+            res = await play_pairing(by_name[a], by_name[b], config.games,
+                                     seed=config.seed + 1000 * (k + 1),
+                                     condition_seed=config.seed,
+                                     conditions=config.conditions, config=game_config,
+                                     predictor=predictor, id_prefix=f"p{k:03d}-", record=False,
+                                     decision_log=log)
+            if log:
+                _append_jsonl(out / DECISIONS_FILE, log)
+            _append(path, res)
+        if on_pairing is not None:
+            on_pairing(k + 1, len(todo), a, b)
+    return read_games(path)

@@ -1,0 +1,306 @@
+"""Reports of closed-loop evaluations: the round robin (Figs. 4b-c, 5b, S13, S14) and the
+simulated human-AI evaluation (Fig. 4a). Terminal table, Markdown, CSV, JSON and one
+self-contained HTML page with the figures; every output carries its disclaimer."""
+
+from __future__ import annotations
+
+import csv
+import html
+import io
+import json
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from harness.report.html import _CSS, _img
+from harness.stats.closedloop import (
+    JointMatrix,
+    PolicyScores,
+    SelfPlay,
+    WelchTest,
+    adjacent_tests,
+    joint_matrix,
+    policy_scores,
+    self_play,
+)
+
+
+@dataclass
+class ClosedLoopReport:
+    """What a closed-loop report shows.
+
+    Attributes:
+        title: the heading.
+        disclaimer: what the figures come from (synthetic participants, synthetic data).
+        settings: key -> value lines (games, seed, conditions, ...).
+        ranking: policies by mean self-score.
+        tests: Welch's t-tests between adjacent policies.
+        joint: the joint-score matrix (tournaments).
+        self_play: self-play scores (tournaments).
+        baseline: a reference row shown beside the ranking (``Hum.`` of Fig. 4a).
+    """
+
+    title: str
+    disclaimer: str
+    settings: dict[str, Any]
+    ranking: list[PolicyScores]
+    tests: list[WelchTest]
+    joint: JointMatrix | None = None
+    self_play: list[SelfPlay] = field(default_factory=list)
+    baseline: PolicyScores | None = None
+
+
+def build_report(title: str, disclaimer: str, settings: dict[str, Any], names, ped, veh,
+                 ped_score, veh_score, outcome, *, tournament: bool = True,
+                 baseline: PolicyScores | None = None) -> ClosedLoopReport:
+    """Rank, test and tabulate games given as columns (one row per game)."""
+    ranking = policy_scores(names, ped, veh, ped_score, veh_score, outcome)
+    rows = list(ranking)
+    tests = adjacent_tests(rows, ped, veh, ped_score, veh_score, outcome)
+    jm = joint_matrix(names, ped, veh, ped_score, veh_score) if tournament else None
+    sp = self_play(names, ped, veh, ped_score, veh_score) if tournament else []
+    return ClosedLoopReport(title, disclaimer, settings, ranking, tests, jm, sp, baseline)
+
+
+def _test_marks(rep: ClosedLoopReport) -> dict[tuple[str, str], str]:
+    """(policy, metric) -> the mark of its test against the next policy of the ranking."""
+    return {(t.left, t.metric): t.stars for t in rep.tests}
+
+
+def to_markdown(rep: ClosedLoopReport) -> str:
+    """Markdown: settings, ranking with the adjacent tests, joint matrix, self-play."""
+    out = [f"# {rep.title}", "", f"> **{rep.disclaimer}**", ""]
+    out += [f"- {k}: {v}" for k, v in rep.settings.items()]
+    out += ["", "## Ranking (mean self-score; Welch's t-test against the next row)", "",
+            "| # | policy | n | self-score | vs next | total score | vs next | collisions | "
+            "timeouts |", "|---|---|---|---|---|---|---|---|---|"]
+    marks = _test_marks(rep)
+    for i, r in enumerate(rep.ranking, 1):
+        out.append(f"| {i} | {r.name} | {r.n} | {r.self_mean:.2f} ± {r.self_sd:.2f} | "
+                   f"{marks.get((r.name, 'self'), '')} | {r.total_mean:.2f} ± "
+                   f"{r.total_sd:.2f} | {marks.get((r.name, 'total'), '')} | "
+                   f"{100 * r.collision_share:.1f}% | {100 * r.timeout_share:.1f}% |")
+    if rep.baseline is not None:
+        b = rep.baseline
+        out.append(f"| – | {b.name} (baseline) | {b.n} | {b.self_mean:.2f} ± {b.self_sd:.2f} | "
+                   f"| {b.total_mean:.2f} ± {b.total_sd:.2f} | | "
+                   f"{100 * b.collision_share:.1f}% | {100 * b.timeout_share:.1f}% |")
+    if rep.joint is not None:
+        jm = rep.joint
+        out += ["", "## Joint scores (pedestrian / vehicle mean; rows: pedestrian policy, "
+                "columns: vehicle policy)", "",
+                "| ped \\ veh | " + " | ".join(jm.names) + " |",
+                "|---|" + "---|" * len(jm.names)]
+        for i, a in enumerate(jm.names):
+            cells = [("–" if jm.n[i, j] == 0 else
+                      f"{jm.ped_mean[i, j]:.1f} / {jm.veh_mean[i, j]:.1f}")
+                     for j in range(len(jm.names))]
+            out.append(f"| {a} | " + " | ".join(cells) + " |")
+    if rep.self_play:
+        out += ["", "## Self-play (Fig. 5b; increasing total score)", "",
+                "| policy | pedestrian | vehicle | total | n |", "|---|---|---|---|---|"]
+        out += [f"| {s.name} | {s.ped_mean:.2f} | {s.veh_mean:.2f} | {s.total_mean:.2f} | "
+                f"{s.n} |" for s in rep.self_play]
+    out += ["", f"_{rep.disclaimer}_", ""]
+    return "\n".join(out)
+
+
+def to_csv(rep: ClosedLoopReport) -> str:
+    """One row per policy of the ranking (and the baseline)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["# " + rep.disclaimer])
+    w.writerow(["rank", "policy", "n", "self_mean", "self_sd", "self_vs_next", "total_mean",
+                "total_sd", "total_vs_next", "collision_share", "timeout_share"])
+    marks = _test_marks(rep)
+    rows = [(str(i), r) for i, r in enumerate(rep.ranking, 1)]
+    if rep.baseline is not None:
+        rows.append(("baseline", rep.baseline))
+    for rank, r in rows:
+        w.writerow([rank, r.name, r.n, f"{r.self_mean:.6g}", f"{r.self_sd:.6g}",
+                    marks.get((r.name, "self"), ""), f"{r.total_mean:.6g}", f"{r.total_sd:.6g}",
+                    marks.get((r.name, "total"), ""), f"{r.collision_share:.6g}",
+                    f"{r.timeout_share:.6g}"])
+    return buf.getvalue()
+
+
+def _nan_none(v: Any) -> Any:
+    if isinstance(v, float) and np.isnan(v):
+        return None
+    if isinstance(v, np.ndarray):
+        return [[_nan_none(float(x)) for x in row] for row in v.tolist()] if v.ndim == 2 \
+            else [_nan_none(x) for x in v.tolist()]
+    return v
+
+
+def to_json(rep: ClosedLoopReport) -> str:
+    """Everything, machine-readable (NaN as null)."""
+    d: dict[str, Any] = {
+        "title": rep.title, "disclaimer": rep.disclaimer, "settings": rep.settings,
+        "ranking": [{k: _nan_none(v) for k, v in asdict(r).items()} for r in rep.ranking],
+        "tests": [{**{k: _nan_none(v) for k, v in asdict(t).items()}, "stars": t.stars}
+                  for t in rep.tests],
+        "baseline": None if rep.baseline is None else
+        {k: _nan_none(v) for k, v in asdict(rep.baseline).items()},
+        "self_play": [asdict(s) | {"total_mean": s.total_mean} for s in rep.self_play],
+    }
+    if rep.joint is not None:
+        jm = rep.joint
+        d["joint"] = {"names": list(jm.names), "ped_mean": _nan_none(jm.ped_mean),
+                      "veh_mean": _nan_none(jm.veh_mean), "n": jm.n.tolist()}
+    return json.dumps(d, indent=2)
+
+
+def to_rich_table(rep: ClosedLoopReport):
+    """A rich Table of the ranking."""
+    from rich.table import Table
+
+    t = Table(title=rep.title, caption=rep.disclaimer, title_justify="left")
+    for col in ("#", "policy", "n", "self-score", "vs next", "total", "vs next", "coll.",
+                "timeout"):
+        t.add_column(col)
+    marks = _test_marks(rep)
+    rows = [(str(i), r) for i, r in enumerate(rep.ranking, 1)]
+    if rep.baseline is not None:
+        rows.append(("base", rep.baseline))
+    for rank, r in rows:
+        t.add_row(rank, r.name, str(r.n), f"{r.self_mean:.2f}", marks.get((r.name, "self"), ""),
+                  f"{r.total_mean:.2f}", marks.get((r.name, "total"), ""),
+                  f"{100 * r.collision_share:.1f}%", f"{100 * r.timeout_share:.1f}%")
+    return t
+
+
+# -- figures ---------------------------------------------------------------------------------
+
+def _png(fig) -> bytes:
+    from harness.report.figures import _png as png
+
+    return png(fig)
+
+
+def bars_figure(rep: ClosedLoopReport) -> bytes:
+    """Figs. 4a/4b/S13: mean self-score (dark) and mean total score (light) per policy, with
+    the adjacent Welch tests' stars (self below, total above)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = list(rep.ranking) + ([rep.baseline] if rep.baseline is not None else [])
+    x = np.arange(len(rows))
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(rows) + 2), 4.2))
+    ax.bar(x, [r.total_mean for r in rows], 0.7, color="#a6c8e8", label="mean total score")
+    ax.bar(x, [r.self_mean for r in rows], 0.45, color="#1f4e79", label="mean self-score")
+    marks = _test_marks(rep)
+    top = max([r.total_mean for r in rows] + [1.0])
+    for i, r in enumerate(rows[:-1] if rep.baseline is None else rows[:-2]):
+        for metric, y, col in (("self", r.self_mean, "black"), ("total", r.total_mean, "gray")):
+            m = marks.get((r.name, metric), "")
+            if m:
+                ax.text(i + 0.5, y + 0.04 * top, m, ha="center", fontsize=11, color=col)
+    ax.set_xticks(x, [r.name for r in rows], rotation=30, ha="right", fontsize=11)
+    ax.set_ylabel("score", fontsize=11)
+    ax.set_title(rep.title, fontsize=12, pad=14)
+    ax.legend(fontsize=10, loc="upper right")
+    ax.axhline(0, color="black", lw=0.6)
+    fig.suptitle(rep.disclaimer, fontsize=8, color="#8a6d00", y=1.0)
+    return _png(fig)
+
+
+def joint_figure(jm: JointMatrix, disclaimer: str) -> bytes:
+    """Figs. 4c/S14: each cell the pedestrian (left) and vehicle (right) mean score, colour =
+    the score, square size proportional to its absolute value."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib import colors as mcolors
+
+    k = len(jm.names)
+    fig, ax = plt.subplots(figsize=(1.1 * k + 3, 1.0 * k + 2))
+    vals = np.concatenate([jm.ped_mean[np.isfinite(jm.ped_mean)],
+                           jm.veh_mean[np.isfinite(jm.veh_mean)]])
+    vmax = float(np.max(np.abs(vals))) if vals.size else 1.0
+    norm = mcolors.TwoSlopeNorm(vmin=-max(vmax, 1.0), vcenter=0.0, vmax=max(vmax, 1.0))
+    cmap = plt.get_cmap("RdYlGn")
+    for i in range(k):
+        for j in range(k):
+            if jm.n[i, j] == 0:
+                continue
+            for off, v in ((-0.22, jm.ped_mean[i, j]), (0.22, jm.veh_mean[i, j])):
+                s = 0.42 * np.sqrt(abs(v) / max(vmax, 1e-9))
+                ax.add_patch(plt.Rectangle((j + off - s / 2, i - s / 2), s, s,
+                                           color=cmap(norm(v))))
+                ax.text(j + off, i, f"{v:.0f}", ha="center", va="center", fontsize=8)
+    ax.set_xlim(-0.6, k - 0.4)
+    ax.set_ylim(k - 0.4, -0.6)
+    ax.set_xticks(range(k), jm.names, rotation=30, ha="right", fontsize=10)
+    ax.set_yticks(range(k), jm.names, fontsize=10)
+    ax.set_xlabel("vehicle policy (right square: vehicle score)", fontsize=10)
+    ax.set_ylabel("pedestrian policy (left square: pedestrian score)", fontsize=10)
+    ax.set_title("Mean joint scores", fontsize=12, pad=14)
+    fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.7)
+    fig.suptitle(disclaimer, fontsize=8, color="#8a6d00", y=1.0)
+    return _png(fig)
+
+
+def self_play_figure(sp: list[SelfPlay], disclaimer: str) -> bytes:
+    """Fig. 5b: self-play scores per role (vehicle red, pedestrian blue), total above."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x = np.arange(len(sp))
+    fig, ax = plt.subplots(figsize=(max(5.0, 0.9 * len(sp) + 2), 4.0))
+    ped = np.array([s.ped_mean for s in sp])
+    veh = np.array([s.veh_mean for s in sp])
+    ax.bar(x, veh, 0.6, color="#c0392b", label="vehicle")
+    # stack same-signed parts: positive upwards, negative downwards
+    bottom = np.where(np.sign(ped) == np.sign(veh), veh, 0.0)
+    ax.bar(x, ped, 0.6, bottom=bottom, color="#2e86c1", label="pedestrian")
+    for i, s in enumerate(sp):
+        hi = max(0.0, s.ped_mean, s.veh_mean, s.ped_mean + s.veh_mean)
+        ax.text(i, hi + 3, f"{s.total_mean:.0f}", ha="center", fontsize=10)
+    ax.set_xticks(x, [s.name for s in sp], rotation=30, ha="right", fontsize=10)
+    ax.set_ylabel("mean self-play score", fontsize=11)
+    ax.set_title("Self-play (Fig. 5b)", fontsize=12, pad=14)
+    ax.legend(fontsize=10)
+    ax.axhline(0, color="black", lw=0.6)
+    fig.suptitle(disclaimer, fontsize=8, color="#8a6d00", y=1.0)
+    return _png(fig)
+
+
+def to_html(rep: ClosedLoopReport, figures: bool = True) -> str:
+    """One self-contained page: disclaimer, settings, ranking, figures."""
+    import markdown_it  # rich depends on markdown-it-py
+
+    body = markdown_it.MarkdownIt("commonmark").enable("table").render(to_markdown(rep))
+    parts = ["<!DOCTYPE html><html lang=en><head><meta charset=utf-8>",
+             f"<title>{html.escape(rep.title)}</title><style>{_CSS}</style></head><body>",
+             f'<div class="disclaimer">{html.escape(rep.disclaimer)}</div>', body]
+    if figures and rep.ranking:
+        parts.append("<h2>Figures</h2>")
+        parts.append(_img(bars_figure(rep), "mean self-score and total score"))
+        if rep.joint is not None and len(rep.joint.names) > 1:
+            parts.append(_img(joint_figure(rep.joint, rep.disclaimer), "joint scores"))
+        if rep.self_play:
+            parts.append(_img(self_play_figure(rep.self_play, rep.disclaimer), "self-play"))
+    parts.append("</body></html>")
+    return "\n".join(parts)
+
+
+def write_reports(rep: ClosedLoopReport, out_dir, stem: str = "report") -> list[str]:
+    """Write ``stem.{md,csv,json,html}`` into ``out_dir``; returns the paths."""
+    from pathlib import Path
+
+    d = Path(out_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for ext, text in (("md", to_markdown(rep)), ("csv", to_csv(rep)), ("json", to_json(rep)),
+                      ("html", to_html(rep))):
+        p = d / f"{stem}.{ext}"
+        p.write_text(text, encoding="utf-8")
+        paths.append(str(p))
+    return paths

@@ -1,0 +1,33 @@
+"""The simulated human-AI evaluation (Fig. 4a, Supp. Note 2.2)."""
+
+from __future__ import annotations
+
+import asyncio
+from collections import Counter
+
+from harness.closedloop.humanai import humanai_participants, run_humanai
+from harness.policies import resolve
+from harness.population import population_traits
+
+
+def test_participants_follow_table_s7_and_are_new():
+    ids, cohorts, traits = humanai_participants(0)
+    assert ids[0] == "C01-1" and ids[-1] == "C08-3" and len(ids) == 24
+    assert Counter(cohorts) == {"M<30": 6, "F<30": 6, "M>=30": 6, "F>=30": 6}
+    _, pop = population_traits(0)
+    assert traits.assertiveness[0] not in set(pop.assertiveness.tolist())
+
+
+def test_full_factorial_per_participant_in_six_blocks():
+    pols = [resolve("hold"), resolve("robot-neutral")]
+    res = asyncio.run(run_humanai(pols, seed=1))
+    assert len(res.trial) == 24 * 2 * 2 * 3 * 3  # 72 trials each with 2 policies x 36
+    one = res.participant == "C05-2"
+    cells = Counter(zip(res.policy[one], res.agent_role[one], res.position_condition[one],
+                        res.speed_condition[one], strict=True))
+    assert len(cells) == 36 and set(cells.values()) == {1}
+    assert Counter(res.block[one]) == {b: 6 for b in range(1, 7)}
+    ped, veh, ps, vs, _ = res.columns()
+    agent_ped = res.agent_role == "ped"
+    assert (ped[agent_ped] == res.policy[agent_ped]).all()
+    assert (ps[agent_ped] == res.agent_score[agent_ped]).all()

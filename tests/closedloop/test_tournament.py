@@ -1,0 +1,83 @@
+"""The round robin: pairings, resume, statistics (Methods 4.4, Figs. 4b-c, 5b)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from harness.closedloop.tournament import (
+    TournamentConfig,
+    TournamentError,
+    read_games,
+    run_tournament,
+)
+from harness.policies import resolve
+from harness.stats.closedloop import joint_matrix, policy_scores, self_play, slot_scores
+
+NAMES = ("hold", "robot-neutral", "proxy:H03-2")
+
+
+def _run(tmp_path, games=12, names=NAMES, **kw):
+    cfg = TournamentConfig(policies=names, games=games, **kw)
+    return cfg, asyncio.run(run_tournament(cfg, [resolve(n) for n in names], tmp_path / "t"))
+
+
+def test_every_ordered_pairing_plays_with_the_same_initial_conditions(tmp_path):
+    cfg, g = _run(tmp_path)
+    assert len(cfg.pairings()) == 9 and len(g) == 9 * 12
+    pairs = set(zip(g.ped.tolist(), g.veh.tolist(), strict=True))
+    assert pairs == {(a, b) for a in NAMES for b in NAMES}
+    first = g.initial[(g.ped == "hold") & (g.veh == "hold")]
+    other = g.initial[(g.ped == "proxy:H03-2") & (g.veh == "robot-neutral")]
+    np.testing.assert_array_equal(first, other)
+
+
+def test_resume_plays_only_missing_pairings_and_refuses_another_config(tmp_path):
+    _, g1 = _run(tmp_path)
+    path = tmp_path / "t" / "games.csv"
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join(lines[:-15]) + "\n" + lines[-15][:10])  # a torn pairing
+    _, g2 = _run(tmp_path)
+    key = lambda g: sorted(zip(g.ped, g.veh, g.ped_score, g.veh_score, strict=True))  # noqa: E731
+    assert key(g1) == key(g2)
+    with pytest.raises(TournamentError, match="another tournament"):
+        _run(tmp_path, games=13)
+
+
+def test_statistics_count_every_slot_by_hand():
+    # three games: A vs B (10 / 30), B vs A (20 / 40), A vs A (5 / 7)
+    ped = np.array(["A", "B", "A"], object)
+    veh = np.array(["B", "A", "A"], object)
+    ps, vs = np.array([10.0, 20.0, 5.0]), np.array([30.0, 40.0, 7.0])
+    out = np.array(["ped_first", "collision", "veh_first"], object)
+    s, t, _ = slot_scores(ped, veh, ps, vs, out, "A")
+    assert sorted(s) == [5.0, 7.0, 10.0, 40.0]  # self-play counts both slots
+    assert sorted(t) == [12.0, 12.0, 40.0, 60.0]
+    rank = policy_scores(["A", "B"], ped, veh, ps, vs, out)
+    assert [r.name for r in rank] == ["B", "A"]  # B: (30 + 20) / 2 = 25 > A: 62 / 4 = 15.5
+    assert rank[0].self_mean == 25.0 and rank[1].self_mean == 15.5
+    assert rank[0].collision_share == 0.5 and rank[1].collision_share == 0.25
+    jm = joint_matrix(["A", "B"], ped, veh, ps, vs)
+    assert jm.ped_mean[0, 1] == 10.0 and jm.veh_mean[0, 1] == 30.0 and jm.n[1, 1] == 0
+    sp = self_play(["A", "B"], ped, veh, ps, vs)
+    assert [(x.name, x.ped_mean, x.veh_mean) for x in sp] == [("A", 5.0, 7.0)]
+
+
+def test_cli_writes_reports(tmp_path):
+    from harness.cli import app
+
+    r = CliRunner().invoke(app, ["tournament", "hold", "robot-yielding", "--games", "6",
+                                 "--out", str(tmp_path / "t"), "--quiet"])
+    assert r.exit_code == 0, r.output
+    rep = json.loads((tmp_path / "t" / "report.json").read_text())
+    assert {x["name"] for x in rep["ranking"]} == {"hold", "robot-yielding"}
+    assert rep["joint"]["n"] == [[6, 6], [6, 6]]
+    assert "<img" in (tmp_path / "t" / "report.html").read_text()
+    bad = CliRunner().invoke(app, ["tournament", "hold", "hold", "--out", str(tmp_path / "u")])
+    assert bad.exit_code == 2 and "listed twice" in bad.output
+    unk = CliRunner().invoke(app, ["tournament", "hodl", "--out", str(tmp_path / "v")])
+    assert unk.exit_code == 2 and "did you mean hold" in unk.output
