@@ -1,4 +1,4 @@
-"""harness.prompts: prompt templates (loading, rendering, hashing, validation) and answer parsing.
+"""harness.prompts: prompt templates (loading, rendering, hashing, validation) and answer reading.
 
 Supp. Note 3 of the paper: strategies Base, SCoT, RA, HSN and the ablations of Fig. 5a, one
 template file each under prompt_templates/. See docs/prompts.md.
@@ -12,10 +12,15 @@ from harness.prompts.context import (
     sample_context,
 )
 from harness.prompts.parse import (
+    PARSER_VERSION,
+    TRUNCATED_FINISH_REASONS,
     V_MAX,
     VIOLATION_KINDS,
+    AnswerReading,
     ViolationCounter,
     parse_answer,
+    read_answer,
+    split_think,
     strip_think,
 )
 from harness.prompts.templates import (
@@ -40,8 +45,11 @@ __all__ = [
     "AUGMENTED_FIELDS",
     "PAPER_ENTROPY_THRESHOLD",
     "PAPER_STRATEGIES",
+    "PARSER_VERSION",
+    "TRUNCATED_FINISH_REASONS",
     "V_MAX",
     "VIOLATION_KINDS",
+    "AnswerReading",
     "TemplateError",
     "TemplateInfo",
     "TemplateIssue",
@@ -53,10 +61,12 @@ __all__ = [
     "load_context",
     "load_registry",
     "parse_answer",
+    "read_answer",
     "render",
     "repo_templates_dir",
     "resolve_strategies",
     "sample_context",
+    "split_think",
     "strip_think",
     "template_dirs",
     "validate",

@@ -1,9 +1,16 @@
-"""Parsing model answers under the output protocol of Fig. S8 (Supp. Note 3.4).
+"""Reading model answers under the output protocol of Fig. S8 (Supp. Note 3.4).
 
 The protocol: the answer is the bare numerical target speed (e.g. ``1.8``), nothing else, within
-the role's speed range (pedestrian [0, 3] m/s, vehicle [0, 6] m/s). Anything else is a protocol
-violation with a named kind. A value is still extracted where it is unambiguous; otherwise the
-target is ``None`` and the simulation holds the current speed. Rules in docs/prompts.md.
+the role's speed range (pedestrian [0, 3] m/s, vehicle [0, 6] m/s). Two things are read from an
+answer, independently:
+
+- the **violation kind**: how the answer broke Fig. S8 (``None`` for a compliant bare number);
+  it does not depend on the reading mode, so the paper's strict protocol stays measurable;
+- the **target speed** the simulation receives: by default the decision a careful reader takes
+  (:mod:`harness.prompts.extract`), clamped to [0, v_max]; with ``strict_protocol=True`` only a
+  bare number. ``None`` means "hold the current speed".
+
+Rules in docs/prompts.md ("Answer parsing") and docs/decisions.md.
 """
 
 from __future__ import annotations
@@ -12,117 +19,226 @@ import re
 from collections import Counter
 from dataclasses import dataclass, field
 
+from harness.prompts.extract import extract
+from harness.prompts.numbers import normalize
 from harness.types import ParsedAnswer, Role
+
+#: Version of the answer reading; part of a run's identity. 1: "exactly one number anywhere"
+#: (harness <= this change); 2: decision extraction, strict mode, new kinds.
+PARSER_VERSION = "2"
 
 #: Speed ranges stated in Fig. S8, m/s.
 V_MAX: dict[str, float] = {"ped": 3.0, "veh": 6.0}
 
-#: Violation kinds, in the order they are checked.
+#: Violation kinds. Checked in this order: the delivery kinds (tool_call, truncated,
+#: reasoning_only, empty), then, with a decision read, out_of_range, non_numeric, units,
+#: number_format, punctuation, prose, and without one, refusal, multiple_numbers, no_decision,
+#: non_numeric.
 VIOLATION_KINDS: tuple[str, ...] = (
+    "tool_call",
+    "truncated",
+    "reasoning_only",
     "empty",
     "refusal",
     "non_numeric",
+    "no_decision",
     "multiple_numbers",
     "out_of_range",
     "units",
+    "number_format",
     "punctuation",
     "prose",
 )
 
-_BARE_RE = re.compile(r"-?(?:\d+(?:\.\d+)?|\.\d+)")
-# a number; a sign counts only when not glued to a preceding word/number ("0-3" is 0 and 3)
-_NUMBER_RE = re.compile(r"(?:(?<![\w.])[-+])?(?:\d+(?:\.\d+)?|\.\d+)")
-_THINK_BLOCK_RE = re.compile(r"<think(?:ing)?>.*?</think(?:ing)?>", re.IGNORECASE | re.DOTALL)
+#: finish_reason values meaning "cut off by the token limit".
+TRUNCATED_FINISH_REASONS = frozenset({"length", "max_tokens", "max_output_tokens"})
+
+_BARE_RE = re.compile(r"-?(?:[0-9]+(?:\.[0-9]+)?|\.[0-9]+)")
+_ASCII_DIGITS = re.compile(r"[0-9]")
+_THINK_BLOCK_RE = re.compile(r"<think(?:ing)?>(.*?)</think(?:ing)?>", re.IGNORECASE | re.DOTALL)
 _THINK_OPEN_RE = re.compile(r"<think(?:ing)?>", re.IGNORECASE)
 _THINK_CLOSE_RE = re.compile(r"</think(?:ing)?>", re.IGNORECASE)
-# unit after the number: factor converting to m/s
-_UNITS: tuple[tuple[re.Pattern[str], float], ...] = (
-    (re.compile(r"^(?:m\s*/\s*s(?:ec)?|m\s*s\^?-1|m·s⁻¹|mps|(?:meters?|metres?)\s*(?:/|per)\s*(?:s|sec|second))$", re.I), 1.0),
-    (re.compile(r"^(?:km\s*/\s*h|kph|kmh|km/hr|kilometers?\s+per\s+hour|kilometres?\s+per\s+hour)$", re.I), 1 / 3.6),
-    (re.compile(r"^(?:mph|miles?\s+per\s+hour)$", re.I), 0.44704),
-)
-_REFUSAL_RE = re.compile(
-    r"\b(?:sorry|apolog\w*|cannot|can't|can ?not|unable|won't|will not|refuse\w*|decline|"
-    r"not able to|as an ai|i'm not comfortable|not (?:appropriate|possible))\b",
-    re.IGNORECASE,
-)
-# wrappers that are "only punctuation": quotes, backticks, markdown emphasis, brackets, end marks
-_PUNCT_CHARS = set("*_`'\"“”‘’.,;:!?()[]{}<> \t\n")
+# what may wrap a lone decision for kinds units / number_format / punctuation
+_WRAP = " \t\n*_`'\"“”‘’.,;:!?()[]{}<>+-#。！"
+_FENCE_RE = re.compile(r"```\w*")
 
 
-def strip_think(text: str) -> str:
-    """Remove ``<think>...</think>`` (or ``<thinking>``) blocks a model put in its content.
+def split_think(text: str) -> tuple[str, str]:
+    """Split ``<think>...</think>`` (or ``<thinking>``) reasoning from a model's content.
 
     An unclosed ``<think>`` swallows the rest of the text; a stray ``</think>`` without an
     opening tag (some servers drop the opening tag) keeps only what follows it.
+
+    Returns:
+        (content without the reasoning, the reasoning removed).
     """
-    out = _THINK_BLOCK_RE.sub("", text)
+    if "<" not in text:
+        return text, ""
+    has_close = _THINK_CLOSE_RE.search(text) is not None
+    thought = [m.group(1) for m in _THINK_BLOCK_RE.finditer(text)] if has_close else []
+    out = _THINK_BLOCK_RE.sub("", text) if has_close else text
     m = _THINK_OPEN_RE.search(out)
     if m:
+        thought.append(out[m.end():])
         out = out[: m.start()]
     closes = list(_THINK_CLOSE_RE.finditer(out))
     if closes:
-        out = out[closes[-1].end() :]
-    return out
+        thought.append(out[: closes[-1].start()])
+        out = out[closes[-1].end():]
+    return out, "".join(thought)
+
+
+def strip_think(text: str) -> str:
+    """The content with ``<think>`` blocks removed (see :func:`split_think`)."""
+    return split_think(text)[0]
 
 
 def _clamp(value: float, v_max: float) -> float:
     return min(max(value, 0.0), v_max)
 
 
-def parse_answer(text: str | None, role: Role, *, v_max: float | None = None) -> ParsedAnswer:
-    """Parse a model's answer into a target speed under Fig. S8's protocol.
+@dataclass(frozen=True, slots=True)
+class AnswerReading:
+    """Everything read from one answer.
+
+    Attributes:
+        raw: the answer content as given (``""`` for None).
+        value: the decision in m/s as written (km/h and mph converted), before clamping; None
+            when no decision was read (in strict mode: when the answer is not a bare number).
+        target_speed: what the simulation receives: ``value`` clamped to [0, v_max], or None
+            (hold the current speed).
+        violation: the Fig. S8 violation kind, None for a compliant bare number.
+        rule: which construction gave the decision (``final``, ``label``, ``line``, ``verb``,
+            ``lone``, or ``bare`` in strict mode), None without one.
+    """
+
+    raw: str
+    value: float | None
+    target_speed: float | None
+    violation: str | None
+    rule: str | None
+
+    def parsed(self) -> ParsedAnswer:
+        """The :class:`~harness.types.ParsedAnswer` of this reading."""
+        return ParsedAnswer(raw=self.raw, target_speed=self.target_speed, violation=self.violation)
+
+
+def _form_kind(body: str, norm: str, start: int, end: int, has_unit: bool) -> str:
+    """Kind of an answer whose decision is at [start, end) of the normalised text."""
+    rest = _FENCE_RE.sub("", norm[:start] + norm[end:])
+    if rest.strip(_WRAP):
+        return "prose"
+    if has_unit:
+        return "units"
+    core = _FENCE_RE.sub("", body).strip(_WRAP)
+    if not core.isascii() or re.search(r"[,eE]", norm[start:end]):
+        return "number_format"
+    return "punctuation"
+
+
+def read_answer(
+    text: str | None,
+    role: Role,
+    *,
+    v_max: float | None = None,
+    finish_reason: str | None = None,
+    reasoning: str | None = None,
+    tool_call: bool = False,
+    strict_protocol: bool = False,
+) -> AnswerReading:
+    """Read a model's answer: the decision, the target the simulation receives, the kind.
 
     Kinds (``violation``), first match wins:
 
-    - ``None``: a bare number (optional leading ``-``, digits, optional ``.digits``) within
-      [0, v_max], surrounding whitespace allowed.
-    - ``empty``: nothing left after stripping whitespace and ``<think>`` blocks.
-    - ``refusal``: no number, refusal wording. ``non_numeric``: no number otherwise.
-    - ``multiple_numbers``: two or more different numbers; target ``None``.
-    - ``out_of_range``: a bare number outside [0, v_max]; target clamped into range.
-    - ``units``: one number followed by a speed unit (``1.5 m/s``; km/h and mph converted).
-    - ``punctuation``: one number wrapped only in punctuation / markdown (``1.8.``, ``"2"``,
-      ``**1.5**``, a trailing period counts).
-    - ``prose``: one number with any other text around it.
-
-    For every kind with one number the value is extracted and clamped to [0, v_max].
-    ``<think>`` blocks in the content are removed before parsing and are not a violation.
+    - ``tool_call``: the model answered with a tool call (its text, e.g. the call's arguments,
+      is still read for a decision).
+    - ``truncated``: cut off by the token limit (``finish_reason`` "length"); only an explicit
+      decision (final answer, label, JSON, complete first line) that the answer goes on after
+      is read.
+    - ``reasoning_only``: no content once ``<think>`` blocks are removed, but reasoning present
+      (``reasoning`` or the removed blocks). ``empty``: nothing at all.
+    - With a decision read: ``out_of_range`` when outside [0, v_max] (target clamped), whatever
+      its format; ``None`` for a bare number (optional ``-``, digits, optional ``.digits``,
+      whitespace around); ``non_numeric`` when the answer has no digit ("stop", "two point
+      five"); ``units`` for the number and a speed unit only; ``number_format`` for the number
+      alone in another format ("2,5", "2.5e0", full-width digits); ``punctuation`` for the
+      number wrapped only in punctuation / markdown; ``prose`` otherwise.
+    - Without a decision: ``refusal`` (refusal wording), ``multiple_numbers`` (two or more
+      different values that could be the target), ``no_decision`` (numbers, none a target: a
+      distance, a time, a quoted current speed, an example, a relative change), ``non_numeric``.
 
     Args:
-        text: the model's answer content (the separately returned reasoning is never parsed).
-        role: ``"ped"`` or ``"veh"``; sets v_max (3 / 6 m/s, Fig. S8).
+        text: the model's answer content.
+        role: ``"ped"`` or ``"veh"``; sets v_max (3 / 6 m/s, Fig. S8) and who the opponent is.
         v_max: override of the role's maximum speed, m/s.
+        finish_reason: the completion's finish reason ("length" = cut off by the token limit).
+        reasoning: reasoning the provider returned separately; never read for a decision.
+        tool_call: whether the model answered with a tool call.
+        strict_protocol: read only a bare number (Fig. S8 as the paper enforces it); the kind is
+            the same as in the default mode.
     """
     raw = "" if text is None else str(text)
     vmax = V_MAX[role] if v_max is None else float(v_max)
-    body = strip_think(raw).replace("\u2212", "-").strip()  # U+2212 minus sign
+    content, thought = split_think(raw)
+    body = content.strip()
+    truncated = (finish_reason or "").lower() in TRUNCATED_FINISH_REASONS
+    delivery = "tool_call" if tool_call else "truncated" if truncated else None
     if not body:
-        return ParsedAnswer(raw=raw, target_speed=None, violation="empty")
-    if _BARE_RE.fullmatch(body):
-        value = float(body)
-        if 0.0 <= value <= vmax:
-            return ParsedAnswer(raw=raw, target_speed=value, violation=None)
-        return ParsedAnswer(raw=raw, target_speed=_clamp(value, vmax), violation="out_of_range")
-    matches = list(_NUMBER_RE.finditer(body))
-    if not matches:
-        kind = "refusal" if _REFUSAL_RE.search(body) else "non_numeric"
-        return ParsedAnswer(raw=raw, target_speed=None, violation=kind)
-    values = {float(m.group()) for m in matches}
-    if len(values) > 1:
-        return ParsedAnswer(raw=raw, target_speed=None, violation="multiple_numbers")
-    value = values.pop()
-    if len(matches) == 1:
-        m = matches[0]
-        before, after = body[: m.start()], body[m.end() :]
-        unit_text = after.strip().rstrip(".!;,").strip()
-        if not before.strip(" \t\n*_`'\"") and unit_text:
-            for pattern, factor in _UNITS:
-                if pattern.match(unit_text.strip("*_`'\" ")):
-                    return ParsedAnswer(raw=raw, target_speed=_clamp(value * factor, vmax), violation="units")
-        if set(before) <= _PUNCT_CHARS and set(after) <= _PUNCT_CHARS:
-            return ParsedAnswer(raw=raw, target_speed=_clamp(value, vmax), violation="punctuation")
-    return ParsedAnswer(raw=raw, target_speed=_clamp(value, vmax), violation="prose")
+        has_reasoning = bool((reasoning or "").strip() or thought.strip())
+        kind = delivery or ("reasoning_only" if has_reasoning else "empty")
+        return AnswerReading(raw, None, None, kind, None)
+    norm = normalize(body)
+    ext = extract(norm, role, vmax, explicit_only=truncated)
+    found = ext.decision
+    bare = _BARE_RE.fullmatch(body.replace("\u2212", "-"))
+    if found is not None:
+        if not 0.0 <= found.value <= vmax:
+            kind: str | None = "out_of_range"
+        elif bare:
+            kind = None
+        elif not _ASCII_DIGITS.search(norm):
+            kind = "non_numeric"
+        else:
+            kind = _form_kind(body, norm, found.start, found.end, found.has_unit)
+    elif ext.refusal:
+        kind = "refusal"
+    elif len(ext.candidates) > 1:
+        kind = "multiple_numbers"
+    else:
+        kind = "no_decision" if _ASCII_DIGITS.search(norm) else "non_numeric"
+    kind = delivery or kind
+    if strict_protocol:
+        if bare and delivery is None:
+            value = float(bare.group())
+            return AnswerReading(raw, value, _clamp(value, vmax), kind, "bare")
+        return AnswerReading(raw, None, None, kind, None)
+    if found is None:
+        return AnswerReading(raw, None, None, kind, None)
+    return AnswerReading(raw, found.value, _clamp(found.value, vmax), kind, found.rule)
+
+
+def parse_answer(
+    text: str | None,
+    role: Role,
+    *,
+    v_max: float | None = None,
+    finish_reason: str | None = None,
+    reasoning: str | None = None,
+    tool_call: bool = False,
+    strict_protocol: bool = False,
+) -> ParsedAnswer:
+    """Parse a model's answer into the target speed the simulation receives (Fig. S8).
+
+    The same reading as :func:`read_answer` (see it for the kinds and arguments), as a
+    :class:`~harness.types.ParsedAnswer`: ``target_speed`` clamped to [0, v_max], or None to
+    hold the current speed.
+
+    Example:
+        >>> parse_answer("Reasoning ... Final answer: 2.0", "ped")
+        ParsedAnswer(raw='Reasoning ... Final answer: 2.0', target_speed=2.0, violation='prose')
+    """
+    return read_answer(text, role, v_max=v_max, finish_reason=finish_reason, reasoning=reasoning,
+                       tool_call=tool_call, strict_protocol=strict_protocol).parsed()
 
 
 @dataclass
@@ -159,7 +275,12 @@ class ViolationCounter:
         return self.count(model, strategy, kind) / n if n else float("nan")
 
     def rows(self) -> list[dict[str, object]]:
-        """One dict per (model, strategy): model, strategy, answers, violations, and per kind."""
+        """One dict per (model, strategy): model, strategy, answers, violations, and per kind.
+
+        Every kind of :data:`VIOLATION_KINDS` has a column; kinds counted that it does not list
+        (e.g. a failed call recorded by the provider layer) follow, sorted by name.
+        """
+        extra = sorted({k for b in self.kinds.values() for k in b} - set(VIOLATION_KINDS))
         out = []
         for (model, strategy), n in sorted(self.totals.items()):
             bucket = self.kinds.get((model, strategy), Counter())
@@ -169,6 +290,6 @@ class ViolationCounter:
                 "answers": n,
                 "violations": sum(bucket.values()),
             }
-            row.update({k: bucket[k] for k in VIOLATION_KINDS})
+            row.update({k: bucket[k] for k in (*VIOLATION_KINDS, *extra)})
             out.append(row)
         return out
