@@ -19,6 +19,7 @@ from harness.commands import leaderboard as leaderboard_cmds  # noqa: E402
 from harness.commands import models as models_cmds  # noqa: E402
 from harness.commands import norms as norms_cmds  # noqa: E402
 from harness.commands import outcome as outcome_cmds  # noqa: E402
+from harness.commands import parse as parse_cmds  # noqa: E402
 from harness.commands import run as run_cmds  # noqa: E402
 from harness.commands import templates as templates_cmds  # noqa: E402
 
@@ -36,6 +37,7 @@ app.add_typer(norms_cmds.app, name="norms", help="Norm metrics per frame and the
 app.add_typer(templates_cmds.app, name="templates", help="Prompt templates: list, show, render, validate.")
 app.add_typer(models_cmds.app, name="models", help="The model registry: list, check.")
 app.command("run")(run_cmds.run)
+app.command("parse")(parse_cmds.parse)
 app.add_typer(leaderboard_cmds.app, name="leaderboard")
 
 

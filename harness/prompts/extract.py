@@ -58,7 +58,8 @@ _RELATIVE_WORDS = frozenset({"from", "by", "change", "delta", "difference", "inc
 _STATE_CJK = ("当前", "目前", "现在", "距离", "位置", "时间", "帧", "限速", "范围", "最大", "从")
 _STATE_VERB_END = re.compile(
     r"\b(?:is|are|am|'m|was|were|'s)\s+(?:(?:currently|now|still|already|moving|going|walking|driving|"
-    r"travel+ing|running|at|about|around|only|just|roughly|approximately)\s+){0,3}$", _I)
+    r"travel+ing|running|at|about|around|only|just|roughly|approximately)\s+){0,3}$|"
+    r"\b(?:is|are|am|'m|was|were)\b[^;:\n]{0,30}\b(?:at|moving|going)\s*$", _I)
 # a change verb right before the number, without "to": "slow down 1 m/s", "speed up 0.5"
 _CHANGE_END = re.compile(
     r"\b(?:slow(?:s|ing)?(?:\s+down)?|speed(?:s|ing)?\s+up|accelerat\w*|decelerat\w*|reduc\w*|increas\w*|"
