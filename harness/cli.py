@@ -20,6 +20,7 @@ from harness.commands import leaderboard as leaderboard_cmds  # noqa: E402
 from harness.commands import models as models_cmds  # noqa: E402
 from harness.commands import norms as norms_cmds  # noqa: E402
 from harness.commands import outcome as outcome_cmds  # noqa: E402
+from harness.commands import parse as parse_cmds  # noqa: E402
 from harness.commands import run as run_cmds  # noqa: E402
 from harness.commands import templates as templates_cmds  # noqa: E402
 
@@ -40,6 +41,7 @@ app.command("run")(run_cmds.run)
 app.command("match")(closedloop_cmds.match)
 app.command("tournament")(closedloop_cmds.tournament)
 app.command("humanai")(closedloop_cmds.humanai)
+app.command("parse")(parse_cmds.parse)
 app.add_typer(leaderboard_cmds.app, name="leaderboard")
 
 
