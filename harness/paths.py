@@ -43,3 +43,22 @@ def cache_dir() -> Path:
 def repo_root() -> Path:
     """The source checkout (where ``scenarios/``, ``prompt_templates/``, ``cassettes/`` live)."""
     return Path(__file__).resolve().parent.parent
+
+
+def code_fingerprint() -> str:
+    """A hash of the package's source files: the code version of caches whose content
+    depends on the code (reference agents' results), finer than ``__version__``."""
+    global _FINGERPRINT
+    if _FINGERPRINT is None:
+        import hashlib
+
+        h = hashlib.sha256()
+        root = Path(__file__).resolve().parent
+        for p in sorted(root.rglob("*.py")):
+            h.update(str(p.relative_to(root)).encode())
+            h.update(p.read_bytes())
+        _FINGERPRINT = h.hexdigest()[:16]
+    return _FINGERPRINT
+
+
+_FINGERPRINT: str | None = None

@@ -125,6 +125,8 @@ class Completion:
     usage: Usage
     source: Literal["live", "cache", "cassette"]
     request_key: str
+    finish_reason: str | None = None
+    tool_call: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -142,6 +144,7 @@ class Decision:
     reasoning: str | None = None
     usage: Usage = field(default_factory=Usage)
     source: str | None = None
+    error: str | None = None  # a failed call's message (violation "provider_error"), no secret
 
 
 # --- Policies: every agent (Methods 4.2, 4.4) -----------------------------------------------
@@ -290,6 +293,8 @@ class DecisionRecord:
     latency_s: float = 0.0
     retries: int = 0
     source: str | None = None
+    error: str | None = None  # a failed call's message (violation "provider_error")
+    chunk: str | None = None  # the run-directory chunk that wrote it (harness.openloop.rundir)
 
 
 @dataclass(frozen=True, slots=True)
@@ -315,3 +320,5 @@ class KeyframeResult:
     collision_probability: float
     first_passage_probability: float
     outcome: str | None = None  # realised outcome if the simulated game ended inside the window
+    failed_decisions: int = 0  # decisions lost to provider errors (the agent held its speed)
+    chunk: str | None = None  # the run-directory chunk that wrote it (harness.openloop.rundir)

@@ -11,10 +11,27 @@ app = typer.Typer(help="Norm metrics (entropy, cumulative entropy, SVO) per fram
                        "Fig. 3 analysis (docs/norms.md).", no_args_is_help=True)
 
 _MODEL = typer.Option(None, "--model", help="outcome model directory (default: shipped model)")
-_CACHE = typer.Option(Path(".harness-cache") / "outcomes", "--cache-dir",
+_CACHE = typer.Option(None, "--cache-dir",
                       help="cache of recorded frames' outcome probabilities (per data + model "
-                           "hash)")
+                           "hash; default: the user cache directory, shared with harness run)")
 _NO_CACHE = typer.Option(False, "--no-cache", help="do not read or write the cache")
+
+
+def recorded_outcomes(ds, model, cache_dir: Path | None, no_cache: bool = False):
+    """The recorded frames' outcome probabilities, from the one cache location (the user cache
+    directory unless given), with a progress bar when they must be computed."""
+    from harness.norms.metrics import RecordedOutcomes
+    from harness.paths import cache_dir as user_cache
+    from harness.ui import console, progress_task
+
+    d = None if no_cache else (cache_dir or user_cache() / "outcomes")
+    if RecordedOutcomes.cached(ds, model, d):
+        return RecordedOutcomes(ds, model, d)
+    con = console()
+    con.print(f"outcome model on the {int(ds.offsets[-1]):,} recorded frames of {ds.name} "
+              f"(once; cached in {d})" if d else "outcome model on the recorded frames")
+    with progress_task(con, "recorded frames", unit="windows") as update:
+        return RecordedOutcomes(ds, model, d, progress=update)
 
 
 def _load(data_dir: Path, model_dir: Path | None):
@@ -41,15 +58,15 @@ def frames(
     games: str | None = typer.Option(None, "--games", help="comma-separated game ids "
                                                            "(default: all)"),
     model_dir: Path | None = _MODEL,
-    cache_dir: Path = _CACHE,
+    cache_dir: Path | None = _CACHE,
     no_cache: bool = _NO_CACHE,
 ) -> None:
     """Write p_ped, p_veh, p_col, entropy, cum_entropy, svo_ped, svo_veh, svo_sum per frame."""
-    from harness.norms.metrics import RecordedOutcomes, frames_table, write_frames_csv
+    from harness.norms.metrics import frames_table, write_frames_csv
 
     ds, model = _load(data_dir, model_dir)
     ids = [g.strip() for g in games.split(",") if g.strip()] if games else None
-    rec = None if (no_cache or ids) else RecordedOutcomes(ds, model, cache_dir)
+    rec = None if (no_cache or ids) else recorded_outcomes(ds, model, cache_dir)
     try:
         table = frames_table(ds, model, ids, recorded=rec)
     except KeyError as exc:
@@ -67,16 +84,15 @@ def analyze(
     model_dir: Path | None = _MODEL,
     points: int = typer.Option(50, help="normalised-time resampling points"),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="write the PNG figures"),
-    cache_dir: Path = _CACHE,
+    cache_dir: Path | None = _CACHE,
     no_cache: bool = _NO_CACHE,
 ) -> None:
     """The analysis of Fig. 3: curves per category, cumulative entropy, vehicle-first shares."""
     from harness.norms.analysis import analyze as run_analysis
     from harness.norms.analysis import write_analysis
-    from harness.norms.metrics import RecordedOutcomes
 
     ds, model = _load(data_dir, model_dir)
-    rec = RecordedOutcomes(ds, model, None if no_cache else cache_dir)
+    rec = recorded_outcomes(ds, model, cache_dir, no_cache)
     a = run_analysis(ds, model, points, recorded=rec)
     files = write_analysis(a, out, plots)
     for k, v in a.findings.items():

@@ -1,44 +1,53 @@
 """``harness run``: the open-loop evaluation (Methods 4.2) with per-model leaderboards.
 
-Wiring only: :mod:`harness.openloop.session` resolves the defaults, :mod:`harness.openloop.runner`
-plays the agents, :mod:`harness.report` ranks them.
+Parsing only: the options (or ``--config FILE``) become a validated
+:class:`~harness.openloop.config.RunConfig`, and :func:`harness.api.run` does the work.
 """
 
 from __future__ import annotations
 
-import shlex
-import sys
 from pathlib import Path
 
+import click
 import typer
 
 
 def run(
+    ctx: typer.Context,
+    config_file: Path | None = typer.Option(None, "--config", help="Run configuration "
+                                            "(YAML or JSON, the fields of RunConfig); options "
+                                            "given on the command line override it."),
     models: str = typer.Option("all", "--models", help="'all' (every non-mock registry "
                                "model), names or globs, comma-separated; 'none' for reference "
                                "agents only."),
     strategies: str = typer.Option("hsn", "--strategies", help="Template ids, 'paper' "
                                    "(base,scot,ra,hsn), 'ablations', 'all'; comma-separated."),
-    keyframes: int | None = typer.Option(None, "--keyframes", min=1, help="First N keyframes "
-                                         "of the seeded 1:1:1 order (default 6,924, the "
-                                         "paper's; with --keyframes-file: all of the file)."),
+    keyframes: int | None = typer.Option(None, "--keyframes", "--limit", help="First N "
+                                         "keyframes of the seeded 1:1:1 order (default 6,924, "
+                                         "the paper's; with --keyframes-file: all of the "
+                                         "file)."),
     keyframes_file: Path | None = typer.Option(None, "--keyframes-file", help="Keyframes CSV "
                                                "(game_id, frame, role, kind) to use in its "
                                                "order instead of sampling."),
     seed: int = typer.Option(0, "--seed", help="Seed of keyframe extraction and order."),
     data: Path | None = typer.Option(None, "--data", help="Data set directory (default: the "
                                      "synthetic population, generated once)."),
-    concurrency: int | None = typer.Option(None, "--concurrency", min=1, help="Requests in "
-                                           "flight per model (default: the registry's)."),
+    concurrency: int | None = typer.Option(None, "--concurrency", help="Requests in flight "
+                                           "per model (default: the registry's)."),
     record_mode: str = typer.Option("new_episodes", "--record-mode", help="Cassette mode: "
                                     "none | once | new_episodes | all."),
     offline: bool = typer.Option(False, "--offline", help="Cassettes only: no network call."),
     max_cost: float | None = typer.Option(None, "--max-cost", help="Stop live calls beyond "
                                           "this many USD (results so far are kept)."),
+    max_failures: float = typer.Option(0.02, "--max-failures", help="Share of a condition's "
+                                       "decisions that may fail (provider errors) before it "
+                                       "stops."),
     run_dir: Path | None = typer.Option(None, "--run-dir", help="Run directory (default: "
-                                        "derived from the options, so the same command "
+                                        "derived from the configuration, so the same command "
                                         "resumes)."),
     strict: bool = typer.Option(False, "--strict", help="A skipped model is an error."),
+    strict_protocol: bool = typer.Option(False, "--strict-protocol", help="Read only bare "
+                                         "numbers (the paper's output protocol, Fig. S8)."),
     references: str = typer.Option("all", "--references", help="Reference agents: 'all', "
                                    "'none' or names (human, hold, robot-aggressive, "
                                    "robot-neutral, robot-yielding)."),
@@ -54,18 +63,42 @@ def run(
                                          "paper's entropy threshold 5.27 instead of the "
                                          "outcome model's recomputed one."),
     no_cache: bool = typer.Option(False, "--no-cache", help="Do not use the response cache."),
-    quiet: bool = typer.Option(False, "--quiet", help="No progress display."),
+    include_incomplete: bool = typer.Option(False, "--include-incomplete", help="Test "
+                                            "conditions with missing keyframes too."),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress display (errors are "
+                                "still printed)."),
 ) -> None:
     """Evaluate models x strategies and the reference agents on keyframes of recorded games."""
-    from harness.commands._run_impl import execute
+    from harness.api import command_line
+    from harness.api import run as run_api
+    from harness.openloop.config import ConfigError, load_config_file, make_config
+    from harness.ui import console
 
-    code = execute(
-        command="harness " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
-        models=models, strategies=strategies, keyframes=keyframes, seed=seed, data=data,
-        keyframes_file=keyframes_file,
-        concurrency=concurrency, record_mode=record_mode, offline=offline, max_cost=max_cost,
-        run_dir=run_dir, strict=strict, references=references, templates=templates,
-        cassettes=cassettes, registry=registry, outcome_model=outcome_model,
-        paper_threshold=paper_threshold, use_cache=not no_cache, quiet=quiet,
-    )
-    raise typer.Exit(code)
+    values = {
+        "models": models, "strategies": strategies, "keyframes": keyframes,
+        "keyframes_file": keyframes_file, "seed": seed, "data": data,
+        "concurrency": concurrency, "record_mode": record_mode, "offline": offline,
+        "max_cost": max_cost, "max_failures": max_failures, "run_dir": run_dir,
+        "strict": strict, "strict_protocol": strict_protocol, "references": references,
+        "templates": templates, "cassettes": cassettes, "registry": registry,
+        "outcome_model": outcome_model, "paper_threshold": paper_threshold,
+        "use_cache": not no_cache, "include_incomplete": include_incomplete, "quiet": quiet,
+    }
+    err = console(stderr=True)
+    try:
+        if config_file is not None:
+            given = {k: v for k, v in values.items()
+                     if ctx.get_parameter_source(_param(k)) == click.core.ParameterSource.COMMANDLINE}
+            cfg = load_config_file(config_file, given)
+        else:
+            cfg = make_config(values)
+    except ConfigError as exc:
+        err.print(f"[red]error:[/] {exc}", highlight=False)
+        raise typer.Exit(2) from None
+    outcome = run_api(cfg, console=err, command=command_line())
+    raise typer.Exit(outcome.exit_code)
+
+
+def _param(field: str) -> str:
+    """The click parameter name of a RunConfig field."""
+    return {"use_cache": "no_cache"}.get(field, field)

@@ -73,7 +73,9 @@ class RecordedOutcomes:
 
     ``probs[r]`` is the model's (p_P, p_V, p_C) for the window ending at frame row ``r``
     (rows as in :class:`harness.data.Dataset`). With ``cache_dir`` the array is persisted as
-    ``outcomes-<data hash[:16]>-<model hash[:16]>.npz`` and reused.
+    ``outcomes-<data hash[:16]>-<model hash[:16]>.npz`` and reused. Computing it takes
+    minutes for a full data set (about 443,000 windows): ``progress(rows done, rows)`` reports
+    it, and :meth:`cached` says beforehand whether it will be needed.
 
     Attributes:
         probs: (M, 3) float32.
@@ -81,7 +83,7 @@ class RecordedOutcomes:
         key: the cache key.
     """
 
-    def __init__(self, dataset, model, cache_dir=None) -> None:
+    def __init__(self, dataset, model, cache_dir=None, progress=None) -> None:
         self.dataset = dataset
         self.model = model
         self.states = dataset.states()
@@ -93,7 +95,7 @@ class RecordedOutcomes:
                 if z["probs"].shape == (int(dataset.offsets[-1]), 3):
                     probs = z["probs"]
         if probs is None:
-            probs = model.predict_states(self.states, dataset.offsets)
+            probs = model.predict_states(self.states, dataset.offsets, progress=progress)
             if path is not None:
                 path.parent.mkdir(parents=True, exist_ok=True)
                 tmp = path.with_suffix(".tmp.npz")
@@ -101,6 +103,12 @@ class RecordedOutcomes:
                 tmp.replace(path)
         self.probs = probs
         self._fields: dict[str, np.ndarray] | None = None
+
+    @staticmethod
+    def cached(dataset, model, cache_dir) -> bool:
+        """Whether the outputs of ``dataset`` under ``model`` are already in ``cache_dir``."""
+        key = f"outcomes-{dataset.content_hash()[:16]}-{model.hash[:16]}"
+        return cache_dir is not None and (Path(cache_dir) / f"{key}.npz").is_file()
 
     def game(self, i: int) -> np.ndarray:
         """(n_frames_i, 3) probabilities of game ``i``'s rows."""

@@ -147,13 +147,14 @@ class OutcomeModel:
         return softmax(z, self.temperature if temperature is None else temperature)
 
     def predict_states(self, states, offsets=None, rows=None, batch_size: int = INFER_BATCH,
-                       temperature: float | None = None) -> np.ndarray:
+                       temperature: float | None = None, progress=None) -> np.ndarray:
         """Probabilities for frame rows of whole games.
 
         Args:
             states: (M, 4) ped_x, ped_v, veh_y, veh_v per frame row, games back to back.
             offsets: (N + 1,) frame-row offsets (``None``: one game).
             rows: rows to predict (default all); the window of each ends at that row.
+            progress: called with (rows done, rows) after every chunk.
 
         Returns:
             (R, 3) probabilities (p_P, p_V, p_C) at temperature T.
@@ -169,6 +170,8 @@ class OutcomeModel:
             idx = window_indices(offsets, rows_all[c:c + chunk])
             out[c:c + chunk] = self.predict_windows(feats[idx], batch_size, scaled=True,
                                                     temperature=temperature)
+            if progress is not None:
+                progress(min(c + chunk, rows_all.shape[0]), rows_all.shape[0])
         return out
 
     def predict_dataset(self, dataset, temperature: float | None = None) -> np.ndarray:

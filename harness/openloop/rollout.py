@@ -214,7 +214,8 @@ async def play_keyframes(data: OpenLoopData, kb: KeyframeBatch, policy: Policy,
                     agent, str(kb.keyframe_id[j]), d_i, role, float(cur[j]), d.target_speed,
                     ACTION_TO_CLASS[int(human[j])], cls,  # type: ignore[arg-type]
                     d.violation, d.raw_answer, d.prompt_hash, u.prompt_tokens,
-                    u.completion_tokens, u.cost_usd, u.latency_s, u.retries, d.source))
+                    u.completion_tokens, u.cost_usd, u.latency_s, u.retries, d.source,
+                    d.error))
             else:
                 decisions.append(DecisionRecord(
                     agent, str(kb.keyframe_id[j]), d_i, role, float(cur[j]), None,
@@ -224,11 +225,16 @@ async def play_keyframes(data: OpenLoopData, kb: KeyframeBatch, policy: Policy,
                     keep_probs=True, on_choice=log)
     p_c, p_f = score_window(ep.probs[:, 1:], veh)
     ds = data.dataset
+    failed: dict[str, int] = {}
+    for d in decisions:
+        if d.violation == "provider_error":
+            failed[d.keyframe_id] = failed.get(d.keyframe_id, 0) + 1
     results = [
         KeyframeResult(agent, model, strategy, str(kb.keyframe_id[i]),
                        str(ds.game_id[int(kb.game[i])]), int(kb.frame[i]),
                        "veh" if veh[i] else "ped", str(kb.kind[i]), float(p_c[i]),
-                       float(p_f[i]), _outcome_name(ep.outcome[i]))
+                       float(p_f[i]), _outcome_name(ep.outcome[i]),
+                       failed.get(str(kb.keyframe_id[i]), 0))
         for i in range(b)
     ]
     return results, decisions

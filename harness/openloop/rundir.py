@@ -1,40 +1,65 @@
-"""The run directory: a manifest and append-only JSON Lines logs.
+"""The run directory of an open-loop run: one module owns the format, both ways.
 
-Layout (read back by :func:`harness.report.rundir.load_run`)::
+Layout (format version 2)::
 
-    RUN_DIR/manifest.json      command, config, data / model / template hashes, seed, ...
+    RUN_DIR/manifest.json      what the run is: data, outcome model, keyframes, parser, and
+                               every condition with the identity of what determines its answers
     RUN_DIR/results.jsonl      one KeyframeResult per line
     RUN_DIR/decisions.jsonl    one DecisionRecord per line
     RUN_DIR/events.jsonl       skips, failures, budget stops
+    RUN_DIR/.lock              held (flock) by the process writing the directory
 
-Every line is written whole, flushed and fsync'd; a line truncated by a kill is ignored on
-reading, so a killed run loses at most the chunks in flight (their paid calls are in the
-cassette and the cache and are not repeated on resume).
+Writing: a played chunk of keyframes gets a fresh chunk id; its decisions are appended first,
+then its results, each file's lines written whole, flushed and fsync'd. The results line is the
+commit: on reading, decisions of a chunk without results are dropped (a kill between the two
+writes), and for an (agent, keyframe) played twice (a chunk replayed because a decision had
+failed) the last committed chunk wins. So no kill duplicates or loses a committed record, and a
+resume replays only what is missing or failed.
+
+Identity: a directory is resumed only by a run of the same data, outcome model, keyframe order,
+entropy threshold, parser and game; each condition (``model/strategy``, or a reference agent)
+carries a hash of what determines its answers (litellm model, endpoint, parameters, template
+hash, ...). A condition whose identity changed is refused with a message naming what changed:
+results never mix configurations.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import time
 import warnings
-from collections.abc import Iterable
-from dataclasses import asdict
+from collections.abc import Iterable, Mapping
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from harness.types import DecisionRecord, KeyframeResult
 
-#: Manifest keys that must match for a run directory to be resumed.
-RESUME_KEYS: tuple[str, ...] = ("data_hash", "outcome_model_hash", "keyframe_seed")
+FORMAT = "harness-run"
+FORMAT_VERSION = 2
+MANIFEST, RESULTS, DECISIONS, EVENTS, LOCK = ("manifest.json", "results.jsonl",
+                                              "decisions.jsonl", "events.jsonl", ".lock")
+#: Run-level manifest keys that must match for a directory to be resumed.
+RESUME_KEYS: tuple[str, ...] = ("data_hash", "outcome_model_hash", "keyframe_seed",
+                                "keyframes_file", "entropy_threshold", "parser", "game_hash")
 
 
 class RunDirError(RuntimeError):
-    """A run directory that cannot be resumed by this command."""
+    """A run directory that this command cannot open (another configuration, a lock, damage)."""
 
+
+def identity_hash(spec: Mapping[str, Any]) -> str:
+    """A short hash of a condition's identity fields."""
+    blob = json.dumps(spec, sort_keys=True, default=str, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+# -- JSON Lines ------------------------------------------------------------------------------
 
 class JsonlWriter:
-    """Append-only JSON Lines file; each record is flushed and fsync'd."""
+    """Append-only JSON Lines file; each batch of records is flushed and fsync'd."""
 
     def __init__(self, path: Path) -> None:
         self.path = path
@@ -71,68 +96,237 @@ def _repair_tail(path: Path) -> None:
     warnings.warn(f"{path}: dropped a truncated last line", stacklevel=2)
 
 
-def read_jsonl(path: Path) -> list[dict[str, Any]]:
-    """Read a JSON Lines file, skipping (with a warning) lines that do not parse."""
+def read_jsonl(path: Path, *, strict: bool = False) -> list[dict[str, Any]]:
+    """Read a JSON Lines file.
+
+    Trailing lines that do not parse (a kill mid-write) are dropped with a warning; with
+    ``strict``, a bad line followed by good lines is an error naming file and line (else it is
+    skipped with a warning).
+    """
     if not path.exists():
         return []
+    lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+    parsed: list[tuple[int, Any]] = []
+    bad: list[tuple[int, str]] = []
+    for i, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            parsed.append((i, json.loads(line)))
+        except json.JSONDecodeError as e:
+            bad.append((i, str(e)))
+    if bad:
+        last_good = parsed[-1][0] if parsed else 0
+        early = [b for b in bad if b[0] < last_good]
+        if early and strict:
+            ln, msg = early[0]
+            raise ValueError(f"{path}:{ln}: invalid JSON ({msg})")
+        what = "unreadable" if early else "truncated trailing"
+        warnings.warn(f"{path}: skipped {len(bad)} {what} line(s) from line {bad[0][0]}",
+                      stacklevel=2)
     out = []
-    with open(path, encoding="utf-8") as f:
-        for n, line in enumerate(f, 1):
-            if not line.strip():
-                continue
-            try:
-                out.append(json.loads(line))
-            except json.JSONDecodeError:
-                warnings.warn(f"{path}:{n}: skipped an unreadable line", stacklevel=2)
+    for ln, obj in parsed:
+        if not isinstance(obj, dict):
+            raise ValueError(f"{path}:{ln}: expected a JSON object, got {type(obj).__name__}")
+        out.append(obj)
     return out
 
 
+T = TypeVar("T", KeyframeResult, DecisionRecord)
+
+
+def _records(rows: list[dict[str, Any]], cls: type[T], path: Path) -> list[T]:
+    names = {f.name for f in fields(cls)}
+    out: list[T] = []
+    for n, obj in enumerate(rows, start=1):
+        try:
+            out.append(cls(**{k: v for k, v in obj.items() if k in names}))
+        except TypeError as e:
+            raise ValueError(f"{path}: record {n}: not a {cls.__name__}: {e}") from None
+    return out
+
+
+# -- reading ---------------------------------------------------------------------------------
+
+@dataclass
+class RunRecords:
+    """A run directory as read: manifest, committed results and their decisions, events."""
+
+    path: Path
+    manifest: dict[str, Any]
+    results: list[KeyframeResult]
+    decisions: list[DecisionRecord]
+    events: list[dict[str, Any]]
+
+    @property
+    def synthetic(self) -> bool:
+        """Whether the run's data set is synthetic."""
+        return bool((self.manifest.get("data") or {}).get("synthetic", False))
+
+
+def committed(results: list[KeyframeResult], decisions: list[DecisionRecord]
+              ) -> tuple[list[KeyframeResult], list[DecisionRecord]]:
+    """The committed view: the last result per (agent, keyframe) and the decisions of the
+    chunk that wrote it (decisions of uncommitted chunks are dropped)."""
+    last: dict[tuple[str, str], KeyframeResult] = {}
+    for r in results:
+        last[(r.agent, r.keyframe_id)] = r
+    keep = {(a, k): r.chunk for (a, k), r in last.items()}
+    decs = [d for d in decisions if (d.agent, d.keyframe_id) in keep
+            and keep[(d.agent, d.keyframe_id)] == d.chunk]
+    seen: dict[tuple[str, str, int], DecisionRecord] = {}
+    for d in decs:
+        seen.setdefault((d.agent, d.keyframe_id, d.decision_index), d)
+    return list(last.values()), list(seen.values())
+
+
+def read_run(run_dir: str | Path) -> RunRecords:
+    """Read a run directory (format 1 or 2).
+
+    Raises:
+        FileNotFoundError: missing manifest or results.
+        ValueError: a malformed manifest or line (file and line named).
+    """
+    d = Path(run_dir)
+    mpath = d / MANIFEST
+    if not mpath.exists():
+        raise FileNotFoundError(f"{mpath}: missing run manifest (is {d} a run directory?)")
+    try:
+        manifest = json.loads(mpath.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"{mpath}: invalid JSON ({e})") from None
+    if not isinstance(manifest, dict):
+        raise ValueError(f"{mpath}: expected a JSON object")
+    rpath = d / RESULTS
+    if not rpath.exists():
+        raise FileNotFoundError(f"{rpath}: missing (expected one JSON object per line)")
+    results = _records(read_jsonl(rpath, strict=True), KeyframeResult, rpath)
+    dpath = d / DECISIONS
+    decisions = _records(read_jsonl(dpath, strict=True), DecisionRecord, dpath)
+    results, decisions = committed(results, decisions)
+    return RunRecords(d, manifest, results, decisions, read_jsonl(d / EVENTS))
+
+
+# -- writing ---------------------------------------------------------------------------------
+
+def _lock(path: Path):
+    import fcntl
+
+    fh = open(path, "a+")  # noqa: SIM115
+    try:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.close()
+        raise RunDirError(f"{path.parent}: another harness process is writing this run "
+                          "directory; wait for it to finish, or use another --run-dir") from None
+    return fh
+
+
+def _differences(old: Mapping[str, Any], new: Mapping[str, Any]) -> list[str]:
+    keys = sorted(set(old) | set(new))
+    return [f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in keys if old.get(k) != new.get(k)]
+
+
 class RunDir:
-    """A run directory opened for writing (and resuming)."""
+    """A run directory opened for writing (and resuming), locked against other processes.
+
+    Args:
+        path: the directory (created).
+        manifest: this invocation's manifest: the run-level keys (:data:`RESUME_KEYS`) and
+            ``conditions``: ``{agent: {"identity": hash, "spec": {...}, ...}}``.
+
+    Raises:
+        RunDirError: the directory is locked, holds another run, or a condition's identity
+            differs (the message names the differences).
+    """
 
     def __init__(self, path: Path, manifest: dict[str, Any]) -> None:
         self.path = Path(path)
+        if self.path.exists() and not self.path.is_dir():
+            raise RunDirError(f"{self.path}: not a directory (--run-dir must name a directory)")
         self.path.mkdir(parents=True, exist_ok=True)
-        mpath = self.path / "manifest.json"
+        self._lockfile = _lock(self.path / LOCK)
+        try:
+            self._open(manifest)
+        except BaseException:
+            self._lockfile.close()
+            raise
+
+    def _open(self, manifest: dict[str, Any]) -> None:
+        mpath = self.path / MANIFEST
+        manifest = {"format": FORMAT, "format_version": FORMAT_VERSION, **manifest}
+        conditions = dict(manifest.get("conditions") or {})
         if mpath.exists():
-            old = json.loads(mpath.read_text())
+            try:
+                old = json.loads(mpath.read_text(encoding="utf-8"))
+            except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+                raise RunDirError(f"{mpath}: damaged manifest ({exc}); use another "
+                                  "--run-dir") from None
             for key in RESUME_KEYS:
-                if old.get(key) != manifest.get(key):
+                if key in old and old.get(key) != manifest.get(key):
                     raise RunDirError(
-                        f"{self.path}: cannot resume: {key} differs "
-                        f"(directory has {old.get(key)!r}, this command {manifest.get(key)!r}); "
-                        "use another --run-dir"
-                    )
-            # keep the history of invocations; the newest config wins for the rest
+                        f"{self.path}: cannot resume: {key} differs (directory has "
+                        f"{old.get(key)!r}, this command {manifest.get(key)!r}); use another "
+                        "--run-dir")
+            old_conds = old.get("conditions") or {}
+            if isinstance(old_conds, list):  # format 1: no identities
+                old_conds = {}
+            for agent, cond in conditions.items():
+                prev = old_conds.get(agent)
+                if prev is not None and prev.get("identity") != cond.get("identity"):
+                    diff = "; ".join(_differences(prev.get("spec") or {}, cond.get("spec") or {}))
+                    raise RunDirError(
+                        f"{self.path}: condition {agent!r} is not the one this directory "
+                        f"holds ({diff or 'identity differs'}); its results would mix two "
+                        "configurations: use another --run-dir (the default run directory "
+                        "follows the configuration)")
+            merged = {**old_conds, **conditions}
             history = old.get("invocations", [])
-            manifest = {**old, **manifest}
-            manifest["invocations"] = history
+            manifest = {**old, **manifest, "conditions": merged, "invocations": history}
         manifest.setdefault("invocations", [])
         manifest["invocations"].append({"time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                                         "command": manifest.get("command")})
         tmp = mpath.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True))
+        tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str))
         os.replace(tmp, mpath)
         self.manifest = manifest
-        self.done: dict[str, set[str]] = {}
-        for r in read_jsonl(self.path / "results.jsonl"):
-            self.done.setdefault(r["agent"], set()).add(r["keyframe_id"])
-        self._results = JsonlWriter(self.path / "results.jsonl")
-        self._decisions = JsonlWriter(self.path / "decisions.jsonl")
-        self._events = JsonlWriter(self.path / "events.jsonl")
-
-    def write(self, results: list[KeyframeResult], decisions: list[DecisionRecord]) -> None:
-        """Append a finished chunk: decisions first, then its results (the resume marker)."""
-        self._decisions.write_many(asdict(d) for d in decisions)
-        self._results.write_many(asdict(r) for r in results)
+        rpath = self.path / RESULTS
+        results = _records(read_jsonl(rpath), KeyframeResult, rpath)
+        last: dict[tuple[str, str], KeyframeResult] = {}
         for r in results:
-            self.done.setdefault(r.agent, set()).add(r.keyframe_id)
+            last[(r.agent, r.keyframe_id)] = r
+        #: agent -> keyframe ids committed without failed decisions (not replayed on resume)
+        self.done: dict[str, set[str]] = {}
+        for (agent, kf), r in last.items():
+            if not r.failed_decisions:
+                self.done.setdefault(agent, set()).add(kf)
+        self._results = JsonlWriter(rpath)
+        self._decisions = JsonlWriter(self.path / DECISIONS)
+        self._events = JsonlWriter(self.path / EVENTS)
 
-    def event(self, kind: str, **fields: Any) -> None:
+    def write(self, results: list[KeyframeResult], decisions: list[DecisionRecord]) -> str:
+        """Commit a played chunk: its decisions, then its results (the commit marker), under
+        a chunk id of its own; returns the id."""
+        # unique per invocation, agent and chunk, and the same when a run is repeated exactly
+        first = results[0] if results else None
+        chunk = identity_hash({"invocation": len(self.manifest.get("invocations", [])),
+                               "agent": first.agent if first else None,
+                               "keyframe": first.keyframe_id if first else None})[:12]
+        self._decisions.write_many({**asdict(d), "chunk": chunk} for d in decisions)
+        self._results.write_many({**asdict(r), "chunk": chunk} for r in results)
+        for r in results:
+            if r.failed_decisions:
+                self.done.get(r.agent, set()).discard(r.keyframe_id)
+            else:
+                self.done.setdefault(r.agent, set()).add(r.keyframe_id)
+        return chunk
+
+    def event(self, kind: str, **fields_: Any) -> None:
         """Log a run event (skip, failure, budget stop)."""
-        self._events.write_many([{"time": time.time(), "event": kind, **fields}])
+        self._events.write_many([{"time": time.time(), "event": kind, **fields_}])
 
     def close(self) -> None:
-        """Close all files."""
+        """Close all files and release the lock."""
         for w in (self._results, self._decisions, self._events):
             w.close()
+        self._lockfile.close()

@@ -21,6 +21,7 @@ import numpy as np
 from harness import __version__
 from harness.data.dataset import Dataset
 from harness.game import DEFAULT_CONFIG, GameConfig
+from harness.openloop.config import DEFAULT_KEYFRAMES  # noqa: E402  (Methods 4.2)
 from harness.openloop.rollout import OpenLoopData
 from harness.openloop.runner import (
     BudgetExceeded,
@@ -29,9 +30,8 @@ from harness.openloop.runner import (
     RunStats,
     estimate_cost,
 )
-from harness.paths import data_dir
+from harness.paths import code_fingerprint, data_dir
 
-DEFAULT_KEYFRAMES = 6924  # Methods 4.2
 DEFAULT_SYNTH_SEED = 0
 DEFAULT_RECORD_MODE = "new_episodes"  # replay what is recorded, record what is new
 
@@ -77,12 +77,16 @@ def make_predictor(model) -> Callable[[np.ndarray], np.ndarray]:
 
 
 def prepare_data(dataset: Dataset, model, *, paper_threshold: bool = False,
-                 cache: Path | None = None) -> OpenLoopData:
-    """Recorded-frame outputs (cached per data and model hash) and the open-loop bundle."""
+                 cache: Path | None = None, progress=None) -> OpenLoopData:
+    """Recorded-frame outputs (cached per data and model hash) and the open-loop bundle.
+
+    Args:
+        progress: ``(rows done, rows)`` while the outcome model runs (not at all when cached).
+    """
     from harness.norms.advantage import opening_advantage
     from harness.norms.metrics import RecordedOutcomes
 
-    rec = RecordedOutcomes(dataset, model, cache_dir=cache)
+    rec = RecordedOutcomes(dataset, model, cache_dir=cache, progress=progress)
     threshold = model.paper_entropy_threshold if paper_threshold else model.entropy_threshold
     return OpenLoopData.prepare(dataset, rec.probs, v_mean=model.v_mean,
                                 entropy_threshold=threshold,
@@ -122,6 +126,7 @@ class LLMSetup:
     config: GameConfig = DEFAULT_CONFIG
     stats: RunStats = field(default_factory=RunStats)
     max_cost: float | None = None
+    strict_protocol: bool = False
     cost_so_far: float = 0.0
 
     @classmethod
@@ -143,12 +148,12 @@ class LLMSetup:
     def llm_policy(self, model: str, strategy: str):
         """The policy of one model x strategy condition (``llm:<model>/<strategy>``)."""
         from harness.policies.llm import LLMPolicy
-        from harness.prompts import parse_answer
 
         return LLMPolicy(model, strategy, self.templates, self.client,
                          entropy_threshold=self.entropy_threshold, v_mean=self.v_mean,
-                         opening_advantage=self.opening_advantage, parse=parse_answer,
-                         observer=self, config=self.config)
+                         opening_advantage=self.opening_advantage,
+                         strict_protocol=self.strict_protocol, observer=self,
+                         config=self.config)
 
     def before_call(self, agent: str) -> None:
         """Refuse further calls once ``--max-cost`` is reached."""
@@ -157,17 +162,30 @@ class LLMSetup:
                                  f"({self.cost_so_far:.2f} USD spent)")
 
     def after_call(self, agent: str, completion, parsed) -> None:
-        """Count the call; replayed answers carry their recorded cost: not spent now."""
+        """Count the call, run-wide and for its condition; replayed answers carry their
+        recorded cost: not spent now."""
         st, u = self.stats, completion.usage
+        c = st.agent(agent)
         st.calls += 1
+        c.calls += 1
         st.retries += u.retries
+        c.retries += u.retries
         if completion.source == "live":
             st.live_calls += 1
+            c.live_calls += 1
             cost = u.cost_usd + u.failed_cost_usd
             st.cost_usd += cost
+            c.cost_usd += cost
             self.cost_so_far += cost
+            if getattr(completion, "cost_unknown", False):
+                st.cost_unknown = c.cost_unknown = True
         if parsed.violation:
             st.violations += 1
+            c.violations += 1
+
+    def on_failure(self, agent: str, error: str) -> None:
+        """A call that failed for good (recorded as a failed decision)."""
+        self.stats.agent(agent)
 
 
 def preflight(specs, strategies: list[str], templates, *, cassette_dir: Path, offline: bool,
@@ -230,43 +248,78 @@ def _endpoint_up(api_base: str | None, timeout_s: float = 1.0) -> bool:
         return False
 
 
+def model_description(spec) -> dict[str, Any]:
+    """A model's answer-determining fields, with no secret (for manifests and identities)."""
+    desc = getattr(spec, "public_description", None)
+    if callable(desc):
+        return desc()
+    params = {k: v for k, v in dict(spec.params).items()
+              if k not in ("extra_headers", "headers", "api_key")}
+    return {"litellm_model": spec.litellm_model, "api_base": spec.api_base, "params": params}
+
+
+def condition_entries(conditions: list[LLMCondition], references: list[str], *, templates,
+                      specs, parser: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """``agent -> {kind, model, strategy, mode, spec, identity}``: what determines each
+    condition's answers, hashed (:func:`harness.openloop.rundir.identity_hash`)."""
+    from harness.openloop.rundir import identity_hash
+
+    by_name = {s.name: s for s in specs}
+    out: dict[str, dict[str, Any]] = {}
+    for r in references:
+        spec = {"policy": r, "code_version": code_fingerprint()}
+        out[r] = {"kind": "reference", "spec": spec, "identity": identity_hash(spec)}
+    for c in conditions:
+        info = templates.info(c.strategy)
+        spec = {"model": c.model, **model_description(by_name[c.model]),
+                "template_id": c.strategy, "template_version": info.version,
+                "template_hash": templates.template_hash(c.strategy), **parser}
+        out[c.agent] = {"kind": "llm", "model": c.model, "strategy": c.strategy,
+                        "mode": c.mode, "spec": spec, "identity": identity_hash(spec)}
+    return out
+
+
+def run_identity(*, dataset: Dataset, model, keyframe_seed: int,
+                 keyframes_file: Path | None, entropy_threshold: float,
+                 parser: dict[str, Any], config: GameConfig = DEFAULT_CONFIG) -> dict[str, Any]:
+    """The run-level keys a resumed directory must share (:data:`rundir.RESUME_KEYS`)."""
+    import hashlib
+
+    kf_hash = None
+    if keyframes_file is not None:
+        kf_hash = hashlib.sha256(Path(keyframes_file).read_bytes()).hexdigest()[:16]
+    game = hashlib.sha256(config.model_dump_json().encode()).hexdigest()[:16]
+    return {"data_hash": dataset.content_hash(), "outcome_model_hash": model.hash,
+            "keyframe_seed": keyframe_seed, "keyframes_file": kf_hash,
+            "entropy_threshold": entropy_threshold, "parser": parser, "game_hash": game}
+
+
 def manifest(*, command: str, dataset: Dataset, model, keyframes: list[dict[str, Any]],
-             keyframe_seed: int, conditions: list[LLMCondition], references: list[str],
-             templates=None, specs=(), record_mode: str, offline: bool,
-             entropy_threshold: float) -> dict[str, Any]:
+             identity: dict[str, Any], conditions: dict[str, dict[str, Any]],
+             skipped: dict[str, str], record_mode: str, offline: bool,
+             data_path: Path | None = None) -> dict[str, Any]:
     """The run manifest (what the run is, for reproduction and for resuming)."""
-    tmpl = {}
-    if templates is not None:
-        for s in sorted({c.strategy for c in conditions}):
-            info = templates.info(s)
-            tmpl[s] = {"version": info.version, "hash": templates.template_hash(s)}
     return {
+        **identity,
         "command": command,
         "code_version": __version__,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "data": {"name": dataset.name, "synthetic": bool(dataset.synthetic),
-                 "hash": dataset.content_hash(), "games": len(dataset)},
-        "data_hash": dataset.content_hash(),
-        "outcome_model_hash": model.hash,
+                 "hash": dataset.content_hash(), "games": len(dataset),
+                 "path": str(data_path) if data_path else None},
         "outcome_model": dict(getattr(model, "metadata", {}) or {}),
-        "entropy_threshold": entropy_threshold,
-        "keyframe_seed": keyframe_seed,
-        "keyframes": len(keyframes),
-        "references": references,
-        "conditions": [{"agent": c.agent, "model": c.model, "strategy": c.strategy,
-                        "mode": c.mode} for c in conditions],
-        "templates": tmpl,
-        "models": {s.name: {"litellm_model": s.litellm_model, "api_base": s.api_base,
-                            "params": s.params} for s in specs},
+        "keyframes": {"count": len(keyframes), "seed": identity["keyframe_seed"]},
+        "conditions": conditions,
+        "skipped": skipped,
         "record_mode": record_mode,
         "offline": offline,
     }
 
 
 __all__ = [
-    "DEFAULT_KEYFRAMES", "DEFAULT_RECORD_MODE", "LLMSetup", "default_data_path",
-    "ensure_default_data", "make_predictor", "manifest", "preflight", "prepare_data",
-    "select_keyframes",
+    "DEFAULT_KEYFRAMES", "DEFAULT_RECORD_MODE", "LLMSetup", "condition_entries",
+    "default_data_path", "ensure_default_data", "make_predictor", "manifest",
+    "model_description", "preflight", "prepare_data", "run_identity", "select_keyframes",
 ]
 
 

@@ -45,6 +45,25 @@ class CallObserver(Protocol):
     def after_call(self, agent: str, completion: Completion, parsed: ParsedAnswer) -> None:
         """Called with every answer and its parse."""
 
+    def on_failure(self, agent: str, error: str) -> None:
+        """Called when a call failed for good and became a failed decision."""
+
+
+def per_call_failure(exc: BaseException) -> str | None:
+    """The message of a provider error that loses only this decision (a recorded failed
+    decision: the agent holds its speed), or ``None`` when the error must stop the condition
+    (authentication, configuration, a model that does not exist, a cassette miss in replay)."""
+    from harness.providers import errors
+
+    fatal = tuple(getattr(errors, n) for n in ("ProviderFatalError", "ProviderAuthError",
+                                               "MissingAPIKeyError", "CassetteMiss",
+                                               "RegistryError") if hasattr(errors, n))
+    if isinstance(exc, fatal):
+        return None
+    if isinstance(exc, errors.ProviderError):
+        return str(exc)
+    return None
+
 
 def prompt_context(states: np.ndarray, frames: np.ndarray, cum_entropy: np.ndarray | None,
                    role: Role, initial: np.ndarray, *, v_mean: float, entropy_threshold: float,
@@ -111,7 +130,8 @@ class LLMPolicy:
         entropy_threshold: the HSN threshold rendered into prompts.
         v_mean: the outcome model's v_mean for the SVO fields (eq. 2).
         opening_advantage: the opening-advantage rule.
-        parse: answer parser ``(text, role) -> ParsedAnswer``.
+        strict_protocol: read only bare-number answers (Fig. S8's strict protocol).
+        parse: answer parser (default :func:`harness.prompts.parse_answer`).
         observer: accounting hooks (run counters, budget).
         interval: frames between decisions (10 = 0.5 s).
         config: game constants.
@@ -122,14 +142,18 @@ class LLMPolicy:
 
     def __init__(self, model: str, strategy: str, templates: Any, client: Any, *,
                  entropy_threshold: float, v_mean: float, opening_advantage: AdvantageFn,
-                 parse: Callable[[str, Role], ParsedAnswer], observer: CallObserver | None = None,
-                 interval: int = DECISION_INTERVAL, config: GameConfig = DEFAULT_CONFIG) -> None:
+                 strict_protocol: bool = False, parse: Callable[..., ParsedAnswer] | None = None,
+                 observer: CallObserver | None = None, interval: int = DECISION_INTERVAL,
+                 config: GameConfig = DEFAULT_CONFIG) -> None:
         self.model, self.strategy = model, strategy
         self.agent = f"{model}/{strategy}"
         self.name = f"llm:{self.agent}"
         self.templates, self.client = templates, client
         self.entropy_threshold, self.v_mean = entropy_threshold, v_mean
+        if parse is None:
+            from harness.prompts import parse_answer as parse
         self.opening_advantage, self.parse = opening_advantage, parse
+        self.strict_protocol = strict_protocol
         self.observer = observer
         self.interval = interval
         self.config = config
@@ -139,13 +163,25 @@ class LLMPolicy:
         return _LLMPlayer(self, seats)
 
     async def decide(self, context: PromptContext, meta: dict[str, Any]) -> Decision:
-        """One decision: render, ask, parse."""
+        """One decision: render, ask, parse. A call that fails for good is a failed decision
+        (violation ``provider_error``, the agent holds its speed); errors that concern the
+        whole condition (authentication, configuration) propagate."""
         if self.observer is not None:
             self.observer.before_call(self.agent)
         prompt = self.templates.render(self.strategy, context)
-        comp = await self.client.complete(self.model, prompt, meta={"strategy": self.strategy,
-                                                                    **meta})
-        parsed = self.parse(comp.text, context.role)
+        try:
+            comp = await self.client.complete(self.model, prompt,
+                                              meta={"strategy": self.strategy, **meta})
+        except Exception as exc:
+            msg = per_call_failure(exc)
+            if msg is None:
+                raise
+            if self.observer is not None:
+                self.observer.on_failure(self.agent, msg)
+            return Decision(None, None, "provider_error", None, None, error=msg)
+        parsed = self.parse(comp.text, context.role, finish_reason=comp.finish_reason,
+                            reasoning=comp.reasoning, tool_call=comp.tool_call,
+                            strict_protocol=self.strict_protocol)
         if self.observer is not None:
             self.observer.after_call(self.agent, comp, parsed)
         return Decision(parsed.target_speed, comp.text, parsed.violation, comp.request_key,

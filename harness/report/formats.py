@@ -32,6 +32,7 @@ DISPLAY: tuple[tuple[str, str], ...] = (
     ("cost $", "cost_usd"),
     ("lat p50 s", "latency_p50_s"),
     ("lat p95 s", "latency_p95_s"),
+    ("status", "status"),
 )
 
 
@@ -50,6 +51,8 @@ def cell(row: LeaderboardRow, key: str, baseline: str = "human") -> str:
             return "(baseline)" if row.agent == baseline else "–"
         return f"{diff:+.4f} {getattr(row, f'{m}_mark')}".rstrip()
     v = getattr(row, key)
+    if key == "status":
+        return str(v or "")
     if key in ("p_c", "p_f"):
         return _num(v, ".4f")
     if key in ("acc", "con", "dec", "violation_rate"):

@@ -72,6 +72,8 @@ class RunInfo(TypedDict, total=False):
     data_hash: str
     n_keyframes: int
     run_id: str
+    n_planned: int
+    skipped: dict[str, str]
 
 
 def dataset_line(run_info: RunInfo | None) -> str:
@@ -141,6 +143,10 @@ class LeaderboardRow:
     latency_p50_s: float | None
     latency_p95_s: float | None
     tier: int = 1
+    n_planned: int | None = None
+    complete: bool = True
+    failed_decisions: int = 0
+    status: str = ""  # "incomplete (80 of 96 keyframes)", "skipped: <reason>", ...
 
 
 COLUMNS: tuple[str, ...] = tuple(f.name for f in fields(LeaderboardRow))
@@ -270,16 +276,26 @@ def _f(v: float) -> float | None:
 
 
 def rank_rows(rows: Sequence[LeaderboardRow], baseline: str) -> list[LeaderboardRow]:
-    """Assign ``tier`` and ``rank`` by the documented rule; returns the rows in rank order."""
+    """Assign ``tier`` and ``rank`` by the documented rule; returns the rows in rank order.
+
+    Skipped models (no results) come last, in tier 3."""
     for r in rows:
-        if r.agent == baseline:
+        if r.status.startswith("skipped"):
+            r.tier = 3
+        elif r.agent == baseline:
             r.tier = 1
         elif r.p_f_p is None or r.p_f_diff is None:
             r.tier = 2
         else:
             below = r.p_f_p < 0.05 and r.p_f_diff < 0
             r.tier = 2 if below else 1
-    ordered = sorted(rows, key=lambda r: (r.tier, r.p_c, -r.p_f, r.agent))
+
+    def key(r: LeaderboardRow):
+        pc = r.p_c if not math.isnan(r.p_c) else math.inf
+        pf = -r.p_f if not math.isnan(r.p_f) else math.inf
+        return (r.tier, pc, pf, r.agent)
+
+    ordered = sorted(rows, key=key)
     for i, r in enumerate(ordered, start=1):
         r.rank = i
     return ordered
@@ -309,6 +325,7 @@ def build_leaderboard(
     holm: bool = False,
     paired: bool = True,
     ablation: bool = True,
+    include_incomplete: bool = False,
 ) -> Leaderboard:
     """Build the ranked leaderboard of an open-loop run (Fig. 2 / Fig. 5a / Fig. S9).
 
@@ -324,6 +341,10 @@ def build_leaderboard(
             separately each model's ablation edges × metrics.
         paired: paired sign-flip tests on common keyframes (default) or unpaired tests.
         ablation: also run the adjacent-condition tests of Fig. 5a.
+        include_incomplete: test conditions that miss some of the run's planned keyframes
+            (``run_info['n_planned']``) too; by default they are marked incomplete and left
+            out of the comparisons (their keyframes are not a random subset: what is missing
+            is what failed or was not reached).
 
     Returns:
         The Leaderboard.
@@ -344,9 +365,12 @@ def build_leaderboard(
     base = by_agent[baseline]
     hum_shares = _human_shares(decs, baseline, dec_by_agent) if decs else {}
 
+    planned = info.get("n_planned")
+    incomplete = {a for a, per in by_agent.items()
+                  if planned is not None and len(per) < planned and a != baseline}
     comps: list[Comparison] = []
     for agent in sorted(by_agent):
-        if agent == baseline:
+        if agent == baseline or (agent in incomplete and not include_incomplete):
             continue
         for m in METRICS:
             c = compare_scores(
@@ -405,17 +429,38 @@ def build_leaderboard(
         else:
             usage = dict(calls=None, tokens=None, cost_usd=None, latency_p50_s=None,
                          latency_p95_s=None)
+        n_failed = sum(1 for d in ds if d.violation == "provider_error")
+        status = ""
+        if agent in incomplete:
+            status = f"incomplete ({len(per)} of {planned} keyframes)"
+            if not include_incomplete:
+                status += ": not tested"
+        if n_failed:
+            status = (status + "; " if status else "") + f"{n_failed} failed decisions"
         rows.append(
             LeaderboardRow(
                 rank=0, agent=agent, model=first.model, strategy=first.strategy,
                 n_keyframes=len(per), n_paired=n_paired, **fields_,
                 acc=_f(sh["acc"]), con=_f(sh["con"]), dec=_f(sh["dec"]), n_decisions=len(ds),
-                violation_rate=vr, **usage,
+                violation_rate=vr, **usage, n_planned=planned,
+                complete=agent not in incomplete, failed_decisions=n_failed, status=status,
             )
         )
+    for model, why in sorted((info.get("skipped") or {}).items()):
+        nan = float("nan")
+        rows.append(LeaderboardRow(
+            rank=0, agent=model, model=model, strategy=None, n_keyframes=0, n_paired=None,
+            p_c=nan, p_c_ci_low=nan, p_c_ci_high=nan, p_c_diff=None, p_c_diff_ci_low=None,
+            p_c_diff_ci_high=None, p_c_p=None, p_c_effect=None, p_c_mark="", p_f=nan,
+            p_f_ci_low=nan, p_f_ci_high=nan, p_f_diff=None, p_f_diff_ci_low=None,
+            p_f_diff_ci_high=None, p_f_p=None, p_f_effect=None, p_f_mark="", acc=None,
+            con=None, dec=None, n_decisions=0, violation_rate=None, calls=None, tokens=None,
+            cost_usd=None, latency_p50_s=None, latency_p95_s=None, n_planned=planned,
+            complete=False, status=f"skipped: {why}"))
     ordered = rank_rows(rows, baseline)
     abl = (
-        ablation_comparisons(res, paired=paired, n_resamples=n_resamples, seed=seed, n_boot=0,
+        ablation_comparisons([r for r in res if include_incomplete or r.agent not in incomplete],
+                             paired=paired, n_resamples=n_resamples, seed=seed, n_boot=0,
                              holm_correction=holm)
         if ablation else {}
     )

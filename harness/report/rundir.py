@@ -1,101 +1,44 @@
-"""Read an open-loop run directory into results, decisions and run info.
-
-Layout (written by the open loop)::
-
-    RUN_DIR/manifest.json     {"run_id": ..., "data": {"name": ..., "synthetic": ..., "hash": ...}, ...}
-    RUN_DIR/results.jsonl     one JSON object per KeyframeResult (field names = dataclass fields)
-    RUN_DIR/decisions.jsonl   one JSON object per DecisionRecord
-
-A run killed mid-write leaves a truncated last line: lines that fail to parse at the end of a
-file are skipped with a warning. A bad line followed by good lines is an error naming the file
-and line.
-"""
+"""Open-loop runs as the reports see them: results, decisions and run info, merged across
+directories (shards of one run, or several runs). The format itself is owned by
+:mod:`harness.openloop.rundir`."""
 
 from __future__ import annotations
 
-import json
-import warnings
 from collections.abc import Iterable, Sequence
-from dataclasses import fields
 from pathlib import Path
-from typing import Any, TypeVar
 
+from harness.openloop.rundir import read_run
 from harness.report.leaderboard import RunInfo
 from harness.types import DecisionRecord, KeyframeResult
 
-T = TypeVar("T", KeyframeResult, DecisionRecord)
-
-
-def _read_jsonl(path: Path, cls: type[T]) -> list[T]:
-    if not path.exists():
-        raise FileNotFoundError(f"{path}: missing (expected one JSON object per line)")
-    names = {f.name for f in fields(cls)}
-    lines = path.read_text(encoding="utf-8").splitlines()
-    # trailing lines that do not parse (a kill mid-write) are dropped with a warning
-    parsed: list[tuple[int, Any]] = []
-    bad: list[tuple[int, str]] = []
-    for i, line in enumerate(lines, start=1):
-        if not line.strip():
-            continue
-        try:
-            parsed.append((i, json.loads(line)))
-        except json.JSONDecodeError as e:
-            bad.append((i, str(e)))
-    if bad:
-        last_good = parsed[-1][0] if parsed else 0
-        early = [b for b in bad if b[0] < last_good]
-        if early:
-            ln, msg = early[0]
-            raise ValueError(f"{path}:{ln}: invalid JSON ({msg})")
-        warnings.warn(
-            f"{path}: skipped {len(bad)} truncated trailing line(s) from line {bad[0][0]}",
-            stacklevel=3,
-        )
-    out: list[T] = []
-    for ln, obj in parsed:
-        if not isinstance(obj, dict):
-            raise ValueError(f"{path}:{ln}: expected a JSON object, got {type(obj).__name__}")
-        kwargs = {k: v for k, v in obj.items() if k in names}
-        try:
-            out.append(cls(**kwargs))
-        except TypeError as e:
-            raise ValueError(f"{path}:{ln}: not a {cls.__name__}: {e}") from None
-    return out
-
 
 def load_run(run_dir: str | Path) -> tuple[list[KeyframeResult], list[DecisionRecord], RunInfo]:
-    """Read one run directory.
-
-    Args:
-        run_dir: directory with manifest.json, results.jsonl and (optionally) decisions.jsonl.
+    """Read one run directory (:func:`harness.openloop.rundir.read_run`, which owns the format).
 
     Returns:
-        ``(results, decisions, run_info)``; unknown JSON keys are ignored.
+        ``(results, decisions, run_info)``: the committed records; the run info names the data
+        set, the planned keyframes and the models that were skipped (with their reasons).
 
     Raises:
         FileNotFoundError: missing manifest or results.
         ValueError: a malformed line (file and line named).
     """
-    d = Path(run_dir)
-    mpath = d / "manifest.json"
-    if not mpath.exists():
-        raise FileNotFoundError(f"{mpath}: missing run manifest")
-    try:
-        manifest = json.loads(mpath.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{mpath}: invalid JSON ({e})") from None
+    rec = read_run(run_dir)
+    manifest = rec.manifest
     data = manifest.get("data") or {}
-    results = _read_jsonl(d / "results.jsonl", KeyframeResult)
-    dpath = d / "decisions.jsonl"
-    decisions = _read_jsonl(dpath, DecisionRecord) if dpath.exists() else []
+    kf = manifest.get("keyframes")
+    planned = kf.get("count") if isinstance(kf, dict) else kf
     info: RunInfo = {
         "data_name": str(data.get("name", "unknown")),
         "synthetic": bool(data.get("synthetic", False)),
         "data_hash": str(data.get("hash", "")),
-        "run_id": str(manifest.get("run_id", d.name)),
-        "n_keyframes": len({r.keyframe_id for r in results}),
+        "run_id": str(manifest.get("run_id", rec.path.name)),
+        "n_keyframes": len({r.keyframe_id for r in rec.results}),
+        "skipped": dict(manifest.get("skipped") or {}),
     }
-    return results, decisions, info
+    if isinstance(planned, int):
+        info["n_planned"] = planned
+    return rec.results, rec.decisions, info
 
 
 def merge_runs(
@@ -107,6 +50,7 @@ def merge_runs(
     """
     results: dict[tuple[str, str], KeyframeResult] = {}
     decisions: dict[tuple[str, str, int], DecisionRecord] = {}
+    # shards of one run hold disjoint work; of overlapping runs the first one's record wins
     infos: list[RunInfo] = []
     for res, decs, info in runs:
         for r in res:
@@ -124,13 +68,21 @@ def merge_runs(
         return ", ".join(seen)
 
     rs = list(results.values())
+    skipped: dict[str, str] = {}
+    for i in infos:
+        for k, v in (i.get("skipped") or {}).items():
+            skipped.setdefault(k, v)
+    planned = [i["n_planned"] for i in infos if "n_planned" in i]
     merged: RunInfo = {
+        "skipped": skipped,
         "data_name": join("data_name") or "unknown",
         "synthetic": any(bool(i.get("synthetic")) for i in infos),
         "data_hash": join("data_hash"),
         "run_id": join("run_id"),
         "n_keyframes": len({r.keyframe_id for r in rs}),
     }
+    if planned:
+        merged["n_planned"] = max(planned)
     return rs, list(decisions.values()), merged
 
 

@@ -1,0 +1,422 @@
+"""The library entry points: what the commands run, callable from a notebook.
+
+* :func:`run` — the open-loop evaluation of Methods 4.2 (``harness run``) from a
+  :class:`~harness.openloop.config.RunConfig`;
+* :func:`tournament` — the round robin of Methods 4.4 (``harness tournament``) from a
+  :class:`~harness.closedloop.tournament.TournamentConfig`;
+* :func:`load_run` — a run directory as pandas DataFrames.
+
+Like ``cli.py`` this module only wires the stages together; it is imported lazily by
+``harness/__init__.py`` so that ``import harness`` stays cheap.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import fnmatch
+import hashlib
+import json
+import os
+import shlex
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from harness.openloop.config import ConfigError, RunConfig, make_config
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_BUDGET = 0, 1, 2, 3
+
+
+@dataclass
+class RunOutcome:
+    """What :func:`run` returns.
+
+    Attributes:
+        exit_code: 0 ok, 1 a condition failed or was interrupted, 2 a usage error, 3 the
+            budget stopped live calls.
+        run_dir: the run directory (``None`` if the run never started).
+        leaderboard: the ranked leaderboard (``None`` on failure before it).
+        stats: the run's counters.
+        preflight: the preflight rows (one per selected model).
+        messages: what went wrong, one line each.
+    """
+
+    exit_code: int
+    run_dir: Path | None = None
+    leaderboard: Any = None
+    stats: Any = None
+    preflight: list = field(default_factory=list)
+    messages: list[str] = field(default_factory=list)
+
+
+def _references(spec: str) -> list[str]:
+    from harness.policies import REFERENCE_NAMES
+
+    if spec.strip().lower() == "all":
+        return list(REFERENCE_NAMES)
+    if spec.strip().lower() == "none":
+        return []
+    out: list[str] = []
+    for part in (p.strip().lower() for p in spec.split(",") if p.strip()):
+        hits = [r for r in REFERENCE_NAMES if fnmatch.fnmatchcase(r, part)]
+        if not hits:
+            import difflib
+
+            close = difflib.get_close_matches(part, REFERENCE_NAMES, n=2)
+            hint = f"; did you mean {', '.join(close)}?" if close else ""
+            raise ConfigError(f"--references: unknown reference agent {part!r}{hint} (known: "
+                              f"{', '.join(REFERENCE_NAMES)})")
+        out += [h for h in hits if h not in out]
+    return out
+
+
+def default_run_id(identity: dict[str, Any], conditions: dict[str, dict[str, Any]]) -> str:
+    """The default run directory's id: the run-level identity and every condition's identity
+    (models, strategies, templates, parameters, references), so the same command resumes and
+    another configuration never shares the directory."""
+    key = json.dumps({"run": identity,
+                      "conditions": sorted((a, c["identity"]) for a, c in conditions.items())},
+                     sort_keys=True, default=str)
+    return "run-" + hashlib.sha256(key.encode()).hexdigest()[:12]
+
+
+def _with_concurrency(reg, concurrency: int):
+    models = [m.model_copy(update={"concurrency": concurrency}) for m in reg.models]
+    return reg.model_copy(update={"models": models})
+
+
+def run(config: RunConfig | None = None, *, console=None, command: str | None = None,
+        **options: Any) -> RunOutcome:
+    """Run the open-loop evaluation (Methods 4.2) and build its leaderboard.
+
+    Args:
+        config: the run configuration (or give its fields as keyword ``options``).
+        console: a rich console for the preflight, progress and leaderboard (``None``: a
+            quiet run that prints nothing).
+        command: the command line recorded in the manifest.
+
+    Returns:
+        The :class:`RunOutcome`; results and reports are in ``outcome.run_dir``.
+
+    Raises:
+        ConfigError: invalid options (only when ``config`` is built from ``options``).
+    """
+    cfg = config if config is not None else make_config(options, "harness.run")
+    os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
+    from rich.console import Console
+
+    from harness.ui import progress_task
+
+    # errors always go to the given console; progress, tables and notes only without --quiet
+    err = console if console is not None else Console(quiet=True)
+    con = err if not cfg.quiet else Console(quiet=True)
+    t0 = time.monotonic()
+    out = RunOutcome(EXIT_OK)
+    command = command or "harness.run(" + ", ".join(
+        f"{k}={v!r}" for k, v in cfg.model_dump(exclude_defaults=True).items()) + ")"
+
+    from harness.data.io import load_dataset
+    from harness.openloop import session as S
+    from harness.openloop.rundir import RunDir, RunDirError
+    from harness.openloop.runner import (
+        LLMCondition,
+        Runner,
+        chunks_for_concurrency,
+        llm_chunk_size,
+    )
+    from harness.paths import cache_dir, runs_dir
+    from harness.prompts import PARSER_VERSION, resolve_strategies
+    from harness.prompts import load_registry as load_templates
+    from harness.providers.cassette import default_cassette_dir
+    from harness.providers.registry import load_registry, select_models
+
+    def fail(msg: str, code: int = EXIT_USAGE) -> RunOutcome:
+        out.exit_code = code
+        out.messages.append(msg)
+        err.print(f"[red]error:[/] {msg}", markup=True, highlight=False)
+        return out
+
+    # ---- selections (fail fast on typos, before any heavy work) ----------------------------
+    try:
+        refs = _references(cfg.references)
+        if "human" not in refs:  # the baseline of every comparison (Fig. 2) is always played
+            refs.insert(0, "human")
+        reg = load_registry(cfg.registry)
+        specs = [] if cfg.models.strip().lower() == "none" else select_models(reg, cfg.models)
+        treg = load_templates(cfg.templates)
+        strats = resolve_strategies(cfg.strategies, treg) if specs else []
+    except (ValueError, KeyError, FileNotFoundError, OSError) as exc:
+        return fail(str(exc).strip("'\""))
+    cassette_dir = Path(cfg.cassettes) if cfg.cassettes else default_cassette_dir()
+    mode = cfg.effective_record_mode()
+    parser = {"parser_version": PARSER_VERSION, "strict_protocol": cfg.strict_protocol}
+
+    # ---- data, outcome model, keyframes ----------------------------------------------------
+    data = cfg.data
+    try:
+        if data is None:
+            path = S.default_data_path()
+            if not (path / "frames.csv").exists():
+                con.print(f"generating the default synthetic population (seed 0) into "
+                          f"{path.parent} ...")
+                with progress_task(con, "playing 6,912 games", unit="games") as update:
+                    S.ensure_default_data(progress=update)
+            data = path
+        dataset = load_dataset(data)
+    except (ValueError, FileNotFoundError, OSError) as exc:
+        return fail(str(exc))
+    from harness.norms.metrics import RecordedOutcomes
+    from harness.norms.outcome_model import load_outcome_model
+
+    try:
+        model = load_outcome_model(cfg.outcome_model)
+    except (ValueError, FileNotFoundError, OSError) as exc:
+        return fail(f"--outcome-model: {exc}")
+    ocache = cache_dir() / "outcomes"
+    if not RecordedOutcomes.cached(dataset, model, ocache):
+        con.print(f"outcome model on the {int(dataset.offsets[-1]):,} recorded frames (once "
+                  f"per data set and model; cached in {ocache})")
+    with progress_task(con, "recorded frames", unit="windows") as update:
+        oldata = S.prepare_data(dataset, model, paper_threshold=cfg.paper_threshold,
+                                cache=ocache, progress=update)
+    try:
+        kfs = S.select_keyframes(dataset, cfg.n_keyframes(), cfg.seed, cfg.keyframes_file)
+    except (ValueError, FileNotFoundError, OSError) as exc:
+        return fail(str(exc))
+
+    # ---- preflight -------------------------------------------------------------------------
+    conditions: list[LLMCondition] = []
+    skipped: dict[str, str] = {}
+    if specs:
+        from rich.table import Table
+
+        from harness.openloop.rollout import keyframe_context
+        from harness.openloop.runner import keyframe_batch
+
+        sample = keyframe_context(oldata, keyframe_batch(kfs[:1], dataset.index_of)) \
+            if kfs else None
+        try:
+            rows = S.preflight(specs, strats, treg, cassette_dir=cassette_dir,
+                               offline=cfg.offline, n_keyframes=len(kfs), sample_context=sample)
+        except Exception as exc:  # a broken template: name it, never a traceback
+            return fail(f"preflight: {type(exc).__name__}: {exc}")
+        out.preflight = rows
+        table = Table(title="preflight", title_justify="left")
+        for col in ("model", "credentials", "cassette", "mode", "planned calls", "est. cost",
+                    "note"):
+            table.add_column(col)
+        for r in rows:
+            cost = "?" if r.estimated_cost_usd is None else f"${r.estimated_cost_usd:,.2f}"
+            style = {"skip": "yellow", "replay": "cyan", "live": "green"}[r.mode]
+            table.add_row(r.model, r.credentials, str(r.coverage), f"[{style}]{r.mode}[/]",
+                          f"{r.planned_calls:,}", cost, r.reason)
+        con.print(table)
+        skipped = {r.model: r.reason for r in rows if r.mode == "skip"}
+        if skipped and cfg.strict:
+            return fail(f"--strict and {len(skipped)} model(s) skipped: "
+                        + ", ".join(f"{m} ({why})" for m, why in skipped.items()))
+        for r in rows:
+            if r.mode != "skip":
+                conditions += [LLMCondition(r.model, s, r.mode) for s in strats]
+
+    # ---- run directory ---------------------------------------------------------------------
+    used = [s for s in specs if any(c.model == s.name for c in conditions)]
+    identity = S.run_identity(dataset=dataset, model=model, keyframe_seed=cfg.seed,
+                              keyframes_file=cfg.keyframes_file,
+                              entropy_threshold=oldata.entropy_threshold, parser=parser,
+                              config=oldata.config)
+    entries = S.condition_entries(conditions, refs, templates=treg, specs=used, parser=parser)
+    man = S.manifest(command=command, dataset=dataset, model=model, keyframes=kfs,
+                     identity=identity, conditions=entries, skipped=skipped, record_mode=mode,
+                     offline=cfg.offline, data_path=Path(data))
+    run_dir = cfg.run_dir or runs_dir() / default_run_id(identity, entries)
+    try:
+        rd = RunDir(Path(run_dir), man)
+    except RunDirError as exc:
+        return fail(str(exc))
+    out.run_dir = rd.path
+    con.print(f"run directory: {rd.path}")
+    if dataset.synthetic:
+        con.print("[yellow]data: synthetic human-proxy population "
+                  f"({dataset.name}); figures are not the paper's human data.[/]")
+
+    # ---- play ------------------------------------------------------------------------------
+    client = setup = None
+    if conditions:
+        from harness.providers.client import ProviderClient
+
+        if cfg.concurrency is not None:
+            reg = _with_concurrency(reg, cfg.concurrency)
+        client = ProviderClient(reg, cassette_dir=cassette_dir, record_mode=mode,
+                                offline=cfg.offline, use_cache=cfg.use_cache)
+        setup = S.LLMSetup.for_data(treg, client, oldata, max_cost=cfg.max_cost,
+                                    strict_protocol=cfg.strict_protocol)
+    per_model = max((s.concurrency for s in reg.models if any(c.model == s.name
+                                                               for c in conditions)), default=32)
+    live = any(c.mode == "live" for c in conditions)
+    chunk = llm_chunk_size(per_model) if live else 128
+    from harness.policies import PolicyContext, resolve
+
+    pctx = PolicyContext(config=oldata.config, dataset=dataset)
+    runner = Runner(oldata, kfs, S.make_predictor(model), rd,
+                    references=[resolve(r, pctx) for r in refs], conditions=conditions,
+                    policy_for=(lambda c: setup.llm_policy(c.model, c.strategy)) if setup
+                    else None, chunk_size=chunk,
+                    chunks_in_flight=chunks_for_concurrency(per_model, chunk),
+                    max_failures=cfg.max_failures,
+                    reference_cache=cache_dir() / "reference-results")
+    if setup is not None:
+        setup.stats = runner.stats
+    out.stats = runner.stats
+    agents = [*refs, *(c.agent for c in conditions)]
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+    )
+
+    progress = Progress(TextColumn("{task.description:<28}"), BarColumn(), MofNCompleteColumn(),
+                        TimeElapsedColumn(), TextColumn("{task.fields[info]}"), console=con,
+                        disable=cfg.quiet)
+    tasks = {a: progress.add_task(a, total=len(kfs),
+                                  completed=runner.stats.keyframes_done.get(a, 0), info="")
+             for a in agents}
+
+    def on_progress(stats) -> None:
+        rate = f"{stats.calls_per_s():.1f} calls/s"
+        for a in agents:
+            c = stats.per_agent.get(a)
+            info = ""
+            if c is not None:
+                info = (f"{rate}  calls {c.calls}  retries {c.retries}  violations "
+                        f"{c.violations}  failed {c.failed}  "
+                        + ("$?" if c.cost_unknown else f"${c.cost_usd:.4f}"))
+            progress.update(tasks[a], completed=stats.keyframes_done.get(a, 0), info=info)
+
+    runner.on_progress = on_progress
+    try:
+        with progress:
+            runner.run_references()
+            if conditions:
+                asyncio.run(runner.run_conditions())
+    except KeyboardInterrupt:
+        out.messages.append("interrupted")
+        err.print("[yellow]interrupted: finished chunks are saved; run the same command to "
+                  "resume.[/]")
+        out.exit_code = EXIT_FAILED
+    finally:
+        if client is not None:
+            client.close()
+        from harness.openloop.runner import write_summary
+
+        write_summary(rd.path / "summary.json", runner.stats)
+        rd.close()
+    for agent, why in runner.stats.failed.items():
+        out.messages.append(f"{agent}: {why}")
+        if agent == "__budget__":
+            err.print(f"[yellow]stopped:[/] {why}")
+            out.exit_code = max(out.exit_code, EXIT_BUDGET)
+        else:
+            err.print(f"[red]{agent} failed:[/] {why}", highlight=False)
+            out.exit_code = EXIT_FAILED if out.exit_code != EXIT_BUDGET else out.exit_code
+
+    # ---- leaderboard -----------------------------------------------------------------------
+    try:
+        from harness.report import build_leaderboard
+        from harness.report.formats import to_csv, to_json, to_markdown, to_rich_table
+        from harness.report.html import to_html
+        from harness.report.rundir import load_run as load_run_records
+
+        results, decisions, info = load_run_records(rd.path)
+        kf_ids = {k["keyframe_id"] for k in kfs}
+        wanted = set(agents) | {"human"}  # the human baseline is every comparison's anchor
+        results = [r for r in results if r.keyframe_id in kf_ids and r.agent in wanted]
+        decisions = [d for d in decisions if d.keyframe_id in kf_ids and d.agent in wanted]
+        info["n_planned"] = len(kfs)
+        info["skipped"] = skipped
+        lb = build_leaderboard(results, decisions, run_info=info, seed=cfg.seed,
+                               include_incomplete=cfg.include_incomplete)
+        (rd.path / "leaderboard.md").write_text(to_markdown(lb))
+        (rd.path / "leaderboard.csv").write_text(to_csv(lb))
+        (rd.path / "leaderboard.json").write_text(to_json(lb))
+        (rd.path / "report.html").write_text(to_html(lb))
+        out.leaderboard = lb
+        if console is not None and not cfg.quiet:
+            from harness.ui import console as ui_console
+
+            shown = ui_console(stderr=False)
+            if lb.disclaimer:
+                shown.print(f"[bold yellow]!! {lb.disclaimer}[/]")
+            shown.print(to_rich_table(lb))
+        con.print(f"reports: {rd.path}/leaderboard.{{md,csv,json}}, {rd.path}/report.html "
+                  f"({time.monotonic() - t0:.1f} s)")
+    except Exception as exc:  # the results are on disk; a report failure must not hide that
+        out.messages.append(f"leaderboard failed: {exc}")
+        err.print(f"[red]leaderboard failed:[/] {type(exc).__name__}: {exc}; results are in "
+                  f"{rd.path}")
+        out.exit_code = out.exit_code or EXIT_FAILED
+    return out
+
+
+def command_line() -> str:
+    """The current process's command line, for manifests."""
+    return "harness " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+
+
+def load_run(run_dir: str | Path):
+    """A run directory as pandas DataFrames: ``(results, decisions)`` (committed records:
+    one row per keyframe result and per decision; see docs/openloop.md for the columns).
+
+    Raises:
+        FileNotFoundError, ValueError: not a run directory, or a damaged one.
+    """
+    from dataclasses import asdict
+
+    import pandas as pd
+
+    from harness.openloop.rundir import read_run
+
+    rec = read_run(run_dir)
+    results = pd.DataFrame([asdict(r) for r in rec.results])
+    decisions = pd.DataFrame([asdict(d) for d in rec.decisions])
+    results.attrs["manifest"] = rec.manifest
+    decisions.attrs["manifest"] = rec.manifest
+    return results, decisions
+
+
+def tournament(config, *, out: str | Path | None = None, console=None):
+    """Play (or resume) a round-robin tournament (Methods 4.4) and return its report.
+
+    Args:
+        config: a :class:`~harness.closedloop.tournament.TournamentConfig` (policy names are
+            resolved by the registry; ``llm:`` policies are not supported here: use the
+            ``harness tournament`` command, which sets up the provider client).
+        out: the output directory (default: derived from the configuration).
+        console: a rich console for progress (``None``: silent).
+
+    Returns:
+        ``(report, games)``: the :class:`~harness.report.closedloop.ClosedLoopReport` (also
+        written as report.{md,csv,json,html}) and every game.
+    """
+    from harness.closedloop.tournament import run_tournament
+    from harness.paths import runs_dir
+    from harness.policies import resolve
+    from harness.report.closedloop import build_report, write_reports
+
+    pols = [resolve(n) for n in config.policies]
+    names = tuple(p.name for p in pols)
+    config = config.model_copy(update={"policies": names})
+    d = Path(out) if out is not None else runs_dir() / f"tournament-{config.identity()}"
+    games = asyncio.run(run_tournament(config, pols, d))
+    rep = build_report("Round-robin tournament (Methods 4.4)",
+                       "Closed-loop games between policies in simulation.",
+                       {"games per ordered pairing": config.games, "seed": config.seed,
+                        "initial conditions": config.conditions, "directory": str(d)},
+                       names, games.ped, games.veh, games.ped_score, games.veh_score,
+                       games.outcome)
+    write_reports(rep, d)
+    return rep, games
