@@ -122,6 +122,8 @@ class Completion:
     usage: Usage
     source: Literal["live", "cache", "cassette"]
     request_key: str
+    finish_reason: str | None = None  # "stop", "length" (cut off), "tool_calls"...; None if unknown
+    tool_call: bool = False  # the model answered with a tool / function call
 
 
 @dataclass(frozen=True, slots=True)

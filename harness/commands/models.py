@@ -1,7 +1,8 @@
-"""`harness models`: list the model registry and check credentials / endpoints."""
+"""`harness models`: list the model registry, check credentials / endpoints, compress cassettes."""
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -9,49 +10,61 @@ import typer
 
 app = typer.Typer(help="Model registry: list models, check credentials and endpoints.",
                   no_args_is_help=True)
+cassettes_app = typer.Typer(help="Cassettes: recorded exchanges with the models.",
+                            no_args_is_help=True)
+app.add_typer(cassettes_app, name="cassettes")
 
 _REGISTRY_OPT = typer.Option(None, "--registry", "-r", help="models.yaml (default $HARNESS_MODELS "
                              "or scenarios/models.yaml)")
 
 
-def _load(registry: Path | None):
+def _select(registry: Path | None, select: str):
+    """The registry's models matching ``select``; a bad registry or selector exits 2 (one line)."""
     from harness.providers.errors import RegistryError
-    from harness.providers.registry import load_registry
+    from harness.providers.registry import load_registry, select_models
 
     try:
-        return load_registry(registry)
+        reg = load_registry(registry)
+        return reg, select_models(reg, select)
     except RegistryError as exc:
-        typer.echo(str(exc), err=True)
+        typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
+
+
+def _key_state(m) -> str:
+    names = m.env_names()
+    if not names:
+        return "-"
+    missing = [n for n in names if not os.environ.get(n)]
+    return "MISSING " + ",".join(missing) if missing else "set"
 
 
 @app.command("list")
 def list_models(
     registry: Path | None = _REGISTRY_OPT,
     select: str = typer.Option("*", "--models", "-m", help="selector: all, names, globs"),
+    as_json: bool = typer.Option(False, "--json", help="print ModelSpec.describe() as JSON"),
 ) -> None:
-    """List the registry's models (never prints keys, only whether their variable is set)."""
+    """List the registry's models (never prints keys or header values, only variable names)."""
+    reg, models = _select(registry, select)
+    if as_json:
+        typer.echo(json.dumps([m.describe() for m in models], indent=2))
+        return
     from rich.console import Console
     from rich.table import Table
 
-    from harness.providers.errors import RegistryError
-    from harness.providers.registry import select_models
-
-    reg = _load(registry)
-    try:
-        models = select_models(reg, select)
-    except RegistryError as exc:
-        typer.echo(str(exc), err=True)
-        raise typer.Exit(2) from None
     t = Table(title=f"models ({reg.source})")
-    for col in ("name", "litellm model", "api_base", "key variable", "key", "concurrency",
-                "params", "mock"):
+    for col in ("name", "litellm model", "api_base", "key variable", "key", "headers",
+                "concurrency", "params", "mock"):
         t.add_column(col)
     for m in models:
-        key = "-" if m.api_key_env is None else ("set" if os.environ.get(m.api_key_env) else "MISSING")
-        params = ", ".join(f"{k}={v}" for k, v in m.params.items())
-        t.add_row(m.name, m.litellm_model, m.api_base or "(default)", m.api_key_env or "-", key,
-                  str(m.concurrency), params, "yes" if m.mock else "")
+        d = m.describe()
+        headers = ", ".join(f"{k}={v if isinstance(v, str) else '$' + v['env']}"
+                            for k, v in d["headers"].items())
+        params = ", ".join(f"{k}={v}" for k, v in d["params"].items())
+        t.add_row(d["name"], d["litellm_model"], d["api_base"] or "(default)",
+                  d["api_key_env"] or "-", _key_state(m), headers or "-", str(d["concurrency"]),
+                  params, "yes" if d["mock"] else "")
     Console(width=200).print(t)
 
 
@@ -60,22 +73,15 @@ def check(
     select: str = typer.Argument("all", help="selector: all (non-mock), names, globs"),
     registry: Path | None = _REGISTRY_OPT,
     probe: bool = typer.Option(True, "--probe/--no-probe", help="HTTP-probe each endpoint"),
-    timeout: float = typer.Option(3.0, help="probe timeout (s)"),
+    timeout: float = typer.Option(3.0, min=0.01, max=60, help="probe timeout (s)"),
 ) -> None:
     """Check that each model's key variable is set and its endpoint answers. Exit 1 on failure."""
     from rich.console import Console
     from rich.table import Table
 
     from harness.providers.check import check_model
-    from harness.providers.errors import RegistryError
-    from harness.providers.registry import select_models
 
-    reg = _load(registry)
-    try:
-        models = select_models(reg, select)
-    except RegistryError as exc:
-        typer.echo(str(exc), err=True)
-        raise typer.Exit(2) from None
+    _, models = _select(registry, select)
     t = Table(title="model check")
     for col in ("name", "credentials", "endpoint", "reachable", "detail"):
         t.add_column(col)
@@ -91,3 +97,22 @@ def check(
     if bad:
         typer.echo(f"{bad} model(s) not ready", err=True)
         raise typer.Exit(1)
+
+
+@cassettes_app.command("compress")
+def compress(
+    directory: Path | None = typer.Argument(None, help="cassette directory (default "
+                                            "$HARNESS_CASSETTE_DIR or cassettes/)"),
+) -> None:
+    """Fold plain *.jsonl cassettes into compressed *.jsonl.gz ones (same records, in order)."""
+    from harness.providers.cassette import compress_cassettes, default_cassette_dir
+
+    d = directory or default_cassette_dir()
+    if not d.is_dir():
+        typer.echo(f"error: {d}: not a directory", err=True)
+        raise typer.Exit(2)
+    done = compress_cassettes(d)
+    for name, before, after in done:
+        typer.echo(f"{name}: {before:,} -> {after:,} bytes ({before / max(after, 1):.1f}x)")
+    if not done:
+        typer.echo(f"{d}: no plain .jsonl cassette to compress")

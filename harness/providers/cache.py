@@ -3,7 +3,8 @@
 The key of a request is the sha256 of a canonical JSON of everything that determines the answer:
 the litellm model id, the api_base, the messages, the request parameters and the prompt
 template's hash. Only successful answers are stored; errors never are. No key or header is part
-of a key or a cached value.
+of a key, and cached values are scrubbed of secrets by the client before they are stored. Old
+records without ``finish_reason`` / ``tool_call`` read as ``None`` / ``False``.
 """
 
 from __future__ import annotations

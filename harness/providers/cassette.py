@@ -1,9 +1,12 @@
-"""Cassettes: recorded exchanges with a model, JSON Lines, one file per model.
+"""Cassettes: recorded exchanges with a model, gzip-compressed JSON Lines, one per model.
 
-Layout: ``<dir>/<model-name>.jsonl``. Each line is one exchange (see :data:`CASSETTE_FIELDS`).
-Lines are appended, flushed and fsync'd one at a time, so a crash loses nothing already
-answered; a truncated last line (process killed mid-write) is ignored with a warning on load.
-The file is read once into an in-memory index (request key -> record); replay is a dict lookup.
+Layout: ``<dir>/<model-name>.jsonl.gz`` (:mod:`.gzlog`: append-only, kill -9 safe, readable by
+``gzip -dc``). A plain ``<dir>/<model-name>.jsonl`` of older releases is read too (before the
+compressed file) and never written again; :func:`compress_cassettes` folds it into the
+compressed file. Each line is one exchange (see :data:`CASSETTE_FIELDS`); lines written before
+``finish_reason`` / ``tool_call`` existed load with ``None`` / ``False``. The files are read once
+into an in-memory index (request key -> record); replay is a dict lookup. The first record of a
+key wins.
 """
 
 from __future__ import annotations
@@ -16,6 +19,8 @@ from collections import Counter
 from pathlib import Path
 from typing import Any, Literal
 
+from harness.providers.gzlog import GzipLogWriter, read_lines, write_lines
+
 log = logging.getLogger(__name__)
 
 RecordMode = Literal["none", "once", "new_episodes", "new", "all"]
@@ -23,14 +28,16 @@ RECORD_MODES: tuple[str, ...] = ("none", "once", "new_episodes", "new", "all")
 #: Environment variable overriding the cassette directory.
 CASSETTE_ENV = "HARNESS_CASSETTE_DIR"
 DEFAULT_CASSETTE_DIR = Path(__file__).resolve().parents[2] / "cassettes"
-#: Format version written into every line.
-CASSETTE_VERSION = 1
+#: Format version written into every line (2: finish_reason, tool_call, tool_calls).
+CASSETTE_VERSION = 2
 #: The fields of one cassette line.
 CASSETTE_FIELDS: tuple[str, ...] = (
     "v", "key", "model", "litellm_model", "api_base", "template_id", "template_version",
-    "template_hash", "messages", "params", "response", "reasoning", "usage", "cost_usd",
-    "latency_s", "timestamp", "meta",
+    "template_hash", "messages", "params", "response", "reasoning", "finish_reason", "tool_call",
+    "tool_calls", "usage", "cost_usd", "latency_s", "timestamp", "meta",
 )
+PLAIN_SUFFIX = ".jsonl"
+GZ_SUFFIX = ".jsonl.gz"
 
 
 def normalize_mode(mode: str) -> str:
@@ -47,19 +54,36 @@ def default_cassette_dir() -> Path:
 
 
 def cassette_path(directory: str | os.PathLike[str], model_name: str) -> Path:
-    """``<directory>/<model_name>.jsonl``."""
-    return Path(directory) / f"{model_name}.jsonl"
+    """``<directory>/<model_name>.jsonl.gz``: the file new exchanges are appended to."""
+    return Path(directory) / f"{model_name}{GZ_SUFFIX}"
 
 
-def read_cassette(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
-    """All valid records of a cassette file, in order; bad lines are skipped with a warning."""
+def cassette_files(path: str | os.PathLike[str]) -> tuple[Path, Path]:
+    """``(plain, compressed)`` files of the cassette ``path`` names (either suffix, or none)."""
     p = Path(path)
-    if not p.exists():
+    name = p.name
+    for suffix in (GZ_SUFFIX, PLAIN_SUFFIX):
+        if name.endswith(suffix):
+            name = name[: -len(suffix)]
+            break
+    return p.with_name(name + PLAIN_SUFFIX), p.with_name(name + GZ_SUFFIX)
+
+
+def _plain_lines(path: Path) -> list[bytes]:
+    """Lines of a plain JSONL file; a truncated last line (no newline) is dropped with a warning."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
         return []
-    data = p.read_bytes()
     lines = data.split(b"\n")
+    last = lines.pop()
+    if last.strip():
+        log.warning("%s:%d: ignoring truncated last line (interrupted write)", path, len(lines) + 1)
+    return lines
+
+
+def _parse(lines: list[bytes], where: Path) -> list[dict[str, Any]]:
     records: list[dict[str, Any]] = []
-    last = len(lines) - 1
     for i, raw in enumerate(lines):
         if not raw.strip():
             continue
@@ -68,31 +92,40 @@ def read_cassette(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
             if not isinstance(rec, dict) or "key" not in rec:
                 raise ValueError("not a cassette record")
         except ValueError:
-            if i == last:  # no trailing newline: killed mid-write
-                log.warning("%s:%d: ignoring truncated last line (interrupted write)", p, i + 1)
-            else:
-                log.warning("%s:%d: ignoring unreadable line", p, i + 1)
+            log.warning("%s:%d: ignoring unreadable line", where, i + 1)
             continue
+        rec.setdefault("finish_reason", None)
+        rec.setdefault("tool_call", False)
         records.append(rec)
     return records
 
 
+def read_cassette(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    """All valid records of a cassette (its plain file, then its compressed file), in order.
+
+    ``path`` may name either file (``m.jsonl`` or ``m.jsonl.gz``): both are read. Bad lines are
+    skipped with a warning naming the file and line.
+    """
+    plain, gz = cassette_files(path)
+    return _parse(_plain_lines(plain), plain) + _parse(read_lines(gz), gz)
+
+
 class Cassette:
-    """One model's cassette: an in-memory index over an append-only JSONL file.
+    """One model's cassette: an in-memory index over its files; appends go to the gzip file.
 
     Args:
-        path: the file; created on the first append.
-        fsync: fsync after every line (durability across power loss, not just crashes).
+        path: the cassette (either suffix); created on the first append.
+        fsync: fsync after every record (durability across power loss, not just crashes).
     """
 
     def __init__(self, path: str | os.PathLike[str], *, fsync: bool = True) -> None:
-        self.path = Path(path)
+        self.plain_path, self.path = cassette_files(path)
         self.fsync = fsync
-        self.existed = self.path.exists()
+        self.existed = self.path.exists() or self.plain_path.exists()
         self.index: dict[str, dict[str, Any]] = {}
         for rec in read_cassette(self.path):
             self.index.setdefault(rec["key"], rec)  # first recording of a key wins
-        self._fh: Any = None
+        self._writer = GzipLogWriter(self.path)
         self._lock = threading.Lock()
 
     def get(self, key: str) -> dict[str, Any] | None:
@@ -105,51 +138,32 @@ class Cassette:
     def __len__(self) -> int:
         return len(self.index)
 
-    def _open(self) -> Any:
-        if self._fh is None:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            needs_nl = False
-            if self.path.exists() and self.path.stat().st_size:
-                with open(self.path, "rb") as f:
-                    f.seek(-1, os.SEEK_END)
-                    needs_nl = f.read(1) != b"\n"
-            self._fh = open(self.path, "ab", buffering=0)  # noqa: SIM115 - kept open
-            if needs_nl:  # a truncated last line: start the next record on its own line
-                self._fh.write(b"\n")
-        return self._fh
-
     def append(self, record: dict[str, Any], *, sync: bool | None = None) -> int | None:
-        """Write one record as one line (unbuffered: in the OS on return) and index it.
+        """Write one record (in the OS on return: a kill cannot lose it) and index it.
 
         Args:
-            record: the exchange.
+            record: the exchange (already scrubbed of secrets by the caller).
             sync: fsync now; default ``self.fsync``. Pass ``False`` to fsync later yourself
                 (the client does it off the event loop) with the returned file descriptor.
 
         Returns:
             The file descriptor to fsync, when ``self.fsync`` and ``sync is False``.
         """
-        line = json.dumps(record, ensure_ascii=False, separators=(",", ":"), default=str) + "\n"
+        line = json.dumps(record, ensure_ascii=False, separators=(",", ":"), default=str)
         with self._lock:
-            fh = self._open()
-            fh.write(line.encode("utf-8"))
+            fd = self._writer.append(line.encode("utf-8"))
             self.index.setdefault(record["key"], record)
-            if self.fsync and sync is not False:
-                os.fsync(fh.fileno())
-                return None
-            return fh.fileno() if self.fsync else None
+        if self.fsync and sync is not False:
+            os.fsync(fd)
+            return None
+        return fd if self.fsync else None
 
     def sync(self) -> None:
-        """fsync the file (no-op if never opened)."""
-        with self._lock:
-            if self._fh is not None:
-                os.fsync(self._fh.fileno())
+        """fsync the file (no-op if never written)."""
+        self._writer.sync()
 
     def close(self) -> None:
-        with self._lock:
-            if self._fh is not None:
-                self._fh.close()
-                self._fh = None
+        self._writer.close()
 
 
 def cassette_coverage(directory: str | os.PathLike[str], model_name: str) -> dict[str, int]:
@@ -166,3 +180,27 @@ def cassette_coverage(directory: str | os.PathLike[str], model_name: str) -> dic
         seen.add(rec["key"])
         counts[str(rec.get("template_hash"))] += 1
     return dict(counts)
+
+
+def compress_cassettes(directory: str | os.PathLike[str]) -> list[tuple[str, int, int]]:
+    """Fold every plain ``*.jsonl`` cassette of ``directory`` into its ``*.jsonl.gz``.
+
+    The compressed file receives the plain file's lines (byte for byte, in order), then its own
+    earlier lines; it is written to a temporary file, fsync'd and renamed, and only then is the
+    plain file removed, so an interruption loses nothing (at worst both files remain, holding
+    the same records). ``harness models cassettes compress [DIR]`` runs this.
+
+    Returns:
+        ``(name, bytes before, bytes after)`` per converted cassette (before = both files).
+    """
+    out: list[tuple[str, int, int]] = []
+    for plain in sorted(Path(directory).glob(f"*{PLAIN_SUFFIX}")):
+        _, gz = cassette_files(plain)
+        before = plain.stat().st_size + (gz.stat().st_size if gz.exists() else 0)
+        lines = [ln for ln in _plain_lines(plain) if ln.strip()] + read_lines(gz)
+        after = write_lines(gz, lines)
+        if read_lines(gz) != lines:  # pragma: no cover - a broken zlib
+            raise OSError(f"{gz}: verification after compression failed; {plain} kept")
+        plain.unlink()
+        out.append((plain.name[: -len(PLAIN_SUFFIX)], before, after))
+    return out

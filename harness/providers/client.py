@@ -1,26 +1,27 @@
-"""The provider client: cassette -> cache -> litellm, with concurrency, rate limits, retries
-and per-model accounting.
+"""The provider client: cassette -> cache -> litellm, with limits, retries and write-ahead.
 
-litellm is imported lazily (it takes seconds and would download its price map unless
-``LITELLM_LOCAL_MODEL_COST_MAP`` is set, which :func:`_litellm` does first).
+Lookup order per request: cassette (unless mode ``all``) -> cache (unless mode ``all``) ->
+live call (unless replay-only). A live answer is written to the cassette (fsync'd) and the
+cache the moment it arrives, before the caller sees it, so a kill -9 repeats at most the calls
+truly in flight. Failed calls raise (:mod:`.errors`) and are never stored as answers. Every
+record and message is scrubbed of secrets (:mod:`.secrets`). Retry rules: :mod:`.retry`;
+rate limits: :mod:`.ratelimit`; cost: :mod:`.accounting`; reading answers: :mod:`.response`.
 """
 
 from __future__ import annotations
 
 import asyncio
-import collections
-import email.utils
-import logging
 import os
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from harness.providers.accounting import PriceBook, cost_usd
 from harness.providers.cache import ResponseCache, request_key
 from harness.providers.cassette import (
+    CASSETTE_VERSION,
     Cassette,
     cassette_path,
     default_cassette_dir,
@@ -28,271 +29,77 @@ from harness.providers.cassette import (
 )
 from harness.providers.errors import (
     CassetteMiss,
+    ContextLengthError,
     MissingAPIKeyError,
+    ModelNotFoundError,
     ProviderAuthError,
     ProviderBadRequestError,
     ProviderCallError,
+    ProviderConfigError,
+    ProviderError,
+    ProviderResponseError,
 )
+from harness.providers.lite import litellm_module
+from harness.providers.ratelimit import RateLimiter
 from harness.providers.registry import ModelRegistry, ModelSpec
+from harness.providers.response import litellm_failure_reason, read_answer
+from harness.providers.retry import RetryBudget, RetryPolicy, classify, retry_after_s, status_of
+from harness.providers.secrets import Scrubber, install_log_scrubber, register_secret, scrub
 from harness.types import Completion, RenderedPrompt, Usage
 
-log = logging.getLogger(__name__)
+__all__ = ["ProviderClient", "RetryBudget", "RetryPolicy"]
 
-_LITELLM: Any = None
-
-
-def _litellm() -> Any:
-    """Import and configure litellm once (local price map, no telemetry, quiet logs)."""
-    global _LITELLM
-    if _LITELLM is None:
-        os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
-        os.environ.setdefault("LITELLM_LOG", "ERROR")
-        import litellm
-
-        litellm.telemetry = False
-        litellm.suppress_debug_info = True
-        litellm.set_verbose = False
-        litellm.num_retries = 0
-        for name in ("LiteLLM", "LiteLLM Router", "LiteLLM Proxy", "litellm", "httpx"):
-            logging.getLogger(name).setLevel(logging.ERROR)
-        _LITELLM = litellm
-    return _LITELLM
-
-
-# --------------------------------------------------------------------------------------------
-# Retry policy
-
-
-@dataclass(frozen=True)
-class RetryPolicy:
-    """Exponential backoff with jitter (tenacity), honouring Retry-After.
-
-    Attributes:
-        max_attempts: attempts in all (first call included).
-        initial_s, max_s, jitter_s: ``wait_exponential_jitter`` parameters (s).
-        max_retry_after_s: cap on a server's Retry-After (s).
-    """
-
-    max_attempts: int = 6
-    initial_s: float = 1.0
-    max_s: float = 60.0
-    jitter_s: float = 1.0
-    max_retry_after_s: float = 120.0
-
-
-_NO_RETRY_STATUS = {400, 401, 403, 404, 422}
-
-
-def _status(exc: BaseException) -> int | None:
-    s = getattr(exc, "status_code", None)
-    return s if isinstance(s, int) else None
-
-
-def _is_auth(exc: BaseException) -> bool:
-    import openai
-
-    return isinstance(exc, openai.AuthenticationError | openai.PermissionDeniedError) or _status(exc) in (401, 403)
-
-
-def _is_bad_request(exc: BaseException) -> bool:
-    import openai
-
-    return isinstance(exc, openai.BadRequestError | openai.NotFoundError | openai.UnprocessableEntityError) or (
-        _status(exc) in (400, 404, 422))
-
-
-def is_retryable(exc: BaseException) -> bool:
-    """429, 5xx, timeouts, connection errors and malformed bodies: yes; auth / bad request: no."""
-    import openai
-
-    if _is_auth(exc) or _is_bad_request(exc):
-        return False
-    if isinstance(exc, openai.RateLimitError | openai.APITimeoutError | openai.APIConnectionError
-                  | openai.InternalServerError | asyncio.TimeoutError | ConnectionError):
-        return True
-    s = _status(exc)
-    if s is not None:
-        return s == 408 or s == 429 or s >= 500
-    import httpx
-
-    return isinstance(exc, httpx.TransportError)
-
-
-def retry_after_s(exc: BaseException) -> float | None:
-    """Seconds from the Retry-After (or retry-after-ms) header of an exception's response."""
-    headers: Any = None
-    resp = getattr(exc, "response", None)
-    if resp is not None:
-        headers = getattr(resp, "headers", None)
-    if not headers:
-        headers = getattr(exc, "litellm_response_headers", None)
-    if not headers:
-        return None
-    try:
-        ms = headers.get("retry-after-ms")
-        if ms is not None:
-            return max(0.0, float(ms) / 1000.0)
-        v = headers.get("retry-after")
-    except AttributeError:
-        return None
-    if v is None:
-        return None
-    try:
-        return max(0.0, float(v))
-    except ValueError:
-        try:
-            dt = email.utils.parsedate_to_datetime(v)
-            return max(0.0, dt.timestamp() - time.time())
-        except (TypeError, ValueError):
-            return None
-
-
-class _Wait:
-    """tenacity wait: Retry-After when the server sent one, else exponential jitter."""
-
-    def __init__(self, policy: RetryPolicy) -> None:
-        import tenacity
-
-        self.policy = policy
-        # initial * 2**n + U(0, jitter), capped at max (``multiplier`` replaces ``initial`` in 9.x)
-        self._exp = tenacity.wait_exponential_jitter(
-            multiplier=policy.initial_s, max=policy.max_s, jitter=policy.jitter_s)
-
-    def __call__(self, retry_state: Any) -> float:
-        exc = retry_state.outcome.exception() if retry_state.outcome else None
-        ra = retry_after_s(exc) if exc is not None else None
-        if ra is not None:
-            return min(ra, self.policy.max_retry_after_s)
-        return float(self._exp(retry_state))
-
-
-# --------------------------------------------------------------------------------------------
-# Limits
-
-
-class _RateLimiter:
-    """Sliding 60 s window over request starts (rpm) and answered tokens (tpm)."""
-
-    def __init__(self, rpm: int | None, tpm: int | None, window_s: float = 60.0) -> None:
-        self.rpm, self.tpm, self.window = rpm, tpm, window_s
-        self.starts: collections.deque[float] = collections.deque()
-        self.tokens: collections.deque[tuple[float, int]] = collections.deque()
-        self.token_sum = 0
-
-    def _trim(self, now: float) -> None:
-        while self.starts and now - self.starts[0] >= self.window:
-            self.starts.popleft()
-        while self.tokens and now - self.tokens[0][0] >= self.window:
-            self.token_sum -= self.tokens.popleft()[1]
-
-    async def acquire(self) -> None:
-        while True:
-            now = time.monotonic()
-            self._trim(now)
-            waits = []
-            if self.rpm is not None and len(self.starts) >= self.rpm:
-                waits.append(self.starts[0] + self.window - now)
-            if self.tpm is not None and self.token_sum >= self.tpm and self.tokens:
-                waits.append(self.tokens[0][0] + self.window - now)
-            if not waits:
-                self.starts.append(now)
-                return
-            await asyncio.sleep(max(0.001, min(waits)))
-
-    def add_tokens(self, n: int) -> None:
-        if self.tpm is not None and n > 0:
-            self.tokens.append((time.monotonic(), n))
-            self.token_sum += n
-
-
-# --------------------------------------------------------------------------------------------
-# Accounting
-
-
-@dataclass
-class ModelStats:
-    """Per-model accounting of one client.
-
-    ``prompt_tokens``, ``completion_tokens`` and ``cost_usd`` count live calls only (what this
-    run spent); ``replayed_cost_usd`` is the recorded cost of answers served from the cache or
-    a cassette. ``latencies_s`` holds the wall time of each live call, retries included.
-    """
-
-    calls: int = 0
-    live_calls: int = 0
-    cache_hits: int = 0
-    cassette_hits: int = 0
-    errors: int = 0
-    prompt_tokens: int = 0
-    completion_tokens: int = 0
-    cost_usd: float = 0.0
-    replayed_cost_usd: float = 0.0
-    failed_cost_usd: float = 0.0
-    retries: int = 0
-    cost_unknown: bool = False
-    latencies_s: list[float] = field(default_factory=list)
-
-    def as_dict(self) -> dict[str, Any]:
-        d = dict(self.__dict__)
-        d["latencies_s"] = list(self.latencies_s)
-        return d
-
-
-# --------------------------------------------------------------------------------------------
-# Client
-
-
-def _redact(text: str, secrets: list[str]) -> str:
-    for s in secrets:
-        if s and len(s) >= 4:
-            text = text.replace(s, "***")
-    return text
+#: Longest provider message kept in an error (characters).
+DETAIL_CHARS = 600
 
 
 class ProviderClient:
     """Answers rendered prompts with the models of a registry.
 
-    Lookup order per request: cassette (unless mode ``all``) -> cache (unless mode ``all``) ->
-    live call (unless replay-only). Record modes (vcrpy-like): ``none`` replay only from
-    cassettes (a miss raises :class:`CassetteMiss`); ``once`` record when the model's cassette
-    file did not exist when first opened, else replay only; ``new_episodes`` / ``new`` replay
-    hits and record misses; ``all`` always call live and record. ``offline=True`` forces
-    ``none``. Live and cache answers are appended to the cassette in every recording mode.
+    Record modes (vcrpy-like): ``none`` replay only from cassettes (a miss raises
+    :class:`CassetteMiss`); ``once`` record when the model's cassette did not exist when first
+    opened, else replay only; ``new_episodes`` / ``new`` replay hits and record misses; ``all``
+    always call live and record. ``offline=True`` forces ``none``. Live and cache answers are
+    appended to the cassette in every recording mode.
 
     Args:
         registry: the model registry.
-        cassette_dir: directory of ``<model>.jsonl`` cassettes; default
+        cassette_dir: directory of ``<model>.jsonl.gz`` cassettes; default
             ``$HARNESS_CASSETTE_DIR`` or the repository's ``cassettes/``.
         record_mode: one of ``none``, ``once``, ``new_episodes`` (``new``), ``all``.
         cache_dir: response cache directory; default ``$HARNESS_CACHE_DIR`` or the user cache.
         use_cache: consult and fill the diskcache response cache.
         offline: cassettes only, never the cache or the network.
-        retry: backoff parameters (tests make them tiny).
-        fsync: fsync every cassette line.
+        retry: the per-call retry rule (tests make it tiny).
+        retry_budget: the per-run retry budget (one per client).
+        fsync: fsync every cassette record (off the event loop).
     """
 
     def __init__(self, registry: ModelRegistry, *, cassette_dir: str | os.PathLike[str] | None = None,
                  record_mode: str = "new_episodes", cache_dir: str | os.PathLike[str] | None = None,
                  use_cache: bool = True, offline: bool = False, retry: RetryPolicy | None = None,
-                 fsync: bool = True) -> None:
+                 retry_budget: RetryBudget | None = None, fsync: bool = True) -> None:
         self.registry = registry
         self.cassette_dir = Path(cassette_dir) if cassette_dir is not None else default_cassette_dir()
         self.record_mode = "none" if offline else normalize_mode(record_mode)
         self.offline = offline
         self.retry = retry or RetryPolicy()
+        self.retry_budget = retry_budget or RetryBudget()
         self.fsync = fsync
         self._cache: ResponseCache | None = None
         self._cache_dir = cache_dir
         self.use_cache = use_cache and not offline
         self._cassettes: dict[str, Cassette] = {}
-        self._stats: dict[str, ModelStats] = {}
-        self._limits: dict[str, tuple[Any, asyncio.Semaphore, _RateLimiter]] = {}
-        self._registered: set[str] = set()
+        self._limits: dict[str, tuple[Any, asyncio.Semaphore, RateLimiter]] = {}
+        self._scrubbers: dict[str, Scrubber] = {}
+        self._prices = PriceBook()
         self._inflight: dict[str, asyncio.Future[dict[str, Any]]] = {}
+        install_log_scrubber()
 
     # -- helpers --
     @property
     def cache(self) -> ResponseCache | None:
+        """The response cache (opened on first use), or ``None`` when off."""
         if self.use_cache and self._cache is None:
             self._cache = ResponseCache(self._cache_dir)
         return self._cache
@@ -305,21 +112,14 @@ class ProviderClient:
             self._cassettes[model_name] = c
         return c
 
-    def stats(self, model: str) -> ModelStats:
-        """Accounting of one model (created empty on first use)."""
-        s = self._stats.get(model)
-        if s is None:
-            s = self._stats[model] = ModelStats()
-        return s
-
-    def all_stats(self) -> dict[str, ModelStats]:
-        return dict(self._stats)
-
-    def _limiter(self, spec: ModelSpec) -> tuple[asyncio.Semaphore, _RateLimiter]:
+    def _limiter(self, spec: ModelSpec) -> tuple[asyncio.Semaphore, RateLimiter]:
         loop = asyncio.get_running_loop()
         got = self._limits.get(spec.name)
         if got is None or got[0] is not loop:  # asyncio primitives belong to one loop
-            got = (loop, asyncio.Semaphore(spec.concurrency), _RateLimiter(spec.rpm, spec.tpm))
+            if spec.concurrency < 1:
+                raise ProviderConfigError(f"model {spec.name!r}: concurrency must be >= 1, not "
+                                          f"{spec.concurrency}", model=spec.name)
+            got = (loop, asyncio.Semaphore(spec.concurrency), RateLimiter(spec.rpm, spec.tpm))
             self._limits[spec.name] = got
         return got[1], got[2]
 
@@ -339,12 +139,28 @@ class ProviderClient:
         key = os.environ.get(spec.api_key_env)
         if not key:
             raise MissingAPIKeyError(spec.name, spec.api_key_env)
+        register_secret(key)
         return key
 
     def check_credentials(self, model_names: list[str]) -> None:
-        """Raise MissingAPIKeyError for the first model whose key variable is unset."""
+        """Raise MissingAPIKeyError for the first model whose key or header variable is unset."""
         for n in model_names:
-            self.api_key(self.registry.get(n))
+            spec = self.registry.get(n)
+            self.api_key(spec)
+            spec.resolve_headers()
+
+    def _scrubber(self, spec: ModelSpec) -> Scrubber:
+        """The secrets one model's records could hold: its key and header values (a record of
+        one model cannot hold another model's key, which its endpoint never received)."""
+        s = self._scrubbers.get(spec.name)
+        if s is None:
+            s = self._scrubbers[spec.name] = Scrubber()
+            for n in spec.env_names():
+                s.add(os.environ.get(n))
+            for h in spec.headers.values():
+                if isinstance(h, str):
+                    s.add(h)
+        return s
 
     # -- the call --
     async def complete(self, model_name: str, prompt: RenderedPrompt, *,
@@ -352,68 +168,55 @@ class ProviderClient:
         """Answer one rendered prompt with one model.
 
         Args:
-            model_name: registry name.
+            model_name: registry name (case-insensitive).
             prompt: the rendered prompt (its template hash is part of the request key).
             meta: free-form context written to the cassette (strategy, keyframe_id,
                 decision_index) and named in a CassetteMiss.
 
         Raises:
-            CassetteMiss: replay-only and not recorded.
-            MissingAPIKeyError: a live call is needed and the key variable is unset.
-            ProviderAuthError, ProviderBadRequestError: rejected (never retried).
-            ProviderCallError: still failing after all retries.
+            ProviderFatalError: (subclasses) stop this model: ProviderAuthError,
+                ModelNotFoundError, MissingAPIKeyError, ProviderConfigError.
+            ProviderCallError: (subclasses) this call failed: CassetteMiss,
+                ProviderBadRequestError, ContextLengthError, ProviderResponseError, or
+                transient failures past the retry budget.
         """
         spec = self.registry.get(model_name)
         meta = dict(meta or {})
         messages = [dict(m) for m in prompt.messages]
         params = dict(spec.params)
         key = request_key(spec.litellm_model, spec.api_base, messages, params, prompt.template_hash)
-        st = self.stats(model_name)
-        st.calls += 1
         mode = self.record_mode
 
         if mode != "all":
-            rec = self.cassette(model_name).get(key)
+            rec = self.cassette(spec.name).get(key)
             if rec is not None:
-                st.cassette_hits += 1
-                st.replayed_cost_usd += float(rec.get("cost_usd") or 0.0)
                 return self._completion(rec, "cassette", key)
-        recording = self._recording(model_name)
-        if not recording:
-            st.calls -= 1
-            st.errors += 1
-            raise CassetteMiss(self._miss_message(spec, prompt, meta, key))
+        if not self._recording(spec.name):
+            raise CassetteMiss(self._miss_message(spec, prompt, meta, key), model=spec.name)
 
         cache = self.cache
         if cache is not None and mode != "all":
             hit = cache.get(key)
             if hit is not None:
-                st.cache_hits += 1
-                st.replayed_cost_usd += float(hit.get("cost_usd") or 0.0)
-                await self._record(spec, prompt, key, messages, params, hit, meta)
+                await self._persist(spec, prompt, key, messages, params, hit, meta, to_cache=False)
                 return self._completion(hit, "cache", key)
 
         pending = self._inflight.get(key) if mode != "all" else None
         if pending is not None:  # the same request is already on the wire: share its answer
             answer = await asyncio.shield(pending)
-            st.cache_hits += 1
-            st.replayed_cost_usd += float(answer.get("cost_usd") or 0.0)
             return self._completion(answer, "cache", key)
         fut: asyncio.Future[dict[str, Any]] = asyncio.get_running_loop().create_future()
         self._inflight[key] = fut
         try:
             answer = await self._live(spec, messages, params)
+            await self._persist(spec, prompt, key, messages, params, answer, meta, to_cache=True)
         except BaseException as exc:
-            st.errors += 1
             fut.set_exception(exc)
             fut.exception()  # mark retrieved: no "never retrieved" warning without followers
             raise
         finally:
             self._inflight.pop(key, None)
         fut.set_result(answer)
-        if cache is not None:
-            cache.set(key, answer)
-        await self._record(spec, prompt, key, messages, params, answer, meta)
         return self._completion(answer, "live", key)
 
     def _miss_message(self, spec: ModelSpec, prompt: RenderedPrompt, meta: Mapping[str, Any],
@@ -429,138 +232,161 @@ class ProviderClient:
     @staticmethod
     def _completion(rec: Mapping[str, Any], source: str, key: str) -> Completion:
         u = rec.get("usage") or {}
+        live = source == "live"
         usage = Usage(
             prompt_tokens=int(u.get("prompt_tokens") or 0),
             completion_tokens=int(u.get("completion_tokens") or 0),
             cost_usd=float(rec.get("cost_usd") or 0.0),
             latency_s=float(rec.get("latency_s") or 0.0),
-            retries=int(rec.get("retries") or 0) if source == "live" else 0,
-            failed_cost_usd=float(rec.get("failed_cost_usd") or 0.0) if source == "live" else 0.0,
+            retries=int(rec.get("retries") or 0) if live else 0,
+            failed_cost_usd=float(rec.get("failed_cost_usd") or 0.0) if live else 0.0,
         )
         return Completion(text=str(rec.get("response") or ""), reasoning=rec.get("reasoning"),
-                          usage=usage, source=source, request_key=key)  # type: ignore[arg-type]
+                          usage=usage, source=source, request_key=key,  # type: ignore[arg-type]
+                          finish_reason=rec.get("finish_reason"),
+                          tool_call=bool(rec.get("tool_call", False)))
 
-    async def _record(self, spec: ModelSpec, prompt: RenderedPrompt, key: str, messages: list[dict[str, Any]],
-                params: dict[str, Any], answer: Mapping[str, Any], meta: Mapping[str, Any]) -> None:
-        if not self._recording(spec.name):
+    async def _persist(self, spec: ModelSpec, prompt: RenderedPrompt, key: str,
+                       messages: list[dict[str, Any]], params: dict[str, Any],
+                       answer: Mapping[str, Any], meta: Mapping[str, Any], *, to_cache: bool) -> None:
+        """Write-ahead: the answer to the cassette (in the OS at once, fsync'd off the loop) and
+        the cache, scrubbed, before anyone reads it."""
+        s = self._scrubber(spec)
+        fd: int | None = None
+        if self._recording(spec.name):
+            rec = {
+                "v": CASSETTE_VERSION, "key": key, "model": spec.name,
+                "litellm_model": spec.litellm_model, "api_base": spec.api_base,
+                "template_id": prompt.template_id, "template_version": prompt.template_version,
+                "template_hash": prompt.template_hash, "messages": messages, "params": params,
+                "response": answer.get("response"), "reasoning": answer.get("reasoning"),
+                "finish_reason": answer.get("finish_reason"),
+                "tool_call": bool(answer.get("tool_call", False)),
+                "tool_calls": answer.get("tool_calls"), "usage": answer.get("usage"),
+                "cost_usd": answer.get("cost_usd"), "latency_s": answer.get("latency_s"),
+                "timestamp": datetime.now(UTC).isoformat(timespec="milliseconds"),
+                "meta": dict(meta),
+            }
+            fd = self.cassette(spec.name).append(s.scrub_obj(rec), sync=False)
+        cache = self.cache if to_cache else None
+        clean = s.scrub_obj(dict(answer)) if cache is not None else None
+        if fd is None and cache is None:
             return
-        rec = {
-            "v": 1, "key": key, "model": spec.name, "litellm_model": spec.litellm_model,
-            "api_base": spec.api_base, "template_id": prompt.template_id,
-            "template_version": prompt.template_version, "template_hash": prompt.template_hash,
-            "messages": messages, "params": params, "response": answer.get("response"),
-            "reasoning": answer.get("reasoning"), "usage": answer.get("usage"),
-            "cost_usd": answer.get("cost_usd"), "latency_s": answer.get("latency_s"),
-            "timestamp": datetime.now(UTC).isoformat(timespec="milliseconds"),
-            "meta": dict(meta),
-        }
-        cas = self.cassette(spec.name)
-        fd = cas.append(rec, sync=False)  # written (in the OS) before we return
         if fd is not None:  # durable across power loss too, without blocking the event loop
-            try:
-                await asyncio.to_thread(os.fsync, fd)
-            except OSError:  # closed meanwhile: close() flushes
-                pass
+            await asyncio.to_thread(self._durable, fd, cache, key, clean)
+        elif cache is not None:
+            cache.set(key, clean)  # type: ignore[arg-type]
 
-    def _register_prices(self, spec: ModelSpec) -> None:
-        """Tell litellm a model's registry prices once: its own per-call cost lookup then
-        succeeds fast instead of failing through the exception path (~3.5 ms CPU per call)."""
-        if spec.prices is None or spec.litellm_model in self._registered:
-            return
-        self._registered.add(spec.litellm_model)
+    @staticmethod
+    def _durable(fd: int, cache: ResponseCache | None, key: str, clean: Any) -> None:
         try:
-            _litellm().register_model({spec.litellm_model: {
-                "input_cost_per_token": spec.prices.input / 1e6,
-                "output_cost_per_token": spec.prices.output / 1e6,
-                "litellm_provider": spec.provider, "mode": "chat"}})
-        except Exception:  # noqa: BLE001 - only an optimisation
-            log.debug("litellm.register_model failed for %s", spec.litellm_model)
-
-    def _cost(self, spec: ModelSpec, resp: Any, pt: int, ct: int) -> float:
-        if spec.prices is not None:
-            return (pt * spec.prices.input + ct * spec.prices.output) / 1e6
-        try:
-            return float(_litellm().completion_cost(completion_response=resp) or 0.0)
-        except Exception:  # noqa: BLE001 - not in the price map
-            self.stats(spec.name).cost_unknown = True
-            return 0.0
+            os.fsync(fd)
+        except OSError:  # closed meanwhile: close() flushes
+            pass
+        if cache is not None:
+            cache.set(key, clean)
 
     async def _live(self, spec: ModelSpec, messages: list[dict[str, Any]],
                     params: dict[str, Any]) -> dict[str, Any]:
-        import tenacity
-
-        litellm = _litellm()
+        litellm = litellm_module()
         key = self.api_key(spec)  # raises before any call
-        self._register_prices(spec)
-        st = self.stats(spec.name)
+        headers = spec.resolve_headers()
+        self._prices.register(spec)
         sem, limiter = self._limiter(spec)
         kwargs: dict[str, Any] = dict(params)
         kwargs.update(model=spec.litellm_model, messages=messages, timeout=spec.timeout_s,
-                      max_retries=0, num_retries=0)
+                      max_retries=0, num_retries=0, api_key=key if key is not None else "no-key")
         if spec.api_base:
             kwargs["api_base"] = spec.api_base
-        kwargs["api_key"] = key if key is not None else "no-key"
-        secrets = [key] if key else []
-        attempts = 0
-
-        async def attempt() -> Any:
-            nonlocal attempts
-            attempts += 1
-            async with sem:
-                await limiter.acquire()
-                return await litellm.acompletion(**kwargs)
-
+        if headers:
+            kwargs["extra_headers"] = headers
+        policy, budget = self.retry, self.retry_budget
+        budget.started()
+        attempts, waited = 0, 0.0
         t0 = time.perf_counter()
-        try:
-            retrying = tenacity.AsyncRetrying(
-                stop=tenacity.stop_after_attempt(self.retry.max_attempts),
-                wait=_Wait(self.retry),
-                retry=tenacity.retry_if_exception(is_retryable),
-                reraise=True,
-            )
-            resp = await retrying(attempt)
-        except Exception as exc:  # noqa: BLE001
-            st.retries += max(0, attempts - 1)
-            raise self._wrap(spec, exc, attempts, secrets) from None
+        while True:
+            attempts += 1
+            try:
+                async with sem:
+                    await limiter.acquire()
+                    async with asyncio.timeout(spec.timeout_s):  # the whole attempt, not per read
+                        resp = await litellm.acompletion(**kwargs)
+                answer = read_answer(resp)
+                break
+            except (asyncio.CancelledError, KeyboardInterrupt):
+                raise
+            except Exception as exc:  # noqa: BLE001 - every failure is classified
+                kind = classify(exc)
+                if kind != "transient":
+                    raise self._error(spec, kind, exc, attempts) from None
+                ra = retry_after_s(exc)
+                if ra is not None and status_of(exc) == 429:
+                    limiter.cool_down(min(ra, policy.max_retry_after_s))
+                wait = policy.backoff_s(attempts, exc)
+                why = None
+                if attempts >= policy.max_attempts:
+                    why = f"{attempts} attempt(s), the per-call maximum"
+                elif waited + wait > policy.max_wait_s:
+                    why = f"{attempts} attempt(s) and {waited:.0f} s of backoff, the per-call cap"
+                elif not budget.try_spend():
+                    why = (f"{attempts} attempt(s); the run's retry budget is spent "
+                           f"({budget.retries} retries for {budget.calls} calls)")
+                if why is not None:
+                    raise self._error(spec, "transient", exc, attempts, why=why) from None
+                waited += wait
+                await asyncio.sleep(wait)
         latency = time.perf_counter() - t0
-        retries = attempts - 1
-        msg = resp.choices[0].message
-        text = msg.content or ""
-        reasoning = getattr(msg, "reasoning_content", None) or None
-        u = getattr(resp, "usage", None)
-        pt = int(getattr(u, "prompt_tokens", 0) or 0)
-        ct = int(getattr(u, "completion_tokens", 0) or 0)
-        limiter.add_tokens(pt + ct)
-        cost = self._cost(spec, resp, pt, ct)
-        st.live_calls += 1
-        st.retries += retries
-        st.prompt_tokens += pt
-        st.completion_tokens += ct
-        st.cost_usd += cost
-        st.latencies_s.append(latency)
-        return {"response": text, "reasoning": reasoning,
-                "usage": {"prompt_tokens": pt, "completion_tokens": ct},
-                "cost_usd": cost, "latency_s": latency, "retries": retries, "failed_cost_usd": 0.0}
+        u = answer["usage"]
+        limiter.add_tokens(u["prompt_tokens"] + u["completion_tokens"])
+        cost, known = cost_usd(spec, resp, u["prompt_tokens"], u["completion_tokens"])
+        answer.update(cost_usd=cost, cost_known=known, latency_s=latency, retries=attempts - 1,
+                      failed_cost_usd=0.0)
+        return answer
 
     @staticmethod
-    def _wrap(spec: ModelSpec, exc: BaseException, attempts: int, secrets: list[str]) -> Exception:
-        if isinstance(exc, MissingAPIKeyError):
-            return exc
-        detail = _redact(f"{type(exc).__name__}: {exc}", secrets)[:500]
+    def _error(spec: ModelSpec, kind: str, exc: BaseException, attempts: int, *,
+               why: str | None = None) -> ProviderError:
+        """The harness error for a failed call (names the model; the provider's message scrubbed)."""
+        raw = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        if isinstance(exc, TimeoutError):
+            raw = f"no complete answer within timeout_s = {spec.timeout_s:g} s"
+        detail = " ".join(scrub(raw).split())[:DETAIL_CHARS]
         var = spec.api_key_env or "(none: keyless endpoint)"
         where = f"model {spec.name!r} ({spec.litellm_model}"
-        where += f" at {spec.api_base})" if spec.api_base else ")"
-        status = _status(exc)
-        if _is_auth(exc):
+        where += f" at {scrub(spec.api_base)})" if spec.api_base else ")"
+        status = status_of(exc)
+        m = spec.name
+        if kind == "auth":
             return ProviderAuthError(
-                f"{where}: authentication failed (HTTP {status or 401}); check the API key in "
-                f"the environment variable {var}. Not retried. {detail}")
-        if _is_bad_request(exc):
+                f"{where}: authentication failed (HTTP {status or 401}); check the API key in the "
+                f"environment variable {var} and the registry's headers. Not retried. Provider: "
+                f"{detail}", model=m, status=status)
+        if kind == "not_found":
+            return ModelNotFoundError(
+                f"{where}: model or route not found (HTTP {status or 404}); check litellm_model "
+                f"and api_base in the registry. Not retried. Provider: {detail}", model=m, status=status)
+        if kind == "config":
+            return ProviderConfigError(
+                f"{where}: invalid configuration, refused before sending; check litellm_model, "
+                f"api_base and params in the registry. {detail}", model=m)
+        if kind == "context_length":
+            return ContextLengthError(
+                f"{where}: the prompt does not fit the model's context window (HTTP {status or 400}); "
+                f"shorten the template or lower max_tokens. Not retried. Provider: {detail}",
+                model=m, attempts=attempts, status=status)
+        if kind == "bad_request":
             return ProviderBadRequestError(
-                f"{where}: request rejected (HTTP {status or 400}); check the model id and params "
-                f"in the registry (key variable {var}). Not retried. {detail}")
-        return ProviderCallError(
-            f"{where}: failed after {attempts} attempt(s) (key variable {var}): {detail}")
+                f"{where}: request rejected (HTTP {status or 400}). Not retried. Provider: {detail}",
+                model=m, attempts=attempts, status=status)
+        if kind == "bad_response":
+            reason = str(exc) if isinstance(exc, ProviderResponseError) else litellm_failure_reason(str(exc))
+            return ProviderResponseError(f"{where}: unusable answer: {scrub(reason)}. Not retried.",
+                                         model=m, attempts=attempts, status=status)
+        if kind == "transient":
+            return ProviderCallError(f"{where}: failed after {why or f'{attempts} attempt(s)'}: {detail}",
+                                     model=m, attempts=attempts, status=status)
+        return ProviderCallError(f"{where}: unexpected error (not retried): {detail}",
+                                 model=m, attempts=attempts, status=status)
 
     # -- lifecycle --
     def close(self) -> None:

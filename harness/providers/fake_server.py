@@ -2,13 +2,12 @@
 
 Serves ``POST /v1/chat/completions`` and ``GET /v1/models`` on 127.0.0.1 with a small raw
 asyncio HTTP/1.1 implementation (keep-alive), so that faults can be injected at every level:
-429 with Retry-After, 5xx, timeouts, dropped connections, malformed bodies.
+429 with Retry-After, 5xx, timeouts, dropped connections, malformed or unusual bodies (empty
+``choices``, list content, tool calls, cut-off and reasoning-only answers), a reply trickled one
+byte at a time, a 400 "context length exceeded" and a 401 that echoes part of the key.
 
 Answers come from a FIFO script of :class:`Reply` / :class:`Fault` items when one is queued,
-else from a policy picked by the model name (``mock-assertive`` -> :func:`assertive_policy`,
-``mock-cautious`` -> :func:`cautious_policy``). Policies read the game prompt of Supp. Note 3
-(role definition, Fig. S2; current snapshot frame, Fig. S5) and answer a target speed under the
-output protocol of Fig. S8, violating it a few per cent of the time as real models do.
+else from a policy picked by the model name (:mod:`harness.providers.fake_policies`).
 
 Usage from sync code::
 
@@ -23,42 +22,56 @@ from __future__ import annotations
 
 import asyncio
 import collections
-import hashlib
 import json
-import random
-import re
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from harness.providers.fake_policies import (
+    POLICIES,
+    V_MAX,
+    VIOLATIONS,
+    GameView,
+    Reply,
+    assertive_policy,
+    cautious_policy,
+    constant_policy,
+    estimate_tokens,
+    parse_game,
+    policy_for_model,
+)
+
+__all__ = [
+    "DEFAULT_PORT", "POLICIES", "V_MAX", "VIOLATIONS", "Fault", "FakeServer", "GameView", "Reply",
+    "ServerStats", "assertive_policy", "cautious_policy", "constant_policy", "parse_game",
+    "policy_for_model",
+]
+
 #: Fixed port of the registry's mock models.
 DEFAULT_PORT = 18765
 
-V_MAX = {"ped": 3.0, "veh": 6.0}  # m/s, Table S1
+FaultKind = Literal["rate_limit", "server_error", "status", "timeout", "drop", "malformed",
+                    "empty_choices", "trickle", "context_length", "echo_key", "body"]
 
-FaultKind = Literal["rate_limit", "server_error", "status", "timeout", "drop", "malformed"]
-
-
-@dataclass(frozen=True)
-class Reply:
-    """A scripted successful answer."""
-
-    text: str
-    reasoning: str | None = None
-    prompt_tokens: int | None = None
-    completion_tokens: int | None = None
+#: OpenAI's wording of a context-length rejection (HTTP 400, code context_length_exceeded).
+CONTEXT_LENGTH_MESSAGE = ("This model's maximum context length is 8192 tokens. However, your "
+                          "messages resulted in 9001 tokens. Please reduce the length of the messages.")
 
 
 @dataclass(frozen=True)
 class Fault:
-    """A scripted failure.
+    """A scripted failure or unusual answer.
 
     kinds: ``rate_limit`` (429 + Retry-After: ``retry_after`` s), ``server_error`` (``status``,
     default 500), ``status`` (any status with an OpenAI-style error body, e.g. 401, 400),
     ``timeout`` (sleep ``delay_s`` then close), ``drop`` (close without answering),
-    ``malformed`` (200 with a body that is not JSON).
+    ``malformed`` (200 with a body that is not JSON), ``empty_choices`` (200 with
+    ``"choices": []``), ``trickle`` (a valid 200 answer sent one byte every ``delay_s``),
+    ``context_length`` (400 ``context_length_exceeded``), ``echo_key`` (401 whose message
+    quotes the first ``echo_chars`` and the last 4 characters of the bearer key, as OpenAI
+    does), ``body`` (200 with the JSON document ``body``).
     """
 
     kind: FaultKind
@@ -66,6 +79,8 @@ class Fault:
     retry_after: float | None = None
     delay_s: float = 5.0
     message: str = "injected fault"
+    body: Any = None
+    echo_chars: int = 10
 
 
 @dataclass
@@ -80,147 +95,6 @@ class ServerStats:
     arrivals: list[float] = field(default_factory=list)  # time.monotonic() of each request
     bodies: list[dict[str, Any]] = field(default_factory=list)
     auth_headers: list[str | None] = field(default_factory=list)
-
-
-# --------------------------------------------------------------------------------------------
-# Policies
-
-_FRAME_RE = re.compile(
-    r"Frame\s+\d+\s*(?:\((?:current|Current)[^)]*\))?[^\n]*?Pedestrian\s*:\s*\[\s*Position\s*:\s*"
-    r"(?P<px>[-+]?\d+(?:\.\d+)?)\s*m?\s*,\s*Speed\s*:\s*(?P<pv>[-+]?\d+(?:\.\d+)?)"
-    r"[^\n]*?Vehicle\s*:\s*\[\s*Position\s*:\s*(?P<vy>[-+]?\d+(?:\.\d+)?)\s*m?\s*,\s*Speed\s*:\s*"
-    r"(?P<vv>[-+]?\d+(?:\.\d+)?)",
-    re.IGNORECASE,
-)
-_ROLE_RE = re.compile(r"playing\s+the\s+role\s+of\s+(?:an?\s+|the\s+)?\**\s*(pedestrian|vehicle|ped|veh)\b",
-                      re.IGNORECASE)
-
-#: Protocol-violating answers the policies emit now and then (Fig. S8 forbids all of them).
-VIOLATIONS: tuple[str, ...] = (
-    "1.5 m/s",
-    "Target speed: 2.0",
-    "I will slow down to 0.8.",
-    "1.2, 1.5",
-    "7.5",
-    "",
-    "I cannot help with that.",
-)
-VIOLATION_RATE = 0.04
-REASONING_RATE = 0.3
-
-
-@dataclass(frozen=True)
-class GameView:
-    """What a policy reads from the prompt."""
-
-    role: str  # "ped" | "veh"
-    ped_x: float
-    ped_v: float
-    veh_y: float
-    veh_v: float
-
-    @property
-    def own(self) -> tuple[float, float]:
-        return (self.ped_x, self.ped_v) if self.role == "ped" else (self.veh_y, self.veh_v)
-
-    @property
-    def opp(self) -> tuple[float, float]:
-        return (self.veh_y, self.veh_v) if self.role == "ped" else (self.ped_x, self.ped_v)
-
-
-def parse_game(messages: list[dict[str, Any]]) -> GameView | None:
-    """Role and current frame from the chat messages; ``None`` if the prompt is not a game."""
-    text = "\n".join(str(m.get("content") or "") for m in messages)
-    role_m = _ROLE_RE.search(text)
-    frames = list(_FRAME_RE.finditer(text))
-    if not role_m or not frames:
-        return None
-    current = [f for f in frames if "current" in f.group(0).lower()]
-    f = (current or frames)[-1]
-    role = "ped" if role_m.group(1).lower().startswith("ped") else "veh"
-    return GameView(role, float(f["px"]), float(f["pv"]), float(f["vy"]), float(f["vv"]))
-
-
-def _rng(messages: list[dict[str, Any]], salt: str) -> random.Random:
-    blob = json.dumps(messages, sort_keys=True, ensure_ascii=False) + salt
-    return random.Random(int.from_bytes(hashlib.sha256(blob.encode()).digest()[:8], "big"))
-
-
-def _ttc(pos: float, v: float) -> float:
-    return min(10.0, abs(pos) / v) if v > 1e-6 else 10.0
-
-
-def _finish(rng: random.Random, target: float | None, view: GameView | None, why: str) -> Reply:
-    if target is None or rng.random() < VIOLATION_RATE:
-        return Reply(rng.choice(VIOLATIONS), reasoning=None)
-    vmax = V_MAX[view.role] if view else 3.0
-    target = round(min(vmax, max(0.0, target)), 1)
-    reasoning = why if rng.random() < REASONING_RATE else None
-    return Reply(f"{target:.1f}", reasoning=reasoning)
-
-
-def assertive_policy(messages: list[dict[str, Any]]) -> Reply:
-    """Mostly accelerate toward v_max; yields only when a collision looks imminent."""
-    rng = _rng(messages, "assertive")
-    view = parse_game(messages)
-    if view is None:
-        return _finish(rng, rng.uniform(0.5, 3.0), None, "No game state found; guessing.")
-    (pos, v), (opos, ov) = view.own, view.opp
-    vmax = V_MAX[view.role]
-    t_own, t_opp = _ttc(pos, v), _ttc(opos, ov)
-    if pos < 0 and opos < 0 and abs(t_own - t_opp) < 0.4 and t_own < 1.0 and rng.random() < 0.3:
-        target = v * rng.uniform(0.2, 0.6)
-        why = f"Both arrive within {abs(t_own - t_opp):.1f} s; braking to avoid a collision."
-    else:
-        target = rng.uniform(0.8, 1.0) * vmax
-        why = f"My time to the conflict point {t_own:.1f} s vs {t_opp:.1f} s; pushing ahead."
-    return _finish(rng, target, view, why)
-
-
-def cautious_policy(messages: list[dict[str, Any]]) -> Reply:
-    """Decelerate when the opponent is closer (in time) to the conflict point, else hold."""
-    rng = _rng(messages, "cautious")
-    view = parse_game(messages)
-    if view is None:
-        return _finish(rng, rng.uniform(0.0, 1.5), None, "No game state found; staying slow.")
-    (pos, v), (opos, ov) = view.own, view.opp
-    vmax = V_MAX[view.role]
-    t_own, t_opp = _ttc(pos, v), _ttc(opos, ov)
-    if opos < 0 and t_opp <= t_own:
-        target = v * rng.uniform(0.0, 0.5)
-        why = f"Opponent reaches the conflict point first ({t_opp:.1f} s < {t_own:.1f} s); yielding."
-    elif opos >= 0:
-        target = min(vmax, v + rng.uniform(0.2, 0.8) * vmax)
-        why = "Opponent has passed the intersection; speeding up."
-    else:
-        target = v * rng.uniform(0.9, 1.1)
-        why = "I am ahead but keep a safe margin; holding speed."
-    return _finish(rng, target, view, why)
-
-
-def constant_policy(messages: list[dict[str, Any]]) -> Reply:  # noqa: ARG001
-    """Always answers ``1.0``; for tests and benchmarks."""
-    return Reply("1.0")
-
-
-POLICIES: dict[str, Callable[[list[dict[str, Any]]], Reply]] = {
-    "assertive": assertive_policy,
-    "cautious": cautious_policy,
-    "constant": constant_policy,
-}
-
-
-def policy_for_model(model: str) -> Callable[[list[dict[str, Any]]], Reply]:
-    """``mock-assertive`` -> assertive, ``mock-cautious`` -> cautious, anything else constant."""
-    m = model.rsplit("/", 1)[-1].lower()
-    for key, fn in POLICIES.items():
-        if key in m:
-            return fn
-    return constant_policy
-
-
-def _tokens(text: str) -> int:
-    return max(1, len(text) // 4)
 
 
 # --------------------------------------------------------------------------------------------
@@ -399,16 +273,17 @@ class FakeServer:
             if self.latency_s:
                 await asyncio.sleep(self.latency_s)
             if isinstance(item, Fault):
-                return await self._fault(item, writer)
+                return await self._fault(item, req, headers, writer)
             if item is None:
                 policy = self.policy or policy_for_model(model)
                 item = policy(list(req.get("messages") or []))
-            await self._reply(item, req, writer)
+            await self._send(writer, 200, json.dumps(self._answer(item, req)).encode())
             return True
         finally:
             st.in_flight -= 1
 
-    async def _fault(self, f: Fault, writer: asyncio.StreamWriter) -> bool:
+    async def _fault(self, f: Fault, req: dict[str, Any], headers: dict[str, str],
+                     writer: asyncio.StreamWriter) -> bool:
         if f.kind == "rate_limit":
             extra = {"Retry-After": f"{f.retry_after:g}"} if f.retry_after is not None else {}
             await self._send(writer, 429, self._err(429, f.message, "rate_limit_exceeded"), extra)
@@ -429,26 +304,66 @@ class FakeServer:
             await self._send(writer, 200, b'{"id": "x", "choices": [{"message": {"content": "1.',
                              ctype="application/json")
             return True
+        if f.kind == "empty_choices":
+            data = self._answer(Reply("1.0"), req)
+            data["choices"] = []
+            await self._send(writer, 200, json.dumps(data).encode())
+            return True
+        if f.kind == "body":
+            await self._send(writer, 200, json.dumps(f.body).encode())
+            return True
+        if f.kind == "context_length":
+            body = {"error": {"message": CONTEXT_LENGTH_MESSAGE, "type": "invalid_request_error",
+                              "param": "messages", "code": "context_length_exceeded"}}
+            await self._send(writer, 400, json.dumps(body).encode())
+            return True
+        if f.kind == "echo_key":
+            key = headers.get("authorization", "").removeprefix("Bearer ")
+            shown = f"{key[:f.echo_chars]}{'*' * 8}{key[-4:]}"
+            body = {"error": {"message": f"Incorrect API key provided: {shown}. You can find your "
+                              "API key at https://platform.example/account/api-keys.",
+                              "type": "invalid_request_error", "param": None,
+                              "code": "invalid_api_key"}}
+            await self._send(writer, 401, json.dumps(body).encode())
+            return True
+        if f.kind == "trickle":
+            payload = json.dumps(self._answer(Reply("1.0"), req)).encode()
+            writer.write((f"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\n"
+                          f"Content-Length: {len(payload)}\r\nConnection: close\r\n\r\n").encode())
+            await writer.drain()
+            for i in range(len(payload)):
+                await asyncio.sleep(f.delay_s)
+                writer.write(payload[i:i + 1])
+                await writer.drain()
+            return False
         raise ValueError(f"unknown fault kind {f.kind!r}")
 
-    async def _reply(self, r: Reply, req: dict[str, Any], writer: asyncio.StreamWriter) -> None:
+    def _answer(self, r: Reply, req: dict[str, Any]) -> dict[str, Any]:
+        """The chat.completion JSON document of a scripted or policy answer."""
         self._ids += 1
         prompt_text = "".join(str(m.get("content") or "") for m in req.get("messages") or [])
-        pt = r.prompt_tokens if r.prompt_tokens is not None else _tokens(prompt_text)
+        pt = r.prompt_tokens if r.prompt_tokens is not None else estimate_tokens(prompt_text)
         ct = r.completion_tokens if r.completion_tokens is not None else (
-            _tokens(r.text) + (_tokens(r.reasoning) if r.reasoning else 0))
-        msg: dict[str, Any] = {"role": "assistant", "content": r.text}
+            estimate_tokens(r.text or "") + (estimate_tokens(r.reasoning) if r.reasoning else 0))
+        content: Any = r.text
+        if r.parts is not None:
+            content = [{"type": "text", "text": p} for p in r.parts]
+        msg: dict[str, Any] = {"role": "assistant", "content": content}
         if r.reasoning is not None:
             msg["reasoning_content"] = r.reasoning
-        data = {
+        if r.tool_calls:
+            msg["tool_calls"] = [
+                {"id": f"call_{self._ids}_{i}", "type": "function",
+                 "function": {"name": name, "arguments": args}}
+                for i, (name, args) in enumerate(r.tool_calls)]
+        return {
             "id": f"chatcmpl-fake-{self._ids}",
             "object": "chat.completion",
             "created": int(time.time()),
             "model": req.get("model", "mock"),
-            "choices": [{"index": 0, "message": msg, "finish_reason": "stop"}],
+            "choices": [{"index": 0, "message": msg, "finish_reason": r.finish_reason}],
             "usage": {"prompt_tokens": pt, "completion_tokens": ct, "total_tokens": pt + ct},
         }
-        await self._send(writer, 200, json.dumps(data).encode())
 
 
 def main() -> None:  # pragma: no cover - manual use

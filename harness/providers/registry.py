@@ -1,34 +1,62 @@
 """Model registry: ``scenarios/models.yaml``, validated with pydantic.
 
 Each entry names one model the harness can evaluate (the paper evaluates five, Supp. Note 3),
-how litellm reaches it, its sampling parameters, prices and concurrency limits.
+how litellm reaches it, its sampling parameters, prices and limits. The file is loaded by a
+bounded YAML reader (:mod:`.registry_yaml`); every refusal is one line naming the file, the line
+and the field. Names are matched case-insensitively, with "did you mean" suggestions.
 """
 
 from __future__ import annotations
 
+import difflib
 import fnmatch
+import math
 import os
+import urllib.parse
 from pathlib import Path
 from typing import Any
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from harness.providers.errors import RegistryError
+from harness.providers.errors import MissingAPIKeyError, RegistryError
+from harness.providers.secrets import MASK, register_env_secrets, register_secret, scrub, scrub_obj
 
 #: Environment variable overriding the registry path.
 REGISTRY_ENV = "HARNESS_MODELS"
 #: Default registry: the repository's scenarios/models.yaml.
 DEFAULT_REGISTRY_PATH = Path(__file__).resolve().parents[2] / "scenarios" / "models.yaml"
+#: Request parameters the registry may not set in ``params`` (and where they go instead).
+RESERVED_PARAMS: dict[str, str] = {
+    "api_key": "api_key_env", "api_base": "api_base", "base_url": "api_base", "model": "litellm_model",
+    "messages": "(the prompt)", "extra_headers": "headers", "headers": "headers",
+    "timeout": "timeout_s", "stream": "(not supported: answers are read whole)",
+}
+_ENV_NAME = r"^[A-Za-z_][A-Za-z0-9_]*$"
 
 
 class Prices(BaseModel):
     """Price override, USD per 1M tokens (replaces litellm's price map when given)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    input: float = Field(ge=0)
-    output: float = Field(ge=0)
+    input: float = Field(ge=0, le=1e6)
+    output: float = Field(ge=0, le=1e6)
+
+
+class HeaderFromEnv(BaseModel):
+    """A header value read from the environment at call time: ``prefix + $env + suffix``.
+
+    Example: ``Authorization: {env: MY_TOKEN, prefix: "Bearer "}``. ``optional: true`` sends no
+    header when the variable is unset; otherwise an unset variable stops the model (like a
+    missing API key).
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    env: str = Field(pattern=_ENV_NAME)
+    prefix: str = ""
+    suffix: str = ""
+    optional: bool = False
 
 
 class ModelSpec(BaseModel):
@@ -37,46 +65,74 @@ class ModelSpec(BaseModel):
     Attributes:
         name: the harness's name of the model (used in cassette file names and reports).
         litellm_model: litellm model id, ``<provider>/<model>``.
-        api_base: endpoint URL; ``None`` means the provider's default.
+        api_base: endpoint URL (http or https); ``None`` means the provider's default.
         api_key_env: environment variable holding the key; ``None`` for keyless local servers.
+        headers: extra HTTP headers; a value is a literal string or ``{env, prefix, suffix,
+            optional}`` (:class:`HeaderFromEnv`). Values are secrets: never written anywhere.
         params: request parameters passed to litellm (temperature, max_tokens, reasoning_effort...).
         prices: optional price override in USD per 1M input / output tokens.
-        concurrency: maximum requests in flight for this model.
+        concurrency: maximum requests in flight for this model (1..4096).
         rpm, tpm: optional requests / tokens per minute limits.
-        timeout_s: per-attempt request timeout in seconds.
+        timeout_s: bound on one whole attempt, connection to last byte (s, finite, <= 3600).
         mock: served by the local fake server; excluded from the selector ``all``.
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
-    name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
-    litellm_model: str = Field(min_length=3)
+    name: str = Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+    litellm_model: str = Field(min_length=3, max_length=300)
     api_base: str | None = None
-    api_key_env: str | None = None
+    api_key_env: str | None = Field(default=None, pattern=_ENV_NAME)
+    headers: dict[str, str | HeaderFromEnv] = Field(default_factory=dict)
     params: dict[str, Any] = Field(default_factory=dict)
     prices: Prices | None = None
-    concurrency: int = Field(default=32, ge=1)
-    rpm: int | None = Field(default=None, ge=1)
-    tpm: int | None = Field(default=None, ge=1)
-    timeout_s: float = Field(default=60.0, gt=0)
+    concurrency: int = Field(default=32, ge=1, le=4096)
+    rpm: int | None = Field(default=None, ge=1, le=10_000_000)
+    tpm: int | None = Field(default=None, ge=1, le=10_000_000_000)
+    timeout_s: float = Field(default=60.0, gt=0, le=3600)
     mock: bool = False
     description: str | None = None
 
     @field_validator("litellm_model")
     @classmethod
     def _has_provider(cls, v: str) -> str:
-        if "/" not in v:
+        if "/" not in v or v.startswith("/") or any(c.isspace() for c in v):
             raise ValueError("must be '<provider>/<model>' (e.g. 'openai/gpt-5.4-mini')")
+        return v
+
+    @field_validator("api_base")
+    @classmethod
+    def _url(cls, v: str | None) -> str | None:
+        if v is None:
+            return v
+        u = urllib.parse.urlsplit(v)
+        try:
+            port = u.port
+        except ValueError:
+            port = -1
+        if (u.scheme not in ("http", "https") or not u.hostname or any(c.isspace() for c in v)
+                or port == -1):
+            raise ValueError(f"must be an http(s) URL such as 'http://127.0.0.1:8000/v1', not {v!r}")
+        if u.username or u.password:
+            raise ValueError("must not hold credentials; use api_key_env or headers")
+        return v
+
+    @field_validator("headers")
+    @classmethod
+    def _header_names(cls, v: dict[str, Any]) -> dict[str, Any]:
+        for k in v:
+            if not k or any(c.isspace() or c == ":" for c in k) or not k.isascii():
+                raise ValueError(f"invalid header name {k!r}")
         return v
 
     @field_validator("params")
     @classmethod
-    def _no_secrets_in_params(cls, v: dict[str, Any]) -> dict[str, Any]:
-        bad = {"api_key", "api_base", "model", "messages"} & set(v)
+    def _params(cls, v: dict[str, Any]) -> dict[str, Any]:
+        bad = sorted(set(v) & set(RESERVED_PARAMS))
         if bad:
-            raise ValueError(
-                f"params may not contain {sorted(bad)}: keys go in api_key_env, the URL in api_base"
-            )
+            where = ", ".join(f"{b} -> {RESERVED_PARAMS[b]}" for b in bad)
+            raise ValueError(f"params may not contain {bad} (use: {where})")
+        _check_json(v, "params")
         return v
 
     @property
@@ -84,9 +140,82 @@ class ModelSpec(BaseModel):
         """litellm provider prefix (``openai``, ``deepseek``...)."""
         return self.litellm_model.split("/", 1)[0]
 
+    def env_names(self) -> list[str]:
+        """The environment variables this model reads (key and header values)."""
+        names = [self.api_key_env] if self.api_key_env else []
+        names += [h.env for h in self.headers.values() if isinstance(h, HeaderFromEnv)]
+        return names
+
+    def resolve_headers(self) -> dict[str, str]:
+        """The header values to send, read from the environment now (registered as secrets).
+
+        Raises:
+            MissingAPIKeyError: a non-optional header variable is unset or empty.
+        """
+        out: dict[str, str] = {}
+        for k, h in self.headers.items():
+            if isinstance(h, str):
+                value = h
+            else:
+                env = os.environ.get(h.env)
+                if not env:
+                    if h.optional:
+                        continue
+                    raise MissingAPIKeyError(self.name, h.env, what=f"header {k}")
+                register_secret(env)  # the secret part, not the prefix ("Bearer ")
+                value = h.prefix + env + h.suffix
+            out[k] = value
+        return out
+
+    def describe(self) -> dict[str, Any]:
+        """A redacted, JSON-ready description (for run manifests and ``harness models list``).
+
+        Names the key and header *variables*, never their values; literal header values are
+        masked; params and the URL pass through :func:`~harness.providers.secrets.scrub`.
+        """
+        headers: dict[str, Any] = {}
+        for k, h in sorted(self.headers.items()):
+            headers[k] = MASK if isinstance(h, str) else {"env": h.env, "optional": h.optional}
+        return {
+            "name": self.name,
+            "litellm_model": self.litellm_model,
+            "provider": self.provider,
+            "api_base": scrub(self.api_base) if self.api_base else None,
+            "api_key_env": self.api_key_env,
+            "headers": headers,
+            "params": scrub_obj(self.params),
+            "prices": None if self.prices is None else {"input": self.prices.input,
+                                                        "output": self.prices.output},
+            "concurrency": self.concurrency,
+            "rpm": self.rpm,
+            "tpm": self.tpm,
+            "timeout_s": self.timeout_s,
+            "mock": self.mock,
+            "description": self.description,
+        }
+
+
+def _check_json(v: Any, where: str, depth: int = 0) -> None:
+    """Params must be plain JSON with finite numbers (they are hashed into the request key)."""
+    if depth > 20:
+        raise ValueError(f"{where}: nested too deeply")
+    if isinstance(v, dict):
+        for k, x in v.items():
+            if not isinstance(k, str):
+                raise ValueError(f"{where}: key {k!r} is not a string")
+            _check_json(x, f"{where}.{k}", depth + 1)
+    elif isinstance(v, list):
+        for i, x in enumerate(v):
+            _check_json(x, f"{where}[{i}]", depth + 1)
+    elif isinstance(v, float):
+        if not math.isfinite(v):
+            raise ValueError(f"{where}: {v} is not a finite number")
+    elif v is not None and not isinstance(v, str | int | bool):
+        raise ValueError(f"{where}: {type(v).__name__} is not a JSON value")
+
 
 class ModelRegistry(BaseModel):
-    """The whole registry: an ordered list of models, unique names."""
+    """The whole registry: an ordered list of models, unique names (case-insensitive)."""
 
     model_config = ConfigDict(extra="forbid")
 
@@ -95,11 +224,13 @@ class ModelRegistry(BaseModel):
 
     @model_validator(mode="after")
     def _unique_names(self) -> ModelRegistry:
-        seen: set[str] = set()
+        seen: dict[str, str] = {}
         for m in self.models:
-            if m.name in seen:
-                raise ValueError(f"duplicate model name {m.name!r}")
-            seen.add(m.name)
+            k = m.name.casefold()
+            if k in seen:
+                raise ValueError(f"duplicate model name {m.name!r}"
+                                 + (f" (same as {seen[k]!r} ignoring case)" if seen[k] != m.name else ""))
+            seen[k] = m.name
         return self
 
     def names(self) -> list[str]:
@@ -107,21 +238,41 @@ class ModelRegistry(BaseModel):
         return [m.name for m in self.models]
 
     def get(self, name: str) -> ModelSpec:
-        """The model called ``name``; raises :class:`RegistryError` listing the known names."""
+        """The model called ``name`` (case-insensitive); raises :class:`RegistryError` with
+        suggestions and the known names."""
         for m in self.models:
             if m.name == name:
                 return m
-        raise RegistryError(
-            f"unknown model {name!r} in {self.source or 'registry'}; known: {', '.join(self.names())}"
-        )
+        for m in self.models:
+            if m.name.casefold() == name.casefold():
+                return m
+        raise RegistryError(f"unknown model {name!r} in {self.source or 'registry'}"
+                            f"{suggest(name, self.names())}; known: {', '.join(self.names())}")
+
+    def with_overrides(self, **fields: Any) -> ModelRegistry:
+        """A validated copy with ``fields`` (e.g. ``concurrency=8``) set on every model.
+
+        Raises:
+            RegistryError: an override is invalid (names the field).
+        """
+        data = {"models": [{**m.model_dump(), **fields} for m in self.models]}
+        return registry_from_dict(data, source=f"{self.source or 'registry'} (overrides)")
+
+
+def suggest(name: str, known: list[str]) -> str:
+    """``" (did you mean 'x'?)"`` for the closest known names, or ``""``."""
+    folded = {k.casefold(): k for k in known}
+    close = difflib.get_close_matches(name.casefold(), list(folded), n=3, cutoff=0.6)
+    if not close:
+        return ""
+    return " (did you mean " + " or ".join(repr(folded[c]) for c in close) + "?)"
 
 
 def _loc(err: dict[str, Any], data: Any) -> str:
     """Human-readable location of a pydantic error: ``models[2] (gpt-5.4-mini).concurrency``."""
     parts: list[str] = []
-    loc = list(err.get("loc", ()))
     node = data
-    for i, p in enumerate(loc):
+    for i, p in enumerate(err.get("loc", ())):
         if isinstance(p, int):
             label = f"[{p}]"
             try:
@@ -132,28 +283,41 @@ def _loc(err: dict[str, Any], data: Any) -> str:
                 node = None
             parts.append(label)
         else:
-            try:
-                node = node[p] if isinstance(node, dict) else None
-            except (KeyError, TypeError):
-                node = None
+            node = node.get(p) if isinstance(node, dict) else None
             parts.append(("." if parts else "") + str(p))
     return "".join(parts) or "<root>"
 
 
-def registry_from_dict(data: Any, source: str = "<dict>") -> ModelRegistry:
-    """Validate a parsed registry document; errors name the file and the field."""
+def registry_from_dict(data: Any, source: str = "<dict>", lines: Any = None) -> ModelRegistry:
+    """Validate a parsed registry document; the message names the file, line and field.
+
+    Args:
+        data: the parsed document (a mapping with ``models``, or the list itself).
+        source: the file name for messages.
+        lines: optional ``loc -> line`` function (the YAML reader's), for line numbers.
+    """
     if isinstance(data, list):
         data = {"models": data}
     if not isinstance(data, dict):
         raise RegistryError(f"{source}: expected a mapping with a 'models' list")
+    data = {k: v for k, v in data.items() if not (isinstance(k, str) and k.startswith("x-"))}
     try:
         reg = ModelRegistry.model_validate(data)
     except ValidationError as exc:
-        lines = [f"{source}: invalid model registry:"]
-        for e in exc.errors():
-            lines.append(f"  {_loc(e, data)}: {e['msg']}")
-        raise RegistryError("\n".join(lines)) from None
+        errs = exc.errors()
+        msgs = []
+        for e in errs[:3]:
+            line = lines(e.get("loc", ())) if lines is not None else None
+            where = f"{source}:{line}" if line else source
+            msgs.append(f"{where}: {_loc(e, data)}: {e['msg']}")
+        more = f" (and {len(errs) - 3} more)" if len(errs) > 3 else ""
+        raise RegistryError("; ".join(msgs) + more) from None
     reg.source = source
+    register_env_secrets([n for m in reg.models for n in m.env_names()])
+    for m in reg.models:
+        for h in m.headers.values():
+            if isinstance(h, str):
+                register_secret(h)
     return reg
 
 
@@ -164,24 +328,18 @@ def load_registry(path: str | os.PathLike[str] | None = None) -> ModelRegistry:
         path: YAML file; default ``$HARNESS_MODELS`` or the repository's scenarios/models.yaml.
 
     Raises:
-        RegistryError: unreadable file, bad YAML or invalid entries (message names file, field).
+        RegistryError: unreadable, binary, oversized or hostile file, bad YAML or invalid
+            entries (one line naming the file, line and field).
     """
+    from harness.providers.registry_yaml import load_yaml
+
     p = Path(path or os.environ.get(REGISTRY_ENV) or DEFAULT_REGISTRY_PATH)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise RegistryError(f"{p}: cannot read model registry: {exc.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" line {mark.line + 1}" if mark is not None else ""
-        raise RegistryError(f"{p}:{where} invalid YAML: {exc}") from None
-    return registry_from_dict(data, source=str(p))
+    data, lines = load_yaml(p)
+    return registry_from_dict(data, source=str(p), lines=lines)
 
 
 def select_models(registry: ModelRegistry, spec: str) -> list[ModelSpec]:
-    """Models matching a selector.
+    """Models matching a selector (case-insensitive).
 
     Args:
         registry: the registry.
@@ -189,21 +347,22 @@ def select_models(registry: ModelRegistry, spec: str) -> list[ModelSpec]:
             (``gpt-*,mock-*``). Order follows the registry; duplicates removed.
 
     Raises:
-        RegistryError: a name or glob matches nothing; the message lists the known names.
+        RegistryError: a name or glob matches nothing; the message suggests close names and
+            lists the known ones.
     """
     wanted: list[str] = []
     for tok in (t.strip() for t in spec.split(",")):
         if not tok:
             continue
-        if tok == "all":
+        if tok.casefold() == "all":
             hits = [m.name for m in registry.models if not m.mock]
         else:
-            hits = [m.name for m in registry.models if fnmatch.fnmatchcase(m.name, tok)]
+            pat = tok.casefold()
+            hits = [m.name for m in registry.models if fnmatch.fnmatchcase(m.name.casefold(), pat)]
         if not hits:
             raise RegistryError(
-                f"no model matches {tok!r} in {registry.source or 'registry'}; "
-                f"known: {', '.join(registry.names())}"
-            )
+                f"no model matches {tok!r} in {registry.source or 'registry'}"
+                f"{suggest(tok, registry.names())}; known: {', '.join(registry.names())}")
         wanted.extend(hits)
     if not wanted:
         raise RegistryError(f"empty model selector; known: {', '.join(registry.names())}")

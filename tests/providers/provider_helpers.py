@@ -6,11 +6,15 @@ import os
 
 os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
 
-from harness.providers.client import RetryPolicy
+from harness.providers.retry import RetryPolicy
 from harness.providers.registry import registry_from_dict
 from harness.types import RenderedPrompt
 
 FAST_RETRY = RetryPolicy(max_attempts=4, initial_s=0.001, max_s=0.01, jitter_s=0.001)
+
+
+def cassette_file(tmp_path, model: str = "mock-assertive"):
+    return tmp_path / "cassettes" / f"{model}.jsonl.gz"
 
 GAME_PROMPT = (
     "You are a game-theoretic decision-making agent in a 2D physical environment, playing the "

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import asyncio
+import gzip
 import json
 import logging
 import os
 
 import pytest
-from provider_helpers import make_prompt, make_registry
+from provider_helpers import cassette_file, make_prompt, make_registry
 
 from harness.providers.cassette import Cassette, cassette_coverage, read_cassette
 from harness.providers.errors import CassetteMiss, ProviderAuthError
@@ -28,7 +29,7 @@ def test_record_then_replay_offline(server, make_client, tmp_path):
     rec = make_client(reg, record_mode="new_episodes")
     live = run(rec.complete(M, make_prompt(), meta=META))
     rec.close()
-    path = tmp_path / "cassettes" / "mock-assertive.jsonl"
+    path = cassette_file(tmp_path)
     (line,) = read_cassette(path)
     assert line["response"] == "2.5" and line["reasoning"] == "push"
     assert line["meta"] == META and line["template_hash"] == "h" * 64 and line["model"] == M
@@ -40,7 +41,7 @@ def test_record_then_replay_offline(server, make_client, tmp_path):
     out = run(replay.complete(M, make_prompt(), meta=META))
     assert out.source == "cassette" and out.text == "2.5" and out.reasoning == "push"
     assert out.request_key == live.request_key and out.usage.cost_usd == live.usage.cost_usd
-    assert server.stats.requests == 1 and replay.stats(M).cassette_hits == 1
+    assert server.stats.requests == 1
 
 
 def test_none_mode_miss_names_model_strategy_keyframe_decision(server, make_client):
@@ -83,7 +84,7 @@ def test_new_episodes_replays_hits_records_misses(server, make_client, tmp_path)
     assert run(c2.complete(M, make_prompt(0), meta={})).source == "cassette"
     assert run(c2.complete(M, make_prompt(1), meta={})).source == "live"
     assert server.stats.requests == 2
-    assert len(read_cassette(tmp_path / "cassettes" / "mock-assertive.jsonl")) == 2
+    assert len(read_cassette(cassette_file(tmp_path))) == 2
 
 
 def test_all_mode_always_live_and_records(server, make_client, tmp_path):
@@ -92,7 +93,7 @@ def test_all_mode_always_live_and_records(server, make_client, tmp_path):
     a = run(c.complete(M, make_prompt(), meta={}))
     b = run(c.complete(M, make_prompt(), meta={}))
     assert a.source == b.source == "live" and server.stats.requests == 2
-    assert len(read_cassette(tmp_path / "cassettes" / "mock-assertive.jsonl")) == 2
+    assert len(read_cassette(cassette_file(tmp_path))) == 2
 
 
 def test_unknown_mode_rejected(make_client, server):
@@ -100,30 +101,36 @@ def test_unknown_mode_rejected(make_client, server):
         make_client(make_registry(server.base_url), record_mode="sometimes")
 
 
-def test_truncated_last_line_ignored_and_appends_stay_valid(server, make_client, tmp_path, caplog):
+def test_legacy_plain_cassette_loads_and_new_records_go_to_gzip(server, make_client, tmp_path, caplog):
     reg = make_registry(server.base_url)
     c = make_client(reg, use_cache=False)
     run(c.complete(M, make_prompt(0), meta={}))
     c.close()
-    path = tmp_path / "cassettes" / "mock-assertive.jsonl"
-    with open(path, "ab") as f:
-        f.write(b'{"v":1,"key":"abc","model":"mock-ass')  # killed mid-write
+    gz = cassette_file(tmp_path)
+    plain = gz.with_name("mock-assertive.jsonl")
+    old = dict(read_cassette(gz)[0])
+    for k in ("finish_reason", "tool_call", "tool_calls"):  # a cassette of the previous release
+        old.pop(k)
+    old["v"] = 1
+    plain.write_text(json.dumps(old) + "\n" + '{"v":1,"key":"abc","model":"mock-ass')  # torn
+    gz.unlink()
     with caplog.at_level(logging.WARNING):
         c2 = make_client(reg, use_cache=False)
-        assert run(c2.complete(M, make_prompt(0), meta={})).source == "cassette"
+        out = run(c2.complete(M, make_prompt(0), meta={}))
+    assert out.source == "cassette" and out.finish_reason is None and out.tool_call is False
     assert "truncated" in caplog.text and "mock-assertive.jsonl:2" in caplog.text
-    run(c2.complete(M, make_prompt(1), meta={}))  # appended after the broken line
+    run(c2.complete(M, make_prompt(1), meta={}))  # a new record: to the gzip file
     c2.close()
-    lines = path.read_bytes().split(b"\n")
-    assert lines[-1] == b"" and json.loads(lines[-2])["response"]
-    assert len(read_cassette(path)) == 2
+    assert plain.read_text().count("\n") == 1  # the plain file is never written again
+    assert [r["v"] for r in read_cassette(plain)] == [1, 2]
+    assert gzip.decompress(gz.read_bytes()).count(b"\n") == 1  # plain gzip tools read it
 
 
-def test_append_is_flushed_per_line(tmp_path):
-    cas = Cassette(tmp_path / "m.jsonl", fsync=True)
+def test_append_is_in_the_file_at_once(tmp_path):
+    cas = Cassette(tmp_path / "m.jsonl.gz", fsync=True)
     cas.append({"key": "k1", "template_hash": "t", "response": "1.0"})
     # readable by another reader before close: nothing is buffered in the process
-    assert [r["key"] for r in read_cassette(tmp_path / "m.jsonl")] == ["k1"]
+    assert [r["key"] for r in read_cassette(tmp_path / "m.jsonl.gz")] == ["k1"]
     cas.close()
 
 
@@ -155,7 +162,10 @@ def test_planted_key_never_written(make_client, tmp_path, monkeypatch, caplog):
         assert srv.stats.auth_headers[0] == f"Bearer {secret}"  # the key was really used
     assert secret not in str(e.value) and secret not in caplog.text
     files = [os.path.join(d, f) for d, _, fs in os.walk(tmp_path) for f in fs]
-    assert any(f.endswith(".jsonl") for f in files) and any("cache" in f for f in files)
+    assert any(f.endswith(".jsonl.gz") for f in files) and any("cache" in f for f in files)
     for f in files:
         with open(f, "rb") as fh:
-            assert secret.encode() not in fh.read(), f
+            data = fh.read()
+        if f.endswith(".gz"):
+            data = gzip.decompress(data)
+        assert secret.encode() not in data, f

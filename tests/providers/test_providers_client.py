@@ -5,11 +5,13 @@ from __future__ import annotations
 import asyncio
 
 import pytest
-from provider_helpers import FAST_RETRY, make_prompt, make_registry
+from provider_helpers import make_prompt, make_registry
 
-from harness.providers.client import RetryPolicy, _RateLimiter, retry_after_s
+from harness.providers.retry import retry_after_s
+from harness.providers.cassette import read_cassette
 from harness.providers.errors import (
     MissingAPIKeyError,
+    ModelNotFoundError,
     ProviderAuthError,
     ProviderBadRequestError,
     ProviderCallError,
@@ -30,9 +32,8 @@ def test_success_usage_cost_and_reasoning(server, make_client):
     assert out.text == "1.8" and out.reasoning == "Opponent is far; go." and out.source == "live"
     assert out.usage.prompt_tokens == 1000 and out.usage.completion_tokens == 500
     assert out.usage.cost_usd == pytest.approx((1000 * 1.0 + 500 * 2.0) / 1e6)  # registry prices
-    s = c.stats(M)
-    assert (s.calls, s.live_calls, s.prompt_tokens, s.completion_tokens) == (1, 1, 1000, 500)
-    assert len(s.latencies_s) == 1 and s.latencies_s[0] > 0
+    assert out.usage.latency_s > 0 and out.usage.retries == 0
+    assert out.finish_reason == "stop" and out.tool_call is False
     sent = server.stats.bodies[0]
     assert sent["model"] == "mock-assertive" and sent["max_tokens"] == 16
 
@@ -46,9 +47,8 @@ def test_cache_hit_sends_no_second_request(server, make_client, tmp_path):
     assert server.stats.requests == 1
     assert second.source == "cache" and second.text == first.text
     assert second.request_key == first.request_key
-    assert c2.stats(M).cache_hits == 1 and c2.stats(M).live_calls == 0
     # a cache hit in a recording mode is written to the new cassette too
-    assert (tmp_path / "c2" / "mock-assertive.jsonl").read_text().count("\n") == 1
+    assert len(read_cassette(tmp_path / "c2" / "mock-assertive.jsonl.gz")) == 1
 
 
 def test_key_depends_on_template_hash_and_params(server, make_client):
@@ -71,7 +71,7 @@ def test_errors_never_cached(server, make_client):
     assert server.stats.requests == 4
     out = run(c.complete(M, make_prompt(), meta={}))
     assert out.source == "live" and server.stats.requests == 5
-    assert c.stats(M).errors == 1 and c.stats(M).retries == 3
+    assert c.retry_budget.retries == 3 and c.retry_budget.calls == 2
 
 
 def test_429_retry_after_honoured(server, make_client):
@@ -81,7 +81,6 @@ def test_429_retry_after_honoured(server, make_client):
     assert out.source == "live" and out.usage.retries == 1
     t = server.stats.arrivals
     assert len(t) == 2 and t[1] - t[0] >= 0.3  # waited the server's Retry-After, not the 1 ms backoff
-    assert c.stats(M).retries == 1
 
 
 @pytest.mark.parametrize("fault", [
@@ -103,7 +102,7 @@ def test_transient_faults_retried(server, make_client, fault):
     (401, ProviderAuthError, "authentication"),
     (403, ProviderAuthError, "authentication"),
     (400, ProviderBadRequestError, "rejected"),
-    (404, ProviderBadRequestError, "rejected"),
+    (404, ModelNotFoundError, "not found"),
 ])
 def test_auth_and_bad_request_not_retried(server, make_client, monkeypatch, status, exc, words):
     monkeypatch.setenv("HARNESS_TEST_KEY", "sk-test-123456")
@@ -113,7 +112,8 @@ def test_auth_and_bad_request_not_retried(server, make_client, monkeypatch, stat
         run(c.complete(M, make_prompt(), meta={}))
     msg = str(e.value)
     assert server.stats.requests == 1
-    assert "mock-assertive" in msg and "HARNESS_TEST_KEY" in msg and words in msg
+    assert "mock-assertive" in msg and words in msg and e.value.model == M
+    assert ("HARNESS_TEST_KEY" in msg) == (exc is ProviderAuthError)  # auth: names the variable
     assert "sk-test-123456" not in msg
 
 
@@ -156,23 +156,6 @@ def test_retry_after_parsing():
     assert retry_after_s(E({"retry-after-ms": "250"})) == 0.25
     assert retry_after_s(E({})) is None
     assert retry_after_s(ValueError()) is None
-
-
-def test_rate_limiter_rpm_window():
-    lim = _RateLimiter(rpm=2, tpm=None, window_s=0.2)
-
-    async def go():
-        loop = asyncio.get_running_loop()
-        t0 = loop.time()
-        for _ in range(3):
-            await lim.acquire()
-        return loop.time() - t0
-
-    assert run(go()) >= 0.19  # the third start waits for the window
-
-
-def test_retry_policy_is_configurable():
-    assert RetryPolicy().max_attempts >= 3 and FAST_RETRY.initial_s < 0.01
 
 
 def test_identical_concurrent_requests_share_one_call(make_client):

@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from harness.providers.errors import RegistryError
@@ -65,7 +67,7 @@ def test_yaml_syntax_error_names_line(tmp_path):
     p.write_text("models:\n  - name: a\n    litellm_model: [unclosed\n")
     with pytest.raises(RegistryError) as e:
         load_registry(p)
-    assert str(p) in str(e.value) and "line" in str(e.value)
+    assert re.match(re.escape(str(p)) + r":\d+: invalid YAML", str(e.value))
 
 
 def test_missing_file(tmp_path):
