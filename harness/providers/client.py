@@ -198,6 +198,7 @@ class ProviderClient:
         if cache is not None and mode != "all":
             hit = cache.get(key)
             if hit is not None:
+                hit = self._scrubber(spec).scrub_obj(hit)  # a cache filled by an older release
                 await self._persist(spec, prompt, key, messages, params, hit, meta, to_cache=False)
                 return self._completion(hit, "cache", key)
 
@@ -269,7 +270,7 @@ class ProviderClient:
             }
             fd = self.cassette(spec.name).append(s.scrub_obj(rec), sync=False)
         cache = self.cache if to_cache else None
-        clean = s.scrub_obj(dict(answer)) if cache is not None else None
+        clean = dict(answer) if cache is not None else None  # scrubbed by _live
         if fd is None and cache is None:
             return
         if fd is not None:  # durable across power loss too, without blocking the event loop
@@ -341,7 +342,9 @@ class ProviderClient:
         cost, known = cost_usd(spec, resp, u["prompt_tokens"], u["completion_tokens"])
         answer.update(cost_usd=cost, cost_known=known, latency_s=latency, retries=attempts - 1,
                       failed_cost_usd=0.0)
-        return answer
+        # the caller, the cassette and the cache all see the same, scrubbed answer (an echoed
+        # key part never reaches decisions.jsonl either), so a replay equals the live run
+        return self._scrubber(spec).scrub_obj(answer)
 
     @staticmethod
     def _error(spec: ModelSpec, kind: str, exc: BaseException, attempts: int, *,

@@ -203,7 +203,7 @@ class GzipLogWriter:
         if size == 0:
             return
         raw = os.pread(self._fd, size, 0)
-        if not raw.startswith(MAGIC):
+        if not MAGIC.startswith(raw[:3]):  # (a torn first header is a prefix of the magic)
             raise GzipLogError(f"{self.path}: not a gzip log (refusing to append)")
         members = read_members(raw, str(self.path))
         target = next((m for m in reversed(members) if m.complete or m.data), None)

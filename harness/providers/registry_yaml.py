@@ -122,7 +122,12 @@ def load_yaml(p: Path) -> tuple[Any, Callable[[Sequence[Any]], int | None]]:
         RegistryError: one line naming the file (and line) for any unreadable or hostile input.
     """
     text = _read_text(p)
-    loader = yaml.SafeLoader(text)
+    try:
+        loader = yaml.SafeLoader(text)
+    except yaml.YAMLError as exc:  # a control character: the reader checks the text at once
+        pos = getattr(exc, "position", None)
+        where = f":{text[:pos].count(chr(10)) + 1}" if isinstance(pos, int) else ""
+        raise RegistryError(f"{p}{where}: invalid YAML: {_one_line(exc)}") from None
     try:
         try:
             node = loader.get_single_node()

@@ -6,8 +6,8 @@ import os
 
 os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
 
-from harness.providers.retry import RetryPolicy
 from harness.providers.registry import registry_from_dict
+from harness.providers.retry import RetryPolicy
 from harness.types import RenderedPrompt
 
 FAST_RETRY = RetryPolicy(max_attempts=4, initial_s=0.001, max_s=0.01, jitter_s=0.001)

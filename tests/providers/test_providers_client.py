@@ -7,7 +7,6 @@ import asyncio
 import pytest
 from provider_helpers import make_prompt, make_registry
 
-from harness.providers.retry import retry_after_s
 from harness.providers.cassette import read_cassette
 from harness.providers.errors import (
     MissingAPIKeyError,
@@ -17,6 +16,7 @@ from harness.providers.errors import (
     ProviderCallError,
 )
 from harness.providers.fake_server import FakeServer, Fault, Reply
+from harness.providers.retry import retry_after_s
 
 M = "mock-assertive"
 

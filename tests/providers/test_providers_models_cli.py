@@ -1,8 +1,12 @@
 from __future__ import annotations
 
+import json
+
+import pytest
 from typer.testing import CliRunner
 
 from harness.commands.models import app
+from harness.providers.cassette import read_cassette
 from harness.providers.fake_server import FakeServer
 
 
@@ -41,4 +45,46 @@ def test_check_bad_registry_exit_2(tmp_path):
     p = tmp_path / "m.yaml"
     p.write_text("models: [{name: a}]\n")
     r = CliRunner().invoke(app, ["check", "all", "-r", str(p)])
-    assert r.exit_code == 2 and "litellm_model" in r.output
+    assert r.exit_code == 2 and "litellm_model" in r.output and "models[0] (a)" in r.output
+
+
+def test_list_shows_header_variables_never_values(tmp_path, monkeypatch):
+    monkeypatch.setenv("HARNESS_CLI_TOKEN", "tok-cli-secret-31337")
+    p = tmp_path / "models.yaml"
+    p.write_text(
+        "models:\n"
+        "  - name: gw\n    litellm_model: openai/x\n    api_base: http://127.0.0.1:9/v1\n"
+        "    headers: {Authorization: {env: HARNESS_CLI_TOKEN, prefix: 'Bearer '}, X-Org: org-lit-4242}\n")
+    for args in (["list", "-r", str(p)], ["list", "-r", str(p), "--json"]):
+        r = CliRunner().invoke(app, args)
+        assert r.exit_code == 0, r.output
+        assert "HARNESS_CLI_TOKEN" in r.output
+        assert "tok-cli-secret-31337" not in r.output and "org-lit-4242" not in r.output
+    assert json.loads(r.output)[0]["headers"]["X-Org"] == "***"
+
+
+@pytest.mark.parametrize("body", [b"\x00\x01\x02\xff binary", b"models: [{name: a, litellm_model: openai/a, "
+                                  b"timeout_s: .inf}]\n"])
+def test_bad_registry_one_line_exit_2(tmp_path, body):
+    p = tmp_path / "m.yaml"
+    p.write_bytes(body)
+    for cmd in (["list", "-r", str(p)], ["check", "all", "-r", str(p), "--no-probe"]):
+        r = CliRunner().invoke(app, cmd)
+        assert r.exit_code == 2 and (r.exception is None or isinstance(r.exception, SystemExit))
+        lines = [ln for ln in r.output.splitlines() if ln.strip()]
+        assert len(lines) == 1 and lines[0].startswith(f"error: {p}") and "Traceback" not in r.output
+
+
+def test_unknown_model_suggests(tmp_path):
+    r = CliRunner().invoke(app, ["list", "-m", "mock-asertive"])
+    assert r.exit_code == 2 and "did you mean 'mock-assertive'" in r.output
+
+
+def test_cassettes_compress_command(tmp_path):
+    plain = tmp_path / "mock-x.jsonl"
+    plain.write_text("".join(json.dumps({"key": f"k{i}", "messages": ["prompt " * 100]}) + "\n"
+                             for i in range(20)))
+    r = CliRunner().invoke(app, ["cassettes", "compress", str(tmp_path)])
+    assert r.exit_code == 0, r.output
+    assert "mock-x:" in r.output and not plain.exists() and (tmp_path / "mock-x.jsonl.gz").exists()
+    assert len(read_cassette(tmp_path / "mock-x.jsonl.gz")) == 20

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import re
+import time
 
 import pytest
 
@@ -73,3 +74,76 @@ def test_yaml_syntax_error_names_line(tmp_path):
 def test_missing_file(tmp_path):
     with pytest.raises(RegistryError, match="cannot read"):
         load_registry(tmp_path / "nope.yaml")
+
+
+BOMB = """x-a: &a ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]
+x-b: &b [*a,*a,*a,*a,*a,*a,*a,*a,*a]
+x-c: &c [*b,*b,*b,*b,*b,*b,*b,*b,*b]
+x-d: &d [*c,*c,*c,*c,*c,*c,*c,*c,*c]
+x-e: &e [*d,*d,*d,*d,*d,*d,*d,*d,*d]
+x-f: &f [*e,*e,*e,*e,*e,*e,*e,*e,*e]
+x-g: &g [*f,*f,*f,*f,*f,*f,*f,*f,*f]
+models: [{name: a, litellm_model: openai/a, params: {stop: *g}}]
+"""
+
+
+@pytest.mark.parametrize("body, needle", [
+    (b"\x89PNG\r\n\x1a\n\x00\x00\xff\xfe binary", "not a UTF-8 text file"),
+    (BOMB.encode(), "alias bomb"),
+    (b"x: &a [*a]\nmodels: []\n", "recursive YAML alias"),
+    (b"models: " + b"[" * 200 + b"]" * 200 + b"\n", "nested"),
+    (b"models: " + b"[" * 3000 + b"]" * 3000 + b"\n", "nested"),
+    (b"models:\n  - {name: a, litellm_model: openai/a, timeout_s: .inf}\n", ":2: models[0] (a).timeout_s"),
+    (b"models:\n  - {name: a, litellm_model: openai/a, timeout_s: 1e9}\n", "timeout_s"),
+    (b"models:\n  - {name: a, litellm_model: openai/a, api_base: 'not a url'}\n", "models[0] (a).api_base"),
+    (b"models:\n  - {name: a, litellm_model: openai/a, api_base: 'ftp://h/v1'}\n", "http(s) URL"),
+    (b"models:\n  - {name: a, litellm_model: openai/a, api_base: 'http://u:p@h/v1'}\n", "credentials"),
+    (b"models:\n  - {name: a, litellm_model: openai/a, concurrency: -4}\n", "models[0] (a).concurrency"),
+    (b"models:\n  - {name: a, litellm_model: openai/a, concurrency: 0}\n", "greater than or equal to 1"),
+    (b"models:\n  - {name: a, litellm_model: openai/a, params: {temperature: .nan}}\n", "finite"),
+    (b"models:\n  - {name: a, litellm_model: openai/a}\n  - {name: A, litellm_model: openai/b}\n",
+     "ignoring case"),
+    (b"", "empty model registry"),
+    (b"models: [\x07]\n", "invalid YAML"),
+])
+def test_hostile_registries_refused_in_one_line(tmp_path, body, needle):
+    p = tmp_path / "m.yaml"
+    p.write_bytes(body)
+    t0 = time.perf_counter()
+    with pytest.raises(RegistryError) as e:
+        load_registry(p)
+    msg = str(e.value)
+    assert needle in msg and msg.startswith(str(p)) and "\n" not in msg, msg
+    assert time.perf_counter() - t0 < 5  # never a hang
+
+
+def test_registry_path_that_is_a_directory(tmp_path):
+    with pytest.raises(RegistryError, match="not a regular file"):
+        load_registry(tmp_path)
+
+
+def test_anchors_and_extension_keys_allowed(tmp_path):
+    p = tmp_path / "m.yaml"
+    p.write_text("x-defaults: &d {params: {temperature: 0.5}, concurrency: 4}\n"
+                 "models:\n  - <<: *d\n    name: Foo-1\n    litellm_model: openai/foo\n")
+    m = load_registry(p).get("foo-1")
+    assert (m.name, m.concurrency, m.params) == ("Foo-1", 4, {"temperature": 0.5})
+
+
+def test_names_case_insensitive_with_suggestions():
+    reg = load_registry()
+    assert [m.name for m in select_models(reg, "GPT-5.4-MINI,Mock-*")] == [
+        "gpt-5.4-mini", "mock-assertive", "mock-cautious"]
+    assert reg.get("DeepSeek-V4-Flash").name == "deepseek-v4-flash"
+    with pytest.raises(RegistryError) as e:
+        select_models(reg, "gpt-5.4-mni")
+    assert "did you mean 'gpt-5.4-mini'?" in str(e.value)
+    with pytest.raises(RegistryError, match="did you mean 'mock-cautious'"):
+        reg.get("mock-cautius")
+
+
+def test_with_overrides_validates():
+    reg = load_registry()
+    assert {m.concurrency for m in reg.with_overrides(concurrency=3).models} == {3}
+    with pytest.raises(RegistryError, match="concurrency"):
+        reg.with_overrides(concurrency=-1)
