@@ -270,22 +270,17 @@ class ProviderClient:
             }
             fd = self.cassette(spec.name).append(s.scrub_obj(rec), sync=False)
         cache = self.cache if to_cache else None
-        clean = dict(answer) if cache is not None else None  # scrubbed by _live
-        if fd is None and cache is None:
-            return
+        if cache is not None:  # committed (SQLite WAL): survives a kill; scrubbed by _live
+            cache.set(key, dict(answer))
         if fd is not None:  # durable across power loss too, without blocking the event loop
-            await asyncio.to_thread(self._durable, fd, cache, key, clean)
-        elif cache is not None:
-            cache.set(key, clean)  # type: ignore[arg-type]
+            await asyncio.to_thread(self._fsync, fd)
 
     @staticmethod
-    def _durable(fd: int, cache: ResponseCache | None, key: str, clean: Any) -> None:
+    def _fsync(fd: int) -> None:
         try:
             os.fsync(fd)
-        except OSError:  # closed meanwhile: close() flushes
+        except OSError:  # closed meanwhile
             pass
-        if cache is not None:
-            cache.set(key, clean)
 
     async def _live(self, spec: ModelSpec, messages: list[dict[str, Any]],
                     params: dict[str, Any]) -> dict[str, Any]:

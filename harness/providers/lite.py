@@ -104,6 +104,22 @@ def enable_lean_mode() -> dict[str, bool]:
     return dict(_LEAN)
 
 
+def disable_lean_mode() -> None:
+    """Put litellm's own hooks back (benchmarks compare both; ``enable_lean_mode`` re-applies)."""
+    if _LITELLM is None or not _LEAN:
+        return
+    import litellm.utils as litellm_utils
+    from litellm.litellm_core_utils import litellm_logging
+
+    for owner, name in ((litellm_logging.Logging, "response_cost_calculator"),
+                        (litellm_utils, "dispatch_success_logging")):
+        fn = getattr(owner, name, None)
+        original = getattr(fn, "__wrapped__", None)
+        if original is not None:
+            setattr(owner, name, original)
+    _LEAN.clear()
+
+
 def lean_hooks() -> dict[str, bool]:
     """Which litellm hooks lean mode replaced (empty when it is off)."""
     return dict(_LEAN)

@@ -12,6 +12,7 @@ import pytest
 from provider_helpers import cassette_file, make_prompt, make_registry
 
 from harness.providers.cassette import Cassette, cassette_coverage, read_cassette
+from harness.providers.client import ProviderClient
 from harness.providers.errors import CassetteMiss, ProviderAuthError
 from harness.providers.fake_server import FakeServer, Fault, Reply
 
@@ -169,3 +170,50 @@ def test_planted_key_never_written(make_client, tmp_path, monkeypatch, caplog):
         if f.endswith(".gz"):
             data = gzip.decompress(data)
         assert secret.encode() not in data, f
+
+
+_CALLER = """
+import asyncio, sys
+sys.path.insert(0, {repo!r})
+sys.path.insert(0, {tests!r})
+from provider_helpers import FAST_RETRY, make_prompt, make_registry
+from harness.providers.client import ProviderClient
+
+async def main():
+    c = ProviderClient(make_registry({url!r}), cassette_dir={cas!r}, cache_dir={cache!r}, retry=FAST_RETRY)
+    for i in range(100000):
+        await c.complete("mock-assertive", make_prompt(i), meta={{}})
+        if i == 5:
+            print("ready", flush=True)
+
+asyncio.run(main())
+"""
+
+
+def test_kill_9_repeats_at_most_the_call_in_flight(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[2]
+    with FakeServer(latency_s=0.005) as srv:
+        code = _CALLER.format(repo=str(repo), tests=str(Path(__file__).parent), url=srv.base_url,
+                              cas=str(tmp_path / "cassettes"), cache=str(tmp_path / "cache"))
+        proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE)
+        assert proc.stdout.readline().strip() == b"ready"
+        time.sleep(0.3)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+        proc.stdout.close()
+        answered = srv.stats.requests
+        recorded = len(read_cassette(cassette_file(tmp_path)))
+        assert answered > 10 and recorded >= answered - 1  # only the call in flight is lost
+        srv.reset_stats()
+        c = ProviderClient(make_registry(srv.base_url), cassette_dir=tmp_path / "cassettes",
+                           cache_dir=tmp_path / "cache", fsync=False)
+        outs = [run(c.complete(M, make_prompt(i), meta={})) for i in range(recorded + 2)]
+        c.close()
+        assert [o.source for o in outs[:recorded]] == ["cassette"] * recorded
+        assert srv.stats.requests == 2  # resume asks only what was not answered
