@@ -255,20 +255,22 @@ class ProviderClient:
         s = self._scrubber(spec)
         fd: int | None = None
         if self._recording(spec.name):
-            rec = {
+            rec = {  # the answer's fields are scrubbed already (by _live, or on a cache hit)
                 "v": CASSETTE_VERSION, "key": key, "model": spec.name,
-                "litellm_model": spec.litellm_model, "api_base": spec.api_base,
+                "litellm_model": spec.litellm_model,
+                "api_base": s.scrub(spec.api_base) if spec.api_base else None,
                 "template_id": prompt.template_id, "template_version": prompt.template_version,
-                "template_hash": prompt.template_hash, "messages": messages, "params": params,
+                "template_hash": prompt.template_hash, "messages": s.scrub_obj(messages),
+                "params": s.scrub_obj(params),
                 "response": answer.get("response"), "reasoning": answer.get("reasoning"),
                 "finish_reason": answer.get("finish_reason"),
                 "tool_call": bool(answer.get("tool_call", False)),
                 "tool_calls": answer.get("tool_calls"), "usage": answer.get("usage"),
                 "cost_usd": answer.get("cost_usd"), "latency_s": answer.get("latency_s"),
                 "timestamp": datetime.now(UTC).isoformat(timespec="milliseconds"),
-                "meta": dict(meta),
+                "meta": s.scrub_obj(dict(meta)),
             }
-            fd = self.cassette(spec.name).append(s.scrub_obj(rec), sync=False)
+            fd = self.cassette(spec.name).append(rec, sync=False)
         cache = self.cache if to_cache else None
         if cache is not None:  # committed (SQLite WAL): survives a kill; scrubbed by _live
             cache.set(key, dict(answer))

@@ -151,11 +151,12 @@ class Scrubber:
         return out
 
     def scrub_obj(self, obj: Any) -> Any:
-        """A copy of a JSON-like object (dict / list / str / scalars) with its strings scrubbed."""
+        """A copy of a JSON-like object (dict / list / str / scalars) with its string values
+        scrubbed (mapping keys are field names and are kept)."""
         if isinstance(obj, str):
-            return self.scrub(obj)
+            return self.scrub(obj) if len(obj) >= 4 else obj
         if isinstance(obj, dict):
-            return {self.scrub(k) if isinstance(k, str) else k: self.scrub_obj(v) for k, v in obj.items()}
+            return {k: self.scrub_obj(v) for k, v in obj.items()}
         if isinstance(obj, list | tuple):
             return [self.scrub_obj(v) for v in obj]
         return obj

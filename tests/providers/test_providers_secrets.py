@@ -63,9 +63,9 @@ def test_known_key_shapes_masked_without_registration(text, secret):
 def test_scrub_obj_and_memo():
     s = Scrubber([KEY])
     long = "x" * 600 + KEY
-    obj = {"a": [long, {"b": KEY[2:10]}], "n": 1.5, KEY: None}
+    obj = {"a": [long, {"b": KEY[2:10]}], "n": 1.5, "k": (KEY,)}
     out = s.scrub_obj(obj)
-    assert KEY not in json.dumps(out) and out["n"] == 1.5
+    assert KEY not in json.dumps(out) and out["n"] == 1.5 and out["k"] == ["***"]
     assert s.scrub(long) == s.scrub(long) == "x" * 600 + "***"
 
 
