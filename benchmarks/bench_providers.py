@@ -290,7 +290,7 @@ def main() -> None:
         sections = {
             "1": lambda: bench_throughput(tmp, 320 if not q else 128),
             "2": lambda: bench_overhead(tmp, 2000 if not q else 500),
-            "3": lambda: bench_clients(tmp, 600, 3 if not q else 1),
+            "3": lambda: bench_clients(tmp, 600, 5 if not q else 1),
             "4": lambda: bench_replay(tmp, 10000 if not q else 2000),
             "5": lambda: bench_profile(600),
         }

@@ -106,7 +106,9 @@ def enable_lean_mode() -> dict[str, bool]:
 
 def disable_lean_mode() -> None:
     """Put litellm's own hooks back (benchmarks compare both; ``enable_lean_mode`` re-applies)."""
-    if _LITELLM is None or not _LEAN:
+    if _LITELLM is None:
+        litellm_module()  # imports (and enables) first, so that there is something to undo
+    if not _LEAN:
         return
     import litellm.utils as litellm_utils
     from litellm.litellm_core_utils import litellm_logging

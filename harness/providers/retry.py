@@ -4,7 +4,7 @@ run may spend (docs/providers.md, "Retries").
 - :func:`classify` sorts an exception from litellm / httpx / the client into a :data:`Kind`.
   Only ``transient`` kinds are retried (429, 408, 5xx, timeouts, dropped connections, bodies
   that are not JSON); the others fail at once.
-- :class:`RetryPolicy` is the per-call rule: exponential backoff with full jitter, the server's
+- :class:`RetryPolicy` is the per-call rule: exponential backoff with jitter, the server's
   ``Retry-After`` honoured (capped), at most ``max_attempts`` attempts and ``max_wait_s`` of
   waiting per call.
 - :class:`RetryBudget` is the per-run rule (one per client): retries may not exceed
@@ -122,8 +122,8 @@ class RetryPolicy:
     Attributes:
         max_attempts: attempts per call, the first included (10: at an independent 30 % 429
             rate a call then fails with probability 0.3**10 = 6e-6).
-        initial_s: first backoff (s); attempt n waits U(0, min(max_s, initial_s * 2**n)) plus
-            ``jitter_s`` * U(0, 1) ("full jitter").
+        initial_s: first backoff (s); retry n waits U(c/2, c) + ``jitter_s`` * U(0, 1) with
+            c = min(max_s, initial_s * 2**(n-1)), unless the server sent Retry-After.
         max_s: cap of one backoff (s).
         jitter_s: extra uniform jitter (s).
         max_retry_after_s: cap on a server's Retry-After (s).

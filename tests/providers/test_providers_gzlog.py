@@ -26,6 +26,20 @@ def _gunzip_lines(p):
     return gzip.decompress(p.read_bytes()).split(b"\n")[:-1]
 
 
+def _two_sessions(p, recs, split):
+    """Write ``recs`` in two writer sessions (two gzip members); returns the size after the first."""
+    w = GzipLogWriter(p)
+    for r in recs[:split]:
+        w.append(r)
+    w.close()
+    first = p.stat().st_size
+    w = GzipLogWriter(p)
+    for r in recs[split:]:
+        w.append(r)
+    w.close()
+    return first
+
+
 def test_sessions_append_to_one_valid_gzip_file(tmp_path):
     p = tmp_path / "m.jsonl.gz"
     recs = _recs(30)
@@ -41,14 +55,7 @@ def test_sessions_append_to_one_valid_gzip_file(tmp_path):
 def test_torn_write_at_any_offset_loses_only_the_torn_record(tmp_path, caplog):
     p = tmp_path / "m.jsonl.gz"
     recs = _recs(12)
-    w = GzipLogWriter(p)
-    for r in recs[:6]:
-        w.append(r)
-    w.close()
-    w = GzipLogWriter(p)
-    for r in recs[6:]:
-        w.append(r)
-    w.close()
+    _two_sessions(p, recs, 6)
     full = p.read_bytes()
     extra = _recs(1, 100)[0]
     for cut in range(0, len(full) + 1):
@@ -67,15 +74,7 @@ def test_torn_write_at_any_offset_loses_only_the_torn_record(tmp_path, caplog):
 def test_corrupt_bytes_keep_the_records_before_and_the_next_session(tmp_path):
     p = tmp_path / "m.jsonl.gz"
     recs = _recs(40)
-    w = GzipLogWriter(p)
-    for r in recs[:20]:
-        w.append(r)
-    w.close()
-    mid = p.stat().st_size // 2
-    w = GzipLogWriter(p)
-    for r in recs[20:]:
-        w.append(r)
-    w.close()
+    mid = _two_sessions(p, recs, 20) // 2
     data = bytearray(p.read_bytes())
     data[mid:mid + 8] = b"\xde\xad\xbe\xef" * 2
     p.write_bytes(bytes(data))
