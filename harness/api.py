@@ -82,11 +82,6 @@ def default_run_id(identity: dict[str, Any], conditions: dict[str, dict[str, Any
     return "run-" + hashlib.sha256(key.encode()).hexdigest()[:12]
 
 
-def _with_concurrency(reg, concurrency: int):
-    models = [m.model_copy(update={"concurrency": concurrency}) for m in reg.models]
-    return reg.model_copy(update={"models": models})
-
-
 def run(config: RunConfig | None = None, *, console=None, command: str | None = None,
         **options: Any) -> RunOutcome:
     """Run the open-loop evaluation (Methods 4.2) and build its leaderboard.
@@ -230,7 +225,8 @@ def run(config: RunConfig | None = None, *, console=None, command: str | None = 
     entries = S.condition_entries(conditions, refs, templates=treg, specs=used, parser=parser)
     man = S.manifest(command=command, dataset=dataset, model=model, keyframes=kfs,
                      identity=identity, conditions=entries, skipped=skipped, record_mode=mode,
-                     offline=cfg.offline, data_path=Path(data))
+                     offline=cfg.offline, data_path=Path(data),
+                     models={s.name: s for s in used})
     run_dir = cfg.run_dir or runs_dir() / default_run_id(identity, entries)
     try:
         rd = RunDir(Path(run_dir), man)
@@ -248,7 +244,7 @@ def run(config: RunConfig | None = None, *, console=None, command: str | None = 
         from harness.providers.client import ProviderClient
 
         if cfg.concurrency is not None:
-            reg = _with_concurrency(reg, cfg.concurrency)
+            reg = reg.with_overrides(concurrency=cfg.concurrency)
         client = ProviderClient(reg, cassette_dir=cassette_dir, record_mode=mode,
                                 offline=cfg.offline, use_cache=cfg.use_cache)
         setup = S.LLMSetup.for_data(treg, client, oldata, max_cost=cfg.max_cost,

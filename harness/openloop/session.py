@@ -197,6 +197,7 @@ def preflight(specs, strategies: list[str], templates, *, cassette_dir: Path, of
     otherwise.
     """
     from harness.providers.cassette import cassette_coverage
+    from harness.providers.check import endpoint_up
 
     hashes = {s: templates.template_hash(s) for s in strategies}
     planned = n_keyframes * 4 * len(strategies)
@@ -209,13 +210,15 @@ def preflight(specs, strategies: list[str], templates, *, cassette_dir: Path, of
     for spec in specs:
         cov = cassette_coverage(cassette_dir, spec.name)
         coverage = sum(cov.get(h, 0) for h in hashes.values())
-        if spec.api_key_env is None:
-            cred_ok, cred = _endpoint_up(spec.api_base), "not needed"
+        names = spec.env_names()
+        if not names:
+            cred_ok, cred = endpoint_up(spec.api_base), "not needed"
             if not cred_ok:
                 cred = "not needed (endpoint down)"
         else:
-            cred_ok = bool(os.environ.get(spec.api_key_env))
-            cred = "present" if cred_ok else f"missing {spec.api_key_env}"
+            missing = [n for n in names if not os.environ.get(n)]
+            cred_ok = not missing
+            cred = "present" if cred_ok else f"missing {', '.join(missing)}"
         if cred_ok and not offline:
             mode, reason = "live", ""
         elif coverage > 0:
@@ -236,26 +239,12 @@ def preflight(specs, strategies: list[str], templates, *, cassette_dir: Path, of
     return rows
 
 
-def _endpoint_up(api_base: str | None, timeout_s: float = 1.0) -> bool:
-    if not api_base:
-        return False
-    import httpx
-
-    try:
-        httpx.get(api_base.rstrip("/") + "/models", timeout=timeout_s)
-        return True
-    except httpx.HTTPError:
-        return False
-
-
 def model_description(spec) -> dict[str, Any]:
-    """A model's answer-determining fields, with no secret (for manifests and identities)."""
-    desc = getattr(spec, "public_description", None)
-    if callable(desc):
-        return desc()
-    params = {k: v for k, v in dict(spec.params).items()
-              if k not in ("extra_headers", "headers", "api_key")}
-    return {"litellm_model": spec.litellm_model, "api_base": spec.api_base, "params": params}
+    """A model's answer-determining fields, with no secret (for condition identities):
+    the litellm model, the endpoint and the request parameters (``ModelSpec.describe``)."""
+    d = spec.describe()
+    return {"litellm_model": d["litellm_model"], "api_base": d["api_base"],
+            "params": d["params"]}
 
 
 def condition_entries(conditions: list[LLMCondition], references: list[str], *, templates,
@@ -297,7 +286,8 @@ def run_identity(*, dataset: Dataset, model, keyframe_seed: int,
 def manifest(*, command: str, dataset: Dataset, model, keyframes: list[dict[str, Any]],
              identity: dict[str, Any], conditions: dict[str, dict[str, Any]],
              skipped: dict[str, str], record_mode: str, offline: bool,
-             data_path: Path | None = None) -> dict[str, Any]:
+             data_path: Path | None = None, models: dict[str, Any] | None = None
+             ) -> dict[str, Any]:
     """The run manifest (what the run is, for reproduction and for resuming)."""
     return {
         **identity,
@@ -310,6 +300,7 @@ def manifest(*, command: str, dataset: Dataset, model, keyframes: list[dict[str,
         "outcome_model": dict(getattr(model, "metadata", {}) or {}),
         "keyframes": {"count": len(keyframes), "seed": identity["keyframe_seed"]},
         "conditions": conditions,
+        "models": {n: s.describe() for n, s in (models or {}).items()},
         "skipped": skipped,
         "record_mode": record_mode,
         "offline": offline,

@@ -52,15 +52,12 @@ class CallObserver(Protocol):
 def per_call_failure(exc: BaseException) -> str | None:
     """The message of a provider error that loses only this decision (a recorded failed
     decision: the agent holds its speed), or ``None`` when the error must stop the condition
-    (authentication, configuration, a model that does not exist, a cassette miss in replay)."""
-    from harness.providers import errors
+    (authentication, a model that does not exist, a missing key, invalid configuration)."""
+    from harness.providers.errors import FATAL_ERRORS, PER_CALL_ERRORS
 
-    fatal = tuple(getattr(errors, n) for n in ("ProviderFatalError", "ProviderAuthError",
-                                               "MissingAPIKeyError", "CassetteMiss",
-                                               "RegistryError") if hasattr(errors, n))
-    if isinstance(exc, fatal):
+    if isinstance(exc, FATAL_ERRORS):
         return None
-    if isinstance(exc, errors.ProviderError):
+    if isinstance(exc, PER_CALL_ERRORS):
         return str(exc)
     return None
 
