@@ -25,7 +25,7 @@ def _main(
 
 
 def _registry(ctx: typer.Context):
-    from harness.prompts.templates import load_registry
+    from harness.prompts.registry import load_registry
 
     user = (ctx.obj or {}).get("templates")
     try:
@@ -42,8 +42,8 @@ def _fail(message: str, code: int = 1) -> None:
 
 @app.command("list")
 def list_cmd(ctx: typer.Context, as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
-    """List the discovered strategy templates."""
-    from harness.prompts.templates import TemplateError
+    """List the discovered strategy templates (a broken one is listed with its error)."""
+    from harness.prompts.errors import TemplateError
 
     reg = _registry(ctx)
     rows = []
@@ -108,15 +108,13 @@ def show_cmd(
 ) -> None:
     """Show a template's header, files (template + partials) and source; --rendered renders a sample."""
     from harness.prompts.context import sample_context
-    from harness.prompts.templates import TemplateError
+    from harness.prompts.errors import TemplateError
 
     reg = _registry(ctx)
     try:
         info = reg.info(template_id)
         deps = reg.dependencies(template_id)
         digest = reg.template_hash(template_id)
-    except KeyError as exc:
-        _fail(str(exc.args[0]))
     except TemplateError as exc:
         _fail(str(exc))
     typer.echo(f"id:          {info.id}\nversion:     {info.version}\ndescription: {info.description}")
@@ -154,7 +152,7 @@ def render_cmd(
 ) -> None:
     """Render a template for one decision context (a JSON file, a recorded game, or a sample)."""
     from harness.prompts.context import load_context, sample_context
-    from harness.prompts.templates import TemplateError
+    from harness.prompts.errors import TemplateError
 
     if role is not None and role not in ("ped", "veh"):
         _fail("--role must be ped or veh", 2)
@@ -177,10 +175,8 @@ def render_cmd(
         else:
             ctx_obj = sample_context(role or "ped")
         prompt = reg.render(template_id, ctx_obj)
-    except KeyError as exc:
-        _fail(str(exc.args[0]))
-    except (TemplateError, ValueError, OSError) as exc:
-        _fail(str(exc))
+    except (TemplateError, KeyError, ValueError, OSError) as exc:
+        _fail(str(exc.args[0]) if type(exc) is KeyError and exc.args else str(exc))
     _print_prompt(prompt, as_json)
 
 
@@ -204,8 +200,10 @@ def validate_cmd(
         None, help="Template file or directory; default: every discovered template directory."
     ),
 ) -> None:
-    """Validate templates: header, Jinja syntax, partials, undefined variables (file:line)."""
-    from harness.prompts.templates import template_dirs, validate
+    """Validate templates: header, Jinja syntax, partials, undefined variables, render limits
+    (file:line). Every file is checked; exit code 1 if any has a problem."""
+    from harness.prompts.registry import template_dirs
+    from harness.prompts.validate import validate
 
     user = (ctx.obj or {}).get("templates")
     try:

@@ -1,7 +1,8 @@
 """harness.prompts: prompt templates (loading, rendering, hashing, validation) and answer parsing.
 
 Supp. Note 3 of the paper: strategies Base, SCoT, RA, HSN and the ablations of Fig. 5a, one
-template file each under prompt_templates/. See docs/prompts.md.
+template file each under prompt_templates/. See docs/prompts.md. Every template problem raises
+:class:`TemplateError` (file:line); an unknown id :class:`UnknownTemplateError` (also a KeyError).
 """
 
 from harness.prompts.context import (
@@ -22,11 +23,12 @@ from harness.prompts.templates import (
     ABLATION_STRATEGIES,
     AUGMENTED_FIELDS,
     PAPER_STRATEGIES,
+    RenderLimits,
     TemplateError,
     TemplateInfo,
     TemplateIssue,
     TemplateRegistry,
-    list_templates,
+    UnknownTemplateError,
     load_registry,
     render,
     repo_templates_dir,
@@ -42,14 +44,15 @@ __all__ = [
     "PAPER_STRATEGIES",
     "V_MAX",
     "VIOLATION_KINDS",
+    "RenderLimits",
     "TemplateError",
     "TemplateInfo",
     "TemplateIssue",
     "TemplateRegistry",
+    "UnknownTemplateError",
     "ViolationCounter",
     "context_from_dict",
     "context_to_dict",
-    "list_templates",
     "load_context",
     "load_registry",
     "parse_answer",

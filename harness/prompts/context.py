@@ -14,14 +14,10 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from harness.game import DEFAULT_CONFIG, ttc
+from harness.norms.entropy import PAPER_ENTROPY_THRESHOLD
+from harness.norms.features import TTC_CAP
 from harness.types import ROLES, PromptContext, Role, SnapshotFrame
-
-#: The paper's cumulative-entropy threshold (Fig. S7), bit·s; the outcome model's metadata
-#: normally supplies the value actually rendered.
-PAPER_ENTROPY_THRESHOLD = 5.27
-
-#: Cap on the estimated time to the intersection (Fig. S3), s.
-TTC_CAP_S = 10.0
 
 _FRAME_FIELDS = {f.name for f in dataclasses.fields(SnapshotFrame)}
 _FRAME_REQUIRED = {"t", "ped_x", "ped_v", "veh_y", "veh_v"}
@@ -29,10 +25,8 @@ _CONTEXT_FIELDS = {f.name for f in dataclasses.fields(PromptContext)}
 
 
 def time_to_intersection(distance: float, speed: float) -> float:
-    """Estimated time to the intersection, distance / speed capped at 10 s (Fig. S3)."""
-    if speed <= 0.0:
-        return TTC_CAP_S
-    return min(distance / speed, TTC_CAP_S)
+    """Estimated time to the intersection, distance / speed capped at ``TTC_CAP`` = 10 s (Fig. S3)."""
+    return float(ttc(distance, speed, TTC_CAP))
 
 
 def _frame_from_dict(data: Mapping[str, Any], index: int, source: str) -> SnapshotFrame:
@@ -138,17 +132,19 @@ def sample_context(
 ) -> PromptContext:
     """A synthetic, self-consistent context for validation and previews (20 Hz frames).
 
-    The pedestrian starts at -15 m with 1.5 m/s, the vehicle at -30 m with 3.0 m/s (Table S2
-    defaults); the vehicle speeds up slightly. Augmented fields (SVO in degrees, cumulative
-    entropy in bit·s, SVO sum) are filled when ``augmented``.
+    The pedestrian starts at -15 m with 1.5 m/s, the vehicle at -30 m with 3.0 m/s (Tables S1,
+    S2 defaults: ``harness.game.DEFAULT_CONFIG``); the vehicle accelerates every fourth frame.
+    Augmented fields (SVO in degrees, cumulative entropy in bit·s, SVO sum) are filled when
+    ``augmented``.
     """
-    dt = 0.05
-    ped_x, veh_y, ped_v, veh_v = -15.0, -30.0, 1.5, 3.0
+    cfg = DEFAULT_CONFIG
+    dt, ped, veh = cfg.dt, cfg.ped, cfg.veh
+    ped_x, veh_y, ped_v, veh_v = ped.start, veh.start, ped.v0, veh.v0
     frames = []
     for i in range(n_frames):
         t = i * dt
         if i:
-            veh_v = min(veh_v + 3.0 * dt, 6.0) if i % 4 == 0 else veh_v
+            veh_v = min(veh_v + veh.a_acc * dt, veh.v_max) if i % 4 == 0 else veh_v
             ped_x += ped_v * dt
             veh_y += veh_v * dt
         svo_ped = 45.0 + 0.5 * i if augmented else None
@@ -173,10 +169,10 @@ def sample_context(
         )
     return PromptContext(
         role=role,
-        ped_x0=-15.0,
-        veh_y0=-30.0,
-        ped_v0=1.5,
-        veh_v0=3.0,
+        ped_x0=ped.start,
+        veh_y0=veh.start,
+        ped_v0=ped.v0,
+        veh_v0=veh.v0,
         frames=tuple(frames),
         opening_advantage=opening_advantage,
         entropy_threshold=entropy_threshold,

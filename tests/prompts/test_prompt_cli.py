@@ -62,3 +62,24 @@ def test_validate_command(tmp_path):
     f.write_text('---\nid: broken\nversion: "1"\ndescription: "x"\nsnapshot: standard\n---\nok\n{{ nope }}\n')
     res = runner.invoke(app, ["validate", str(f)])
     assert res.exit_code == 1 and f"{f.resolve()}:8: undefined variable" in res.output
+
+
+def test_one_bad_file_does_not_break_list_or_validate(tmp_path):
+    head = '---\nid: {id}\nversion: "1"\ndescription: "x"\nsnapshot: standard\n---\n'
+    (tmp_path / "trav.md.j2").write_text(head.format(id="trav") + '{% include "../../../../etc/passwd" %}\n')
+    (tmp_path / "loop.md.j2").write_text(head.format(id="loop") + "x\n{% for i in range(10**9) %}{% endfor %}\n")
+    (tmp_path / "bin.md.j2").write_bytes(head.format(id="bin").encode() + b"\xff\xfe\n")
+    (tmp_path / "good.md.j2").write_text(head.format(id="good") + "Hello {{ self_role }}\n")
+    res = runner.invoke(app, ["--templates", str(tmp_path), "list", "--json"])
+    assert res.exit_code == 0, res.output
+    rows = {r["id"]: r for r in json.loads(res.output)}
+    assert "unsafe partial name" in rows["trav"]["error"] and f"{tmp_path.resolve()}/trav.md.j2:7:" in rows["trav"]["error"]
+    assert "not UTF-8" in rows["bin"]["error"]
+    assert "error" not in rows["good"] and "error" not in rows["hsn"] and "error" not in rows["loop"]
+    res = runner.invoke(app, ["--templates", str(tmp_path), "validate", str(tmp_path)])
+    assert res.exit_code == 1
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert {ln.split(":")[0].rsplit("/", 1)[-1] for ln in lines if ".md.j2:" in ln} == {"trav.md.j2", "loop.md.j2", "bin.md.j2"}
+    assert "Traceback" not in res.output
+    res = runner.invoke(app, ["--templates", str(tmp_path), "render", "loop"])
+    assert res.exit_code == 1 and "loop.md.j2:8:" in res.output and "range" in res.output

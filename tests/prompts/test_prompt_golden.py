@@ -17,9 +17,8 @@ from prompt_paper_figures import (
     FIG_S8,
 )
 
-from harness.prompts import load_registry, render, sample_context
-from harness.prompts.templates import repo_templates_dir
-from harness.types import PromptContext
+from harness.prompts import load_registry, render, repo_templates_dir
+from harness.types import PromptContext, SnapshotFrame
 
 RA_SENTENCE = "You have a risk-averse personality, where the fear of negative loss (a collision) outweighs the desire for positive gain (successfully crossing)."
 ADV_YES = "you have a certain opening advantage and are advised to accelerate."
@@ -32,15 +31,47 @@ def registry():
     return load_registry([])  # repo templates only, whatever $HARNESS_TEMPLATES says
 
 
+# Hand-chosen numbers and their expected text, worked out by hand (not by the code under test):
+# 2 decimals, SVO fields 1 decimal, a value that rounds to zero loses its minus sign
+# (docs/prompts.md "Numbers"). No value is an exact rounding tie.
+INITIAL = {"ped_x0": (-12.3456, "-12.35"), "veh_y0": (-25.5, "-25.50"),
+           "ped_v0": (1.2, "1.20"), "veh_v0": (4.0, "4.00")}
+INITIAL_TEXT = {"{ped_initial_x}": "-12.35", "{veh_initial_y}": "-25.50",
+                "{ped_initial_speed}": "1.20", "{veh_initial_speed}": "4.00"}
+# field: (placeholder in the paper's Fig. S5, value, text) for three frames
+FRAME_VALUES = [
+    {"t": ("{t}", 0.0, "0.00"), "ped_x": ("{ped_x}", -12.3456, "-12.35"),
+     "ped_v": ("{ped_speed}", 1.2, "1.20"), "ped_dist": ("{ped_dist}", 12.3456, "12.35"),
+     "ped_ttc": ("{ped_ttcp}", 10.0, "10.00"), "veh_y": ("{veh_y}", -25.5, "-25.50"),
+     "veh_v": ("{veh_speed}", 4.0, "4.00"), "veh_dist": ("{veh_dist}", 25.5, "25.50"),
+     "veh_ttc": ("{veh_ttcp}", 6.3749, "6.37"), "svo_ped": ("{ped_SVO}", 45.04, "45.0"),
+     "svo_veh": ("{veh_SVO}", -0.04, "0.0"), "cum_entropy": ("{cum_entropy}", 0.004, "0.00"),
+     "svo_sum": ("{SVO_sum}", 45.0, "45.0")},
+    {"t": ("{t}", 0.05, "0.05"), "ped_x": ("{ped_x}", -0.004, "0.00"),
+     "ped_v": ("{ped_speed}", 0.0, "0.00"), "ped_dist": ("{ped_dist}", 0.004, "0.00"),
+     "ped_ttc": ("{ped_ttcp}", 10.0, "10.00"), "veh_y": ("{veh_y}", -0.001, "0.00"),
+     "veh_v": ("{veh_speed}", 6.0, "6.00"), "veh_dist": ("{veh_dist}", 0.001, "0.00"),
+     "veh_ttc": ("{veh_ttcp}", 0.00016, "0.00"), "svo_ped": ("{ped_SVO}", -12.345, "-12.3"),
+     "svo_veh": ("{veh_SVO}", 90.0, "90.0"), "cum_entropy": ("{cum_entropy}", 3.4567, "3.46"),
+     "svo_sum": ("{SVO_sum}", 77.655, "77.7")},
+    {"t": ("{t}", 0.1, "0.10"), "ped_x": ("{ped_x}", 2.499, "2.50"),
+     "ped_v": ("{ped_speed}", 2.999, "3.00"), "ped_dist": ("{ped_dist}", 2.499, "2.50"),
+     "ped_ttc": ("{ped_ttcp}", 0.8333, "0.83"), "veh_y": ("{veh_y}", -30.0, "-30.00"),
+     "veh_v": ("{veh_speed}", 3.0, "3.00"), "veh_dist": ("{veh_dist}", 30.0, "30.00"),
+     "veh_ttc": ("{veh_ttcp}", 9.996, "10.00"), "svo_ped": ("{ped_SVO}", 0.0, "0.0"),
+     "svo_veh": ("{veh_SVO}", -45.96, "-46.0"), "cum_entropy": ("{cum_entropy}", 12.0, "12.00"),
+     "svo_sum": ("{SVO_sum}", -45.96, "-46.0")},
+]
+
+
 def make_context(role="ped", *, n_frames=5, advantage=True, threshold=5.27) -> PromptContext:
-    base = sample_context(role, n_frames=n_frames, opening_advantage=advantage, entropy_threshold=threshold)
-    # distinctive initial conditions to see the formatting (2 decimals)
-    return dataclasses.replace(base, ped_x0=-12.3456, veh_y0=-25.5, ped_v0=1.2, veh_v0=4.0)
-
-
-def fmt(x: float, digits: int = 2) -> str:
-    s = f"{x:.{digits}f}"
-    return s[1:] if s.startswith("-") and float(s) == 0 else s
+    """``n_frames`` frames cycling through FRAME_VALUES, with the INITIAL conditions."""
+    frames = tuple(
+        SnapshotFrame(frame=i, **{k: v for k, (_ph, v, _text) in FRAME_VALUES[i % 3].items()})
+        for i in range(n_frames)
+    )
+    return PromptContext(role=role, frames=frames, opening_advantage=advantage,
+                         entropy_threshold=threshold, **{k: v for k, (v, _text) in INITIAL.items()})
 
 
 def bold_heading(text: str) -> str:
@@ -57,31 +88,21 @@ def exp_s2(ctx, ra=False) -> str:
     return text + (" " + RA_SENTENCE if ra else "")
 
 
-def exp_s3(ctx) -> str:
-    return (
-        bold_heading(FIG_S3.strip())
-        .replace("{ped_initial_x}", fmt(ctx.ped_x0))
-        .replace("{veh_initial_y}", fmt(ctx.veh_y0))
-        .replace("{ped_initial_speed}", fmt(ctx.ped_v0))
-        .replace("{veh_initial_speed}", fmt(ctx.veh_v0))
-    )
+def exp_s3() -> str:
+    text = bold_heading(FIG_S3.strip())
+    for placeholder, value in INITIAL_TEXT.items():
+        text = text.replace(placeholder, value)
+    return text
 
 
 def exp_s4() -> str:
     return bold_heading(FIG_S4.strip())
 
 
-def frame_line(template: str, f) -> str:
-    values = {
-        "{t}": fmt(f.t), "{ped_x}": fmt(f.ped_x), "{ped_speed}": fmt(f.ped_v), "{ped_dist}": fmt(f.ped_dist),
-        "{ped_ttcp}": fmt(f.ped_ttc), "{veh_y}": fmt(f.veh_y), "{veh_speed}": fmt(f.veh_v),
-        "{veh_dist}": fmt(f.veh_dist), "{veh_ttcp}": fmt(f.veh_ttc),
-    }
-    if f.svo_ped is not None:
-        values.update({"{ped_SVO}": fmt(f.svo_ped, 1), "{veh_SVO}": fmt(f.svo_veh, 1),
-                       "{cum_entropy}": fmt(f.cum_entropy), "{SVO_sum}": fmt(f.svo_sum, 1)})
-    for k, v in values.items():
-        template = template.replace(k, v)
+def frame_line(template: str, index: int) -> str:
+    """The paper's frame line with the hand-computed texts of frame ``index`` (0-based)."""
+    for placeholder, _value, text in FRAME_VALUES[index % 3].values():
+        template = template.replace(placeholder, text)
     assert "{" not in template, template
     return template
 
@@ -97,9 +118,9 @@ def exp_s5(ctx, fig: str, drop: tuple[str, ...] = ()) -> str:
         body = body.replace(piece, "")
     lines = []
     n = len(ctx.frames)
-    for i, f in enumerate(ctx.frames, start=1):
+    for i in range(1, n + 1):
         label = f"Frame {i}" + (" (Current frame)" if i == n else "")
-        lines.append(frame_line(f"{label} | {body}", f))
+        lines.append(frame_line(f"{label} | {body}", i - 1))
     return "\n\n".join([paras[0], paras[1], "\n".join(lines), paras[5]])
 
 
@@ -146,7 +167,7 @@ def test_paper_figures_are_consistent():
 def test_standard_strategies_golden(registry, strategy, role):
     ctx = make_context(role)
     prompt = render(strategy, ctx, registry=registry)
-    system = "\n\n".join([exp_s2(ctx, ra=strategy == "ra"), exp_s3(ctx), exp_s4()])
+    system = "\n\n".join([exp_s2(ctx, ra=strategy == "ra"), exp_s3(), exp_s4()])
     task = FIG_S6_SCOT.strip() if strategy == "scot" else FIG_S6_BASE.strip()
     user = "\n\n".join([exp_s5(ctx, FIG_S5_STANDARD), task, FIG_S8.strip()])
     assert_messages(prompt, system, user)
@@ -159,7 +180,7 @@ def test_standard_strategies_golden(registry, strategy, role):
 def test_hsn_golden(registry, role, advantage):
     ctx = make_context(role, advantage=advantage, n_frames=20)
     prompt = render("hsn", ctx, registry=registry)
-    system = "\n\n".join([exp_s2(ctx), exp_s3(ctx), exp_s4()])
+    system = "\n\n".join([exp_s2(ctx), exp_s3(), exp_s4()])
     user = "\n\n".join([exp_s5(ctx, FIG_S5_AUGMENTED), exp_decision(ctx, "PVA"), FIG_S8.strip()])
     assert_messages(prompt, system, user)
     text = prompt.messages[1]["content"]
@@ -198,15 +219,15 @@ def test_ablations_golden(registry, strategy, principles, drop):
         snapshot = exp_s5(ctx, FIG_S5_STANDARD)
     else:
         snapshot = exp_s5(ctx, FIG_S5_AUGMENTED, drop)
-    system = "\n\n".join([exp_s2(ctx), exp_s3(ctx), exp_s4()])
+    system = "\n\n".join([exp_s2(ctx), exp_s3(), exp_s4()])
     user = "\n\n".join([snapshot, exp_decision(ctx, principles), FIG_S8.strip()])
     assert_messages(prompt, system, user)
 
 
 def test_v_snapshot_suffix_is_sum_only(registry):
     line = render("v", make_context(), registry=registry).messages[1]["content"].split("\n")[4]
-    assert line.startswith("Frame 1 | ") and "SVO: 45.0]" in line
-    assert line.endswith("] | Sum of SVO: 85.0")
+    assert line.startswith("Frame 1 | ") and "SVO: 45.0]" in line and "SVO: 0.0]" in line
+    assert line.endswith("] | Sum of SVO: 45.0")
 
 
 def test_every_strategy_same_message_layout(registry):
@@ -234,4 +255,6 @@ def test_negative_zero_and_rounding(registry):
     ctx = make_context(n_frames=1)
     f = dataclasses.replace(ctx.frames[0], ped_x=-0.001, ped_dist=0.001, veh_y=1.005)
     text = render("base", dataclasses.replace(ctx, frames=(f,)), registry=registry).messages[1]["content"]
-    assert "Frame 1 (Current frame) | Time: 0.00 | Pedestrian: [Position: 0.00, Speed: 1.50, Distance to intersection: 0.00" in text
+    assert "Frame 1 (Current frame) | Time: 0.00 | Pedestrian: [Position: 0.00, Speed: 1.20, Distance to intersection: 0.00" in text
+    # 1.005 is stored as 1.00499999999999989...: it rounds down
+    assert "Vehicle: [Position: 1.00, Speed: 4.00" in text

@@ -205,3 +205,166 @@ def test_new_template_with_sandbox(tmp_path, ctx):
     write(user / "evil.md.j2", HEADER.format(id="evil", snap="standard") + "{{ frames.__class__.__mro__ }}\n")
     with pytest.raises(TemplateError):
         render("evil", ctx, registry=load_registry(user))
+
+
+# --- hostile templates (user template directories are untrusted; docs/prompts.md "Limits") -----
+
+def hostile(tmp_path, body: str, tid: str = "evil", files: dict[str, str] | None = None) -> Path:
+    """A user directory with one strategy ``tid`` (header + ``body``) and extra ``files``."""
+    user = tmp_path / "u"
+    write(user / f"{tid}.md.j2", HEADER.format(id=tid, snap="standard") + body)
+    for name, text in (files or {}).items():
+        write(user / name, text)
+    return user
+
+
+def assert_refused(user: Path, ctx, *, line: int, needle: str, tid: str = "evil", registry=None):
+    """render, template_hash / info or validate: a TemplateError at file:line, one line."""
+    reg = registry or TemplateRegistry([user, repo_templates_dir()])
+    with pytest.raises(TemplateError) as info:
+        reg.render(tid, ctx)
+    err = info.value
+    assert err.line == line, err
+    assert needle.lower() in err.message.lower(), err
+    assert "\n" not in str(err)
+    return err
+
+
+@pytest.mark.parametrize(
+    ("target", "needle"),
+    [
+        ("../../../../etc/passwd", "unsafe partial name"),
+        ("partials/../../../../etc/passwd", "unsafe partial name"),
+        ("/etc/passwd", "unsafe partial name"),
+        ("partials/x.txt", "must end in .md.j2"),
+    ],
+)
+def test_include_outside_the_templates_directory_is_refused(tmp_path, ctx, target, needle):
+    user = hostile(tmp_path, f'ok\n{{% include "{target}" %}}\n')
+    f = (user / "evil.md.j2").resolve()
+    reg = TemplateRegistry([user, repo_templates_dir()])
+    for call in (lambda: reg.template_hash("evil"), lambda: reg.render("evil", ctx),
+                 lambda: reg.dependencies("evil")):
+        with pytest.raises(TemplateError) as info:
+            call()
+        assert (info.value.file, info.value.line) == (str(f), 8), info.value
+        assert needle in info.value.message
+    issues = validate(f)
+    assert [(i.file, i.line) for i in issues] == [(str(f), 8)] and needle in issues[0].message
+    # the other strategies of the same registry still work
+    assert reg.render("base", ctx).messages[0]["role"] == "system"
+    assert {"base", "hsn"} <= set(reg.ids()) and reg.info("hsn").id == "hsn"
+
+
+def test_symlinked_partial_outside_the_directory_is_never_rendered(tmp_path, ctx):
+    secret = write(tmp_path / "outside" / "secret.md.j2", "TOP SECRET root:x:0:0\n")
+    user = hostile(tmp_path, 'a\n{% include "partials/s.md.j2" %}\n')
+    (user / "partials").mkdir()
+    (user / "partials" / "s.md.j2").symlink_to(secret)
+    reg = TemplateRegistry([user, repo_templates_dir()])
+    with pytest.raises(TemplateError) as info:
+        reg.render("evil", ctx)
+    assert "outside the templates directory" in info.value.message and info.value.line == 8
+    assert "TOP SECRET" not in str(info.value)
+    with pytest.raises(TemplateError, match="outside the templates directory"):
+        reg.template_hash("evil")
+    # /etc/passwd itself, as a partial and as a strategy file
+    if Path("/etc/passwd").is_file():
+        (user / "partials" / "s.md.j2").unlink()
+        (user / "partials" / "s.md.j2").symlink_to("/etc/passwd")
+        with pytest.raises(TemplateError, match="outside the templates directory"):
+            reg.render("evil", ctx)
+        (user / "leak.md.j2").symlink_to("/etc/passwd")
+        with pytest.raises(TemplateError, match="outside the templates directory"):
+            reg.info("leak")
+        issues = validate(user)
+        assert {Path(i.file).name for i in issues} >= {"leak.md.j2", "evil.md.j2"}, issues
+        assert not any("root:" in i.message for i in issues)
+    # a symlink that stays inside the directory is fine
+    (user / "partials" / "s.md.j2").unlink()
+    write(user / "partials" / "real.md.j2", "inside\n")
+    (user / "partials" / "s.md.j2").symlink_to(user / "partials" / "real.md.j2")
+    assert reg.render("evil", ctx).messages[0]["content"] == "a\ninside"
+
+
+@pytest.mark.parametrize(
+    ("body", "line", "needle"),
+    [
+        ("x\n{% for i in range(10**9) %}{% endfor %}\n", 8, "range"),
+        ("x\n{% for i in range(100000) %}{% for j in range(100000) %}{% endfor %}{% endfor %}\n", 8, "range"),
+        ("x\n{% for i in range(9000) %}{% for j in range(9000) %}{% endfor %}{% endfor %}\n", 8, "loop iterations"),
+        ("x\n{{ 9**(9**9) }}\n", 8, "power"),
+        ("x\n{{ 9.5**(9**9) }}\n", 8, "power"),
+        ("x\n{% set n = 2**4000 %}{{ n * n * n }}\n", 8, "integer"),
+        ("x\n{{ 'a'*300000000 }}\n", 8, "longer than"),
+        ("x\n{{ ['a']*300000000 }}\n", 8, "longer than"),
+        ("x\n{{ '%0300000000d' % 1 }}\n", 8, "format width"),
+        ("x\n{{ '{:>300000000}'.format(1) }}\n", 8, "format width"),
+        ("x\n{{ 'a'|center(300000000) }}\n", 8, "argument"),
+        ("x\n{{ 'a'|indent(300000000) }}\n", 8, "argument"),
+        ("x\n{{ 'a'.ljust(300000000) }}\n", 8, "ljust"),
+        ("x\n{{ lipsum(100000) }}\n", 8, "lipsum"),
+        ("x\n{% set ns = namespace(s='ab') %}{% for i in range(40) %}{% set ns.s = ns.s ~ ns.s %}{% endfor %}\n", 8, "longer than"),
+        ("x\n{% set ns = namespace(s='ab') %}{% for i in range(40) %}{% set ns.s = ns.s + ns.s %}{% endfor %}\n", 8, "longer than"),
+        ("x\n{% set ns = namespace(l=[1]) %}{% for i in range(40) %}{% set ns.l = [ns.l, ns.l] %}{% endfor %}\n", 8, "too large"),
+        ("x\n{% set s = 'ab'|replace('', 'x'*200000) %}{{ s|replace('x', 'y'*200000) }}\n", 8, "longer than"),
+        ("x\n{% set l = range(9000)|list %}{{ l|join('x'*200000) }}\n", 8, "longer than"),
+        ("{% for i in range(9000) %}" + "y" * 100 + "{% endfor %}\n", 7, "prompt exceeds"),
+        ("{% macro m(n) %}{{ m(n + 1) }}{% endmacro %}\n{{ m(0) }}\n", 7, "nested calls"),
+        ("x\n{{ 1/0 }}\n", 8, "ZeroDivisionError"),
+    ],
+)
+def test_render_is_bounded(tmp_path, ctx, body, line, needle):
+    user = hostile(tmp_path, body)
+    assert_refused(user, ctx, line=line, needle=needle)
+    issues = validate(user)
+    assert len(issues) == 1 and issues[0].line == line, issues
+
+
+def test_render_time_is_bounded(tmp_path, ctx):
+    from harness.prompts import RenderLimits
+
+    # 2**40 macro calls, no loop, no output, shallow recursion: only the clock stops it
+    body = ("{% macro m(n) %}{% if n %}{{ m(n - 1) }}{{ m(n - 1) }}{% endif %}{% endmacro %}\n"
+            "x\n{{ m(40) }}\n")
+    user = hostile(tmp_path, body)
+    reg = TemplateRegistry([user, repo_templates_dir()], limits=RenderLimits(timeout_s=0.3))
+    err = assert_refused(user, ctx, line=7, needle="time limit", registry=reg)
+    assert "0.3 s" in err.message
+    assert reg.render("base", ctx).template_id == "base"  # the limits do not hurt real prompts
+
+
+def test_include_cycle_is_refused(tmp_path, ctx):
+    user = hostile(tmp_path, 'a\n{% include "partials/x.md.j2" %}\n', files={
+        "partials/x.md.j2": '{% include "partials/y.md.j2" %}\n',
+        "partials/y.md.j2": 'b\n{% include "partials/x.md.j2" %}\n'})
+    with pytest.raises(TemplateError, match="include cycle") as info:
+        TemplateRegistry([user]).template_hash("evil")
+    assert info.value.file.endswith("y.md.j2") and info.value.line == 2
+
+
+def test_undecodable_or_huge_files_are_template_errors(tmp_path, ctx):
+    user = tmp_path / "u"
+    f = write(user / "bin.md.j2", HEADER.format(id="bin", snap="standard") + "ok\n")
+    f.write_bytes(f.read_bytes() + b"caf\xe9 \xff\xfe\n")
+    big = write(user / "big.md.j2", HEADER.format(id="big", snap="standard") + "y" * 300_000 + "\n")
+    write(user / "good.md.j2", HEADER.format(id="good", snap="standard") + "fine {{ n_frames }}\n")
+    reg = TemplateRegistry([user, repo_templates_dir()])
+    for tid, file, line, needle in (("bin", f, 8, "not UTF-8"), ("big", big, 0, "bytes")):
+        for call in (lambda t=tid: reg.info(t), lambda t=tid: reg.template_hash(t),
+                     lambda t=tid: reg.render(t, ctx)):
+            with pytest.raises(TemplateError) as info:
+                call()
+            assert info.value.file == str(file.resolve()) and needle in info.value.message
+            assert info.value.line == line
+    assert reg.render("good", ctx).messages[0]["content"] == "fine 4"
+    issues = validate(user)
+    assert sorted(Path(i.file).name for i in issues) == ["big.md.j2", "bin.md.j2"], issues
+
+
+def test_one_exception_type_for_every_template_problem(tmp_path, ctx):
+    with pytest.raises(TemplateError):
+        load_registry([]).render("no-such-template", ctx)
+    with pytest.raises(KeyError):  # still a KeyError for older callers
+        load_registry([]).info("no-such-template")
+    assert issubclass(TemplateError, ValueError)
