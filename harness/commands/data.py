@@ -19,17 +19,19 @@ app = typer.Typer(help="Trajectory data: verify, summary, keyframes (docs/data-f
 _DIR = typer.Argument(..., help="data directory with games.csv and frames.csv",
                       exists=False, file_okay=False)
 _CONFIG = typer.Option(None, "--game-config", help="game configuration YAML (default: paper)")
-_CACHE = typer.Option(True, "--cache/--no-cache",
-                      help="use / write the columnar .cache.npz beside the CSVs")
+#: Accepted and ignored: the loader keeps no cache any more (docs/decisions.md "Data").
+_NO_CACHE = typer.Option(True, "--cache/--no-cache", hidden=True)
 
 
-def _load(path: Path, cache: bool):
+def _load(path: Path, config=None):
+    """The data set at ``path``, checked against ``config`` (default: the paper's game)."""
     from rich.console import Console
 
     from harness.data import DataFormatError, load_dataset
+    from harness.game import DEFAULT_CONFIG
 
     try:
-        return load_dataset(path, cache=cache)
+        return load_dataset(path, config=config or DEFAULT_CONFIG)
     except DataFormatError as exc:
         Console(stderr=True).print(f"[red]data format error:[/red] {exc}", highlight=False)
         raise typer.Exit(2) from None
@@ -56,7 +58,7 @@ def verify(
     score_tol: float = typer.Option(1e-3, help="absolute tolerance on recorded scores"),
     max_show: int = typer.Option(50, help="mismatches to print (all are counted)"),
     game_config: Path | None = _CONFIG,
-    cache: bool = _CACHE,
+    _cache: bool = _NO_CACHE,
 ) -> None:
     """Re-simulate every game and report each one whose recorded states, terminal frame,
     outcome or scores disagree. Exit code 1 if any mismatch, 2 on a format error."""
@@ -65,8 +67,9 @@ def verify(
     from harness.data import verify_dataset
 
     console = Console(highlight=False)
-    ds = _load(path, cache)
-    rep = verify_dataset(ds, _config(game_config), tol=tol, score_tol=score_tol)
+    cfg = _config(game_config)
+    ds = _load(path, cfg)
+    rep = verify_dataset(ds, cfg, tol=tol, score_tol=score_tol)
     console.print(f"{_label(ds)}: {rep.n_games} games, checked {', '.join(rep.checked)}")
     if rep.ok:
         console.print("[green]OK[/green]: every game re-simulates exactly as recorded")
@@ -91,7 +94,7 @@ def summary(
                                  help="JSON lines: one per game, then one {\"summary\": ...}"),
     head: int = typer.Option(10, help="games to list in the table (-1 all, 0 none)"),
     game_config: Path | None = _CONFIG,
-    cache: bool = _CACHE,
+    _cache: bool = _NO_CACHE,
 ) -> None:
     """Per-game outcome, scores, duration and category (C1-C7), and the population summary
     with the chi-square tests of Methods 4.1."""
@@ -100,8 +103,8 @@ def summary(
 
     from harness.data import game_table, population_summary
 
-    ds = _load(path, cache)
     cfg = _config(game_config)
+    ds = _load(path, cfg)
     table = game_table(ds, cfg)
     pop = population_summary(ds, cfg, table)
     if as_json:
@@ -149,7 +152,7 @@ def keyframes(
     seed: int = typer.Option(0, help="seed of the constant-speed frame choice and the order"),
     out: Path = typer.Option(..., "--out", help="output CSV (game_id, frame, role, kind, ...)"),
     allow_fewer: bool = typer.Option(False, help="write the largest 1:1:1 sample if short"),
-    cache: bool = _CACHE,
+    _cache: bool = _NO_CACHE,
 ) -> None:
     """Sample acc / dec / con keyframes 1:1:1 (Methods 4.2) in ONE seeded interleaved order,
     so the first N rows are a 1:1:1 prefix. Exit code 1 if the data cannot supply --count."""
@@ -160,7 +163,7 @@ def keyframes(
         write_keyframes,
     )
 
-    ds = _load(path, cache)
+    ds = _load(path)
     cands = extract_candidates(ds, seed)
     c = cands.counts()
     typer.echo(f"{_label(ds)}: candidates acc {c['acc']}, dec {c['dec']}, con {c['con']}")
@@ -247,9 +250,9 @@ def calibrate(
     loose: bool | None = typer.Option(None, "--loose/--strict",
                                       help="wider bounds (default: loose below 32 groups)"),
     as_json: bool = typer.Option(False, "--json", help="print the report as JSON"),
-    cache: bool = _CACHE,
+    _cache: bool = _NO_CACHE,
 ) -> None:
-    """Compare a population with the paper's figures (DESIGN.md calibration table): each
+    """Compare a population with the paper's figures (docs/population.md "Calibration"): each
     target beside the achieved value. Exit code 1 if any target misses."""
     from rich.console import Console
     from rich.table import Table
@@ -266,8 +269,8 @@ def calibrate(
         raise typer.Exit(2)
     else:
         hh_dir, hr_dir = _population_dirs(path)
-        hh = _load(hh_dir, cache)
-        hr = _load(hr_dir, cache) if hr_dir is not None else None
+        hh = _load(hh_dir)
+        hr = _load(hr_dir) if hr_dir is not None else None
     if loose is None:
         loose = len(hh) < 3456
     rep = calibration_report(hh, hr, loose=loose)

@@ -12,7 +12,7 @@ Rules (docs/data-format.md, docs/decisions.md): frame 0 is never an acc/dec keyf
 no earlier action to transition from); a hold run may start at frame 0. The terminal frame's
 action is never applied, so it is neither a keyframe nor part of a run. No margin to the game
 end is required: the open loop scores the 40 frames after the keyframe and, where the
-recording ends first, the opponent holds its last speed (DESIGN.md).
+recording ends first, the opponent holds its last speed (docs/decisions.md "Data").
 
 The three kinds are sampled 1:1:1 through ONE seeded order (:func:`keyframe_order`): each kind
 shuffled, then interleaved round-robin acc, dec, con. A sample of ``count`` keyframes is the

@@ -70,23 +70,18 @@ def test_round_trip(tmp_path):
         "game_id,frame,ped_action,veh_action"
 
 
-def test_cache_is_used_and_invalidated(tmp_path):
+def test_loading_writes_nothing(tmp_path):
     ds = random_policy_dataset(20, seed=1)
     d = write_dataset(ds, tmp_path / "c")
-    a = load_dataset(d, cache=True)
-    assert (d / ".cache.npz").is_file()
-    b = load_dataset(d, cache=True)
-    assert b.content_hash() == a.content_hash()
-    assert {k: v.tolist() for k, v in b.meta.items()} == {k: v.tolist() for k, v in a.meta.items()}
-    np.testing.assert_array_equal(b.recorded["veh_y"], a.recorded["veh_y"])
-    # change one action: the cache must not be served
-    lines = (d / "frames.csv").read_text().splitlines()
-    parts = lines[1].split(",")
-    parts[2] = "dec" if parts[2] != "dec" else "acc"
-    lines[1] = ",".join(parts)
-    (d / "frames.csv").write_text("\n".join(lines) + "\n")
-    c = load_dataset(d, cache=True)
-    assert c.ped_action[0] != a.ped_action[0]
+    before = sorted((p.name, p.stat().st_mtime_ns) for p in d.iterdir())
+    d.chmod(0o555)  # a read-only data directory loads the same
+    try:
+        a = load_dataset(d)
+        b = load_dataset(d, cache=True)  # the old keyword is accepted and ignored
+    finally:
+        d.chmod(0o755)
+    assert a.content_hash() == b.content_hash() == ds.content_hash()
+    assert sorted((p.name, p.stat().st_mtime_ns) for p in d.iterdir()) == before
 
 
 # --- errors: file, line and column of the first problem -----------------------------------------
@@ -171,19 +166,37 @@ def test_missing_files_and_bad_json(tmp_path):
         load_dataset(d)
 
 
-def test_fast_and_csv_paths_agree(tmp_path):
-    from harness.data.io import _parse
+def test_numbers_are_bit_identical_to_float(tmp_path):
+    """The vectorised reader gives exactly float() / int() of each field, whatever its form."""
+    rng = np.random.default_rng(4)
+    n = 400
+    values = rng.normal(0, 20, n) * 10.0 ** rng.integers(-3, 3, n)
+    texts = []
+    for i, v in enumerate(values):
+        form = i % 10
+        if form < 5:
+            texts.append(f"{v:.{i % 9}f}")  # plain decimals, 0..8 digits after the point
+        elif form == 5:
+            texts.append(f"{v:.17g}")  # exponents sometimes
+        elif form == 6:
+            texts.append(repr(float(v)))  # shortest round trip
+        elif form == 7:
+            texts.append(f" {v:.3f} ")  # spaces: float() accepts them
+        elif form == 8:
+            texts.append(f"{abs(v):.15f}")  # many digits (beyond 2**53 for large values)
+        else:
+            texts.append(f"+{abs(v):.2f}" if v > 0 else f"-0.{i:06d}")
+    ped_x = [f"-{i % 7}.{i:012d}" for i in range(n)]  # 13 digits: exact path
+    frames = "game_id,frame,ped_action,veh_action,ped_x,ped_v\n" + "".join(
+        f"g{i},0{'' if i % 3 else '0'},hold,hold,{ped_x[i]},{texts[i]}\n" for i in range(n))
+    games = "game_id,ped_x0,veh_y0,ped_v0,veh_v0\n" + "".join(f"g{i},-15,-30,1.5,3\n" for i in range(n))
+    d = write_dir(tmp_path / "num", games=games, frames=frames)
+    from harness.data.frames_csv import read_frames
 
-    ds = random_policy_dataset(25, seed=9)
-    d = write_dataset(ds, tmp_path / "f")
-    fast = _parse(d, {}, fast_path=True)
-    slow = _parse(d, {}, fast_path=False)
-    assert fast.content_hash() == slow.content_hash()
-    for k in slow.recorded:
-        np.testing.assert_allclose(fast.recorded[k], slow.recorded[k], rtol=0, atol=1e-12)
-    # exotic but valid numbers (exponent, leading dot) go through the csv path
-    text = (d / "frames.csv").read_text()
-    assert ",-15.000000," in text
-    text = text.replace(",-15.000000,", ",-1.5e1,", 1)
-    (d / "frames.csv").write_text(text)
-    assert load_dataset(d).content_hash() == ds.content_hash()
+    cols = read_frames(d / "frames.csv", ("game_id", "frame", "ped_action", "veh_action"),
+                       ("ped_x", "ped_v"), {f"g{i}": i for i in range(n)}, "games.csv")
+    got_v = cols.recorded["ped_v"]
+    assert [float(t) for t in texts] == got_v.tolist()
+    assert np.array_equal(np.signbit([float(t) for t in texts]), np.signbit(got_v))  # -0.0 too
+    assert [float(t) for t in ped_x] == cols.recorded["ped_x"].tolist()
+    assert cols.frame.tolist() == [0] * n

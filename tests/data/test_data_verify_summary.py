@@ -63,7 +63,7 @@ def test_verify_catches_tampered_state(data_dir):
     assert not rep.ok
     assert [(m.game_id, m.what, m.column, m.frame) for m in rep.mismatches] == \
         [("g00000", "state", "veh_y", 10)]
-    r = runner.invoke(app, ["verify", str(data_dir), "--no-cache"])
+    r = runner.invoke(app, ["verify", str(data_dir)])
     assert r.exit_code == 1
     assert "g00000" in r.output and "veh_y" in r.output
 
@@ -213,5 +213,5 @@ def test_summary_cli(data_dir):
 def test_cli_format_error_exit_code(tmp_path):
     (tmp_path / "games.csv").write_text("game_id\n")
     (tmp_path / "frames.csv").write_text("")
-    r = runner.invoke(app, ["verify", str(tmp_path), "--no-cache"])
+    r = runner.invoke(app, ["verify", str(tmp_path)])
     assert r.exit_code == 2
