@@ -60,14 +60,15 @@ class FrameColumns:
 class _Fields:
     """Start and length of every field of the body, (n, ncol) each, quotes removed."""
 
-    def __init__(self, path: Path, data: np.ndarray, body0: int, ncol: int):
+    def __init__(self, path: Path, data: np.ndarray, body0: int, ncol: int, quoted: bool):
         self.path, self.data = path, data
         body = data[body0:]
         sep = np.flatnonzero((body == _COMMA) | (body == _NL)) + body0
-        n_lines = int(np.count_nonzero(body == _NL))
+        nl = data[sep] == _NL
+        n_lines = int(np.count_nonzero(nl))
         ok = len(sep) == n_lines * ncol
         if ok and n_lines:
-            is_nl = (data[sep] == _NL).reshape(n_lines, ncol)
+            is_nl = nl.reshape(n_lines, ncol)
             ok = bool(is_nl[:, -1].all() and not is_nl[:, :-1].any())
         if not ok:
             self._bad_field_count(body, body0, ncol)
@@ -79,7 +80,7 @@ class _Fields:
             starts[1:, 0] = ends[:-1, -1] + 1
             starts[0, 0] = body0
         self.starts, self.lens = starts, ends - starts
-        if np.any(body == _QUOTE):
+        if quoted:
             self._unquote()
         self.pad = max(int(self.lens.max()) if n_lines else 0, 4)
         self.padded = np.concatenate([np.zeros(self.pad, np.uint8), data, np.zeros(self.pad, np.uint8)])
@@ -147,6 +148,9 @@ def _decimals(f: _Fields, j: int, *, integer: bool) -> tuple[np.ndarray, np.ndar
     The digits of a plain field are read as one integer ``m`` with ``d`` digits after the point
     (float64 arithmetic on integers below 2**53 is exact); the value ``m / 10**d`` is then one
     correctly rounded division of two exact numbers, i.e. bit-identical to ``float(text)``.
+    ``m`` comes from one dot product: with the point read as a digit 0 the field's digits are
+    ``r = A * 10q + B`` (A the integer part, B < q = 10**d the fraction digits), and
+    ``m = A * q + B = (r - B) / 10 + B``.
     Fields with more digits, or anything else, are left to the caller (mask False).
     """
     n = f.n
@@ -172,17 +176,17 @@ def _decimals(f: _Fields, j: int, *, integer: bool) -> tuple[np.ndarray, np.ndar
         out = np.where(neg, -m, m)
         return np.where(plain, out, 0).astype(np.int64), plain
     dot = mat == _DOT
-    n_dots = dot.sum(axis=1)
+    n_dots = np.count_nonzero(dot, axis=1)
     plain = fits & (digit | dot).all(axis=1) & (n_dots <= 1) & (lens - neg - n_dots >= 1)
-    d = np.where(digit, dig, 0).astype(np.float64)
-    # digits left of the point move one place down: m = sum d*w1 - 9 * sum_{left of point} d*w2
-    point = np.where(n_dots == 1, dot.argmax(axis=1), 0)  # no point: nothing is left of it
-    w2 = np.concatenate([10.0 ** (width - 2 - k[:-1]), [0.0]])
-    r = d @ w1
-    m = r - 9.0 * (np.where(k[None, :] < point[:, None], d, 0.0) @ w2)
+    dig[~digit] = 0  # the point (and junk of rows that are not plain) counts as digit 0
+    r = dig.astype(np.float64) @ w1  # the digits with the point as a 0 digit: A * 10q + B
     plain &= r <= _EXACT
-    frac = np.where(n_dots == 1, width - 1 - point, 0)
-    v = m / 10.0**frac
+    has_point = n_dots == 1
+    frac = np.where(has_point, width - 1 - dot.argmax(axis=1), 0)
+    q = 10.0**frac  # place value of the point's position; B < q are the fraction digits
+    b = np.fmod(r, q)
+    m = np.where(has_point, (r - b) / 10.0 + b, r)  # A * q + B: every step exact below 2**53
+    v = m / q
     return np.where(plain, np.where(neg, -v, v), 0.0), plain
 
 
@@ -278,7 +282,8 @@ def read_frames(path: Path, required: tuple[str, ...], optional: tuple[str, ...]
         cr = raw.find(b"\r")
         if cr >= 0:
             raise DataFormatError(path, raw.count(b"\n", 0, cr) + 1, None, "stray carriage return (CR)")
-    raw = raw.rstrip(b"\n") + b"\n"
+    if not raw.endswith(b"\n") or raw.endswith(b"\n\n"):  # one final newline, no blank lines
+        raw = raw.rstrip(b"\n") + b"\n"
     head_end = raw.find(b"\n")
     header = [h.strip() for h in raw[:head_end].decode("utf-8").split(",")]
     header = [h[1:-1] if len(h) >= 2 and h[0] == h[-1] == '"' else h for h in header]
@@ -295,7 +300,7 @@ def read_frames(path: Path, required: tuple[str, ...], optional: tuple[str, ...]
         if c not in seen:
             raise DataFormatError(path, 1, c, "missing required column")
     col = {c: j for j, c in enumerate(header)}
-    f = _Fields(path, np.frombuffer(raw, dtype=np.uint8), head_end + 1, len(header))
+    f = _Fields(path, np.frombuffer(raw, dtype=np.uint8), head_end + 1, len(header), b'"' in raw[head_end:])
     empty = np.zeros(0, np.int64)
     columns = FrameColumns(path, f.n, empty, empty, empty, empty)
     columns.game = _games(f, col["game_id"], index, games_file, columns)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from data_helpers import FRAMES, GAMES, write_dir
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from harness.commands.data import app
@@ -146,3 +148,29 @@ def test_game_ids_cannot_hold_separators(tmp_path):
     ds.game_id[0] = "a,b"
     with pytest.raises(ValueError, match="must not contain commas"):
         write_dataset(ds, tmp_path / "w")
+
+
+@settings(max_examples=60)
+@given(st.data())
+def test_any_corruption_is_a_data_format_error(tmp_path_factory, data):
+    """Random byte edits of a valid data set: it loads, or a DataFormatError says why."""
+    d = tmp_path_factory.mktemp("fuzz")
+    ds = random_policy_dataset(3, seed=1)
+    write_dataset(ds, d)
+    name = data.draw(st.sampled_from(["games.csv", "frames.csv"]))
+    raw = bytearray((d / name).read_bytes())
+    for _ in range(data.draw(st.integers(1, 4))):
+        pos = data.draw(st.integers(0, len(raw) - 1))
+        byte = data.draw(st.sampled_from(list(b',"\n\r-.019eE+ aghold\xff\x00')))
+        edit = data.draw(st.sampled_from(["set", "insert", "delete"]))
+        if edit == "set":
+            raw[pos] = byte
+        elif edit == "insert":
+            raw.insert(pos, byte)
+        else:
+            del raw[pos]
+    (d / name).write_bytes(bytes(raw))
+    try:
+        load_dataset(d)
+    except DataFormatError as exc:
+        assert "\n" not in str(exc) and ("games.csv" in str(exc) or "frames.csv" in str(exc))
