@@ -9,6 +9,7 @@ of the offending key.
 from __future__ import annotations
 
 import re
+import reprlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -30,6 +31,13 @@ FIELD_FRAME_ATTRS: dict[str, tuple[str, ...]] = {
 }
 
 _ID_PATTERN = r"^[a-z0-9][a-z0-9_\-]*$"
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxdict, _REPR.maxstring, _REPR.maxother = 2, 4, 4, 60, 60
+
+
+def _short(value: Any) -> str:
+    """A bounded repr (a YAML alias bomb must not hang an error message)."""
+    return _REPR.repr(value)
 
 
 class TemplateHeader(BaseModel):
@@ -50,7 +58,7 @@ class TemplateHeader(BaseModel):
     @classmethod
     def _id(cls, value: Any, info: ValidationInfo) -> Any:
         if not isinstance(value, str) or not re.match(_ID_PATTERN, value):
-            raise ValueError(f"invalid id {value!r}: use lowercase letters, digits, '_' or '-'")
+            raise ValueError(f"invalid id {_short(value)}: use lowercase letters, digits, '_' or '-'")
         expected = (info.context or {}).get("expected_id")
         if expected is not None and value != expected:
             raise ValueError(f"id {value!r} must equal the file name's stem {expected!r}")
@@ -60,7 +68,7 @@ class TemplateHeader(BaseModel):
     @classmethod
     def _version(cls, value: Any) -> str:
         if isinstance(value, bool) or not isinstance(value, str | int | float):
-            raise ValueError(f"invalid version {value!r}: use a string")
+            raise ValueError(f"invalid version {_short(value)}: use a string")
         return str(value)
 
     @field_validator("description", mode="before")
@@ -80,10 +88,10 @@ class TemplateHeader(BaseModel):
         if isinstance(value, list) and all(isinstance(s, str) for s in value):
             bad = [s for s in value if s not in AUGMENTED_FIELDS]
             if bad:
-                raise ValueError(f"unknown snapshot field(s) {bad}; allowed: {list(AUGMENTED_FIELDS)}")
+                raise ValueError(f"unknown snapshot field(s) {_short(bad)}; allowed: {list(AUGMENTED_FIELDS)}")
             return frozenset(value)
         raise ValueError(
-            f"snapshot must be 'standard', 'augmented' or a list of {list(AUGMENTED_FIELDS)}, got {value!r}"
+            f"snapshot must be 'standard', 'augmented' or a list of {list(AUGMENTED_FIELDS)}, got {_short(value)}"
         )
 
 
@@ -195,6 +203,8 @@ def parse_header(path: str | Path, text: str) -> TemplateInfo:
         mark = getattr(exc, "problem_mark", None)
         line = mark.line + 2 if mark is not None else 1
         raise TemplateError(path, line, f"invalid YAML header: {getattr(exc, 'problem', exc)}") from None
+    except RecursionError:
+        raise TemplateError(path, 2, "invalid YAML header: nested too deeply") from None
     if not isinstance(data, dict):
         raise TemplateError(path, 2, "YAML header must be a mapping")
     data = {k: v for k, v in data.items() if v is not None and v != ""}  # empty = missing

@@ -86,32 +86,44 @@ _NUMBER = re.compile(r"\d+")
 
 
 def size_of(obj: Any, limit: int) -> int:
-    """Characters plus items of ``obj``, nested containers expanded; RenderLimitError past ``limit``.
+    """Length of ``obj``'s text (``str``), estimated from above for containers and numbers.
 
-    Every visited element counts at least 1, so the walk itself costs at most ``limit`` steps.
+    Nested containers are expanded (a list of the same list twice counts twice), each element
+    counts its repr plus a separator, and every visited element counts at least 1, so the walk
+    itself costs at most ``limit`` steps. RenderLimitError past ``limit``.
     """
+    if isinstance(obj, str):
+        if len(obj) > limit:
+            raise RenderLimitError(f"text longer than {limit} characters")
+        return len(obj)
     total = 0
     stack = [obj]
     while stack:
         o = stack.pop()
         if isinstance(o, str | bytes):
-            total += max(1, len(o))
+            total += len(o) + 4  # quotes and separator
+        elif isinstance(o, bool) or o is None:
+            total += 7
+        elif isinstance(o, int):
+            total += o.bit_length() // 3 + 4  # decimal digits, sign and separator
+        elif isinstance(o, float):
+            total += 26
         elif isinstance(o, list | tuple | set | frozenset):
-            total += 1
+            total += 2 + 2 * len(o)
             stack.extend(o)
         elif isinstance(o, dict):
-            total += 1
+            total += 2 + 4 * len(o)
             stack.extend(o.keys())
             stack.extend(o.values())
         elif isinstance(o, Namespace):
-            total += 1
+            total += 13
             stack.append(dict(object.__getattribute__(o, "_Namespace__attrs")))
         elif isinstance(o, range):
-            total += max(1, len(o))
-        else:
-            total += 1
+            total += 30
+        else:  # objects print as their repr (a SnapshotFrame: about 300 characters)
+            total += 400
         if total > limit:
-            raise RenderLimitError(f"value too large: more than {limit} characters or items")
+            raise RenderLimitError(f"value too large: its text would exceed {limit} characters")
     return total
 
 

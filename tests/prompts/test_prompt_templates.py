@@ -368,3 +368,16 @@ def test_one_exception_type_for_every_template_problem(tmp_path, ctx):
     with pytest.raises(KeyError):  # still a KeyError for older callers
         load_registry([]).info("no-such-template")
     assert issubclass(TemplateError, ValueError)
+
+
+def test_hostile_yaml_headers(tmp_path):
+    levels = ["&a [x, x, x, x, x, x, x, x, x]"] + [
+        f"&{c} [{', '.join(['*' + p] * 9)}]" for p, c in zip("abcdefgh", "bcdefghi", strict=True)]
+    bomb = "[" + ", ".join(levels) + "]"  # 9**9 leaves through aliases, inside one key
+    for key, value, needle in (("snapshot", bomb, "snapshot must be"), ("version", bomb, "invalid version"),
+                               ("description", "[" * 3000 + "]" * 3000, "nested too deeply")):
+        header = {"id": "hy", "version": '"1"', "description": "d", "snapshot": "standard", key: value}
+        f = write(tmp_path / key / "hy.md.j2", "---\n" + "".join(f"{k}: {v}\n" for k, v in header.items()) + "---\nx\n")
+        issues = validate(f)
+        assert len(issues) == 1 and needle in issues[0].message, issues
+        assert len(issues[0].message) < 300
