@@ -1,11 +1,13 @@
-"""The one exception of the data format, and reading a data file as UTF-8 text.
+"""The one exception of the data format, and the text rules both CSV readers share.
 
 :class:`DataFormatError` names the file, the line (1 = the header) and the column of the first
-problem (docs/data-format.md "Validation").
+problem (docs/data-format.md "Validation"); :func:`read_bytes` reads a file as UTF-8 text,
+:func:`check_header` checks its header line, :func:`parse_number` one numeric field.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 _BOM = b"\xef\xbb\xbf"
@@ -60,3 +62,41 @@ def read_bytes(path: Path) -> bytes:
     if nul >= 0:
         raise DataFormatError(path, raw.count(b"\n", 0, nul) + 1, None, "NUL byte (a binary file?)")
     return raw
+
+
+def parse_number(text: str, *, integer: bool = False) -> int | float:
+    """The number in one field (``int()`` / ``float()`` rules, finite).
+
+    Raises:
+        ValueError: with the problem as the data-format messages word it (empty required
+            value, not an integer, not a number, not a finite number).
+    """
+    if text.strip() == "":
+        raise ValueError("empty required value")
+    try:
+        value = int(text) if integer else float(text)
+    except ValueError:
+        raise ValueError(f"not an integer: {text!r}" if integer else f"not a number: {text!r}") from None
+    if not integer and not math.isfinite(value):
+        raise ValueError(f"not a finite number: {text!r}")
+    return value
+
+
+def check_header(path: Path, header: list[str], required: tuple[str, ...]) -> list[str]:
+    """The column names (stripped), checked: none empty, none twice, every required one present.
+
+    Raises:
+        DataFormatError: at line 1, naming the column.
+    """
+    names = [h.strip() for h in header]
+    seen: set[str] = set()
+    for h in names:
+        if h == "":
+            raise DataFormatError(path, 1, None, "empty column name in the header")
+        if h in seen:
+            raise DataFormatError(path, 1, h, "duplicate column in the header")
+        seen.add(h)
+    for col in required:
+        if col not in seen:
+            raise DataFormatError(path, 1, col, "missing required column")
+    return names

@@ -11,14 +11,13 @@ docs/data-format.md "frames.csv".
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from harness.data.errors import DataFormatError, read_bytes
+from harness.data.errors import DataFormatError, check_header, parse_number, read_bytes
 from harness.game import ACTION_CODES
 
 _COMMA, _NL, _QUOTE, _MINUS, _DOT, _ZERO = 44, 10, 34, 45, 46, 48
@@ -190,34 +189,17 @@ def _decimals(f: _Fields, j: int, *, integer: bool) -> tuple[np.ndarray, np.ndar
     return np.where(plain, np.where(neg, -v, v), 0.0), plain
 
 
-def _ints(f: _Fields, j: int, col: str, columns: FrameColumns) -> np.ndarray:
-    out, plain = _decimals(f, j, integer=True)
+def _numbers(f: _Fields, j: int, col: str, columns: FrameColumns, *, integer: bool) -> np.ndarray:
+    """Column ``j``: the plain fields vectorised, the others one by one (naming the first bad one)."""
+    out, plain = _decimals(f, j, integer=integer)
     for i in np.flatnonzero(~plain).tolist():
-        s = f.text(i, j)
-        if s.strip() == "":
-            columns.fail(i, col, "empty required value")
+        text = f.text(i, j)
         try:
-            v = int(s)
-        except ValueError:
-            columns.fail(i, col, f"not an integer: {s!r}")
-        if abs(v) >= 2**62:
-            columns.fail(i, col, f"frame number {s.strip()} out of range")
-        out[i] = v
-    return out
-
-
-def _floats(f: _Fields, j: int, col: str, columns: FrameColumns) -> np.ndarray:
-    out, plain = _decimals(f, j, integer=False)
-    for i in np.flatnonzero(~plain).tolist():
-        s = f.text(i, j)
-        if s.strip() == "":
-            columns.fail(i, col, "empty required value")
-        try:
-            v = float(s)
-        except ValueError:
-            columns.fail(i, col, f"not a number: {s!r}")
-        if not math.isfinite(v):
-            columns.fail(i, col, f"not a finite number: {s!r}")
+            v = parse_number(text, integer=integer)
+        except ValueError as exc:
+            columns.fail(i, col, str(exc))
+        if integer and abs(v) >= 2**62:
+            columns.fail(i, col, f"frame number {text.strip()} out of range")
         out[i] = v
     return out
 
@@ -289,23 +271,14 @@ def read_frames(path: Path, required: tuple[str, ...], optional: tuple[str, ...]
     header = [h[1:-1] if len(h) >= 2 and h[0] == h[-1] == '"' else h for h in header]
     if header == [""]:
         raise DataFormatError(path, 1, None, "empty file (no header)")
-    seen: set[str] = set()
-    for h in header:
-        if h == "":
-            raise DataFormatError(path, 1, None, "empty column name in the header")
-        if h in seen:
-            raise DataFormatError(path, 1, h, "duplicate column in the header")
-        seen.add(h)
-    for c in required:
-        if c not in seen:
-            raise DataFormatError(path, 1, c, "missing required column")
+    header = check_header(path, header, required)
     col = {c: j for j, c in enumerate(header)}
     f = _Fields(path, np.frombuffer(raw, dtype=np.uint8), head_end + 1, len(header), b'"' in raw[head_end:])
     empty = np.zeros(0, np.int64)
     columns = FrameColumns(path, f.n, empty, empty, empty, empty)
     columns.game = _games(f, col["game_id"], index, games_file, columns)
-    columns.frame = _ints(f, col["frame"], "frame", columns)
+    columns.frame = _numbers(f, col["frame"], "frame", columns, integer=True)
     columns.ped_action = _actions(f, col["ped_action"], "ped_action", columns)
     columns.veh_action = _actions(f, col["veh_action"], "veh_action", columns)
-    columns.recorded = {c: _floats(f, col[c], c, columns) for c in optional if c in col}
+    columns.recorded = {c: _numbers(f, col[c], c, columns, integer=False) for c in optional if c in col}
     return columns

@@ -8,12 +8,11 @@ physical lines. docs/data-format.md "games.csv".
 from __future__ import annotations
 
 import csv
-import math
 from pathlib import Path
 
 import numpy as np
 
-from harness.data.errors import DataFormatError, read_bytes
+from harness.data.errors import DataFormatError, check_header, parse_number, read_bytes
 
 #: Characters a game_id may not contain (frames.csv is read without csv quoting rules).
 GAME_ID_FORBIDDEN = ',"\r\n'
@@ -49,17 +48,7 @@ class GamesTable:
         while rows and not rows[-1]:  # trailing blank lines
             rows.pop()
             lines.pop()
-        self.header = [h.strip() for h in header]
-        seen: set[str] = set()
-        for h in self.header:
-            if h == "":
-                raise DataFormatError(path, 1, None, "empty column name in the header")
-            if h in seen:
-                raise DataFormatError(path, 1, h, "duplicate column in the header")
-            seen.add(h)
-        for col in required:
-            if col not in seen:
-                raise DataFormatError(path, 1, col, "missing required column")
+        self.header = check_header(path, header, required)
         self.lines = lines
         ncol = len(self.header)
         for i, r in enumerate(rows):
@@ -102,13 +91,8 @@ class GamesTable:
         """(n,) finite floats of the column."""
         out = np.empty(self.n)
         for i, s in enumerate(self.cols[col]):
-            if s.strip() == "":
-                self.fail(i, col, "empty required value")
             try:
-                v = float(s)
-            except ValueError:
-                self.fail(i, col, f"not a number: {s!r}")
-            if not math.isfinite(v):
-                self.fail(i, col, f"not a finite number: {s!r}")
-            out[i] = v
+                out[i] = parse_number(s)
+            except ValueError as exc:
+                self.fail(i, col, str(exc))
         return out
