@@ -21,6 +21,7 @@ from harness.commands import norms as norms_cmds  # noqa: E402
 from harness.commands import outcome as outcome_cmds  # noqa: E402
 from harness.commands import run as run_cmds  # noqa: E402
 from harness.commands import templates as templates_cmds  # noqa: E402
+from harness.commands import web as web_cmds  # noqa: E402
 
 app = typer.Typer(
     name="harness",
@@ -37,6 +38,8 @@ app.add_typer(templates_cmds.app, name="templates", help="Prompt templates: list
 app.add_typer(models_cmds.app, name="models", help="The model registry: list, check.")
 app.command("run")(run_cmds.run)
 app.add_typer(leaderboard_cmds.app, name="leaderboard")
+app.command("play")(web_cmds.play)
+app.command("view")(web_cmds.view)
 
 
 def main() -> None:

@@ -34,13 +34,25 @@ def _img(png: bytes, alt: str) -> str:
     return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{b64}">'
 
 
-def _table(lb: Leaderboard, rows: list[LeaderboardRow]) -> str:
+def _viewer_link(viewer_url: str | None, text: str, **params: str) -> str:
+    """``text`` as a link into ``harness view`` (docs/web.md) when a viewer URL is given."""
+    if viewer_url is None:
+        return html.escape(text)
+    from urllib.parse import urlencode
+
+    href = viewer_url + ("#" + urlencode(params) if params else "")
+    return f'<a href="{html.escape(href)}">{html.escape(text)}</a>'
+
+
+def _table(lb: Leaderboard, rows: list[LeaderboardRow], viewer_url: str | None = None) -> str:
     head = "".join(f"<th>{html.escape(h)}</th>" for h, _ in DISPLAY)
     body = []
     for r in rows:
         tds = "".join(
-            f'<td{"" if k == "agent" else " class=num"}>{html.escape(cell(r, k, lb.baseline))}'
-            "</td>"
+            f'<td{"" if k == "agent" else " class=num"}>'
+            + (_viewer_link(viewer_url, cell(r, k, lb.baseline), agent=r.agent) if k == "agent"
+               else html.escape(cell(r, k, lb.baseline)))
+            + "</td>"
             for _, k in DISPLAY
         )
         body.append(f"<tr>{tds}</tr>")
@@ -51,7 +63,8 @@ def _caption(lb: Leaderboard) -> str:
     return lb.dataset_line + (f" — {lb.disclaimer}" if lb.disclaimer else "")
 
 
-def to_html(lb: Leaderboard, sort: str | None = None, figures: bool = True) -> str:
+def to_html(lb: Leaderboard, sort: str | None = None, figures: bool = True,
+            viewer_url: str | None = None) -> str:
     """Render the report.
 
     Sections: header (data set, disclaimer, test settings, ranking rule), the leaderboard, Fig. 2
@@ -62,6 +75,9 @@ def to_html(lb: Leaderboard, sort: str | None = None, figures: bool = True) -> s
         lb: the leaderboard.
         sort: optional column to order the table by (default: rank).
         figures: draw the matplotlib figures (False gives a table-only report).
+        viewer_url: the address of a ``harness view`` of the same run (e.g.
+            ``http://127.0.0.1:8766/``): each agent then links to its keyframes there. Without
+            it the report is self-contained (no external link).
 
     Returns:
         The HTML document as a string.
@@ -77,7 +93,10 @@ def to_html(lb: Leaderboard, sort: str | None = None, figures: bool = True) -> s
         parts.append(f'<div class="disclaimer">{html.escape(lb.disclaimer)}</div>')
     for ln in lines[2 if lb.disclaimer else 1:]:
         parts.append(f'<p class="meta">{html.escape(ln)}</p>')
-    parts += ["<h2>Leaderboard</h2>", _table(lb, rows)]
+    if viewer_url is not None:
+        link = _viewer_link(viewer_url, "Open every keyframe in the viewer (harness view)")
+        parts.append(f'<p class="meta">{link}</p>')
+    parts += ["<h2>Leaderboard</h2>", _table(lb, rows, viewer_url)]
 
     by_agent: dict[str, LeaderboardRow] = {r.agent: r for r in lb.rows}
     models = sorted({r.model for r in lb.rows if r.model is not None})

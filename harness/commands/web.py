@@ -1,0 +1,201 @@
+"""``harness play`` (the game in the browser) and ``harness view RUN_DIR`` (the run viewer).
+
+Both serve on 127.0.0.1 only (docs/web.md). Heavy imports happen inside the commands.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+MODES = ("solo", "pair", "human-human", "human-ai")
+
+
+def _fail(msg: str, code: int = 2):
+    typer.echo(f"error: {msg}", err=True)
+    raise typer.Exit(code)
+
+
+def play(
+    mode: str = typer.Option("solo", "--mode", help="solo (a person vs --opponent) | pair (two "
+                             "people, a lobby) | human-human (Methods 4.1) | human-ai (Methods "
+                             "4.4, Supp. Note 2.2)."),
+    data: Path | None = typer.Option(None, "--data", help="data directory the games are "
+                                     "appended to (default: $HARNESS_DATA_DIR/played)."),
+    opponent: str = typer.Option("robot-neutral", "--opponent", help="solo: the opponent's "
+                                 "registry name (hold, robot-*, proxy:ID, student:..., rl:...)."),
+    role: str = typer.Option("random", "--role", help="solo: the person's role: ped | veh | "
+                             "random."),
+    group: int = typer.Option(1, "--group", help="protocol modes: the group number (ids "
+                              "H07-1.. / C07-1..)."),
+    agents: str | None = typer.Option(None, "--agents", help="human-ai: the four agents, "
+                                      "base=NAME,scot=NAME,ra=NAME,hsn=NAME (or four names in "
+                                      "that order)."),
+    consent: Path | None = typer.Option(None, "--consent", help="protocol modes: a text file "
+                                        "with the consent text participants must accept."),
+    pairing_text: Path | None = typer.Option(None, "--pairing-text", help="what participants "
+                                             "are told about pairing (default: the paper's "
+                                             "scheme)."),
+    practice: int = typer.Option(2, "--practice", help="protocol modes: practice games per "
+                                 "participant before the first trial (not recorded)."),
+    seed: int = typer.Option(0, "--seed", help="seeds schedules, conditions and roles."),
+    session: str | None = typer.Option(None, "--session", help="label written into every game "
+                                       "(default: the protocol and group, or the start time)."),
+    port: int = typer.Option(8765, "--port", help="port on 127.0.0.1 (0 = any free port)."),
+    speed: float = typer.Option(1.0, "--speed", help="clock rate: simulated frames per 50 ms "
+                                "(1 = real time; >1 only for demos and tests)."),
+    countdown: float = typer.Option(5.0, "--countdown", help="countdown before a game, s "
+                                    "(Methods 4.1: 5)."),
+    feedback: float = typer.Option(3.5, "--feedback", help="outcome and score on screen, s "
+                                   "(Methods 4.1: 3.5)."),
+    break_s: float = typer.Option(60.0, "--break", help="break between blocks, s (Methods "
+                                  "4.1: 60)."),
+    game_config: Path | None = typer.Option(None, "--game-config", help="game constants YAML."),
+) -> None:
+    """Serve the game: people play in the browser, the server simulates and records."""
+    from harness.game import load_game_config
+    from harness.paths import data_dir
+    from harness.policies.registry import PolicyContext, UnknownPolicy
+    from harness.web.live import Timing
+    from harness.web.modes import PairMode, PlayContext, SoloMode
+    from harness.web.protocol import DEFAULT_CONSENT, PAIRING_TEXT, ProtocolMode, parse_agents
+    from harness.web.recorder import DataRecorder
+    from harness.web.server import play_app, serve
+
+    if mode not in MODES:
+        _fail(f"--mode must be one of {', '.join(MODES)}, got {mode!r}")
+    if role not in ("ped", "veh", "random"):
+        _fail(f"--role must be ped, veh or random, got {role!r}")
+    if speed <= 0 or min(countdown, feedback, break_s) < 0:
+        _fail("--speed must be > 0 and --countdown/--feedback/--break >= 0")
+    try:
+        config = load_game_config(game_config)
+        texts = {}
+        for name, path in (("consent", consent), ("pairing", pairing_text)):
+            if path is not None:
+                try:
+                    texts[name] = path.read_text(encoding="utf-8").strip()
+                except OSError as exc:
+                    raise ValueError(f"{path}: {exc.strerror}") from None
+        out = data or (data_dir() / "played")
+        recorder = DataRecorder(out)
+        timing = Timing(speed, countdown, feedback, break_s)
+        if session is None and mode in ("human-human", "human-ai"):
+            session = f"{mode}-g{group:02d}"
+        ctx = PlayContext(recorder, timing, config, PolicyContext(config=config),
+                          session or "", seed)
+        if mode == "solo":
+            m = SoloMode(ctx, opponent, role)
+        elif mode == "pair":
+            m = PairMode(ctx)
+        else:
+            agent_map = parse_agents(agents) if mode == "human-ai" and agents else None
+            if mode == "human-ai" and agent_map is None:
+                raise ValueError("--mode human-ai needs --agents (the four distilled agents, "
+                                 "e.g. base=student:base,scot=student:scot,ra=student:ra,"
+                                 "hsn=student:hsn)")
+            if consent is None:
+                typer.echo("warning: no --consent FILE: participants see a placeholder text",
+                           err=True)
+            m = ProtocolMode(ctx, mode, group, agents=agent_map,
+                             consent=texts.get("consent", DEFAULT_CONSENT),
+                             pairing_text=texts.get("pairing", PAIRING_TEXT), practice=practice)
+    except (ValueError, UnknownPolicy) as exc:
+        _fail(str(exc))
+
+    def ready(url: str) -> None:
+        typer.echo(f"harness play ({mode}) on {url} — recording to {recorder.path} "
+                   f"({len(recorder.records)} games so far); Ctrl-C stops", err=True)
+
+    try:
+        serve(play_app(m), port, ready)
+    except OSError as exc:
+        _fail(str(exc))
+
+
+def view(
+    run_dir: Path = typer.Argument(..., help="an open-loop run directory, or a data-set "
+                                   "directory of games (a tournament's, people's)."),
+    data: Path | None = typer.Option(None, "--data", help="the data the run used (default: "
+                                     "the default synthetic population)."),
+    games: Path | None = typer.Option(None, "--games", help="a data-set directory of games to "
+                                      "replay beside the run."),
+    outcome_model: Path | None = typer.Option(None, "--outcome-model", help="outcome model "
+                                              "directory (default: the shipped one)."),
+    templates: Path | None = typer.Option(None, "--templates", help="extra template "
+                                          "directory."),
+    port: int = typer.Option(8766, "--port", help="port on 127.0.0.1 (0 = any free port)."),
+) -> None:
+    """Serve a read-only viewer of a run: leaderboard, keyframes, prompts, answers, games."""
+    try:
+        app, note = build_view_app(run_dir, data=data, games=games,
+                                   outcome_model=outcome_model, templates=templates)
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    from harness.web.server import serve
+
+    def ready(url: str) -> None:
+        typer.echo(f"harness view on {url} — {note}; Ctrl-C stops", err=True)
+
+    try:
+        serve(app, port, ready)
+    except OSError as exc:
+        _fail(str(exc))
+
+
+def build_view_app(run_dir: Path, *, data: Path | None = None, games: Path | None = None,
+                   outcome_model: Path | None = None, templates: Path | None = None,
+                   viewer_url: str = "/"):
+    """The viewer application and a one-line description (also used by the tests).
+
+    Raises:
+        ValueError / FileNotFoundError: with a message naming the directory.
+    """
+    from harness.data.io import load_dataset
+    from harness.web.server import view_app
+    from harness.web.viewdata import GamesView, RunView
+
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise FileNotFoundError(f"{run_dir}: not a directory")
+    games_view = None
+    if games is not None:
+        games_view = GamesView(load_dataset(games))
+    if (run_dir / "games.csv").exists() and not (run_dir / "manifest.json").exists():
+        gv = GamesView(load_dataset(run_dir))
+        return view_app(None, gv), f"{len(gv.ds)} games of {gv.ds.name}"
+    if not (run_dir / "manifest.json").exists():
+        raise FileNotFoundError(f"{run_dir}: neither a run directory (manifest.json) nor a data "
+                                "set (games.csv)")
+    import json
+
+    from harness.norms.outcome_model import load_outcome_model
+    from harness.openloop import session as S
+    from harness.paths import cache_dir
+    from harness.prompts import load_registry
+    from harness.report import build_leaderboard
+    from harness.report.html import to_html
+    from harness.report.rundir import load_run
+
+    manifest = json.loads((run_dir / "manifest.json").read_text("utf-8"))
+    if data is None:
+        data = S.default_data_path()
+        if not (data / "games.csv").exists():
+            raise FileNotFoundError(f"{run_dir}: give the run's data with --data DIR (the "
+                                    "default synthetic population is not generated)")
+    dataset = load_dataset(data)
+    want = manifest.get("data_hash")
+    if want and want != dataset.content_hash():
+        name = (manifest.get("data") or {}).get("name", "?")
+        raise ValueError(f"{data}: not the data {run_dir} ran on (the run used {name!r}, hash "
+                         f"{want[:12]}); give it with --data DIR")
+    model = load_outcome_model(outcome_model)
+    oldata = S.prepare_data(dataset, model, cache=cache_dir() / "outcomes")
+    run = RunView(run_dir, oldata, S.make_predictor(model), load_registry(templates))
+    results, decisions, info = load_run(run_dir)
+    lb = build_leaderboard(results, decisions, run_info=info, n_resamples=2000)
+    run.set_leaderboard(lb)
+    report = to_html(lb, viewer_url=viewer_url)
+    return (view_app(run, games_view, report),
+            f"{len(results)} results of {len(run.facets()['agent'])} agents on {dataset.name}")

@@ -1,0 +1,236 @@
+// The play page: draws what the server sends and sends key states; nothing is simulated here.
+// Keys: + (or =, Numpad +, Arrow Up) accelerates, - (or _, Numpad -, Arrow Down) decelerates;
+// nothing pressed (or both) holds the speed. docs/web.md describes the messages.
+"use strict";
+
+const app = document.getElementById("app");
+const who = document.getElementById("who");
+const ROLE = { ped: "pedestrian", veh: "vehicle" };
+const OUTCOME = { ped_first: "pedestrian first", veh_first: "vehicle first", collision: "collision",
+                  timeout: "time is up" };
+
+let ws = null, token = sessionStorage.getItem("harness-token");
+let screen = null, game = null, latest = null, drawPending = false;
+let acc = false, dec = false, seq = 0;
+let pending = null;              // {seq, t}: the last key change not yet seen on screen
+window.__latency = [];           // input-to-screen latencies, ms (benchmarks/bench_web.py)
+window.__frames = 0;
+
+const esc = s => String(s ?? "").replace(/[&<>"']/g, c => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;",
+  '"': "&quot;", "'": "&#39;" }[c]));
+
+function send(obj) { if (ws && ws.readyState === 1) ws.send(JSON.stringify(obj)); }
+
+function connect() {
+  const proto = location.protocol === "https:" ? "wss:" : "ws:";
+  ws = new WebSocket(`${proto}//${location.host}/ws`);
+  ws.onopen = () => send({ t: "hello", token });
+  ws.onmessage = ev => onMessage(JSON.parse(ev.data));
+  ws.onclose = () => { ws = null; setTimeout(connect, 400); };
+}
+
+function onMessage(m) {
+  if (m.t === "hello") { token = m.token; sessionStorage.setItem("harness-token", token); return; }
+  if (m.t === "frame") { latest = m; window.__frames++; scheduleDraw(); return; }
+  if (m.t === "pong") return;
+  if (m.t === "game") { showGame(m); return; }
+  if (m.t === "screen") { game = null; show(m); }
+}
+
+// ---- keys ----------------------------------------------------------------------------------
+const ACC_KEYS = new Set(["+", "=", "ArrowUp", "Add"]), DEC_KEYS = new Set(["-", "_", "ArrowDown", "Subtract"]);
+function keyKind(e) {
+  if (ACC_KEYS.has(e.key) || e.code === "NumpadAdd") return "acc";
+  if (DEC_KEYS.has(e.key) || e.code === "NumpadSubtract") return "dec";
+  return null;
+}
+function setKeys(a, d, t) {
+  if (a === acc && d === dec) return;
+  acc = a; dec = d; seq += 1;
+  pending = { seq, t };
+  send({ t: "keys", acc, dec, seq });
+  const ka = document.getElementById("k-acc"), kd = document.getElementById("k-dec");
+  if (ka) ka.classList.toggle("on", acc);
+  if (kd) kd.classList.toggle("on", dec);
+}
+addEventListener("keydown", e => {
+  const k = keyKind(e); if (!k) return;
+  e.preventDefault();
+  setKeys(k === "acc" ? true : acc, k === "dec" ? true : dec, e.timeStamp);
+});
+addEventListener("keyup", e => {
+  const k = keyKind(e); if (!k) return;
+  e.preventDefault();
+  setKeys(k === "acc" ? false : acc, k === "dec" ? false : dec, e.timeStamp);
+});
+addEventListener("blur", () => setKeys(false, false, performance.now()));
+
+// ---- screens -------------------------------------------------------------------------------
+function setScreen(name, phase) {
+  document.body.dataset.screen = name;
+  document.body.dataset.phase = phase || "";
+}
+
+function show(m) {
+  screen = m;
+  setScreen(m.screen);
+  const s = m.screen;
+  if (s === "home") return home(m);
+  if (s === "wait") { app.innerHTML = `<div class="card"><h2>Please wait</h2><p id="wait-text">${esc(m.text)}</p></div>`; return; }
+  if (s === "register") return register(m);
+  if (s === "instructions") return instructions(m);
+  if (s === "break") return breakScreen(m);
+  if (s === "done") return done(m);
+  app.innerHTML = `<div class="card">Connecting…</div>`;
+}
+
+function lastLine(last) {
+  if (!last) return "";
+  return `<p id="last">Last game: ${esc(OUTCOME[last.outcome] || last.outcome)}, your score
+    <b id="last-score">${esc(last.score)}</b>.</p>`;
+}
+
+function home(m) {
+  const opp = m.mode === "solo" ? `<p>You will play against <b>${esc(m.opponent)}</b>${m.role === "random" ? "" :
+    `, as the <b>${esc(ROLE[m.role])}</b>`}.</p>` : `<p>You will be paired with the next person who joins.</p>`;
+  app.innerHTML = `<div class="card"><h1>Pedestrian–vehicle game</h1>${opp}${controlsHelp()}
+    <p><label>Your name (optional) <input id="name" maxlength="32" value="${esc(m.name && !m.name.startsWith("guest-") ? m.name : "")}"></label></p>
+    ${lastLine(m.last)}<button id="start">${esc(m.button)}</button></div>`;
+  document.getElementById("start").onclick = () => {
+    send({ t: "start", name: document.getElementById("name").value });
+    document.getElementById("start").disabled = true;
+  };
+}
+
+function controlsHelp() {
+  return `<p class="keys">Hold <kbd>+</kbd> to speed up and <kbd>−</kbd> to slow down; with no key
+    pressed your speed stays the same. Each player starts with 50 points; changing speed costs
+    points, crossing first earns 50, a collision costs 100 (vehicle) or 150 (pedestrian).</p>`;
+}
+
+function register(m) {
+  const members = m.members.map(x => `<option value="${x.member}">${esc(x.id)}</option>`).join("");
+  const radios = (name, vals, labels) => vals.map((v, i) =>
+    `<label><input type="radio" name="${name}" value="${esc(v)}"> ${esc(labels[i])}</label>`).join("");
+  app.innerHTML = `<div class="card"><h1>Registration</h1>
+    <p class="muted">${m.protocol === "human-ai" ? "Human–AI" : "Human–human"} experiment, group ${m.group}</p>
+    <p><label>Participant number <select id="member"><option value="">–</option>${members}</select></label></p>
+    <p>Gender: ${radios("gender", m.genders, ["male", "female"])}</p>
+    <p>Age: ${radios("age_group", m.age_groups, ["under 30", "30 or older"])}
+       <label>years (optional) <input id="age" type="number" min="18" max="120" style="width:6em"></label></p>
+    <h3>Consent</h3><div class="consent" id="consent">${esc(m.consent)}</div>
+    <p><label><input type="checkbox" id="agree"> I have read the text above and agree to take part.</label></p>
+    <p class="error" id="error">${esc(m.error)}</p><button id="register">Continue</button></div>`;
+  document.getElementById("register").onclick = () => {
+    const val = n => (document.querySelector(`input[name=${n}]:checked`) || {}).value;
+    send({ t: "register", member: document.getElementById("member").value, gender: val("gender"),
+           age_group: val("age_group"), age: document.getElementById("age").value,
+           consent: document.getElementById("agree").checked });
+  };
+}
+
+function instructions(m) {
+  app.innerHTML = `<div class="card"><h1>Instructions</h1><p>You are <b>${esc(m.id)}</b>.</p>
+    <p>${esc(m.pairing)}</p>${controlsHelp()}
+    <p>Before each trial you see your role (pedestrian or vehicle) and your starting speed.
+      The session has ${m.trials} trials${m.left < m.trials ? ` (${m.left} left)` : ""} in
+      ${m.blocks} blocks, with a break of ${Math.round(m.break_s)} s between blocks. After each trial
+      you see its outcome and your score.</p>
+    <button id="ready">I am ready</button></div>`;
+  document.getElementById("ready").onclick = () => { send({ t: "ready" }); document.getElementById("ready").disabled = true; };
+}
+
+let timer = null;
+function countdownTo(el, endsAt, fmt) {
+  clearInterval(timer);
+  const tick = () => { const s = Math.max(0, (endsAt - Date.now()) / 1000); el.textContent = fmt(s); };
+  tick(); timer = setInterval(tick, 100);
+}
+
+function breakScreen(m) {
+  app.innerHTML = `<div class="card"><h1>Break</h1><p>Block ${m.block} of ${m.blocks} is done.
+    The next block starts in</p><p class="countdown" id="break-left"></p></div>`;
+  countdownTo(document.getElementById("break-left"), m.ends_at_ms, s => `${Math.ceil(s)} s`);
+}
+
+function done(m) {
+  app.innerHTML = `<div class="card"><h1>Thank you!</h1><p>The session is over, ${esc(m.id)}.</p>
+    ${m.games ? `<p>You played ${m.games} games; your mean score was <b id="mean-score">${m.mean_score}</b>
+    (total ${m.total_score}).</p>` : ""}<p>Please tell the experimenter that you have finished.</p></div>`;
+}
+
+// ---- the game ------------------------------------------------------------------------------
+function showGame(m) {
+  const fresh = !game || game.game_id !== m.game_id;
+  game = m; screen = null;
+  who.textContent = `— ${ROLE[m.role]}`;
+  setScreen("game", m.phase);
+  if (fresh || !document.getElementById("scene")) {
+    app.innerHTML = `<div class="card"><h2 id="title">${esc(m.title)}</h2><div class="game">
+      <canvas id="scene" class="scene" width="560" height="640"></canvas>
+      <div class="hud" id="hud"></div></div></div>`;
+    latest = null;
+  }
+  document.getElementById("title").textContent = m.title || `You are the ${ROLE[m.role]}`;
+  hud();
+  scheduleDraw();
+}
+
+function speedOf(s, role) { return role === "ped" ? s[1] : s[3]; }
+
+function hud() {
+  const m = game, el = document.getElementById("hud");
+  if (!m || !el) return;
+  const L = m.layout, role = m.role, other = role === "ped" ? "veh" : "ped";
+  const s = latest ? latest.s : [m.initial[0], m.initial[2], m.initial[1], m.initial[3]];
+  const v = speedOf(s, role), vmax = L[role].v_max;
+  const f = latest ? latest.f : 0;
+  if (m.phase === "countdown") {
+    el.innerHTML = `<p>You are the <b>${ROLE[role]}</b>.</p><p>Starting speed</p>
+      <div class="bar"><div style="width:${(100 * v / vmax).toFixed(1)}%"></div></div>
+      <p class="big">${v.toFixed(1)} m/s</p><p>Starting in</p><p class="countdown" id="count"></p>`;
+    countdownTo(document.getElementById("count"), m.ends_at_ms, x => `${Math.ceil(x)}`);
+    return;
+  }
+  clearInterval(timer);
+  if (m.phase === "feedback") {
+    const fb = m.feedback, cls = fb.score < 0 ? "neg" : "pos";
+    const detail = fb.collision ? `Collision penalty` :
+      `${fb.remaining.toFixed(2)} remaining points + ${fb.bonus.toFixed(0)} priority reward`;
+    el.innerHTML = `<div class="overlay"><p id="fb-headline"><b>${esc(fb.headline)}</b></p>
+      <p>Your score</p><p class="score ${cls}" id="fb-score" data-score="${fb.score}">${fb.score.toFixed(2)}</p>
+      <p class="muted" id="fb-detail">${detail}</p></div>`;
+    return;
+  }
+  const chg = latest ? latest.chg[role === "ped" ? 0 : 1] : 0;
+  const points = Math.max(0, L.r_ini - Math.min(L.r_ini, chg * L.dt * 50 / 3));
+  el.innerHTML = `<table><tr><td>Time</td><td class="big" id="time">${(f * L.dt).toFixed(1)} s</td></tr>
+    <tr><td>Your speed</td><td class="big" id="my-speed">${v.toFixed(2)} m/s</td></tr>
+    <tr><td></td><td><div class="bar"><div style="width:${(100 * v / vmax).toFixed(1)}%"></div></div></td></tr>
+    <tr><td>Other (${ROLE[other]})</td><td id="other-speed">${speedOf(s, other).toFixed(2)} m/s</td></tr>
+    <tr><td>Points left</td><td id="points">${points.toFixed(1)}</td></tr></table>
+    <p class="keys"><kbd id="k-acc" class="${acc ? "on" : ""}">+</kbd> faster
+      <kbd id="k-dec" class="${dec ? "on" : ""}">−</kbd> slower</p>`;
+}
+
+function scheduleDraw() {
+  if (drawPending) return;
+  drawPending = true;
+  requestAnimationFrame(() => {
+    drawPending = false;
+    const canvas = document.getElementById("scene");
+    if (!game || !canvas) return;
+    const m = game, init = m.initial;
+    const state = m.phase === "feedback" && m.final ? m.final :
+      (latest ? latest.s : [init[0], init[2], init[1], init[3]]);
+    Scene.draw(canvas, { layout: m.layout, state, initial: init, orientation: m.orientation, you: m.role });
+    if (m.phase === "play") hud();
+    canvas.dataset.frame = latest ? latest.f : 0;
+    if (latest && pending && latest.ack >= pending.seq) {
+      window.__latency.push(performance.now() - pending.t);
+      pending = null;
+    }
+  });
+}
+
+connect();
