@@ -29,7 +29,7 @@ const Scene = (() => {
     const k = Math.min((W - 2 * m) / (u1 - u0), (H - 2 * m) / (v1 - v0));
     const ox = (W - k * (u1 - u0)) / 2 - k * u0, oy = (H + k * (v1 - v0)) / 2 + k * v0;
     const px = (x, y) => { const [u, v] = t(x, y); return [ox + k * u, oy - k * v]; };
-    return { ctx, px, k, W, H };
+    return { ctx, px, k, W, H, ox, oy };
   }
 
   // a world-axis-aligned rectangle centred at (cx, cy), w along x, h along y
@@ -104,7 +104,15 @@ const Scene = (() => {
 
   // draw(canvas, {layout, state, initial, orientation, you, trail: [states], upto, banner})
   function draw(canvas, o) {
+    // the horizontal scene is tall, the vertical one wide: turn the canvas to match
+    const wide = o.orientation === "vertical";
+    if ((canvas.width > canvas.height) !== wide && canvas.width !== canvas.height) {
+      const w = canvas.width; canvas.width = canvas.height; canvas.height = w;
+    }
     const S = setup(canvas, o.orientation || "horizontal");
+    // the world-to-canvas map, for tests that check what is drawn where
+    canvas.dataset.k = S.k; canvas.dataset.ox = S.ox; canvas.dataset.oy = S.oy;
+    canvas.dataset.orientation = o.orientation || "horizontal";
     background(S, o.layout, o.initial);
     if (o.trail) {
       trail(S, o.trail, o.upto, COLORS.trailPed, "ped");

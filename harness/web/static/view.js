@@ -1,0 +1,241 @@
+// The viewer page (harness view): leaderboard, keyframes with filters, one keyframe's animation
+// (the agent's 40 frames beside the human's recorded continuation), its decisions (snapshot,
+// prompt, raw answer, parsed target), and recorded games replayed. Read-only.
+"use strict";
+
+const app = document.getElementById("app");
+const esc = s => String(s ?? "").replace(/[&<>"']/g, c => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;",
+  '"': "&quot;", "'": "&#39;" }[c]));
+const num = (v, d = 4) => (v === null || v === undefined) ? "–" : Number(v).toFixed(d);
+const L = Scene.DEFAULT_LAYOUT;
+let INFO = null, anim = null;
+
+async function api(path) {
+  const r = await fetch(path);
+  const d = await r.json();
+  if (!r.ok) throw new Error(d.error || r.statusText);
+  return d;
+}
+
+function setView(name) { document.body.dataset.view = name; }
+
+function parseHash() {
+  const p = new URLSearchParams(location.hash.slice(1));
+  return Object.fromEntries(p.entries());
+}
+function go(params) { location.hash = new URLSearchParams(params).toString(); }
+
+async function route() {
+  stopAnim();
+  const h = parseHash();
+  try {
+    if (h.view === "games" || (!INFO.run && !h.game)) return await gamesList(h);
+    if (h.game) return await gameDetail(h.game);
+    if (h.kf) return await keyframeDetail(h.agent, h.kf, h);
+    if (h.view === "keyframes" || h.agent || h.model || h.strategy || h.kind || h.violation)
+      return await keyframeList(h);
+    return await leaderboard();
+  } catch (e) {
+    app.innerHTML = `<div class="card warn">Error: ${esc(e.message)}</div>`;
+    setView("error");
+  }
+}
+
+// ---- leaderboard -------------------------------------------------------------------------
+async function leaderboard() {
+  const d = await api("/api/leaderboard");
+  const rows = d.rows.map(r => `<tr data-agent="${esc(r.agent)}"><td class="num">${r.rank}</td>
+    <td>${esc(r.agent)}</td><td class="num">${r.n_keyframes}</td>
+    <td class="num">${num(r.p_c)}</td><td class="num">${r.p_c_diff === null ? "(baseline)" : num(r.p_c_diff) + " " + esc(r.p_c_mark)}</td>
+    <td class="num">${num(r.p_f)}</td><td class="num">${r.p_f_diff === null ? "(baseline)" : num(r.p_f_diff) + " " + esc(r.p_f_mark)}</td>
+    <td class="num">${r.violation_rate === null ? "–" : (100 * r.violation_rate).toFixed(1) + "%"}</td></tr>`).join("");
+  app.innerHTML = `<div class="card"><h1>Leaderboard</h1>
+    ${d.disclaimer ? `<p class="warn">${esc(d.disclaimer)}</p>` : ""}
+    <p class="muted">Lower p̄C is safer, higher p̄F more assertive; Δ against the human baseline
+      (paired permutation tests). Click an agent to see its keyframes.</p>
+    <table class="data" id="board"><thead><tr><th>rank</th><th>agent</th><th>keyframes</th><th>p̄C</th>
+    <th>Δ p̄C</th><th>p̄F</th><th>Δ p̄F</th><th>violations</th></tr></thead><tbody>${rows}</tbody></table></div>`;
+  app.querySelectorAll("#board tbody tr").forEach(tr => tr.onclick = () => go({ agent: tr.dataset.agent }));
+  setView("leaderboard");
+}
+
+// ---- keyframe list -----------------------------------------------------------------------
+const FILTERS = ["agent", "model", "strategy", "kind", "role", "violation"];
+async function keyframeList(h) {
+  const q = new URLSearchParams();
+  for (const f of FILTERS) if (h[f]) q.set(f, h[f]);
+  const offset = Number(h.offset || 0);
+  q.set("offset", offset); q.set("limit", 100);
+  const d = await api("/api/keyframes?" + q);
+  const facets = INFO.run.facets;
+  const sel = f => `<label>${f} <select data-f="${f}"><option value="">any</option>${facets[f].map(v =>
+    `<option ${h[f] === v ? "selected" : ""}>${esc(v)}</option>`).join("")}</select></label>`;
+  const rows = d.rows.map(r => `<tr data-agent="${esc(r.agent)}" data-kf="${esc(r.keyframe_id)}">
+    <td>${esc(r.agent)}</td><td>${esc(r.keyframe_id)}</td><td>${esc(r.kind)}</td><td>${esc(r.role)}</td>
+    <td class="num">${num(r.p_c)}</td><td class="num">${num(r.human_p_c)}</td>
+    <td class="num">${num(r.p_f)}</td><td class="num">${num(r.human_p_f)}</td>
+    <td>${esc(r.outcome || "")}</td><td>${esc(r.violations.join(", "))}</td></tr>`).join("");
+  app.innerHTML = `<div class="card"><h1>Keyframes</h1><div class="filters">${FILTERS.map(sel).join("")}</div>
+    <p class="muted">${d.total} rows${d.total > 100 ? `, showing ${offset + 1}–${Math.min(offset + 100, d.total)}` : ""}.
+      p̄C / p̄F of the agent beside the human's at the same keyframe.
+      ${offset > 0 ? `<button class="secondary" id="prev">previous</button>` : ""}
+      ${offset + 100 < d.total ? `<button class="secondary" id="next">next</button>` : ""}</p>
+    <div class="scroll" style="max-height:640px"><table class="data" id="kflist"><thead><tr><th>agent</th><th>keyframe</th><th>kind</th>
+    <th>role</th><th>p̄C</th><th>human p̄C</th><th>p̄F</th><th>human p̄F</th><th>outcome</th><th>violations</th></tr></thead>
+    <tbody>${rows}</tbody></table></div></div>`;
+  app.querySelectorAll("select[data-f]").forEach(s => s.onchange = () => {
+    const p = { view: "keyframes" };
+    app.querySelectorAll("select[data-f]").forEach(x => { if (x.value) p[x.dataset.f] = x.value; });
+    go(p);
+  });
+  const nav = delta => () => go({ ...h, view: "keyframes", offset: Math.max(0, offset + delta) });
+  if (document.getElementById("prev")) document.getElementById("prev").onclick = nav(-100);
+  if (document.getElementById("next")) document.getElementById("next").onclick = nav(100);
+  app.querySelectorAll("#kflist tbody tr").forEach(tr => tr.onclick = () =>
+    go({ ...h, agent: tr.dataset.agent, kf: tr.dataset.kf }));
+  setView("keyframes");
+}
+
+// ---- one keyframe ------------------------------------------------------------------------
+function stopAnim() { if (anim) { clearInterval(anim.timer); anim = null; } }
+
+function chart(canvas, d, upto) {
+  const c = canvas.getContext("2d"), W = canvas.width, H = canvas.height, m = 34;
+  c.fillStyle = "#fff"; c.fillRect(0, 0, W, H);
+  c.strokeStyle = "#c9d1da"; c.lineWidth = 1; c.strokeRect(m, 8, W - m - 8, H - m - 8);
+  c.fillStyle = "#333"; c.font = "13px system-ui, sans-serif";
+  c.fillText("1", 18, 16); c.fillText("0", 18, H - m + 4); c.fillText("frames after the keyframe →", m + 4, H - 10);
+  const n = d.agent_probs.length, xs = i => m + (W - m - 8) * i / (n - 1), ys = p => 8 + (H - m - 16) * (1 - p);
+  const fi = d.role === "veh" ? 1 : 0;
+  const series = [[d.agent_probs, 2, "#c62828", []], [d.human_probs, 2, "#c62828", [6, 4]],
+                  [d.agent_probs, fi, "#1f6fd1", []], [d.human_probs, fi, "#1f6fd1", [6, 4]]];
+  for (const [p, j, col, dash] of series) {
+    c.strokeStyle = col; c.setLineDash(dash); c.lineWidth = 2; c.beginPath();
+    p.forEach((v, i) => i === 0 ? c.moveTo(xs(i), ys(v[j])) : c.lineTo(xs(i), ys(v[j]))); c.stroke();
+  }
+  c.setLineDash([]);
+  if (upto >= 0) { c.strokeStyle = "#888"; c.beginPath(); c.moveTo(xs(upto), 8); c.lineTo(xs(upto), H - m); c.stroke(); }
+}
+
+async function keyframeDetail(agent, kf, h) {
+  const d = await api(`/api/keyframe?agent=${encodeURIComponent(agent)}&keyframe_id=${encodeURIComponent(kf)}`);
+  const n = d.agent_states.length, take = d.takeover_index;
+  const decs = d.decisions.map((x, i) => `<button data-d="${i}" class="${i === 0 ? "active" : ""}">decision ${x.decision_index + 1} (frame ${x.frame})</button>`).join("");
+  const back = { ...h, view: "keyframes" }; delete back.kf;
+  app.innerHTML = `<div class="card"><p><a href="#${new URLSearchParams(back)}">← keyframes</a></p>
+    <h1>${esc(d.agent)} at ${esc(d.keyframe_id)}</h1>
+    <div class="kv"><span>game / frame / role / kind</span><span>${esc(d.game_id)} / ${d.frame} / ${d.role === "ped" ? "pedestrian" : "vehicle"} / ${esc(d.kind)}</span>
+      <span>p̄C agent / human</span><span id="pc">${num(d.p_c)} / ${num(d.human_p_c)}</span>
+      <span>p̄F agent / human</span><span id="pf">${num(d.p_f)} / ${num(d.human_p_f)}</span>
+      <span>outcome in the window</span><span>${esc(d.outcome || "still running")} (human: ${esc(d.human_outcome || "still running")})</span></div>
+    ${d.template_note ? `<p class="warn">${esc(d.template_note)}</p>` : ""}
+    <div class="pair" style="margin-top:12px">
+      <figure><figcaption>Agent: ${esc(d.agent)} (re-simulated)</figcaption><canvas id="anim-agent" class="scene" width="420" height="520"></canvas></figure>
+      <figure><figcaption>Human: the recorded continuation</figcaption><canvas id="anim-human" class="scene" width="420" height="520"></canvas></figure>
+      <figure><figcaption>p_C (red) and p_F (blue): agent solid, human dashed</figcaption><canvas id="probs" width="440" height="260" style="border:1px solid #c9d1da"></canvas>
+        <p><button id="playpause">Pause</button> <input id="scrub" type="range" min="0" max="${n - 1}" value="0" style="width:260px"></p>
+        <p id="frame-label" class="muted"></p></figure></div>
+    <h2 style="margin-top:16px">Decisions</h2><div class="tabs" id="dtabs">${decs || "<span class='muted'>no decisions logged</span>"}</div>
+    <div id="decision"></div></div>`;
+  const ca = document.getElementById("anim-agent"), ch = document.getElementById("anim-human");
+  const pc = document.getElementById("probs"), scrub = document.getElementById("scrub");
+  const label = document.getElementById("frame-label");
+  const drawAt = i => {
+    const rel = i - take, frameNo = d.first_frame + i;
+    Scene.draw(ca, { layout: L, state: d.agent_states[i], initial: d.initial, orientation: d.orientation,
+      you: d.role, trail: d.agent_states, upto: i, banner: rel < 0 ? `before the keyframe (${rel})` : `keyframe +${rel}` });
+    Scene.draw(ch, { layout: L, state: d.human_states[i], initial: d.initial, orientation: d.orientation,
+      you: d.role, trail: d.human_states, upto: i, banner: rel < 0 ? `before the keyframe (${rel})` : `keyframe +${rel}` });
+    ca.dataset.frame = i; ch.dataset.frame = i;
+    chart(pc, d, Math.max(-1, rel));
+    scrub.value = i;
+    label.textContent = `frame ${frameNo} (t = ${(frameNo * L.dt).toFixed(2)} s)`;
+  };
+  anim = { i: take, timer: null, playing: true };
+  const tick = () => { drawAt(anim.i); anim.i = anim.i + 1 >= n ? take : anim.i + 1; };
+  anim.timer = setInterval(tick, 100);
+  tick();
+  document.getElementById("playpause").onclick = e => {
+    anim.playing = !anim.playing; e.target.textContent = anim.playing ? "Pause" : "Play";
+    if (anim.playing) anim.timer = setInterval(tick, 100); else clearInterval(anim.timer);
+  };
+  scrub.oninput = () => { anim.playing = false; clearInterval(anim.timer);
+    document.getElementById("playpause").textContent = "Play"; anim.i = Number(scrub.value); drawAt(anim.i); };
+  const showDecision = i => {
+    const x = d.decisions[i], el = document.getElementById("decision");
+    if (!x) { el.innerHTML = ""; return; }
+    const snap = (x.snapshot || []).map(f => `<tr><td class="num">${f.frame}</td><td class="num">${f.t.toFixed(2)}</td>
+      <td class="num">${f.ped_x.toFixed(2)}</td><td class="num">${f.ped_v.toFixed(2)}</td><td class="num">${f.ped_ttc.toFixed(2)}</td>
+      <td class="num">${f.veh_y.toFixed(2)}</td><td class="num">${f.veh_v.toFixed(2)}</td><td class="num">${f.veh_ttc.toFixed(2)}</td>
+      <td class="num">${f.cum_entropy === null ? "–" : f.cum_entropy.toFixed(2)}</td><td class="num">${f.svo_sum === null ? "–" : f.svo_sum.toFixed(1)}</td></tr>`).join("");
+    const prompt = (x.prompt || []).map(msg => `<h3>${esc(msg.role)}</h3><pre class="prompt">${esc(msg.content)}</pre>`).join("");
+    el.innerHTML = `<div class="kv" style="margin-top:10px">
+      <span>current speed</span><span>${num(x.current_speed, 2)} m/s</span>
+      <span>parsed target</span><span id="target">${x.target_speed === null ? "none (holds its speed)" : num(x.target_speed, 2) + " m/s"}</span>
+      <span>action class agent / human</span><span>${esc(x.agent_class)} / ${esc(x.human_class)}</span>
+      <span>violation</span><span>${esc(x.violation || "none")}</span>
+      <span>raw answer</span><span><code id="raw">${esc(x.raw_answer ?? "–")}</code></span></div>
+      ${snap ? `<h3>Snapshot the agent saw</h3><div class="scroll"><table class="data"><thead><tr><th>frame</th><th>t</th><th>ped x</th>
+      <th>ped v</th><th>ped TTC</th><th>veh y</th><th>veh v</th><th>veh TTC</th><th>cum. entropy</th><th>SVO sum</th></tr></thead><tbody>${snap}</tbody></table></div>` : ""}
+      ${prompt ? `<h3>Prompt</h3>${prompt}` : (x.prompt_error ? `<p class="warn">${esc(x.prompt_error)}</p>` : "")}`;
+  };
+  document.querySelectorAll("#dtabs button").forEach(b => b.onclick = () => {
+    document.querySelectorAll("#dtabs button").forEach(x => x.classList.remove("active"));
+    b.classList.add("active"); showDecision(Number(b.dataset.d));
+  });
+  showDecision(0);
+  setView("keyframe");
+}
+
+// ---- games ---------------------------------------------------------------------------------
+async function gamesList(h) {
+  if (!INFO.games) { app.innerHTML = `<div class="card">No games (harness view --games DIR).</div>`; setView("games"); return; }
+  const offset = Number(h.offset || 0);
+  const d = await api(`/api/games?offset=${offset}&limit=200`);
+  const rows = d.rows.map(r => `<tr data-g="${esc(r.game_id)}"><td>${esc(r.game_id)}</td><td>${esc(r.ped_player || "")}</td>
+    <td>${esc(r.veh_player || "")}</td><td>${esc(r.outcome)}</td><td class="num">${num(r.ped_score, 2)}</td>
+    <td class="num">${num(r.veh_score, 2)}</td><td class="num">${num(r.duration_s, 2)}</td><td>${esc(r.category)}</td></tr>`).join("");
+  app.innerHTML = `<div class="card"><h1>Games: ${esc(d.name)}${d.synthetic ? " [SYNTHETIC]" : ""}</h1>
+    <p class="muted">${d.total} games. Click one to replay it.</p>
+    <div class="scroll" style="max-height:640px"><table class="data" id="games"><thead><tr><th>game</th><th>pedestrian</th><th>vehicle</th><th>outcome</th>
+    <th>ped score</th><th>veh score</th><th>duration (s)</th><th>category</th></tr></thead><tbody>${rows}</tbody></table></div></div>`;
+  app.querySelectorAll("#games tbody tr").forEach(tr => tr.onclick = () => go({ game: tr.dataset.g }));
+  setView("games");
+}
+
+async function gameDetail(id) {
+  const d = await api(`/api/game?game_id=${encodeURIComponent(id)}`);
+  const n = d.states.length;
+  app.innerHTML = `<div class="card"><p><a href="#view=games">← games</a></p><h1>${esc(id)}</h1>
+    <div class="kv"><span>outcome</span><span>${esc(d.outcome)}</span><span>scores (ped / veh)</span>
+    <span>${num(d.ped_score, 2)} / ${num(d.veh_score, 2)}</span><span>players</span>
+    <span>${esc(d.meta.ped_player || "?")} / ${esc(d.meta.veh_player || "?")}</span></div>
+    <div class="pair" style="margin-top:12px"><canvas id="anim-game" class="scene" width="460" height="560"></canvas>
+    <div><p><input id="scrub" type="range" min="0" max="${n - 1}" value="0" style="width:300px"></p><p id="frame-label" class="muted"></p></div></div></div>`;
+  const c = document.getElementById("anim-game"), scrub = document.getElementById("scrub"), label = document.getElementById("frame-label");
+  const drawAt = i => {
+    Scene.draw(c, { layout: L, state: d.states[i], initial: d.initial, orientation: d.orientation, trail: d.states, upto: i });
+    c.dataset.frame = i; scrub.value = i; label.textContent = `frame ${i} of ${n - 1} (t = ${(i * L.dt).toFixed(2)} s)`;
+  };
+  anim = { i: 0, timer: null };
+  anim.timer = setInterval(() => { drawAt(anim.i); anim.i = (anim.i + 1) % n; }, 50);
+  scrub.oninput = () => { clearInterval(anim.timer); anim.i = Number(scrub.value); drawAt(anim.i); };
+  drawAt(0);
+  setView("game");
+}
+
+async function main() {
+  INFO = await api("/api/info");
+  const r = INFO.run;
+  document.getElementById("runinfo").textContent = r ? `— ${r.path} · ${r.data_name}${r.synthetic ? " [SYNTHETIC]" : ""}` :
+    (INFO.games ? `— ${INFO.games.name}` : "");
+  document.getElementById("tab-board").onclick = () => go({});
+  document.getElementById("tab-kf").onclick = () => go({ view: "keyframes" });
+  document.getElementById("tab-games").onclick = () => go({ view: "games" });
+  if (!r) { document.getElementById("tab-board").style.display = "none"; document.getElementById("tab-kf").style.display = "none";
+            document.getElementById("report-link").style.display = "none"; }
+  if (!INFO.games) document.getElementById("tab-games").style.display = "none";
+  addEventListener("hashchange", route);
+  route();
+}
+main();
