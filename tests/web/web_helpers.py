@@ -50,11 +50,20 @@ class AnswerPolicy:
         return _P()
 
 
-def make_run(run_dir: Path, n_keyframes: int = 6) -> Path:
-    """A real open-loop run directory on the demo data: human, robot-neutral and the mock agent
-    on the first keyframes of the demo keyframe file, played by the open loop itself."""
+def run_async(coro):
+    """Run a coroutine to completion in a fresh thread (Playwright's sync API holds an event
+    loop in the main thread once a browser is started)."""
     import asyncio
+    from concurrent.futures import ThreadPoolExecutor
 
+    with ThreadPoolExecutor(1) as ex:
+        return ex.submit(asyncio.run, coro).result()
+
+
+def make_run(run_dir: Path, n_keyframes: int = 6, data_dir: Path = DEMO_DATA,
+             keyframes: Path = DEMO_KEYFRAMES) -> Path:
+    """A real open-loop run directory: human, robot-neutral and the mock agent on the first
+    keyframes of a keyframe file, played by the open loop itself."""
     from harness.data.io import load_dataset
     from harness.norms.outcome_model import load_outcome_model
     from harness.openloop import session as S
@@ -64,10 +73,10 @@ def make_run(run_dir: Path, n_keyframes: int = 6) -> Path:
     from harness.policies import PolicyContext, resolve
     from harness.prompts import load_registry
 
-    ds = load_dataset(DEMO_DATA)
+    ds = load_dataset(data_dir)
     model = load_outcome_model()
     data = S.prepare_data(ds, model)
-    kfs = S.select_keyframes(ds, n_keyframes, 0, DEMO_KEYFRAMES)
+    kfs = S.select_keyframes(ds, n_keyframes, 0, keyframes)
     kb = keyframe_batch(kfs, ds.index_of)
     predict = S.make_predictor(model)
     reg = load_registry()
@@ -80,8 +89,8 @@ def make_run(run_dir: Path, n_keyframes: int = 6) -> Path:
     rd = RunDir(run_dir, man)
     rd.write(*play_human(data, kb))
     robot = resolve("robot-neutral", PolicyContext(dataset=ds))
-    rd.write(*asyncio.run(play_keyframes(data, kb, robot, predict)))
-    rd.write(*asyncio.run(play_keyframes(data, kb, AnswerPolicy(), predict, model="mock-web",
+    rd.write(*run_async(play_keyframes(data, kb, robot, predict)))
+    rd.write(*run_async(play_keyframes(data, kb, AnswerPolicy(), predict, model="mock-web",
                                          strategy="hsn")))
     rd.close()
     return run_dir
