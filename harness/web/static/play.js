@@ -13,7 +13,8 @@ let ws = null, token = sessionStorage.getItem("harness-token");
 let screen = null, game = null, latest = null, drawPending = false;
 let acc = false, dec = false, seq = 0;
 let pending = null;              // {seq, t}: the last key change not yet seen on screen
-window.__latency = [];           // input-to-screen latencies, ms (benchmarks/bench_web.py)
+window.__latency = [];           // input-to-drawn latencies, ms (benchmarks/bench_web.py)
+window.__latency_present = [];   // input to the next animation frame (the drawn frame shown)
 window.__frames = 0;
 
 const esc = s => String(s ?? "").replace(/[&<>"']/g, c => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;",
@@ -227,7 +228,10 @@ function scheduleDraw() {
     if (m.phase === "play") hud();
     canvas.dataset.frame = latest ? latest.f : 0;
     if (latest && pending && latest.ack >= pending.seq) {
-      window.__latency.push(performance.now() - pending.t);
+      // input -> drawn; the next animation frame starts once this one is on screen
+      const t0 = pending.t;
+      window.__latency.push(performance.now() - t0);
+      requestAnimationFrame(() => window.__latency_present.push(performance.now() - t0));
       pending = null;
     }
   });
