@@ -154,17 +154,21 @@ def build_view_app(run_dir: Path, *, data: Path | None = None, games: Path | Non
     """
     from harness.data.io import load_dataset
     from harness.web.server import view_app
-    from harness.web.viewdata import GamesView, RunView
+    from harness.web.viewdata import GamesView, RunView, TournamentView
+
+    def open_games(path: Path):
+        head = (path / "games.csv").read_text("utf-8").split("\n", 1)[0].split(",")
+        if "game_id" not in head and {"ped", "veh", "terminal_frame"} <= set(head):
+            return TournamentView(path)
+        return GamesView(load_dataset(path))
 
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise FileNotFoundError(f"{run_dir}: not a directory")
-    games_view = None
-    if games is not None:
-        games_view = GamesView(load_dataset(games))
-    if (run_dir / "games.csv").exists() and not (run_dir / "manifest.json").exists():
-        gv = GamesView(load_dataset(run_dir))
-        return view_app(None, gv), f"{len(gv.ds)} games of {gv.ds.name}"
+    games_view = open_games(Path(games)) if games is not None else None
+    if (run_dir / "games.csv").exists() and not (run_dir / "results.jsonl").exists():
+        gv = open_games(run_dir)
+        return view_app(None, gv), f"{len(gv)} games of {gv.name}"
     if not (run_dir / "manifest.json").exists():
         raise FileNotFoundError(f"{run_dir}: neither a run directory (manifest.json) nor a data "
                                 "set (games.csv)")

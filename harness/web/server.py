@@ -135,8 +135,8 @@ def view_app(run=None, games=None, report_html: str | None = None) -> Starlette:
                         "data_name": run.data.dataset.name,
                         "synthetic": bool(run.data.dataset.synthetic)}
         if games is not None:
-            d["games"] = {"name": games.ds.name, "total": len(games.ds),
-                          "synthetic": bool(games.ds.synthetic)}
+            d["games"] = {"name": games.name, "total": len(games),
+                          "synthetic": bool(games.synthetic)}
         return JSONResponse(d)
 
     async def leaderboard(request: Request):

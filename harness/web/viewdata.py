@@ -274,6 +274,10 @@ class GamesView:
 
         self.ds, self.config = dataset, config or DEFAULT_CONFIG
         self.table = game_table(dataset, self.config)
+        self.name, self.synthetic = dataset.name, bool(dataset.synthetic)
+
+    def __len__(self) -> int:
+        return len(self.ds)
 
     def games(self, offset: int = 0, limit: int = PAGE_LIMIT) -> dict[str, Any]:
         """A page of the games with outcome, scores, players."""
@@ -303,4 +307,79 @@ class GamesView:
                 "meta": {k: str(v[i]) for k, v in ds.meta.items()}}
 
 
-__all__ = ["GamesView", "PAGE_LIMIT", "RunView"]
+
+
+class TournamentView:
+    """A closed-loop tournament's ``games.csv`` (one row per game: ``ped, veh, game, ped_x0,
+    veh_y0, ped_v0, veh_v0, outcome, ped_score, veh_score, terminal_frame``) replayed by playing
+    the two named policies again from the game's initial state.
+
+    Deterministic policies (robots, ``hold``, students) reproduce the game exactly; the page
+    says when a replay's outcome or scores differ from the recorded ones (a stochastic policy,
+    or one that cannot be resolved here, e.g. an LLM without its provider set-up).
+    """
+
+    def __init__(self, path: str | Path, config=None) -> None:
+        import csv
+
+        from harness.game import DEFAULT_CONFIG
+
+        self.path, self.config = Path(path), config or DEFAULT_CONFIG
+        with (self.path / "games.csv").open(newline="", encoding="utf-8") as fh:
+            self.rows = [r for r in csv.DictReader(fh) if r.get("terminal_frame")]
+        for r in self.rows:
+            r["game_id"] = f"{r['ped']}|{r['veh']}|{r['game']}"
+        self.index = {r["game_id"]: r for r in self.rows}
+        self.name = f"tournament {self.path.name}"
+        self.synthetic = False
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def games(self, offset: int = 0, limit: int = PAGE_LIMIT) -> dict[str, Any]:
+        """A page of the games."""
+        page = self.rows[max(0, offset):max(0, offset) + max(1, min(limit, 1000))]
+        cfg = self.config
+        rows = [{"game_id": r["game_id"], "outcome": r["outcome"],
+                 "ped_score": _f(r["ped_score"], 2), "veh_score": _f(r["veh_score"], 2),
+                 "duration_s": _f(int(r["terminal_frame"]) * cfg.dt, 2), "category": "",
+                 "ped_player": r["ped"], "veh_player": r["veh"]} for r in page]
+        return {"name": self.name, "synthetic": False, "total": len(self.rows),
+                "offset": offset, "rows": rows}
+
+    def game(self, game_id: str) -> dict[str, Any]:
+        """One game replayed frame by frame (``note`` says whether it matches the record)."""
+        from harness.game import BatchGame
+        from harness.game.episode import GameBatch, pairing
+        from harness.game.scoring import OUTCOME_NAMES, RUNNING
+
+        r = self.index.get(game_id)
+        if r is None:
+            raise KeyError(f"unknown game {game_id!r}")
+        init = [float(r[k]) for k in ("ped_x0", "veh_y0", "ped_v0", "veh_v0")]
+        note = None
+        try:
+            ctx = PolicyContext(config=self.config)
+            ped, veh = resolve(r["ped"], ctx), resolve(r["veh"], ctx)
+            batch = GameBatch.from_initial(*[[v] for v in init], game_id=[game_id])
+            ep = play_sync(batch, pairing(ped, veh, 1), config=self.config, record=True)
+            states = ep.states[0]
+            code = int(ep.outcome[0])
+            out = OUTCOME_NAMES[code] if code != RUNNING else "timeout"
+            ps, vs = float(ep.ped_score[0]), float(ep.veh_score[0])
+            if out != r["outcome"] or abs(ps - float(r["ped_score"])) > 1e-3 \
+                    or abs(vs - float(r["veh_score"])) > 1e-3:
+                note = (f"the replay ends {out} ({ps:.2f} / {vs:.2f}), the tournament recorded "
+                        f"{r['outcome']} ({float(r['ped_score']):.2f} / "
+                        f"{float(r['veh_score']):.2f}): a policy is stochastic")
+        except Exception as exc:  # noqa: BLE001 - shown on the page
+            g = BatchGame([init[0]], [init[1]], [init[2]], [init[3]], self.config, record=True)
+            states = g.trajectory()[:, 0]
+            note = f"cannot replay: {exc}"
+        return {"game_id": game_id, "initial": init, "orientation": "horizontal",
+                "states": np.round(states, 6).tolist(), "outcome": r["outcome"],
+                "ped_score": _f(r["ped_score"], 2), "veh_score": _f(r["veh_score"], 2),
+                "meta": {"ped_player": r["ped"], "veh_player": r["veh"]}, "note": note}
+
+
+__all__ = ["GamesView", "PAGE_LIMIT", "RunView", "TournamentView"]

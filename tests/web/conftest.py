@@ -11,7 +11,7 @@ import os
 from pathlib import Path
 
 import pytest
-from web_helpers import CHROMIUM, CHROMIUM_ARGS
+from web_helpers import CHROMIUM, CHROMIUM_ARGS, DEMO_DATA, DEMO_KEYFRAMES, make_run
 
 
 def _require() -> bool:
@@ -80,3 +80,24 @@ def serve():
     yield _serve
     for s in servers:
         s.stop()
+
+
+@pytest.fixture(scope="session")
+def small_run(tmp_path_factory):
+    """A real run on the games of six demo keyframes (written as their own data set)."""
+    import numpy as np
+
+    from harness.data import load_dataset, read_keyframes, write_dataset
+
+    root = tmp_path_factory.mktemp("view")
+    ds = load_dataset(DEMO_DATA)
+    kfs = read_keyframes(DEMO_KEYFRAMES, ds)[:6]
+    idx = sorted({ds.index_of(k.game_id) for k in kfs})
+    sub = ds.subset(np.array(idx))
+    write_dataset(sub, root / "data")
+    lines = DEMO_KEYFRAMES.read_text().splitlines()
+    (root / "keyframes.csv").write_text("\n".join(lines[:7]) + "\n")
+    run = make_run(root / "run", 6, data_dir=root / "data", keyframes=root / "keyframes.csv")
+    return root, run
+
+

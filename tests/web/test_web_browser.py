@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 import pytest
-from web_helpers import DEMO_DATA, DEMO_KEYFRAMES, make_run, read_jsonl
+from web_helpers import read_jsonl
 
 from harness.data import load_dataset, verify_dataset
 from harness.data.summary import game_table
@@ -148,23 +148,6 @@ def test_a_protocol_session_survives_a_page_reload(tmp_path, serve, pages):
 
 
 # -- the viewer ----------------------------------------------------------------------------
-
-@pytest.fixture(scope="module")
-def small_run(tmp_path_factory):
-    """A real run on the games of six demo keyframes (written as their own data set)."""
-    from harness.data import read_keyframes, write_dataset
-
-    root = tmp_path_factory.mktemp("view")
-    ds = load_dataset(DEMO_DATA)
-    kfs = read_keyframes(DEMO_KEYFRAMES, ds)[:6]
-    idx = sorted({ds.index_of(k.game_id) for k in kfs})
-    sub = ds.subset(np.array(idx))
-    write_dataset(sub, root / "data")
-    lines = DEMO_KEYFRAMES.read_text().splitlines()
-    (root / "keyframes.csv").write_text("\n".join(lines[:7]) + "\n")
-    run = make_run(root / "run", 6, data_dir=root / "data", keyframes=root / "keyframes.csv")
-    return root, run
-
 
 def _blob(img: np.ndarray, rgb, tol=14):
     m = (np.abs(img[:, :, :3].astype(int) - np.array(rgb)) <= tol).all(axis=2)

@@ -210,6 +210,7 @@ async function gameDetail(id) {
     <div class="kv"><span>outcome</span><span>${esc(d.outcome)}</span><span>scores (ped / veh)</span>
     <span>${num(d.ped_score, 2)} / ${num(d.veh_score, 2)}</span><span>players</span>
     <span>${esc(d.meta.ped_player || "?")} / ${esc(d.meta.veh_player || "?")}</span></div>
+    ${d.note ? `<p class="warn" id="game-note">${esc(d.note)}</p>` : ""}
     <div class="pair" style="margin-top:12px"><canvas id="anim-game" class="scene" width="460" height="560"></canvas>
     <div><p><input id="scrub" type="range" min="0" max="${n - 1}" value="0" style="width:300px"></p><p id="frame-label" class="muted"></p></div></div></div>`;
   const c = document.getElementById("anim-game"), scrub = document.getElementById("scrub"), label = document.getElementById("frame-label");

@@ -1,0 +1,98 @@
+"""What the viewer serves, checked against the run directory and independent re-simulation."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+from web_helpers import read_jsonl
+
+from harness.data import load_dataset
+from harness.openloop.replay import LoggedDecisions, keyframe_trajectories
+from harness.openloop.runner import keyframe_batch
+
+
+@pytest.fixture(scope="module")
+def view(small_run):
+    root, run = small_run
+    from harness.norms.outcome_model import load_outcome_model
+    from harness.openloop import session as S
+    from harness.prompts import load_registry
+    from harness.web.viewdata import RunView
+
+    model = load_outcome_model()
+    data = S.prepare_data(load_dataset(root / "data"), model)
+    return RunView(run, data, S.make_predictor(model), load_registry()), run
+
+
+def test_keyframe_detail_is_the_logged_agent_re_simulated(view):
+    rv, run = view
+    decisions = [d for d in read_jsonl(run / "decisions.jsonl") if d["agent"] == "mock-web/hsn"]
+    kf = decisions[0]["keyframe_id"]
+    d = rv.keyframe("mock-web/hsn", kf)
+    r = rv.by_key[("mock-web/hsn", kf)]
+    kb = keyframe_batch([{"game_id": r.game_id, "frame": r.frame, "role": r.role,
+                          "kind": r.kind, "keyframe_id": kf}], rv.data.dataset.index_of)
+    targets = {(x["keyframe_id"], x["decision_index"]): x["target_speed"] for x in decisions}
+    tr = keyframe_trajectories(rv.data, kb, LoggedDecisions(targets))
+    assert np.allclose(d["agent_states"], tr.states[0], atol=1e-6)
+    # the human side is the recording itself
+    ds = rv.data.dataset
+    g = ds.index_of(r.game_id)
+    rec = ds.states()[ds.frames_of(g)]
+    k = r.frame
+    assert np.allclose(d["human_states"][19], rec[k], atol=1e-6)
+    assert np.allclose(d["human_states"][0], rec[max(k - 19, 0)], atol=1e-6)
+    # decisions: raw answers from the log, prompts re-rendered from the context seen
+    mine = [x for x in decisions if x["keyframe_id"] == kf]
+    assert [x["raw_answer"] for x in d["decisions"]] == [x["raw_answer"] for x in mine]
+    first = d["decisions"][0]
+    assert first["snapshot"][-1]["frame"] == k and len(first["snapshot"]) == min(k + 1, 20)
+    assert any("Game history snapshot" in m["content"] for m in first["prompt"])
+    # p̄C of the agent: the mean of its p_C over the 40 frames after the keyframe
+    assert np.mean(np.asarray(d["agent_probs"])[1:, 2]) == pytest.approx(d["p_c"], abs=1e-5)
+    assert np.mean(np.asarray(d["human_probs"])[1:, 2]) == pytest.approx(d["human_p_c"],
+                                                                          abs=1e-5)
+
+
+def test_keyframe_filters(view):
+    rv, run = view
+    decisions = read_jsonl(run / "decisions.jsonl")
+    units = {(x["agent"], x["keyframe_id"]) for x in decisions if x["violation"] == "units"}
+    got = rv.keyframes(violation="units")["rows"]
+    assert {(x["agent"], x["keyframe_id"]) for x in got} == units and units
+    none = rv.keyframes(violation="none")
+    assert all(not x["violations"] for x in none["rows"])
+    assert rv.keyframes(strategy="hsn")["total"] == 6
+    kinds = {x["kind"] for x in rv.keyframes(kind="acc")["rows"]}
+    assert kinds == {"acc"}
+    with pytest.raises(KeyError):
+        rv.keyframe("nobody", "x")
+
+
+def test_tournament_games_are_replayed(tmp_path):
+    from harness.game.episode import GameBatch, pairing, play_sync
+    from harness.game.scoring import OUTCOME_NAMES
+    from harness.policies import resolve
+    from harness.web.viewdata import TournamentView
+
+    b = GameBatch.from_initial([-15.0, -14.0], [-30.0, -32.0], [1.5, 1.8], [3.0, 2.4])
+    ep = play_sync(b, pairing(resolve("robot-aggressive"), resolve("robot-yielding"), 2),
+                   record=True)
+    fields = ["ped", "veh", "game", "ped_x0", "veh_y0", "ped_v0", "veh_v0", "outcome",
+              "ped_score", "veh_score", "terminal_frame"]
+    with (tmp_path / "games.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(fields)
+        for i in range(2):
+            score = ep.ped_score[i] + (5 if i == 1 else 0)  # game 1's record is edited
+            w.writerow(["robot-aggressive", "robot-yielding", i, *b.initial[i],
+                        OUTCOME_NAMES[int(ep.outcome[i])], score, ep.veh_score[i],
+                        ep.terminal_frame[i]])
+    tv = TournamentView(tmp_path)
+    g0 = tv.game(tv.rows[0]["game_id"])
+    assert g0["note"] is None
+    assert np.allclose(g0["states"], ep.states[0][:len(g0["states"])], atol=1e-6)
+    assert "differ" not in str(g0["note"])
+    assert "stochastic" in tv.game(tv.rows[1]["game_id"])["note"]
