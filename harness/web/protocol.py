@@ -31,7 +31,7 @@ import numpy as np
 from harness.game import LEVELS, ORIENTATIONS
 from harness.game.conditions import factorial_condition
 from harness.policies.registry import resolve
-from harness.population.protocol import build_schedule
+from harness.population.protocol import build_schedule, participant_id
 from harness.population.robot import ROBOT_TYPES, robot_player_id
 from harness.web.live import GameSpec
 from harness.web.modes import ROLE_NAMES, Mode, PlayContext
@@ -189,7 +189,7 @@ class ProtocolMode(Mode):
 
     def participant_id(self, member: int) -> str:
         """``H07-2`` / ``C07-2`` (Supp. Note 2)."""
-        return f"{ID_LETTER[self.protocol]}{self.group:02d}-{member}"
+        return ID_LETTER[self.protocol] + participant_id(self.group, member)[1:]
 
     def _check_session_file(self) -> None:
         """The schedule must not change under a session that has games already."""
@@ -300,9 +300,10 @@ class ProtocolMode(Mode):
                 return
             ids = ", ".join(self.participant_id(m) for m in away)
             for m, p in self.members.items():
-                if m not in away:
+                if m not in away and p.screen.get("text") != f"Waiting for {ids} to reconnect...":
                     p.show(self._wait_screen(f"Waiting for {ids} to reconnect..."))
-            await asyncio.gather(*(self.members[m].connected.wait() for m in away))
+            # poll: a member may also come back as a new page that registers again
+            await asyncio.sleep(0.2)
 
     def _spec(self, trial: Trial, g: TrialGame) -> GameSpec:
         ctx = self.ctx
