@@ -110,3 +110,53 @@ def test_a_live_game_records_what_the_physics_says(tmp_path):
     r = DataRecorder(tmp_path / "d")
     r.append(rec)
     assert verify_dataset(load_dataset(tmp_path / "d")).mismatches == []
+
+
+def test_a_human_ai_session_runs_and_records_without_a_browser(tmp_path):
+    """Three participants (pages simulated by their server-side Person), two trials of the
+    human-AI schedule, each member against their own agent: three games per trial."""
+    from harness.web.modes import PlayContext
+    from harness.web.people import Hub
+    from harness.web.protocol import ProtocolMode, Trial
+
+    agents = parse_agents("robot-aggressive,robot-neutral,robot-yielding,hold")
+    real = human_ai_trials(group=2, seed=5, agents=agents)[:2]
+    trials = [Trial(t.number, k + 1, t.games) for k, t in enumerate(real)]
+
+    async def session():
+        ctx = PlayContext(DataRecorder(tmp_path / "d"),
+                          Timing(speed=50.0, countdown_s=0.0, feedback_s=0.0, break_s=0.0),
+                          session="t")
+        mode = ProtocolMode(ctx, "human-ai", 2, agents=agents, practice=1, trials=trials)
+        hub = Hub()
+        people = []
+        for m in (1, 2, 3):
+            p, _ = hub.get_or_create(None)
+            p.attach()
+            mode.on_connect(p, True)
+            mode.on_message(p, {"t": "register", "member": m, "gender": "F",
+                                "age_group": ">=30", "consent": True})
+            people.append(p)
+        assert people[0].screen["screen"] == "wait"
+        import asyncio
+
+        for _ in range(50):
+            await asyncio.sleep(0.01)
+            if all(p.screen.get("screen") == "instructions" for p in people):
+                break
+        for p in people:
+            mode.on_message(p, {"t": "ready"})
+        await asyncio.wait_for(mode.runner, 60)
+        return mode, people
+
+    mode, people = run_async(session())
+    assert mode.finished and all(p.screen["screen"] == "done" for p in people)
+    ds = load_dataset(tmp_path / "d")
+    assert sorted(ds.game_id) == sorted(g.game_id for t in trials for g in t.games)
+    assert verify_dataset(ds).mismatches == []
+    assert set(ds.meta["opponent"]) == {"agent"}
+    for i in range(len(ds)):
+        pid = {ds.meta["ped_player"][i], ds.meta["veh_player"][i]} & {"C02-1", "C02-2", "C02-3"}
+        agent = ({ds.meta["ped_player"][i], ds.meta["veh_player"][i]} - pid).pop()
+        assert len(pid) == 1 and agents[ds.meta["agent_strategy"][i]] == agent
+    assert people[0].screen["games"] == 2  # practice games are not recorded
