@@ -96,3 +96,16 @@ def test_tournament_games_are_replayed(tmp_path):
     assert np.allclose(g0["states"], ep.states[0][:len(g0["states"])], atol=1e-6)
     assert "differ" not in str(g0["note"])
     assert "stochastic" in tv.game(tv.rows[1]["game_id"])["note"]
+
+
+def test_report_links_every_agent_to_the_viewer(view):
+    from harness.report import build_leaderboard
+    from harness.report.html import to_html
+
+    rv, _ = view
+    lb = build_leaderboard(rv.results, rv.decisions, run_info=rv.info, n_resamples=200)
+    linked = to_html(lb, figures=False, viewer_url="http://127.0.0.1:8766/")
+    for agent in ("human", "robot-neutral", "mock-web/hsn"):
+        href = "http://127.0.0.1:8766/#agent=" + agent.replace("/", "%2F")
+        assert f'href="{href}"' in linked
+    assert "href=" not in to_html(lb, figures=False)  # self-contained without a viewer
