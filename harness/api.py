@@ -222,7 +222,13 @@ def run(config: RunConfig | None = None, *, console=None, command: str | None = 
                               keyframes_file=cfg.keyframes_file,
                               entropy_threshold=oldata.entropy_threshold, parser=parser,
                               config=oldata.config)
-    entries = S.condition_entries(conditions, refs, templates=treg, specs=used, parser=parser)
+    from harness.prompts import TemplateError
+
+    try:
+        entries = S.condition_entries(conditions, refs, templates=treg, specs=used,
+                                      parser=parser)
+    except TemplateError as exc:
+        return fail(str(exc))
     man = S.manifest(command=command, dataset=dataset, model=model, keyframes=kfs,
                      identity=identity, conditions=entries, skipped=skipped, record_mode=mode,
                      offline=cfg.offline, data_path=Path(data),

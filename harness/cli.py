@@ -23,6 +23,7 @@ from harness.commands import outcome as outcome_cmds  # noqa: E402
 from harness.commands import parse as parse_cmds  # noqa: E402
 from harness.commands import run as run_cmds  # noqa: E402
 from harness.commands import templates as templates_cmds  # noqa: E402
+from harness.commands import web as web_cmds  # noqa: E402
 
 app = typer.Typer(
     name="harness",
@@ -43,6 +44,8 @@ app.command("tournament")(closedloop_cmds.tournament)
 app.command("humanai")(closedloop_cmds.humanai)
 app.command("parse")(parse_cmds.parse)
 app.add_typer(leaderboard_cmds.app, name="leaderboard")
+app.command("play")(web_cmds.play)
+app.command("view")(web_cmds.view)
 
 
 def main() -> None:

@@ -20,7 +20,6 @@ _DIR = typer.Argument(..., help="data directory with games.csv and frames.csv",
                       exists=False, file_okay=False)
 _CONFIG = typer.Option(None, "--game-config", help="game configuration YAML (default: paper)")
 #: Accepted and ignored: the loader keeps no cache any more (docs/decisions.md "Data").
-_NO_CACHE = typer.Option(True, "--cache/--no-cache", hidden=True)
 
 
 def _load(path: Path, config=None):
@@ -58,7 +57,6 @@ def verify(
     score_tol: float = typer.Option(1e-3, help="absolute tolerance on recorded scores"),
     max_show: int = typer.Option(50, help="mismatches to print (all are counted)"),
     game_config: Path | None = _CONFIG,
-    _cache: bool = _NO_CACHE,
 ) -> None:
     """Re-simulate every game and report each one whose recorded states, terminal frame,
     outcome or scores disagree. Exit code 1 if any mismatch, 2 on a format error."""
@@ -94,7 +92,6 @@ def summary(
                                  help="JSON lines: one per game, then one {\"summary\": ...}"),
     head: int = typer.Option(10, help="games to list in the table (-1 all, 0 none)"),
     game_config: Path | None = _CONFIG,
-    _cache: bool = _NO_CACHE,
 ) -> None:
     """Per-game outcome, scores, duration and category (C1-C7), and the population summary
     with the chi-square tests of Methods 4.1."""
@@ -152,7 +149,6 @@ def keyframes(
     seed: int = typer.Option(0, help="seed of the constant-speed frame choice and the order"),
     out: Path = typer.Option(..., "--out", help="output CSV (game_id, frame, role, kind, ...)"),
     allow_fewer: bool = typer.Option(False, help="write the largest 1:1:1 sample if short"),
-    _cache: bool = _NO_CACHE,
 ) -> None:
     """Sample acc / dec / con keyframes 1:1:1 (Methods 4.2) in ONE seeded interleaved order,
     so the first N rows are a 1:1:1 prefix. Exit code 1 if the data cannot supply --count."""
@@ -250,7 +246,6 @@ def calibrate(
     loose: bool | None = typer.Option(None, "--loose/--strict",
                                       help="wider bounds (default: loose below 32 groups)"),
     as_json: bool = typer.Option(False, "--json", help="print the report as JSON"),
-    _cache: bool = _NO_CACHE,
 ) -> None:
     """Compare a population with the paper's figures (docs/population.md "Calibration"): each
     target beside the achieved value. Exit code 1 if any target misses."""

@@ -19,6 +19,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Any, Literal
 
+from harness.paths import repo_root
 from harness.providers.gzlog import GzipLogWriter, read_lines, write_lines
 
 log = logging.getLogger(__name__)
@@ -27,7 +28,7 @@ RecordMode = Literal["none", "once", "new_episodes", "new", "all"]
 RECORD_MODES: tuple[str, ...] = ("none", "once", "new_episodes", "new", "all")
 #: Environment variable overriding the cassette directory.
 CASSETTE_ENV = "HARNESS_CASSETTE_DIR"
-DEFAULT_CASSETTE_DIR = Path(__file__).resolve().parents[2] / "cassettes"
+DEFAULT_CASSETTE_DIR = repo_root() / "cassettes"
 #: Format version written into every line (2: finish_reason, tool_call, tool_calls).
 CASSETTE_VERSION = 2
 #: The fields of one cassette line.

@@ -18,13 +18,14 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from harness.paths import repo_root
 from harness.providers.errors import MissingAPIKeyError, RegistryError
 from harness.providers.secrets import MASK, register_env_secrets, register_secret, scrub, scrub_obj
 
 #: Environment variable overriding the registry path.
 REGISTRY_ENV = "HARNESS_MODELS"
 #: Default registry: the repository's scenarios/models.yaml.
-DEFAULT_REGISTRY_PATH = Path(__file__).resolve().parents[2] / "scenarios" / "models.yaml"
+DEFAULT_REGISTRY_PATH = repo_root() / "scenarios" / "models.yaml"
 #: Request parameters the registry may not set in ``params`` (and where they go instead).
 RESERVED_PARAMS: dict[str, str] = {
     "api_key": "api_key_env", "api_base": "api_base", "base_url": "api_base", "model": "litellm_model",

@@ -12,7 +12,6 @@ from typer.testing import CliRunner
 from harness.closedloop.tournament import (
     TournamentConfig,
     TournamentError,
-    read_games,
     run_tournament,
 )
 from harness.policies import resolve

@@ -24,7 +24,7 @@ def test_synth_writes_both_data_sets(tmp_path):
                 "orientation", "trial"):
         assert col in header
     assert (tmp_path / "participants.csv").read_text().startswith("participant,cohort,")
-    res = runner.invoke(app, ["calibrate", str(tmp_path), "--json", "--no-cache"])
+    res = runner.invoke(app, ["calibrate", str(tmp_path), "--json"])
     assert res.exit_code in (0, 1), res.output
     rep = json.loads(res.output)
     names = [t["name"] for t in rep["targets"]]
