@@ -19,6 +19,7 @@ from harness.commands import leaderboard as leaderboard_cmds  # noqa: E402
 from harness.commands import models as models_cmds  # noqa: E402
 from harness.commands import norms as norms_cmds  # noqa: E402
 from harness.commands import outcome as outcome_cmds  # noqa: E402
+from harness.commands import rl as rl_cmds  # noqa: E402
 from harness.commands import run as run_cmds  # noqa: E402
 from harness.commands import templates as templates_cmds  # noqa: E402
 
@@ -37,6 +38,7 @@ app.add_typer(templates_cmds.app, name="templates", help="Prompt templates: list
 app.add_typer(models_cmds.app, name="models", help="The model registry: list, check.")
 app.command("run")(run_cmds.run)
 app.add_typer(leaderboard_cmds.app, name="leaderboard")
+app.add_typer(rl_cmds.app, name="rl", help="RL-Base / RL-HSN (Supp. Note 7): train, figure, info.")
 
 
 def main() -> None:
