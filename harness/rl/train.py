@@ -295,17 +295,18 @@ def train_agent(cfg: TrainConfig, out: Path,
         raise ValueError(f"--steps {cfg.steps} is not a multiple of {n_steps} (steps per "
                          "update, Table S8)")
     out = Path(out)
-    if (out / "metadata.json").is_file():
+    cfg_path = out / "config.json"
+    finished = (out / "metadata.json").is_file()
+    ckpts = _checkpoints(out)
+    if cfg_path.is_file() and (ckpts or finished):
+        diff = TrainConfig.model_validate_json(cfg_path.read_text()).same_run(cfg)
+        if diff:
+            raise ValueError(f"{out} holds a {'finished' if finished else 'checkpointed'} run "
+                             f"with other settings ({', '.join(diff)}); choose another --out")
+    if finished:
         log(f"{out}: already trained (metadata.json exists); nothing to do")
         return out
     out.mkdir(parents=True, exist_ok=True)
-    cfg_path = out / "config.json"
-    ckpts = _checkpoints(out)
-    if cfg_path.is_file() and ckpts:
-        diff = TrainConfig.model_validate_json(cfg_path.read_text()).same_run(cfg)
-        if diff:
-            raise ValueError(f"{out} holds a run with other settings ({', '.join(diff)}); "
-                             "choose another --out")
     cfg_path.write_text(cfg.model_dump_json(indent=2) + "\n")
     threads = torch.get_num_threads()
     torch.set_num_threads(cfg.threads)

@@ -130,6 +130,8 @@ def test_resume_continues_exactly(trained, tmp_path, outcome_model):
     msgs.clear()
     train_agent(cfg, out, log=msgs.append)
     assert "already trained" in msgs[0]
+    with pytest.raises(ValueError, match="finished run with other settings \\(reward"):
+        train_agent(cfg.model_copy(update={"reward": "base"}), out, log=msgs.append)
 
 
 def test_other_settings_in_a_checkpointed_dir_are_refused(trained, tmp_path, student,
@@ -147,7 +149,7 @@ def test_other_settings_in_a_checkpointed_dir_are_refused(trained, tmp_path, stu
     # checkpointed run with other settings is refused
     (out / "checkpoints" / "update-000001").mkdir(parents=True)
     (out / "checkpoints" / "update-000001" / "state.pkl").write_bytes(b"")
-    with pytest.raises(ValueError, match="other settings \\(seed\\)"):
+    with pytest.raises(ValueError, match="checkpointed run with other settings \\(seed\\)"):
         train_agent(cfg.model_copy(update={"steps": 768, "seed": 5}), out, log=lambda s: None)
     with pytest.raises(ValueError, match="multiple of 256"):
         train_agent(cfg.model_copy(update={"steps": 300}), tmp_path / "x", log=lambda s: None)
