@@ -32,7 +32,9 @@ veh_v0)})`` sets them.
 
 from __future__ import annotations
 
+import asyncio
 import copy
+import inspect
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -163,6 +165,10 @@ class _Match:
         if opponent is not None:
             asg.append(Assignment.role(opponent, not self.learners[0], 1, seed=opponent_seed))
         self.ep = Episode(batch, asg, config=config, predictor=predictor)
+        # players that answer asynchronously (LLM policies) are stepped on an event loop
+        self._async = any(inspect.iscoroutinefunction(getattr(p, "act", None))
+                          for p in self.ep.players)
+        self._aloop = None
 
     def view(self, i: int) -> _View:
         o = self.ep.observation(i)
@@ -176,7 +182,17 @@ class _Match:
     def step(self, indices: Sequence[int]) -> None:
         for e, a in zip(self.ext, indices, strict=True):
             e.values[:] = ACTION_CODES[a]
-        self.ep.step_sync()
+        if self._async:
+            if self._aloop is None:
+                self._aloop = asyncio.new_event_loop()
+            self._aloop.run_until_complete(self.ep.step())
+        else:
+            self.ep.step_sync()
+
+    def close(self) -> None:
+        if self._aloop is not None:
+            self._aloop.close()
+            self._aloop = None
 
     @property
     def outcome(self) -> int:
@@ -258,6 +274,9 @@ def _final_info(info: dict[str, Any], match: _Match, veh: bool) -> None:
 class PedVehEnv(gym.Env):
     """One learner against a registered policy, drawn per episode (Supp. Note 7.1).
 
+    An opponent that answers asynchronously (``llm:`` policies, which wait for their provider
+    in simulated time) is stepped on the environment's own event loop.
+
     Each :meth:`reset` draws, from the environment's generator: the opponent (uniform over
     the pool), the learner's role (``role="random"``: pedestrian or vehicle with probability
     1/2), the initial conditions (uniform, Supp. Note 1.3) and the opponent's seed. So a
@@ -323,6 +342,8 @@ class PedVehEnv(gym.Env):
                 veh = options["role"] == "veh"
         self._options = copy.deepcopy(options) if options else None
         self._veh, self._opponent = veh, self.pool[k]
+        if self._match is not None:
+            self._match.close()
         self._match = _Match(init, [veh], self._opponent, opp_seed, self.predictor, self.config)
         self._view = self._match.view(0)
         self._prev, self._actions, self._steps = 0, [], 0
@@ -364,6 +385,10 @@ class PedVehEnv(gym.Env):
         info["opponent"] = self._opponent.name
         _final_info(info, self._match, self._veh)
         return after.obs.copy(), reward, tr.terminal, truncated, info
+
+    def close(self) -> None:
+        if self._match is not None:
+            self._match.close()
 
     # -- exact resume (harness.rl checkpoints) ------------------------------------------
     def snapshot(self) -> dict[str, Any]:
@@ -475,6 +500,8 @@ class PedVehParallelEnv(ParallelEnv):
         return self._match.ep.game.state()[0].astype(np.float32)
 
     def close(self) -> None:
+        if self._match is not None:
+            self._match.close()
         self._match = None
 
 

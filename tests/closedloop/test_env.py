@@ -212,3 +212,30 @@ def test_bad_input_gets_one_line_errors():
 class _NeedsOutcomes(FinalScore):
     name = "needs"
     needs_outcomes = True
+
+
+class _AsyncHold:
+    """A target policy whose player answers with a coroutine, as LLM policies do."""
+
+    name, output, interval, needs_outcomes = "async-hold", "target", 10, False
+
+    def start(self, seats):
+        class _P:
+            async def act(self, obs):
+                from harness.types import Choice
+
+                return Choice(obs.current_speed.copy())
+        return _P()
+
+
+def test_asynchronous_opponents_are_stepped_on_an_event_loop():
+    env = PedVehEnv([_AsyncHold()])
+    env.reset(seed=0, options={"initial": ADV, "role": "ped"})
+    steps = 0
+    while True:
+        _, r, term, trunc, info = env.step(0)
+        steps += 1
+        if term or trunc:
+            break
+    assert steps == 184 and info["score"] == 100.0  # as hold against hold
+    env.close()
