@@ -136,3 +136,40 @@ def test_reward_needs_probabilities_and_hsn_needs_e0():
         NormReward("base")(tr)
     with pytest.raises(ValueError, match="entropy threshold"):
         NormReward("hsn", BASE)
+
+
+def test_env_transitions_carry_the_real_states(outcome_model):
+    """The transitions the env hands to the reward: consecutive, the game's own states and
+    scores, a_{t-1} as played (a_{-1} = con)."""
+    from harness.closedloop.env import PedVehEnv
+    from harness.openloop.session import make_predictor
+    from harness.policies import resolve
+
+    seen = []
+
+    class _Record(NormReward):
+        def __call__(self, tr):
+            seen.append(tr)
+            return super().__call__(tr)
+
+    reward = _Record("hsn", coefficients("hsn", outcome_model.entropy_threshold),
+                     v_mean=outcome_model.v_mean)
+    env = PedVehEnv(resolve("robot-neutral"), reward=reward,
+                    predictor=make_predictor(outcome_model), v_mean=outcome_model.v_mean)
+    env.reset(seed=4, options={"role": "veh"})
+    actions = [1, 1, 0, 2, 2, 0] * 200
+    for i, a in enumerate(actions):
+        _, r, term, _, info = env.step(a)
+        tr = seen[-1]
+        assert tr.role_is_veh and tr.action == a and tr.prev_action == (actions[i - 1] if i
+                                                                        else 0)
+        assert np.array_equal(tr.next_state, env._match.ep.game.state()[0])
+        assert tr.next_t == pytest.approx(0.05 * (i + 1))
+        assert r == pytest.approx(sum(reward.terms(tr).values()))
+        if i:
+            assert np.array_equal(tr.state, seen[-2].next_state)
+            assert np.array_equal(tr.probs, seen[-2].next_probs)
+        if term:
+            assert tr.terminal and tr.ego_score == info["score"]
+            break
+    assert seen[-1].terminal
