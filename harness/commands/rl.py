@@ -158,10 +158,21 @@ def figure(
             synthetic = synthetic or bool(meta.get("synthetic"))
             if meta.get("reward") == "hsn":
                 e0 = meta.get("entropy_threshold")
-        elif cfg_path.is_file():
+        elif cfg_path.is_file():  # a run in progress
+            from harness.norms.outcome_model import load_outcome_model
+            from harness.rl.train import AGENT_NAMES
+
             c = json.loads(cfg_path.read_text())
+            label = f"{AGENT_NAMES.get(c.get('reward'), label)} (in progress)"
             if c.get("reward") == "hsn":
                 e0 = c.get("entropy_threshold")
+            try:
+                om_synth = load_outcome_model(c.get("outcome_model")).metadata.get(
+                    "dataset", {}).get("synthetic", False)
+            except (FileNotFoundError, ValueError):
+                om_synth = False
+            synthetic = synthetic or bool(om_synth) or any(
+                str(n).startswith("proxy:") for n in c.get("opponents", []))
         runs.append((label, rows))
     title = "Training dynamics (moving average 50, Fig. S12)" + (" — SYNTHETIC" if synthetic
                                                                   else "")
