@@ -21,6 +21,7 @@ from harness.commands import models as models_cmds  # noqa: E402
 from harness.commands import norms as norms_cmds  # noqa: E402
 from harness.commands import outcome as outcome_cmds  # noqa: E402
 from harness.commands import parse as parse_cmds  # noqa: E402
+from harness.commands import rl as rl_cmds  # noqa: E402
 from harness.commands import run as run_cmds  # noqa: E402
 from harness.commands import templates as templates_cmds  # noqa: E402
 from harness.commands import web as web_cmds  # noqa: E402
@@ -46,6 +47,7 @@ app.command("parse")(parse_cmds.parse)
 app.add_typer(leaderboard_cmds.app, name="leaderboard")
 app.command("play")(web_cmds.play)
 app.command("view")(web_cmds.view)
+app.add_typer(rl_cmds.app, name="rl", help="RL-Base / RL-HSN (Supp. Note 7): train, figure, info.")
 
 
 def main() -> None:
