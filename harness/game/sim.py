@@ -36,6 +36,11 @@ from harness.game.scoring import (
 )
 
 ACC, HOLD, DEC = 1, 0, -1
+#: Tolerance of the hitbox and destination edges, m (docs/decisions.md, "exact ties"):
+#: positions on the grid of the factorial conditions (multiples of 0.00375 m) reach an edge
+#: exactly, where float rounding (about 1e-14 m) would decide; within EDGE_TOL of an edge a
+#: position counts as on it: touching hitboxes do not collide, reaching the line arrives.
+EDGE_TOL = 1e-9
 ACTION_NAMES: dict[int, str] = {ACC: "acc", HOLD: "hold", DEC: "dec"}
 ACTION_CODES: dict[str, int] = {"acc": ACC, "hold": HOLD, "dec": DEC}
 
@@ -126,15 +131,16 @@ class Game:
         self.frame += 1
         self.actions.append((ped_action, veh_action))
         self.history.append((self.ped_x, self.ped_v, self.veh_y, self.veh_v))
-        if abs(self.ped_x) < c.collision_x and abs(self.veh_y) < c.collision_y:
+        if (abs(self.ped_x) < c.collision_x - EDGE_TOL
+                and abs(self.veh_y) < c.collision_y - EDGE_TOL):
             self.outcome = "collision"
         else:
-            ped_in = self.ped_x >= ped.destination
-            veh_in = self.veh_y >= veh.destination
+            ped_in = self.ped_x >= ped.destination - EDGE_TOL
+            veh_in = self.veh_y >= veh.destination - EDGE_TOL
             if ped_in and veh_in:
                 tp = (ped.destination - px) / self.ped_v
                 tv = (veh.destination - py) / self.veh_v
-                self.outcome = "ped_first" if tp <= tv else "veh_first"
+                self.outcome = "ped_first" if tp <= tv + EDGE_TOL else "veh_first"
             elif ped_in:
                 self.outcome = "ped_first"
             elif veh_in:
@@ -242,9 +248,10 @@ class BatchGame:
         self.ped_x = np.where(run, px + self.ped_v * c.dt, px)
         self.veh_y = np.where(run, py + self.veh_v * c.dt, py)
         self.frame += 1
-        coll = (np.abs(self.ped_x) < c.collision_x) & (np.abs(self.veh_y) < c.collision_y)
-        ped_in = self.ped_x >= ped.destination
-        veh_in = self.veh_y >= veh.destination
+        coll = ((np.abs(self.ped_x) < c.collision_x - EDGE_TOL)
+                & (np.abs(self.veh_y) < c.collision_y - EDGE_TOL))
+        ped_in = self.ped_x >= ped.destination - EDGE_TOL
+        veh_in = self.veh_y >= veh.destination - EDGE_TOL
         both = ped_in & veh_in
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             tp = (ped.destination - px) / self.ped_v
@@ -252,7 +259,7 @@ class BatchGame:
         new = np.full(self.n, RUNNING, dtype=np.int8)
         new = np.where(ped_in, PED_FIRST, new)
         new = np.where(veh_in, VEH_FIRST, new)
-        new = np.where(both, np.where(tp <= tv, PED_FIRST, VEH_FIRST), new)
+        new = np.where(both, np.where(tp <= tv + EDGE_TOL, PED_FIRST, VEH_FIRST), new)
         new = np.where(coll, COLLISION, new)
         timed_out = (self.frame0 + self.frame) >= c.max_frames
         new = np.where(timed_out & (new == RUNNING), TIMEOUT, new)

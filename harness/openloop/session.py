@@ -37,8 +37,11 @@ DEFAULT_RECORD_MODE = "new_episodes"  # replay what is recorded, record what is 
 
 
 def default_data_path(seed: int = DEFAULT_SYNTH_SEED) -> Path:
-    """Directory of the default synthetic population's human-human games."""
-    return data_dir() / f"synthetic-seed{seed}" / "human-human"
+    """Directory of the default synthetic population's human-human games (named by the
+    generator's version, so a changed generator never reuses stale games)."""
+    from harness.population.protocol import GENERATOR_VERSION
+
+    return data_dir() / f"synthetic-{GENERATOR_VERSION}-seed{seed}" / "human-human"
 
 
 def ensure_default_data(seed: int = DEFAULT_SYNTH_SEED,

@@ -40,7 +40,7 @@ from harness.population.robot import (
 )
 from harness.types import Choice
 
-GENERATOR_VERSION = "harness-population-1"
+GENERATOR_VERSION = "harness-population-2"  # 2: hitbox and destination edges exact (EDGE_TOL)
 COHORTS: tuple[str, str, str, str] = ("M<30", "F<30", "M>=30", "F>=30")
 PAIRINGS: tuple[tuple[int, int], ...] = ((1, 2), (1, 3), (2, 3))
 N_GROUPS = 32
