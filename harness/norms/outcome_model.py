@@ -38,6 +38,11 @@ HEAD = 64
 N_CLASSES = 3
 #: Default inference batch size (windows per forward pass).
 INFER_BATCH = 512
+#: Forward passes of fewer windows are padded to this many for bit-identical rows whatever the
+#: batch (CPU GEMM kernels for small batches accumulate in another order: rows of batches
+#: under 11 here, under 32 on other machines, differ by ~1e-6 from the same rows in a big
+#: batch; docs/decisions.md, "Batch-invariant outcome model").
+INVARIANT_BATCH = 64
 #: The model shipped with the package.
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parent.parent / "resources" / "outcome_model"
 WEIGHTS_FILE, SCALER_FILE, METADATA_FILE = "weights.npz", "scaler.json", "metadata.json"
@@ -118,23 +123,36 @@ class OutcomeModel:
         return float(self.metadata.get("paper_entropy_threshold", PAPER_ENTROPY_THRESHOLD))
 
     # -- inference ---------------------------------------------------------------------------
-    def logits_windows(self, windows, batch_size: int = INFER_BATCH, scaled: bool = False
-                       ) -> np.ndarray:
-        """Raw logits z (B, 3) for windows (B, 20, 8) of unscaled features (float32)."""
+    def logits_windows(self, windows, batch_size: int = INFER_BATCH, scaled: bool = False,
+                       min_batch: int = 0) -> np.ndarray:
+        """Raw logits z (B, 3) for windows (B, 20, 8) of unscaled features (float32).
+
+        Args:
+            min_batch: pad every forward pass to at least this many windows (zeros, dropped
+                from the output), so that a row's logits do not depend on the batch it came
+                in (:data:`INVARIANT_BATCH`); 0 = no padding (cheapest for single windows).
+        """
         x = np.asarray(windows, np.float32)
         if x.ndim != 3 or x.shape[1:] != (WINDOW, N_FEATURES):
             raise ValueError(f"windows must have shape (B, {WINDOW}, {N_FEATURES}), got {x.shape}")
-        out = np.empty((x.shape[0], N_CLASSES), np.float32)
+        n = x.shape[0]
+        out = np.empty((n, N_CLASSES), np.float32)
+        step = max(int(batch_size), int(min_batch), 1)
         with torch.inference_mode():
-            for s in range(0, x.shape[0], batch_size):
-                xb = torch.from_numpy(x[s:s + batch_size])
+            for s in range(0, n, step):
+                part = x[s:s + step]
+                k = part.shape[0]
+                if k < min_batch:
+                    part = np.concatenate([part, np.zeros((min_batch - k, WINDOW, N_FEATURES),
+                                                          np.float32)])
+                xb = torch.from_numpy(part)
                 if not scaled:
                     xb = (xb - self._mean_t) / self._scale_t
-                out[s:s + batch_size] = self.net(xb).numpy()
+                out[s:s + k] = self.net(xb).numpy()[:k]
         return out
 
     def predict_windows(self, windows, batch_size: int = INFER_BATCH, scaled: bool = False,
-                        temperature: float | None = None) -> np.ndarray:
+                        temperature: float | None = None, min_batch: int = 0) -> np.ndarray:
         """Outcome probabilities (B, 3) = softmax(z / T) for windows (B, 20, 8) (Methods 4.2).
 
         Args:
@@ -142,8 +160,10 @@ class OutcomeModel:
             batch_size: windows per forward pass.
             scaled: the windows are already standardised with :attr:`scaler`.
             temperature: override T (default the model's, 4); 1 gives the raw softmax.
+            min_batch: pad forward passes to at least this many windows (batch-invariant
+                rows: :data:`INVARIANT_BATCH`; 0 = no padding).
         """
-        z = self.logits_windows(windows, batch_size, scaled)
+        z = self.logits_windows(windows, batch_size, scaled, min_batch)
         return softmax(z, self.temperature if temperature is None else temperature)
 
     def predict_states(self, states, offsets=None, rows=None, batch_size: int = INFER_BATCH,
@@ -169,7 +189,8 @@ class OutcomeModel:
         for c in range(0, rows_all.shape[0], chunk):
             idx = window_indices(offsets, rows_all[c:c + chunk])
             out[c:c + chunk] = self.predict_windows(feats[idx], batch_size, scaled=True,
-                                                    temperature=temperature)
+                                                    temperature=temperature,
+                                                    min_batch=INVARIANT_BATCH)
             if progress is not None:
                 progress(min(c + chunk, rows_all.shape[0]), rows_all.shape[0])
         return out

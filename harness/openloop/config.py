@@ -12,11 +12,40 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 #: Methods 4.2: the paper evaluated 6,924 keyframes.
 DEFAULT_KEYFRAMES = 6924
 RecordMode = Literal["none", "once", "new_episodes", "all"]
+Backend = Literal["local", "ray"]
+#: Most worker processes the default picks (each holds the data and a provider client).
+MAX_DEFAULT_WORKERS = 8
+
+
+def default_workers() -> int:
+    """Worker processes by default: the cores this process may use, at most
+    :data:`MAX_DEFAULT_WORKERS` (``HARNESS_WORKERS`` overrides)."""
+    import os
+
+    env = os.environ.get("HARNESS_WORKERS")
+    if env:
+        try:
+            return max(1, int(env))
+        except ValueError:
+            raise ConfigError(f"HARNESS_WORKERS={env!r}: expected a whole number of worker "
+                              "processes") from None
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(cores, MAX_DEFAULT_WORKERS))
 
 
 class ConfigError(ValueError):
@@ -56,6 +85,16 @@ class RunConfig(BaseModel):
         use_cache: use the response cache.
         include_incomplete: rank conditions with missing keyframes in the paired tests too.
         quiet: no progress display.
+        workers: worker processes playing chunks (``None``: from the cores,
+            :func:`default_workers`; 1: everything in this process). Results are identical
+            for every count (docs/openloop.md, "Workers, shards and Ray").
+        shard: ``K/N``: play only the K-th of N deterministic parts of the work (by condition
+            and keyframe chunk, :mod:`harness.openloop.shards`) into its own run directory;
+            ``harness leaderboard DIR...`` combines the shards.
+        backend: ``local`` (this machine's worker processes) or ``ray`` (shards as Ray tasks,
+            ``pip install 'harness[ray]'``).
+        address: the Ray cluster to join (``ray://host:10001``, ``auto``); ``None``: start a
+            local Ray instance. Only with ``backend: ray``.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -83,6 +122,40 @@ class RunConfig(BaseModel):
     use_cache: bool = True
     include_incomplete: bool = False
     quiet: bool = False
+    workers: int | None = Field(None, ge=1, le=256)
+    shard: str | None = None
+    backend: Backend = "local"
+    address: str | None = Field(None, min_length=1, max_length=500)
+
+    @field_validator("shard")
+    @classmethod
+    def _shard(cls, v: str | None) -> str | None:
+        if v is None:
+            return v
+        from harness.openloop.shards import parse_shard
+
+        k, n = parse_shard(v)
+        return f"{k}/{n}"
+
+    @model_validator(mode="after")
+    def _backend(self) -> RunConfig:
+        if self.address is not None and self.backend != "ray":
+            raise ValueError("--address names a Ray cluster: it needs --backend ray")
+        if self.backend == "ray" and self.shard is not None:
+            raise ValueError("--shard plays one part of the run here; --backend ray plays all "
+                             "parts as Ray tasks: give one or the other")
+        return self
+
+    def shard_spec(self) -> tuple[int, int] | None:
+        """``(K, N)`` of ``--shard K/N`` (1 <= K <= N), or ``None``."""
+        if self.shard is None:
+            return None
+        k, n = self.shard.split("/")
+        return int(k), int(n)
+
+    def effective_workers(self) -> int:
+        """``workers``, or the default from the cores."""
+        return self.workers if self.workers is not None else default_workers()
 
     @field_validator("record_mode", mode="before")
     @classmethod
@@ -103,9 +176,12 @@ class RunConfig(BaseModel):
 def _explain(exc: ValidationError, where: str) -> str:
     parts = []
     for e in exc.errors():
-        loc = ".".join(str(p) for p in e["loc"]) or "config"
-        opt = "--" + loc.replace("_", "-")
         msg = e["msg"]
+        if not e["loc"]:  # a rule between options: its message names them
+            parts.append(msg.removeprefix("Value error, "))
+            continue
+        loc = ".".join(str(p) for p in e["loc"])
+        opt = "--" + loc.replace("_", "-")
         if e["type"] == "extra_forbidden":
             import difflib
 

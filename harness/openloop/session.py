@@ -69,12 +69,24 @@ def ensure_default_data(seed: int = DEFAULT_SYNTH_SEED,
     return path
 
 
-def make_predictor(model) -> Callable[[np.ndarray], np.ndarray]:
-    """Outcome-model predictor on (B, 20, 4) state windows -> (B, 3), temperature applied."""
+def make_predictor(model, *, batch_invariant: bool = True) -> Callable[[np.ndarray], np.ndarray]:
+    """Outcome-model predictor on (B, 20, 4) state windows -> (B, 3), temperature applied.
+
+    Args:
+        batch_invariant: pad small forward passes
+            (:data:`~harness.norms.outcome_model.INVARIANT_BATCH`) so that a window's
+            probabilities do not depend on the batch it is scored in: the open loop's results
+            are then the same however keyframes are chunked, sharded or spread over workers.
+            ``False`` for single-window callers that never compare batches (RL rewards): a
+            padded single window costs about 9x an unpadded one.
+    """
     from harness.norms.features import state_features
+    from harness.norms.outcome_model import INVARIANT_BATCH
+
+    pad = INVARIANT_BATCH if batch_invariant else 0
 
     def predict(windows: np.ndarray) -> np.ndarray:
-        return model.predict_windows(state_features(windows))
+        return model.predict_windows(state_features(windows), min_batch=pad)
 
     return predict
 

@@ -39,8 +39,8 @@ from harness.providers.errors import (
     ProviderError,
     ProviderResponseError,
 )
+from harness.providers.limits import CassetteStore, Limits, LocalCassettes, LocalLimits
 from harness.providers.lite import litellm_module
-from harness.providers.ratelimit import RateLimiter
 from harness.providers.registry import ModelRegistry, ModelSpec
 from harness.providers.response import litellm_failure_reason, read_answer
 from harness.providers.retry import RetryBudget, RetryPolicy, classify, retry_after_s, status_of
@@ -73,12 +73,22 @@ class ProviderClient:
         retry: the per-call retry rule (tests make it tiny).
         retry_budget: the per-run retry budget (one per client).
         fsync: fsync every cassette record (off the event loop).
+        limits: where concurrency and rate limits are held (default: this process,
+            :class:`~harness.providers.limits.LocalLimits`; a worker of a run passes the
+            run's shared limits, :mod:`harness.providers.shared`).
+        cassettes: where cassettes are read and written (default: the files of
+            ``cassette_dir``, written by this process; a worker passes the run's store,
+            whose one writer is the coordinating process).
+        router: serve models that list several ``deployments`` through litellm's Router
+            (:mod:`harness.providers.routing`); ``False`` calls the first deployment only.
     """
 
     def __init__(self, registry: ModelRegistry, *, cassette_dir: str | os.PathLike[str] | None = None,
                  record_mode: str = "new_episodes", cache_dir: str | os.PathLike[str] | None = None,
                  use_cache: bool = True, offline: bool = False, retry: RetryPolicy | None = None,
-                 retry_budget: RetryBudget | None = None, fsync: bool = True) -> None:
+                 retry_budget: RetryBudget | None = None, fsync: bool = True,
+                 limits: Limits | None = None, cassettes: CassetteStore | None = None,
+                 router: bool = True) -> None:
         self.registry = registry
         self.cassette_dir = Path(cassette_dir) if cassette_dir is not None else default_cassette_dir()
         self.record_mode = "none" if offline else normalize_mode(record_mode)
@@ -89,8 +99,11 @@ class ProviderClient:
         self._cache: ResponseCache | None = None
         self._cache_dir = cache_dir
         self.use_cache = use_cache and not offline
-        self._cassettes: dict[str, Cassette] = {}
-        self._limits: dict[str, tuple[Any, asyncio.Semaphore, RateLimiter]] = {}
+        self.cassettes: CassetteStore = (cassettes if cassettes is not None
+                                         else LocalCassettes(self.cassette_dir, fsync=fsync))
+        self.limits: Limits = limits if limits is not None else LocalLimits()
+        self.use_router = router
+        self._routers: dict[str, Any] = {}
         self._scrubbers: dict[str, Scrubber] = {}
         self._prices = PriceBook()
         self._inflight: dict[str, asyncio.Future[dict[str, Any]]] = {}
@@ -105,30 +118,17 @@ class ProviderClient:
         return self._cache
 
     def cassette(self, model_name: str) -> Cassette:
-        """The (loaded once) cassette of a model."""
-        c = self._cassettes.get(model_name)
-        if c is None:
-            c = Cassette(cassette_path(self.cassette_dir, model_name), fsync=self.fsync)
-            self._cassettes[model_name] = c
-        return c
-
-    def _limiter(self, spec: ModelSpec) -> tuple[asyncio.Semaphore, RateLimiter]:
-        loop = asyncio.get_running_loop()
-        got = self._limits.get(spec.name)
-        if got is None or got[0] is not loop:  # asyncio primitives belong to one loop
-            if spec.concurrency < 1:
-                raise ProviderConfigError(f"model {spec.name!r}: concurrency must be >= 1, not "
-                                          f"{spec.concurrency}", model=spec.name)
-            got = (loop, asyncio.Semaphore(spec.concurrency), RateLimiter(spec.rpm, spec.tpm))
-            self._limits[spec.name] = got
-        return got[1], got[2]
+        """The (loaded once) cassette of a model (a client with local cassettes only)."""
+        if not isinstance(self.cassettes, LocalCassettes):
+            raise TypeError("this client's cassettes are written by another process")
+        return self.cassettes.cassette(model_name)
 
     def _recording(self, model_name: str) -> bool:
         mode = self.record_mode
         if mode == "none":
             return False
         if mode == "once":
-            return not self.cassette(model_name).existed
+            return not self.cassettes.existed(model_name)
         return True
 
     @staticmethod
@@ -146,6 +146,11 @@ class ProviderClient:
         """Raise MissingAPIKeyError for the first model whose key or header variable is unset."""
         for n in model_names:
             spec = self.registry.get(n)
+            if spec.deployments and self.use_router:
+                from harness.providers.routing import deployment_list
+
+                deployment_list(spec)  # raises when no deployment has its variables set
+                continue
             self.api_key(spec)
             spec.resolve_headers()
 
@@ -157,9 +162,8 @@ class ProviderClient:
             s = self._scrubbers[spec.name] = Scrubber()
             for n in spec.env_names():
                 s.add(os.environ.get(n))
-            for h in spec.headers.values():
-                if isinstance(h, str):
-                    s.add(h)
+            for h in spec.literal_headers():
+                s.add(h)
         return s
 
     # -- the call --
@@ -188,7 +192,7 @@ class ProviderClient:
         mode = self.record_mode
 
         if mode != "all":
-            rec = self.cassette(spec.name).get(key)
+            rec = self.cassettes.get(spec.name, key)
             if rec is not None:
                 return self._completion(rec, "cassette", key)
         if not self._recording(spec.name):
@@ -253,7 +257,7 @@ class ProviderClient:
         """Write-ahead: the answer to the cassette (in the OS at once, fsync'd off the loop) and
         the cache, scrubbed, before anyone reads it."""
         s = self._scrubber(spec)
-        fd: int | None = None
+        rec: dict[str, Any] | None = None
         if self._recording(spec.name):
             rec = {  # the answer's fields are scrubbed already (by _live, or on a cache hit)
                 "v": CASSETTE_VERSION, "key": key, "model": spec.name,
@@ -270,34 +274,37 @@ class ProviderClient:
                 "timestamp": datetime.now(UTC).isoformat(timespec="milliseconds"),
                 "meta": s.scrub_obj(dict(meta)),
             }
-            fd = self.cassette(spec.name).append(rec, sync=False)
+            if answer.get("deployment"):
+                rec["deployment"] = answer["deployment"]
         cache = self.cache if to_cache else None
         if cache is not None:  # committed (SQLite WAL): survives a kill; scrubbed by _live
             cache.set(key, dict(answer))
-        if fd is not None:  # durable across power loss too, without blocking the event loop
-            await asyncio.to_thread(self._fsync, fd)
-
-    @staticmethod
-    def _fsync(fd: int) -> None:
-        try:
-            os.fsync(fd)
-        except OSError:  # closed meanwhile
-            pass
+        if rec is not None:  # in the file (fsync'd off the event loop) before anyone reads it
+            await self.cassettes.append(spec.name, rec)
 
     async def _live(self, spec: ModelSpec, messages: list[dict[str, Any]],
                     params: dict[str, Any]) -> dict[str, Any]:
         litellm = litellm_module()
-        key = self.api_key(spec)  # raises before any call
-        headers = spec.resolve_headers()
-        self._prices.register(spec)
-        sem, limiter = self._limiter(spec)
+        routed = bool(spec.deployments) and self.use_router
         kwargs: dict[str, Any] = dict(params)
-        kwargs.update(model=spec.litellm_model, messages=messages, timeout=spec.timeout_s,
-                      max_retries=0, num_retries=0, api_key=key if key is not None else "no-key")
-        if spec.api_base:
-            kwargs["api_base"] = spec.api_base
-        if headers:
-            kwargs["extra_headers"] = headers
+        timeout = spec.timeout_s
+        if routed:  # one attempt may try every deployment once
+            call = self._router(spec).acompletion
+            kwargs.update(model=spec.name, messages=messages)
+            timeout = spec.timeout_s * len(spec.deployments)
+        else:
+            key = self.api_key(spec)  # raises before any call
+            headers = spec.resolve_headers()
+            self._prices.register(spec)
+            call = litellm.acompletion
+            kwargs.update(model=spec.litellm_model, messages=messages, timeout=spec.timeout_s,
+                          max_retries=0, num_retries=0,
+                          api_key=key if key is not None else "no-key")
+            if spec.api_base:
+                kwargs["api_base"] = spec.api_base
+            if headers:
+                kwargs["extra_headers"] = headers
+        limiter = self.limits.for_model(spec)
         policy, budget = self.retry, self.retry_budget
         budget.started()
         attempts, waited = 0, 0.0
@@ -305,10 +312,9 @@ class ProviderClient:
         while True:
             attempts += 1
             try:
-                async with sem:
-                    await limiter.acquire()
-                    async with asyncio.timeout(spec.timeout_s):  # the whole attempt, not per read
-                        resp = await litellm.acompletion(**kwargs)
+                async with limiter.slot():
+                    async with asyncio.timeout(timeout):  # the whole attempt, not per read
+                        resp = await call(**kwargs)
                 answer = read_answer(resp)
                 break
             except (asyncio.CancelledError, KeyboardInterrupt):
@@ -339,6 +345,10 @@ class ProviderClient:
         cost, known = cost_usd(spec, resp, u["prompt_tokens"], u["completion_tokens"])
         answer.update(cost_usd=cost, cost_known=known, latency_s=latency, retries=attempts - 1,
                       failed_cost_usd=0.0)
+        if routed:
+            from harness.providers.routing import answered_by
+
+            answer["deployment"] = answered_by(resp)
         # the caller, the cassette and the cache all see the same, scrubbed answer (an echoed
         # key part never reaches decisions.jsonl either), so a replay equals the live run
         return self._scrubber(spec).scrub_obj(answer)
@@ -388,11 +398,19 @@ class ProviderClient:
         return ProviderCallError(f"{where}: unexpected error (not retried): {detail}",
                                  model=m, attempts=attempts, status=status)
 
+    def _router(self, spec: ModelSpec) -> Any:
+        """The litellm Router of a model with deployments (built once per model)."""
+        r = self._routers.get(spec.name)
+        if r is None:
+            from harness.providers.routing import build_router
+
+            r = self._routers[spec.name] = build_router(spec)
+        return r
+
     # -- lifecycle --
     def close(self) -> None:
         """Close cassette files and the cache."""
-        for c in self._cassettes.values():
-            c.close()
+        self.cassettes.close()
         if self._cache is not None:
             self._cache.close()
             self._cache = None

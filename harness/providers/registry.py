@@ -60,6 +60,58 @@ class HeaderFromEnv(BaseModel):
     optional: bool = False
 
 
+#: litellm Router routing strategies a model with several deployments may name.
+ROUTING_STRATEGIES: tuple[str, ...] = ("simple-shuffle", "least-busy", "usage-based-routing",
+                                       "latency-based-routing")
+
+
+class Deployment(BaseModel):
+    """One place that serves a model (a vLLM server, or the same model at another provider).
+
+    Unset fields take the model's own value (``litellm_model``, ``api_base``,
+    ``api_key_env``, ``headers``). A model with deployments is served through litellm's
+    Router (:mod:`harness.providers.routing`): requests are spread over the deployments
+    (``weight``), and a failing one is cooled down and its requests go to the others;
+    deployments of a higher ``order`` are used only when every lower one failed.
+
+    Attributes:
+        litellm_model, api_base, api_key_env, headers: as :class:`ModelSpec` (overrides).
+        weight: share of requests under ``simple-shuffle`` (relative, default 1).
+        order: fallback level (1 = first).
+        rpm, tpm: this deployment's own rate limits (litellm's; the model's limits bound
+            the total).
+        max_parallel: requests in flight at this deployment at most (litellm's
+            ``max_parallel_requests``).
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    litellm_model: str | None = Field(default=None, min_length=3, max_length=300)
+    api_base: str | None = None
+    api_key_env: str | None = Field(default=None, pattern=_ENV_NAME)
+    headers: dict[str, str | HeaderFromEnv] | None = None
+    weight: float = Field(default=1.0, gt=0, le=1e6)
+    order: int = Field(default=1, ge=1, le=100)
+    rpm: int | None = Field(default=None, ge=1, le=10_000_000)
+    tpm: int | None = Field(default=None, ge=1, le=10_000_000_000)
+    max_parallel: int | None = Field(default=None, ge=1, le=4096)
+
+    @field_validator("litellm_model")
+    @classmethod
+    def _has_provider(cls, v: str | None) -> str | None:
+        return v if v is None else _provider_model(v)
+
+    @field_validator("api_base")
+    @classmethod
+    def _url(cls, v: str | None) -> str | None:
+        return _check_url(v)
+
+    @field_validator("headers")
+    @classmethod
+    def _header_names(cls, v: dict[str, Any] | None) -> dict[str, Any] | None:
+        return v if v is None else _check_header_names(v)
+
+
 class ModelSpec(BaseModel):
     """One model of the registry.
 
@@ -76,6 +128,12 @@ class ModelSpec(BaseModel):
         rpm, tpm: optional requests / tokens per minute limits.
         timeout_s: bound on one whole attempt, connection to last byte (s, finite, <= 3600).
         mock: served by the local fake server; excluded from the selector ``all``.
+        deployments: several places serving this model (:class:`Deployment`), load-balanced
+            with fallbacks through litellm's Router; empty: the model's own endpoint. The
+            model's ``concurrency``, ``rpm`` and ``tpm`` bound all of them together; request
+            keys and condition identities do not depend on them (they serve one model).
+        routing: the Router's strategy (:data:`ROUTING_STRATEGIES`).
+        cooldown_s: how long a failing deployment is left out (s).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
@@ -93,38 +151,48 @@ class ModelSpec(BaseModel):
     timeout_s: float = Field(default=60.0, gt=0, le=3600)
     mock: bool = False
     description: str | None = None
+    deployments: list[Deployment] = Field(default_factory=list, max_length=64)
+    routing: str = "simple-shuffle"
+    cooldown_s: float = Field(default=30.0, ge=0, le=3600)
 
     @field_validator("litellm_model")
     @classmethod
     def _has_provider(cls, v: str) -> str:
-        if "/" not in v or v.startswith("/") or any(c.isspace() for c in v):
-            raise ValueError("must be '<provider>/<model>' (e.g. 'openai/gpt-5.4-mini')")
-        return v
+        return _provider_model(v)
 
     @field_validator("api_base")
     @classmethod
     def _url(cls, v: str | None) -> str | None:
-        if v is None:
-            return v
-        u = urllib.parse.urlsplit(v)
-        try:
-            port = u.port
-        except ValueError:
-            port = -1
-        if (u.scheme not in ("http", "https") or not u.hostname or any(c.isspace() for c in v)
-                or port == -1):
-            raise ValueError(f"must be an http(s) URL such as 'http://127.0.0.1:8000/v1', not {v!r}")
-        if u.username or u.password:
-            raise ValueError("must not hold credentials; use api_key_env or headers")
-        return v
+        return _check_url(v)
 
     @field_validator("headers")
     @classmethod
     def _header_names(cls, v: dict[str, Any]) -> dict[str, Any]:
-        for k in v:
-            if not k or any(c.isspace() or c == ":" for c in k) or not k.isascii():
-                raise ValueError(f"invalid header name {k!r}")
+        return _check_header_names(v)
+
+    @field_validator("routing")
+    @classmethod
+    def _routing(cls, v: str) -> str:
+        if v not in ROUTING_STRATEGIES:
+            raise ValueError(f"unknown routing strategy {v!r}; one of "
+                             f"{', '.join(ROUTING_STRATEGIES)}")
         return v
+
+    def served(self) -> list[Deployment]:
+        """The deployments with the model's values filled in (one, the model's own endpoint,
+        when none is listed)."""
+        if not self.deployments:
+            return [Deployment(litellm_model=self.litellm_model, api_base=self.api_base,
+                               api_key_env=self.api_key_env, headers=dict(self.headers))]
+        out = []
+        for d in self.deployments:
+            fields = d.model_dump(exclude_unset=True)
+            fields.setdefault("litellm_model", self.litellm_model)
+            fields.setdefault("api_base", self.api_base)
+            fields.setdefault("api_key_env", self.api_key_env)
+            fields.setdefault("headers", dict(self.headers))
+            out.append(Deployment(**fields))
+        return out
 
     @field_validator("params")
     @classmethod
@@ -142,19 +210,37 @@ class ModelSpec(BaseModel):
         return self.litellm_model.split("/", 1)[0]
 
     def env_names(self) -> list[str]:
-        """The environment variables this model reads (key and header values)."""
+        """The environment variables this model reads (keys and header values of the model
+        and of its deployments)."""
         names = [self.api_key_env] if self.api_key_env else []
         names += [h.env for h in self.headers.values() if isinstance(h, HeaderFromEnv)]
+        for d in self.deployments:
+            if d.api_key_env and d.api_key_env not in names:
+                names.append(d.api_key_env)
+            for h in (d.headers or {}).values():
+                if isinstance(h, HeaderFromEnv) and h.env not in names:
+                    names.append(h.env)
         return names
 
-    def resolve_headers(self) -> dict[str, str]:
+    def literal_headers(self) -> list[str]:
+        """Literal header values of the model and its deployments (secrets too)."""
+        out = [h for h in self.headers.values() if isinstance(h, str)]
+        for d in self.deployments:
+            out += [h for h in (d.headers or {}).values() if isinstance(h, str)]
+        return out
+
+    def resolve_headers(self, headers: dict[str, str | HeaderFromEnv] | None = None
+                        ) -> dict[str, str]:
         """The header values to send, read from the environment now (registered as secrets).
+
+        Args:
+            headers: a deployment's headers (default: the model's).
 
         Raises:
             MissingAPIKeyError: a non-optional header variable is unset or empty.
         """
         out: dict[str, str] = {}
-        for k, h in self.headers.items():
+        for k, h in (self.headers if headers is None else headers).items():
             if isinstance(h, str):
                 value = h
             else:
@@ -174,10 +260,12 @@ class ModelSpec(BaseModel):
         Names the key and header *variables*, never their values; literal header values are
         masked; params and the URL pass through :func:`~harness.providers.secrets.scrub`.
         """
-        headers: dict[str, Any] = {}
-        for k, h in sorted(self.headers.items()):
-            headers[k] = MASK if isinstance(h, str) else {"env": h.env, "optional": h.optional}
-        return {
+        def masked(hs: dict[str, Any]) -> dict[str, Any]:
+            return {k: MASK if isinstance(h, str) else {"env": h.env, "optional": h.optional}
+                    for k, h in sorted(hs.items())}
+
+        headers = masked(self.headers)
+        out = {
             "name": self.name,
             "litellm_model": self.litellm_model,
             "provider": self.provider,
@@ -194,6 +282,46 @@ class ModelSpec(BaseModel):
             "mock": self.mock,
             "description": self.description,
         }
+        if self.deployments:
+            out["routing"] = self.routing
+            out["deployments"] = [
+                {"litellm_model": d.litellm_model,
+                 "api_base": scrub(d.api_base) if d.api_base else None,
+                 "api_key_env": d.api_key_env,
+                 "headers": None if d.headers is None else masked(d.headers),
+                 "weight": d.weight, "order": d.order, "rpm": d.rpm, "tpm": d.tpm,
+                 "max_parallel": d.max_parallel}
+                for d in self.deployments]
+        return out
+
+
+def _provider_model(v: str) -> str:
+    if "/" not in v or v.startswith("/") or any(c.isspace() for c in v):
+        raise ValueError("must be '<provider>/<model>' (e.g. 'openai/gpt-5.4-mini')")
+    return v
+
+
+def _check_url(v: str | None) -> str | None:
+    if v is None:
+        return v
+    u = urllib.parse.urlsplit(v)
+    try:
+        port = u.port
+    except ValueError:
+        port = -1
+    if (u.scheme not in ("http", "https") or not u.hostname or any(c.isspace() for c in v)
+            or port == -1):
+        raise ValueError(f"must be an http(s) URL such as 'http://127.0.0.1:8000/v1', not {v!r}")
+    if u.username or u.password:
+        raise ValueError("must not hold credentials; use api_key_env or headers")
+    return v
+
+
+def _check_header_names(v: dict[str, Any]) -> dict[str, Any]:
+    for k in v:
+        if not k or any(c.isspace() or c == ":" for c in k) or not k.isascii():
+            raise ValueError(f"invalid header name {k!r}")
+    return v
 
 
 def _check_json(v: Any, where: str, depth: int = 0) -> None:
@@ -316,9 +444,8 @@ def registry_from_dict(data: Any, source: str = "<dict>", lines: Any = None) -> 
     reg.source = source
     register_env_secrets([n for m in reg.models for n in m.env_names()])
     for m in reg.models:
-        for h in m.headers.values():
-            if isinstance(h, str):
-                register_secret(h)
+        for h in m.literal_headers():
+            register_secret(h)
     return reg
 
 
