@@ -72,14 +72,16 @@ def _references(spec: str) -> list[str]:
     return out
 
 
-def default_run_id(identity: dict[str, Any], conditions: dict[str, dict[str, Any]]) -> str:
+def default_run_id(identity: dict[str, Any], conditions: dict[str, dict[str, Any]],
+                   shard: tuple[int, int] | None = None) -> str:
     """The default run directory's id: the run-level identity and every condition's identity
     (models, strategies, templates, parameters, references), so the same command resumes and
-    another configuration never shares the directory."""
+    another configuration never shares the directory; a shard's id ends in ``-shardKofN``."""
     key = json.dumps({"run": identity,
                       "conditions": sorted((a, c["identity"]) for a, c in conditions.items())},
                      sort_keys=True, default=str)
-    return "run-" + hashlib.sha256(key.encode()).hexdigest()[:12]
+    rid = "run-" + hashlib.sha256(key.encode()).hexdigest()[:12]
+    return rid if shard is None else f"{rid}-shard{shard[0]}of{shard[1]}"
 
 
 def run(config: RunConfig | None = None, *, console=None, command: str | None = None,
@@ -100,6 +102,17 @@ def run(config: RunConfig | None = None, *, console=None, command: str | None = 
     """
     cfg = config if config is not None else make_config(options, "harness.run")
     os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # parallelism is processes (docs/openloop.md, "Workers")
+    try:
+        return _run(cfg, console, command)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
     from rich.console import Console
 
     from harness.ui import progress_task
@@ -169,6 +182,8 @@ def run(config: RunConfig | None = None, *, console=None, command: str | None = 
         model = load_outcome_model(cfg.outcome_model)
     except (ValueError, FileNotFoundError, OSError) as exc:
         return fail(f"--outcome-model: {exc}")
+    if cfg.backend == "local":  # the recorded frames' outputs too are spread over processes
+        model.workers = cfg.effective_workers()
     ocache = cache_dir() / "outcomes"
     if not RecordedOutcomes.cached(dataset, model, ocache):
         con.print(f"outcome model on the {int(dataset.offsets[-1]):,} recorded frames (once "
@@ -182,6 +197,9 @@ def run(config: RunConfig | None = None, *, console=None, command: str | None = 
         return fail(str(exc))
 
     # ---- preflight -------------------------------------------------------------------------
+    from harness.providers.limits import LocalCassettes
+
+    store = LocalCassettes(cassette_dir)  # each cassette read once: preflight, then play
     conditions: list[LLMCondition] = []
     skipped: dict[str, str] = {}
     if specs:
@@ -194,7 +212,8 @@ def run(config: RunConfig | None = None, *, console=None, command: str | None = 
             if kfs else None
         try:
             rows = S.preflight(specs, strats, treg, cassette_dir=cassette_dir,
-                               offline=cfg.offline, n_keyframes=len(kfs), sample_context=sample)
+                               offline=cfg.offline, n_keyframes=len(kfs), sample_context=sample,
+                               cassettes=store)
         except Exception as exc:  # a broken template: name it, never a traceback
             return fail(f"preflight: {type(exc).__name__}: {exc}")
         out.preflight = rows
@@ -233,7 +252,10 @@ def run(config: RunConfig | None = None, *, console=None, command: str | None = 
                      identity=identity, conditions=entries, skipped=skipped, record_mode=mode,
                      offline=cfg.offline, data_path=Path(data),
                      models={s.name: s for s in used})
-    run_dir = cfg.run_dir or runs_dir() / default_run_id(identity, entries)
+    shard = cfg.shard_spec()
+    if shard is not None:  # a shard's directory holds its part only; merged by leaderboard
+        man["shard"] = cfg.shard
+    run_dir = cfg.run_dir or runs_dir() / default_run_id(identity, entries, shard)
     try:
         rd = RunDir(Path(run_dir), man)
     except RunDirError as exc:
@@ -245,33 +267,24 @@ def run(config: RunConfig | None = None, *, console=None, command: str | None = 
                   f"({dataset.name}); figures are not the paper's human data.[/]")
 
     # ---- play ------------------------------------------------------------------------------
-    client = setup = None
-    if conditions:
-        from harness.providers.client import ProviderClient
-
-        if cfg.concurrency is not None:
-            reg = reg.with_overrides(concurrency=cfg.concurrency)
-        client = ProviderClient(reg, cassette_dir=cassette_dir, record_mode=mode,
-                                offline=cfg.offline, use_cache=cfg.use_cache)
-        setup = S.LLMSetup.for_data(treg, client, oldata, max_cost=cfg.max_cost,
-                                    strict_protocol=cfg.strict_protocol)
+    if cfg.concurrency is not None:
+        reg = reg.with_overrides(concurrency=cfg.concurrency)
     per_model = max((s.concurrency for s in reg.models if any(c.model == s.name
                                                                for c in conditions)), default=32)
     live = any(c.mode == "live" for c in conditions)
     chunk = llm_chunk_size(per_model) if live else 128
+    from harness.openloop.execute import LLMOptions, play_local
     from harness.policies import PolicyContext, resolve
 
     pctx = PolicyContext(config=oldata.config, dataset=dataset)
     runner = Runner(oldata, kfs, S.make_predictor(model), rd,
                     references=[resolve(r, pctx) for r in refs], conditions=conditions,
-                    policy_for=(lambda c: setup.llm_policy(c.model, c.strategy)) if setup
-                    else None, chunk_size=chunk,
-                    chunks_in_flight=chunks_for_concurrency(per_model, chunk),
+                    chunk_size=chunk, chunks_in_flight=chunks_for_concurrency(per_model, chunk),
                     max_failures=cfg.max_failures,
-                    reference_cache=cache_dir() / "reference-results")
-    if setup is not None:
-        setup.stats = runner.stats
+                    reference_cache=cache_dir() / "reference-results", shard=shard)
     out.stats = runner.stats
+    llm = LLMOptions(reg, treg, cassette_dir, mode, cfg.offline, cfg.use_cache, cfg.max_cost,
+                     cfg.strict_protocol, store) if conditions else None
     agents = [*refs, *(c.agent for c in conditions)]
     from rich.progress import (
         BarColumn,
@@ -284,7 +297,7 @@ def run(config: RunConfig | None = None, *, console=None, command: str | None = 
     progress = Progress(TextColumn("{task.description:<28}"), BarColumn(), MofNCompleteColumn(),
                         TimeElapsedColumn(), TextColumn("{task.fields[info]}"), console=con,
                         disable=cfg.quiet)
-    tasks = {a: progress.add_task(a, total=len(kfs),
+    tasks = {a: progress.add_task(a, total=len(runner.planned[a]),
                                   completed=runner.stats.keyframes_done.get(a, 0), info="")
              for a in agents}
 
@@ -301,22 +314,35 @@ def run(config: RunConfig | None = None, *, console=None, command: str | None = 
 
     runner.on_progress = on_progress
     try:
-        with progress:
-            runner.run_references()
-            if conditions:
-                asyncio.run(runner.run_conditions())
+        if cfg.backend == "ray":
+            from harness.openloop.raybackend import play_ray
+
+            used = play_ray(runner, cfg=cfg, model=model, llm=llm, display=lambda: progress)
+            con.print(f"played on Ray: {used} shard task(s)")
+        else:
+            used = play_local(runner, workers=cfg.effective_workers(), model=model, llm=llm,
+                              display=lambda: progress)
+            if used > 1:
+                con.print(f"played by {used} worker processes")
     except KeyboardInterrupt:
         out.messages.append("interrupted")
         err.print("[yellow]interrupted: finished chunks are saved; run the same command to "
                   "resume.[/]")
         out.exit_code = EXIT_FAILED
+    except Exception as exc:  # a worker pool or cluster that failed: the chunks are saved
+        from harness.openloop.workers import WorkerError
+
+        if not isinstance(exc, WorkerError | ImportError | ConnectionError):
+            raise
+        out.messages.append(str(exc))
+        err.print(f"[red]error:[/] {exc}", highlight=False)
+        out.exit_code = EXIT_FAILED
     finally:
-        if client is not None:
-            client.close()
         from harness.openloop.runner import write_summary
 
         write_summary(rd.path / "summary.json", runner.stats)
         rd.close()
+        store.close()
     for agent, why in runner.stats.failed.items():
         out.messages.append(f"{agent}: {why}")
         if agent == "__budget__":

@@ -67,6 +67,17 @@ def run(
                                             "conditions with missing keyframes too."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress display (errors are "
                                 "still printed)."),
+    workers: int | None = typer.Option(None, "--workers", help="Worker processes (default: "
+                                       "the cores, at most 8; 1: this process only). Results "
+                                       "are the same for any number."),
+    shard: str | None = typer.Option(None, "--shard", help="K/N: play the K-th of N "
+                                     "deterministic parts of the work into its own run "
+                                     "directory; `harness leaderboard DIR...` combines them."),
+    backend: str = typer.Option("local", "--backend", help="local (worker processes here) | "
+                                "ray (shards as Ray tasks; pip install 'harness[ray]')."),
+    address: str | None = typer.Option(None, "--address", help="Ray cluster to join "
+                                       "(ray://HOST:10001 or auto; default: a local Ray "
+                                       "instance). With --backend ray."),
 ) -> None:
     """Evaluate models x strategies and the reference agents on keyframes of recorded games."""
     from harness.api import command_line
@@ -83,6 +94,7 @@ def run(
         "templates": templates, "cassettes": cassettes, "registry": registry,
         "outcome_model": outcome_model, "paper_threshold": paper_threshold,
         "use_cache": not no_cache, "include_incomplete": include_incomplete, "quiet": quiet,
+        "workers": workers, "shard": shard, "backend": backend, "address": address,
     }
     err = console(stderr=True)
     try:

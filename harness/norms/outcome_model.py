@@ -90,6 +90,9 @@ class OutcomeModel:
         self.metadata = dict(metadata or {})
         self.temperature = float(temperature)
         self.path = path
+        #: processes :meth:`predict_states` spreads large requests over (forked, one torch
+        #: thread each; 1 = this process only)
+        self.workers = 1
         self._hash: str | None = None
         self._mean_t = torch.from_numpy(np.asarray(scaler.mean, np.float32))
         self._scale_t = torch.from_numpy(np.asarray(scaler.scale, np.float32))
@@ -167,7 +170,8 @@ class OutcomeModel:
         return softmax(z, self.temperature if temperature is None else temperature)
 
     def predict_states(self, states, offsets=None, rows=None, batch_size: int = INFER_BATCH,
-                       temperature: float | None = None, progress=None) -> np.ndarray:
+                       temperature: float | None = None, progress=None,
+                       workers: int | None = None) -> np.ndarray:
         """Probabilities for frame rows of whole games.
 
         Args:
@@ -175,6 +179,8 @@ class OutcomeModel:
             offsets: (N + 1,) frame-row offsets (``None``: one game).
             rows: rows to predict (default all); the window of each ends at that row.
             progress: called with (rows done, rows) after every chunk.
+            workers: processes to spread the rows over (default :attr:`workers`); the rows
+                are the same for any number (every forward pass is batch-invariant).
 
         Returns:
             (R, 3) probabilities (p_P, p_V, p_C) at temperature T.
@@ -186,11 +192,20 @@ class OutcomeModel:
         rows_all = np.arange(s.shape[0]) if rows is None else np.asarray(rows, np.int64)
         out = np.empty((rows_all.shape[0], N_CLASSES), np.float32)
         chunk = batch_size * 8
-        for c in range(0, rows_all.shape[0], chunk):
+        starts = list(range(0, rows_all.shape[0], chunk))
+        n = max(1, int(self.workers if workers is None else workers))
+
+        def part(c: int) -> np.ndarray:
             idx = window_indices(offsets, rows_all[c:c + chunk])
-            out[c:c + chunk] = self.predict_windows(feats[idx], batch_size, scaled=True,
-                                                    temperature=temperature,
-                                                    min_batch=INVARIANT_BATCH)
+            return self.predict_windows(feats[idx], batch_size, scaled=True,
+                                        temperature=temperature, min_batch=INVARIANT_BATCH)
+
+        if n > 1 and len(starts) > 1 and _can_fork():
+            results = _forked_map(part, starts, n)
+        else:
+            results = map(part, starts)
+        for c, probs in zip(starts, results, strict=True):
+            out[c:c + chunk] = probs
             if progress is not None:
                 progress(min(c + chunk, rows_all.shape[0]), rows_all.shape[0])
         return out
@@ -216,6 +231,45 @@ class OutcomeModel:
         self.metadata = meta
         self._hash = meta["model_hash"]
         return d
+
+
+_FORK_FN = None
+
+
+def _can_fork() -> bool:
+    import multiprocessing as mp
+    import sys
+
+    return sys.platform.startswith("linux") and "fork" in mp.get_all_start_methods()
+
+
+def _fork_init() -> None:
+    torch.set_num_threads(1)  # first: a forked OpenMP pool of more threads hangs
+    try:  # Linux: die with the parent (a killed run leaves no pool process behind)
+        import ctypes
+        import signal
+
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def _fork_call(arg):
+    return _FORK_FN(arg)
+
+
+def _forked_map(fn, args: list, n: int):
+    """``map(fn, args)`` over ``n`` forked processes (they inherit ``fn``'s data), in order.
+    The caller's process stays idle meanwhile: its share would wait on its own torch pool."""
+    import multiprocessing as mp
+
+    global _FORK_FN
+    _FORK_FN = fn
+    try:
+        with mp.get_context("fork").Pool(min(n, len(args)), initializer=_fork_init) as pool:
+            yield from pool.imap(_fork_call, args)
+    finally:
+        _FORK_FN = None
 
 
 def softmax(z, temperature: float = TEMPERATURE) -> np.ndarray:

@@ -176,9 +176,9 @@ class RunConfig(BaseModel):
 def _explain(exc: ValidationError, where: str) -> str:
     parts = []
     for e in exc.errors():
-        msg = e["msg"]
+        msg = e["msg"].removeprefix("Value error, ")
         if not e["loc"]:  # a rule between options: its message names them
-            parts.append(msg.removeprefix("Value error, "))
+            parts.append(msg)
             continue
         loc = ".".join(str(p) for p in e["loc"])
         opt = "--" + loc.replace("_", "-")

@@ -31,7 +31,7 @@ import os
 import time
 import warnings
 from collections.abc import Iterable, Mapping
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -43,7 +43,20 @@ MANIFEST, RESULTS, DECISIONS, EVENTS, LOCK = ("manifest.json", "results.jsonl",
                                               "decisions.jsonl", "events.jsonl", ".lock")
 #: Run-level manifest keys that must match for a directory to be resumed.
 RESUME_KEYS: tuple[str, ...] = ("data_hash", "outcome_model_hash", "keyframe_seed",
-                                "keyframes_file", "entropy_threshold", "parser", "game_hash")
+                                "keyframes_file", "entropy_threshold", "parser", "game_hash",
+                                "shard")
+
+
+_FIELDS: dict[type, tuple[str, ...]] = {}
+
+
+def row(record: KeyframeResult | DecisionRecord) -> dict[str, Any]:
+    """A record's fields as a dict (shallow: every field is a plain value; much cheaper
+    than :func:`dataclasses.asdict`, which deep-copies)."""
+    names = _FIELDS.get(type(record))
+    if names is None:
+        names = _FIELDS[type(record)] = tuple(f.name for f in fields(record))
+    return {n: getattr(record, n) for n in names}
 
 
 class RunDirError(RuntimeError):
@@ -263,7 +276,9 @@ class RunDir:
                 raise RunDirError(f"{mpath}: damaged manifest ({exc}); use another "
                                   "--run-dir") from None
             for key in RESUME_KEYS:
-                if key in old and old.get(key) != manifest.get(key):
+                # (a shard never resumes the unsharded run, nor another shard)
+                present = key in old or (key == "shard" and key in manifest)
+                if present and old.get(key) != manifest.get(key):
                     raise RunDirError(
                         f"{self.path}: cannot resume: {key} differs (directory has "
                         f"{old.get(key)!r}, this command {manifest.get(key)!r}); use another "
@@ -312,8 +327,8 @@ class RunDir:
         chunk = identity_hash({"invocation": len(self.manifest.get("invocations", [])),
                                "agent": first.agent if first else None,
                                "keyframe": first.keyframe_id if first else None})[:12]
-        self._decisions.write_many({**asdict(d), "chunk": chunk} for d in decisions)
-        self._results.write_many({**asdict(r), "chunk": chunk} for r in results)
+        self._decisions.write_many({**row(d), "chunk": chunk} for d in decisions)
+        self._results.write_many({**row(r), "chunk": chunk} for r in results)
         for r in results:
             if r.failed_decisions:
                 self.done.get(r.agent, set()).discard(r.keyframe_id)

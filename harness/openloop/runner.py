@@ -9,7 +9,9 @@ in-memory stand-ins.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import hashlib
+import itertools
 import json
 import math
 import time
@@ -25,6 +27,9 @@ from harness.openloop.rundir import RunDir
 from harness.types import DecisionRecord, KeyframeResult, Policy
 
 REFERENCE_CHUNK = 512  # keyframes per chunk for the reference agents
+#: Seconds calls still in flight when play ends (a chunk stopped at the budget leaves some)
+#: may take to finish, so that what they cost reaches the cassettes.
+DRAIN_S = 30.0
 
 
 class BudgetExceeded(RuntimeError):
@@ -43,6 +48,16 @@ class LLMCondition:
     def agent(self) -> str:
         """Agent name in results: ``model/strategy``."""
         return f"{self.model}/{self.strategy}"
+
+
+@dataclass
+class Unit:
+    """A chunk of work: one agent on consecutive keyframes of its to-do list."""
+
+    agent: str
+    keyframes: list[dict[str, Any]]
+    condition: LLMCondition | None = None  # None: a reference agent
+    tries: int = 0
 
 
 @dataclass
@@ -145,20 +160,33 @@ class ReferenceCache:
     def store(self, name: str, results: list[KeyframeResult],
               decisions: list[DecisionRecord]) -> None:
         """Append a played chunk."""
-        from dataclasses import asdict
-
-        from harness.openloop.rundir import JsonlWriter
+        from harness.openloop.rundir import JsonlWriter, row
 
         by_kf: dict[str, list[DecisionRecord]] = {}
         for d in decisions:
             by_kf.setdefault(d.keyframe_id, []).append(d)
-        w = JsonlWriter(self._path(name))
+        with _locked(self._path(name).with_suffix(".lock")):  # runs (shards) side by side
+            w = JsonlWriter(self._path(name))
+            try:
+                w.write_many({"result": row(r),
+                              "decisions": [row(d) for d in by_kf.get(r.keyframe_id, [])]}
+                             for r in results)
+            finally:
+                w.close()
+
+
+@contextlib.contextmanager
+def _locked(path: Path):
+    """An exclusive flock on ``path`` (runs on one machine share the reference cache)."""
+    import fcntl
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a") as fh:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
         try:
-            w.write_many({"result": asdict(r),
-                          "decisions": [asdict(d) for d in by_kf.get(r.keyframe_id, [])]}
-                         for r in results)
+            yield
         finally:
-            w.close()
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
 
 
 class Runner:
@@ -174,11 +202,13 @@ class Runner:
         conditions: LLM conditions to play.
         policy_for: condition -> its policy (an :class:`~harness.policies.llm.LLMPolicy`).
         chunk_size: keyframes per lockstep chunk.
-        chunks_in_flight: chunks of LLM agents played concurrently.
+        chunks_in_flight: chunks of LLM agents played concurrently (per condition).
         max_failures: share of a condition's decisions that may fail (provider errors) before
             the condition stops (checked once it has 50 decisions).
         reference_cache: directory of the reference-results cache (``None``: no cache).
         on_progress: called after every chunk with the stats.
+        shard: ``(K, N)``: play only shard K of N of every agent's keyframes
+            (:mod:`harness.openloop.shards`).
     """
 
     def __init__(self, data: OpenLoopData, keyframes: Sequence[dict[str, Any]],
@@ -187,7 +217,10 @@ class Runner:
                  policy_for: Callable[[LLMCondition], Policy] | None = None,
                  chunk_size: int = 128, chunks_in_flight: int = 4, max_failures: float = 0.02,
                  reference_cache: Path | None = None,
-                 on_progress: Callable[[RunStats], None] | None = None) -> None:
+                 on_progress: Callable[[RunStats], None] | None = None,
+                 shard: tuple[int, int] | None = None) -> None:
+        from harness.openloop.shards import shard_keyframes
+
         self.data = data
         self.keyframes = list(keyframes)
         self.predict = predict
@@ -200,6 +233,7 @@ class Runner:
         self.max_failures = max_failures
         self.stats = RunStats()
         self.on_progress = on_progress or (lambda s: None)
+        self.shard = shard
         self.reference_cache = None
         if reference_cache is not None:
             m = run_dir.manifest
@@ -207,13 +241,17 @@ class Runner:
                 [m.get("data_hash"), m.get("outcome_model_hash"), m.get("game_hash"),
                  m.get("code_version")], default=str).encode()).hexdigest()[:16]
             self.reference_cache = ReferenceCache(reference_cache, key)
-        ids = [k["keyframe_id"] for k in self.keyframes]
+        #: agent -> the keyframes this run plays for it (its shard's, or all), in order
+        self.planned: dict[str, list[dict[str, Any]]] = {}
         for name in [*(p.name for p in self.references), *(c.agent for c in self.conditions)]:
-            self.stats.keyframes_done[name] = len(run_dir.done.get(name, set()) & set(ids))
+            mine = shard_keyframes(name, self.keyframes, shard)
+            self.planned[name] = mine
+            ids = {k["keyframe_id"] for k in mine}
+            self.stats.keyframes_done[name] = len(run_dir.done.get(name, set()) & ids)
 
     def _todo(self, agent: str, chunk_size: int | None = None) -> list[list[dict[str, Any]]]:
         done = self.run_dir.done.get(agent, set())
-        rest = [k for k in self.keyframes if k["keyframe_id"] not in done]
+        rest = [k for k in self.planned[agent] if k["keyframe_id"] not in done]
         n = chunk_size or self.chunk_size
         return [rest[i:i + n] for i in range(0, len(rest), n)]
 
@@ -226,8 +264,9 @@ class Runner:
         self.stats.keyframes_done[agent] = self.stats.keyframes_done.get(agent, 0) + ok
         self.on_progress(self.stats)
 
-    def run_references(self) -> None:
-        """Play the reference policies (no network, no template); reuse cached results."""
+    def plan_references(self) -> list[Unit]:
+        """Commit the reference policies' cached results; the chunks still to play."""
+        units = []
         for policy in self.references:
             cached = (self.reference_cache.load(policy.name) if self.reference_cache
                       else {})
@@ -245,13 +284,33 @@ class Runner:
             rest = [k for k in todo if k["keyframe_id"] not in cached]
             # no provider to keep busy: bigger chunks, less per-chunk overhead
             step = max(self.chunk_size, REFERENCE_CHUNK)
-            for i in range(0, len(rest), step):
-                chunk = rest[i:i + step]
-                res, dec = asyncio.run(play_keyframes(self.data, self._batch(chunk), policy,
-                                                      self.predict))
-                self._commit(policy.name, res, dec)
-                if self.reference_cache is not None:
-                    self.reference_cache.store(policy.name, res, dec)
+            units += [Unit(policy.name, rest[i:i + step]) for i in range(0, len(rest), step)]
+        return units
+
+    def plan_conditions(self) -> list[Unit]:
+        """The LLM conditions' chunks still to play, interleaved over conditions (the order in
+        which one process starts them)."""
+        per_cond = [[Unit(c.agent, chunk, c) for chunk in self._todo(c.agent)]
+                    for c in self.conditions]
+        return [u for group in itertools.zip_longest(*per_cond) for u in group if u]
+
+    def _reference_done(self, name: str, res, dec) -> None:
+        self._commit(name, res, dec)
+        if self.reference_cache is not None:
+            self.reference_cache.store(name, res, dec)
+
+    def run_references(self, units: list[Unit] | None = None) -> None:
+        """Play the reference policies here (no network, no template); reuse cached results.
+
+        Args:
+            units: what :meth:`plan_references` returned (default: plan now).
+        """
+        units = self.plan_references() if units is None else units
+        by_name = {p.name: p for p in self.references}
+        for u in units:
+            res, dec = asyncio.run(play_keyframes(self.data, self._batch(u.keyframes),
+                                                  by_name[u.agent], self.predict))
+            self._reference_done(u.agent, res, dec)
 
     def _account(self, agent: str, results, decisions) -> str | None:
         """Count a chunk's decisions; a reason to stop the condition, or ``None``."""
@@ -268,48 +327,106 @@ class Runner:
                             if d.violation == "provider_error"), ""))
         return None
 
-    async def run_conditions(self) -> None:
-        """Play every LLM condition; chunks of all conditions proceed concurrently."""
+    def _halt(self, stop: dict[str, str], agent: str, why: str) -> None:
+        if agent not in stop:
+            stop[agent] = why
+            self.stats.failed[agent] = why
+            self.run_dir.event("condition_failed", agent=agent, error=why)
+
+    def _condition_done(self, stop: dict[str, str], agent: str, res, dec) -> None:
+        self._commit(agent, res, dec)
+        why = self._account(agent, res, dec)
+        if why:
+            self._halt(stop, agent, why)
+
+    def _budget_stop(self, stop: dict[str, str]) -> None:
+        if "__budget__" in stop:
+            self.stats.failed["__budget__"] = stop["__budget__"]
+            self.run_dir.event("budget_stop", error=stop["__budget__"])
+
+    async def run_conditions(self, units: list[Unit] | None = None) -> None:
+        """Play every LLM condition here; chunks of all conditions proceed concurrently.
+
+        Args:
+            units: what :meth:`plan_conditions` returned (default: plan now).
+        """
         if not self.conditions:
             return
         assert self.policy_for is not None
+        units = self.plan_conditions() if units is None else units
         sem = asyncio.Semaphore(self.chunks_in_flight * max(1, len(self.conditions)))
         stop: dict[str, str] = {}
+        policies = {c.agent: self.policy_for(c) for c in self.conditions}
 
-        def halt(agent: str, why: str) -> None:
-            if agent not in stop:
-                stop[agent] = why
-                self.stats.failed[agent] = why
-                self.run_dir.event("condition_failed", agent=agent, error=why)
-
-        async def one(cond: LLMCondition, policy: Policy, chunk) -> None:
+        async def one(unit: Unit) -> None:
+            cond = unit.condition
+            assert cond is not None
             async with sem:
                 if cond.agent in stop or "__budget__" in stop:
                     return
-                kb = self._batch(chunk)
+                kb = self._batch(unit.keyframes)
                 try:
-                    res, dec = await play_keyframes(self.data, kb, policy, self.predict,
-                                                    agent=cond.agent, model=cond.model,
-                                                    strategy=cond.strategy)
+                    res, dec = await play_keyframes(self.data, kb, policies[cond.agent],
+                                                    self.predict, agent=cond.agent,
+                                                    model=cond.model, strategy=cond.strategy)
                 except BudgetExceeded as exc:
                     stop["__budget__"] = str(exc)
                     return
                 except Exception as exc:  # one condition failing does not stop the others
-                    halt(cond.agent, f"{type(exc).__name__}: {exc}")
+                    self._halt(stop, cond.agent, f"{type(exc).__name__}: {exc}")
                     return
-                self._commit(cond.agent, res, dec)
-                why = self._account(cond.agent, res, dec)
-                if why:
-                    halt(cond.agent, why)
+                self._condition_done(stop, cond.agent, res, dec)
 
-        tasks = []
-        for cond in self.conditions:
-            policy = self.policy_for(cond)
-            tasks += [one(cond, policy, ch) for ch in self._todo(cond.agent)]
-        await asyncio.gather(*tasks)
-        if "__budget__" in stop:
-            self.stats.failed["__budget__"] = stop["__budget__"]
-            self.run_dir.event("budget_stop", error=stop["__budget__"])
+        await asyncio.gather(*(one(u) for u in units))
+        await drain_calls(DRAIN_S)
+        self._budget_stop(stop)
+
+    async def run_pooled(self, pool, references: list[Unit], conditions: list[Unit]) -> None:
+        """Play the planned units on a :class:`~harness.openloop.workers.WorkerPool`:
+        references, then conditions (same chunks and results as in one process); this process
+        commits every chunk."""
+        from harness.openloop.workers import merge_counters
+
+        def ref_done(unit, res, dec, counters) -> None:
+            self._reference_done(unit.agent, res, dec)
+
+        def ref_failed(unit, kind, why, counters) -> bool:
+            raise RuntimeError(f"reference agent {unit.agent}: {why}")
+
+        if references:
+            await pool.play(references, per_worker=1, on_done=ref_done, on_failed=ref_failed)
+        if not conditions:
+            return
+        stop: dict[str, str] = {}
+
+        def done(unit, res, dec, counters) -> None:
+            merge_counters(self.stats, counters)
+            if unit.agent not in stop:
+                self._condition_done(stop, unit.agent, res, dec)
+
+        def failed(unit, kind, why, counters) -> bool:
+            merge_counters(self.stats, counters)
+            if kind == "budget":
+                stop["__budget__"] = why
+                return False
+            self._halt(stop, unit.agent, why)
+            return True
+
+        per_worker = max(1, math.ceil(self.chunks_in_flight * len(self.conditions)
+                                      / max(1, pool.n)))
+        await pool.play(conditions, per_worker=per_worker, on_done=done, on_failed=failed,
+                        skip=lambda u: u.agent in stop or "__budget__" in stop)
+        self._budget_stop(stop)
+
+
+async def drain_calls(timeout_s: float) -> None:
+    """Let the loop's other tasks (calls of a chunk that stopped at the budget: a gather
+    does not cancel its siblings) finish for up to ``timeout_s``, then cancel them."""
+    others = [t for t in asyncio.all_tasks() if t is not asyncio.current_task()]
+    if others:
+        _, pending = await asyncio.wait(others, timeout=timeout_s)
+        for t in pending:
+            t.cancel()
 
 
 def estimate_cost(n_calls: int, prompt_tokens: int, completion_tokens: int,

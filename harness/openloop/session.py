@@ -130,7 +130,9 @@ class LLMSetup:
 
     It builds the ``llm:<model>/<strategy>`` policies (:meth:`llm_policy`) and is their
     :class:`~harness.policies.llm.CallObserver`: it counts calls, retries, violations and live
-    spend into the run's :class:`RunStats` and stops live calls at ``--max-cost``.
+    spend into the run's :class:`RunStats` and stops live calls at ``--max-cost``. With worker
+    processes every worker has one, and ``spend`` is the run's total spend shared by all of
+    them (:class:`SharedSpend`), so the budget holds across workers.
     """
 
     templates: Any  # harness.prompts.TemplateRegistry
@@ -142,7 +144,28 @@ class LLMSetup:
     stats: RunStats = field(default_factory=RunStats)
     max_cost: float | None = None
     strict_protocol: bool = False
-    cost_so_far: float = 0.0
+    spend: Any = None  # Spend: the run's live spend (default: this process's)
+
+    def __post_init__(self) -> None:
+        if self.spend is None:
+            self.spend = Spend()
+        self._metered = hasattr(self.client, "meter")
+        if self._metered:  # spend counted the moment an answer arrives
+            self.client.meter = lambda model, usd: self.spend.add(usd)
+        if self.max_cost is not None and hasattr(self.client, "gate"):
+            # checked again when an attempt holds its slot: calls queued behind the
+            # concurrency limit do not start once the budget is spent
+            self.client.gate = self._gate
+
+    def _gate(self, model: str) -> None:
+        if self.max_cost is not None and self.cost_so_far >= self.max_cost:
+            raise BudgetExceeded(f"--max-cost {self.max_cost:.2f} USD reached "
+                                 f"({self.cost_so_far:.2f} USD spent)")
+
+    @property
+    def cost_so_far(self) -> float:
+        """USD spent on live calls so far by the whole run."""
+        return self.spend.total()
 
     @classmethod
     def for_data(cls, templates: Any, client: Any, data: OpenLoopData, **kw: Any) -> LLMSetup:
@@ -191,7 +214,8 @@ class LLMSetup:
             cost = u.cost_usd + u.failed_cost_usd
             st.cost_usd += cost
             c.cost_usd += cost
-            self.cost_so_far += cost
+            if not self._metered:
+                self.spend.add(cost)
             if getattr(completion, "cost_unknown", False):
                 st.cost_unknown = c.cost_unknown = True
         if parsed.violation:
@@ -203,9 +227,46 @@ class LLMSetup:
         self.stats.agent(agent)
 
 
+class Spend:
+    """Live spend of one process (USD)."""
+
+    def __init__(self) -> None:
+        self._total = 0.0
+
+    def add(self, usd: float) -> None:
+        """Count a live call's cost."""
+        self._total += usd
+
+    def total(self) -> float:
+        """USD spent so far."""
+        return self._total
+
+
+class SharedSpend(Spend):
+    """Live spend shared by the worker processes of a run (a double in shared memory).
+
+    Args:
+        value: a ``multiprocessing.Value("d")`` created by the parent before the workers.
+    """
+
+    def __init__(self, value: Any) -> None:
+        self.value = value
+
+    def add(self, usd: float) -> None:
+        if usd:
+            with self.value.get_lock():
+                self.value.value += usd
+
+    def total(self) -> float:
+        return float(self.value.value)
+
+
 def preflight(specs, strategies: list[str], templates, *, cassette_dir: Path, offline: bool,
-              n_keyframes: int, sample_context=None) -> list[PreflightRow]:
+              n_keyframes: int, sample_context=None, cassettes=None) -> list[PreflightRow]:
     """The preflight table: credentials, cassette coverage, mode, planned calls and cost.
+
+    ``cassettes`` (a :class:`~harness.providers.limits.LocalCassettes`) counts the coverage
+    from the cassettes the run then plays with (each file is read once).
 
     A model runs ``live`` when its key is present (or it needs none and its endpoint answers)
     and the run is not offline, ``replay`` when only its cassette can answer, and is skipped
@@ -223,10 +284,13 @@ def preflight(specs, strategies: list[str], templates, *, cassette_dir: Path, of
             prompt_tokens = max(prompt_tokens, len(text) // 4)
     rows = []
     for spec in specs:
-        cov = cassette_coverage(cassette_dir, spec.name)
+        cov = (cassettes.cassette(spec.name).coverage() if cassettes is not None
+               else cassette_coverage(cassette_dir, spec.name))
         coverage = sum(cov.get(h, 0) for h in hashes.values())
         names = spec.env_names()
-        if not names:
+        if spec.deployments:
+            cred_ok, cred = _deployments_ready(spec, endpoint_up)
+        elif not names:
             cred_ok, cred = endpoint_up(spec.api_base), "not needed"
             if not cred_ok:
                 cred = "not needed (endpoint down)"
@@ -252,6 +316,25 @@ def preflight(specs, strategies: list[str], templates, *, cassette_dir: Path, of
             cost = 0.0
         rows.append(PreflightRow(spec.name, cred, coverage, mode, calls, cost, reason))
     return rows
+
+
+def _deployments_ready(spec, endpoint_up) -> tuple[bool, str]:
+    """A model with deployments is live when one of them has its variables set (and, when
+    keyless, answers): ``(ok, credentials column)``."""
+    from harness.providers.errors import MissingAPIKeyError
+    from harness.providers.routing import deployment_list
+
+    try:
+        usable, skipped = deployment_list(spec)
+    except MissingAPIKeyError as exc:
+        return False, f"missing {exc.env_var}"
+    keyless = [d for d in usable if d["litellm_params"]["api_key"] == "no-key"]
+    up = [d for d in keyless if endpoint_up(d["litellm_params"].get("api_base"))]
+    n = len(spec.deployments)
+    if keyless and not up and len(keyless) == len(usable):
+        return False, f"not needed ({n} deployments down)"
+    ready = len(usable) - len(keyless) + len(up)
+    return True, f"{ready} of {n} deployments ready"
 
 
 def model_description(spec) -> dict[str, Any]:

@@ -31,6 +31,11 @@ CASSETTE_ENV = "HARNESS_CASSETTE_DIR"
 DEFAULT_CASSETTE_DIR = repo_root() / "cassettes"
 #: Format version written into every line (2: finish_reason, tool_call, tool_calls).
 CASSETTE_VERSION = 2
+#: The fields of a record a replay reads (a slim index keeps only these).
+ANSWER_FIELDS: tuple[str, ...] = (
+    "key", "template_hash", "response", "reasoning", "finish_reason", "tool_call", "usage", "cost_usd",
+    "latency_s", "retries", "failed_cost_usd",
+)
 #: The fields of one cassette line.
 CASSETTE_FIELDS: tuple[str, ...] = (
     "v", "key", "model", "litellm_model", "api_base", "template_id", "template_version",
@@ -117,15 +122,20 @@ class Cassette:
     Args:
         path: the cassette (either suffix); created on the first append.
         fsync: fsync after every record (durability across power loss, not just crashes).
+        slim: index only the fields a replay reads (:data:`ANSWER_FIELDS`): the prompts,
+            most of a record's bytes, stay on disk.
     """
 
-    def __init__(self, path: str | os.PathLike[str], *, fsync: bool = True) -> None:
+    def __init__(self, path: str | os.PathLike[str], *, fsync: bool = True,
+                 slim: bool = False) -> None:
         self.plain_path, self.path = cassette_files(path)
         self.fsync = fsync
+        self.slim = slim
         self.existed = self.path.exists() or self.plain_path.exists()
         self.index: dict[str, dict[str, Any]] = {}
         for rec in read_cassette(self.path):
-            self.index.setdefault(rec["key"], rec)  # first recording of a key wins
+            if rec["key"] not in self.index:  # first recording of a key wins
+                self.index[rec["key"]] = _slim(rec) if slim else rec
         self._writer = GzipLogWriter(self.path)
         self._lock = threading.Lock()
 
@@ -138,6 +148,11 @@ class Cassette:
 
     def __len__(self) -> int:
         return len(self.index)
+
+    def coverage(self) -> dict[str, int]:
+        """Recorded exchanges per template hash (distinct keys), as
+        :func:`cassette_coverage` counts them."""
+        return dict(Counter(str(r.get("template_hash")) for r in self.index.values()))
 
     def append(self, record: dict[str, Any], *, sync: bool | None = None) -> int | None:
         """Write one record (in the OS on return: a kill cannot lose it) and index it.
@@ -153,7 +168,8 @@ class Cassette:
         line = json.dumps(record, ensure_ascii=False, separators=(",", ":"), default=str)
         with self._lock:
             fd = self._writer.append(line.encode("utf-8"))
-            self.index.setdefault(record["key"], record)
+            if record["key"] not in self.index:
+                self.index[record["key"]] = _slim(record) if self.slim else record
         if self.fsync and sync is not False:
             os.fsync(fd)
             return None
@@ -165,6 +181,10 @@ class Cassette:
 
     def close(self) -> None:
         self._writer.close()
+
+
+def _slim(rec: dict[str, Any]) -> dict[str, Any]:
+    return {k: rec[k] for k in ANSWER_FIELDS if k in rec}
 
 
 def cassette_coverage(directory: str | os.PathLike[str], model_name: str) -> dict[str, int]:

@@ -53,6 +53,14 @@ __all__ = ["ProviderClient", "RetryBudget", "RetryPolicy"]
 DETAIL_CHARS = 600
 
 
+class _Gated(Exception):
+    """What the client's gate raised, carried past the retry rules."""
+
+    def __init__(self, error: Exception) -> None:
+        super().__init__(str(error))
+        self.error = error
+
+
 class ProviderClient:
     """Answers rendered prompts with the models of a registry.
 
@@ -81,6 +89,13 @@ class ProviderClient:
             whose one writer is the coordinating process).
         router: serve models that list several ``deployments`` through litellm's Router
             (:mod:`harness.providers.routing`); ``False`` calls the first deployment only.
+
+    Attributes:
+        gate: ``gate(model)`` is called when an attempt holds its slot, right before it
+            is sent; what it raises (a budget reached) ends the call unchanged, unretried.
+        meter: ``meter(model, usd)`` is called with a live answer's cost while its attempt
+            still holds its slot, so a budget that ``gate`` checks counts every finished
+            attempt before the next one starts.
     """
 
     def __init__(self, registry: ModelRegistry, *, cassette_dir: str | os.PathLike[str] | None = None,
@@ -103,6 +118,8 @@ class ProviderClient:
                                          else LocalCassettes(self.cassette_dir, fsync=fsync))
         self.limits: Limits = limits if limits is not None else LocalLimits()
         self.use_router = router
+        self.gate: Any = None
+        self.meter: Any = None
         self._routers: dict[str, Any] = {}
         self._scrubbers: dict[str, Scrubber] = {}
         self._prices = PriceBook()
@@ -212,9 +229,21 @@ class ProviderClient:
             return self._completion(answer, "cache", key)
         fut: asyncio.Future[dict[str, Any]] = asyncio.get_running_loop().create_future()
         self._inflight[key] = fut
+        source = "live"
         try:
-            answer = await self._live(spec, messages, params)
-            await self._persist(spec, prompt, key, messages, params, answer, meta, to_cache=True)
+            # across worker processes: one live call per key, the others share its answer
+            shared = await self.cassettes.claim(spec.name, key) if mode != "all" else None
+            if shared is not None:
+                answer, source = dict(shared), "cache"
+            else:
+                try:
+                    answer = await self._live(spec, messages, params)
+                    await self._persist(spec, prompt, key, messages, params, answer, meta,
+                                        to_cache=True)
+                except BaseException:
+                    if mode != "all":
+                        self.cassettes.unclaim(spec.name, key)
+                    raise
         except BaseException as exc:
             fut.set_exception(exc)
             fut.exception()  # mark retrieved: no "never retrieved" warning without followers
@@ -222,7 +251,7 @@ class ProviderClient:
         finally:
             self._inflight.pop(key, None)
         fut.set_result(answer)
-        return self._completion(answer, "live", key)
+        return self._completion(answer, source, key)
 
     def _miss_message(self, spec: ModelSpec, prompt: RenderedPrompt, meta: Mapping[str, Any],
                       key: str) -> str:
@@ -313,12 +342,23 @@ class ProviderClient:
             attempts += 1
             try:
                 async with limiter.slot():
+                    if self.gate is not None:
+                        try:
+                            self.gate(spec.name)
+                        except Exception as exc:  # noqa: BLE001 - not a provider failure
+                            raise _Gated(exc) from None
                     async with asyncio.timeout(timeout):  # the whole attempt, not per read
                         resp = await call(**kwargs)
-                answer = read_answer(resp)
+                    answer = read_answer(resp)
+                    u = answer["usage"]
+                    cost, known = cost_usd(spec, resp, u["prompt_tokens"], u["completion_tokens"])
+                    if self.meter is not None:
+                        self.meter(spec.name, cost)
                 break
             except (asyncio.CancelledError, KeyboardInterrupt):
                 raise
+            except _Gated as g:
+                raise g.error from None
             except Exception as exc:  # noqa: BLE001 - every failure is classified
                 kind = classify(exc)
                 if kind != "transient":
@@ -340,9 +380,7 @@ class ProviderClient:
                 waited += wait
                 await asyncio.sleep(wait)
         latency = time.perf_counter() - t0
-        u = answer["usage"]
         limiter.add_tokens(u["prompt_tokens"] + u["completion_tokens"])
-        cost, known = cost_usd(spec, resp, u["prompt_tokens"], u["completion_tokens"])
         answer.update(cost_usd=cost, cost_known=known, latency_s=latency, retries=attempts - 1,
                       failed_cost_usd=0.0)
         if routed:

@@ -67,6 +67,19 @@ class Member:
 def _decode_member(buf: memoryview, start: int) -> Member:
     """Decode the member at ``start``; a torn or corrupt member yields its readable prefix."""
     d = zlib.decompressobj(31)
+    try:  # the common case in one call; damage falls back to the careful path below
+        data = d.decompress(buf[start:])
+    except zlib.error:
+        return _decode_member_chunked(buf, start)
+    if d.eof:
+        return Member(start, len(buf) - len(d.unused_data), data[:data.rfind(b"\n") + 1],
+                      True)
+    return Member(start, len(buf), data[:data.rfind(b"\n") + 1], False)
+
+
+def _decode_member_chunked(buf: memoryview, start: int) -> Member:
+    """:func:`_decode_member` 64 KB at a time, salvaging what decodes before corrupt bytes."""
+    d = zlib.decompressobj(31)
     out: list[bytes] = []
     pos, n = start, len(buf)
     while pos < n:

@@ -119,6 +119,13 @@ class CassetteStore(Protocol):
     async def append(self, model: str, record: dict[str, Any]) -> None:
         """Write one exchange; in the file (and fsync'd when the store syncs) on return."""
 
+    async def claim(self, model: str, key: str) -> dict[str, Any] | None:
+        """Before a live call: ``None`` to go ahead, or the answer another process recorded
+        for ``key`` meanwhile (one live call per key across a run's workers)."""
+
+    def unclaim(self, model: str, key: str) -> None:
+        """A claimed live call failed: let the next process waiting for ``key`` try."""
+
     def close(self) -> None: ...
 
 
@@ -128,18 +135,22 @@ class LocalCassettes:
     Args:
         directory: the cassette directory.
         fsync: fsync every record (off the event loop: the caller waits, the loop does not).
+        slim: keep only the answer fields of recorded exchanges in memory
+            (:data:`~harness.providers.cassette.ANSWER_FIELDS`).
     """
 
-    def __init__(self, directory: str | os.PathLike[str], *, fsync: bool = True) -> None:
+    def __init__(self, directory: str | os.PathLike[str], *, fsync: bool = True,
+                 slim: bool = True) -> None:
         self.directory = Path(directory)
         self.fsync = fsync
+        self.slim = slim
         self._cassettes: dict[str, Cassette] = {}
 
     def cassette(self, model: str) -> Cassette:
         """The (loaded once) cassette of a model."""
         c = self._cassettes.get(model)
         if c is None:
-            c = Cassette(cassette_path(self.directory, model), fsync=self.fsync)
+            c = Cassette(cassette_path(self.directory, model), fsync=self.fsync, slim=self.slim)
             self._cassettes[model] = c
         return c
 
@@ -153,10 +164,21 @@ class LocalCassettes:
         """Write one exchange into the OS; returns the descriptor to fsync (or ``None``)."""
         return self.cassette(model).append(record, sync=False)
 
+    async def claim(self, model: str, key: str) -> dict[str, Any] | None:
+        return None  # one process: the client's own in-flight table shares answers
+
+    def unclaim(self, model: str, key: str) -> None:
+        pass
+
     async def append(self, model: str, record: dict[str, Any]) -> None:
         fd = self.append_now(model, record)
         if fd is not None:  # durable across power loss too, without blocking the event loop
             await asyncio.to_thread(fsync_quietly, fd)
+
+    def sync(self) -> None:
+        """fsync every cassette written to."""
+        for c in self._cassettes.values():
+            c.sync()
 
     def close(self) -> None:
         for c in self._cassettes.values():

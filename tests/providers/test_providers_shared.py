@@ -1,0 +1,144 @@
+"""Limits and cassettes shared by worker processes through the coordinator (one event loop
+here: each "worker" is a Link over its own socket pair, as in a run)."""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+import time
+
+from harness.providers.cassette import Cassette, cassette_path
+from harness.providers.gzlog import read_members
+from harness.providers.registry import registry_from_dict
+from harness.providers.shared import (
+    Channel,
+    Coordinator,
+    Link,
+    RemoteCassettes,
+    RemoteLimits,
+)
+
+
+def _registry(concurrency=2):
+    return registry_from_dict({"models": [{
+        "name": "m", "litellm_model": "openai/m", "api_base": "http://127.0.0.1:9/v1",
+        "api_key_env": None, "concurrency": concurrency}]})
+
+
+async def _setup(coord: Coordinator, n: int):
+    """n worker links served by the coordinator."""
+    links, tasks = [], []
+    for i in range(n):
+        a, b = socket.socketpair()
+        parent = await Channel.open(a)
+        child = await Channel.open(b)
+        coord.add_worker(i)
+
+        async def serve(i=i, ch=parent):
+            while (msg := await ch.recv()) is not None:
+                assert coord.handle(i, ch, msg), msg
+
+        tasks.append(asyncio.ensure_future(serve()))
+        link = Link(child, lambda msg: None)
+        tasks.append(asyncio.ensure_future(link.run()))
+        links.append((link, child))
+    return links, tasks
+
+
+def test_concurrency_holds_across_workers(tmp_path):
+    reg = _registry(concurrency=2)
+    spec = reg.get("m")
+
+    async def main():
+        coord = Coordinator(reg, tmp_path)
+        links, tasks = await _setup(coord, 3)
+        limits = [RemoteLimits(link).for_model(spec) for link, _ in links]
+        active, peak = 0, 0
+
+        async def attempt(lim):
+            nonlocal active, peak
+            async with lim.slot():
+                active += 1
+                peak = max(peak, active)
+                await asyncio.sleep(0.02)
+                active -= 1
+
+        t0 = time.monotonic()
+        await asyncio.gather(*(attempt(limits[i % 3]) for i in range(12)))
+        wall = time.monotonic() - t0
+        for t in tasks:
+            t.cancel()
+        coord.close()
+        return peak, wall
+
+    peak, wall = asyncio.run(main())
+    assert peak == 2  # three workers, one limit of two
+    assert wall >= 6 * 0.02 * 0.9  # twelve attempts, two at a time
+
+
+def test_cool_down_of_one_worker_holds_the_others(tmp_path):
+    reg = _registry(concurrency=4)
+    spec = reg.get("m")
+
+    async def main():
+        coord = Coordinator(reg, tmp_path)
+        links, tasks = await _setup(coord, 2)
+        a = RemoteLimits(links[0][0]).for_model(spec)
+        b = RemoteLimits(links[1][0]).for_model(spec)
+        a.cool_down(0.3)  # worker A got a 429 with Retry-After: 0.3
+        await asyncio.sleep(0.01)
+        t0 = time.monotonic()
+        async with b.slot():
+            waited = time.monotonic() - t0
+        for t in tasks:
+            t.cancel()
+        coord.close()
+        return waited
+
+    assert asyncio.run(main()) >= 0.25
+
+
+def test_dead_worker_gives_back_its_slots(tmp_path):
+    reg = _registry(concurrency=1)
+    spec = reg.get("m")
+
+    async def main():
+        coord = Coordinator(reg, tmp_path)
+        links, tasks = await _setup(coord, 2)
+        a = RemoteLimits(links[0][0]).for_model(spec)
+        b = RemoteLimits(links[1][0]).for_model(spec)
+        await a.slot().__aenter__()  # worker 0 holds the only slot ... and dies
+        coord.worker_gone(0)
+        async with asyncio.timeout(2):
+            async with b.slot():
+                pass
+        for t in tasks:
+            t.cancel()
+        coord.close()
+
+    asyncio.run(main())
+
+
+def test_one_writer_per_cassette(tmp_path):
+    reg = _registry()
+
+    async def main():
+        coord = Coordinator(reg, tmp_path)
+        links, tasks = await _setup(coord, 3)
+        stores = [RemoteCassettes(link, tmp_path, {"m": False}) for link, _ in links]
+        recs = [{"key": f"k{i % 7}", "model": "m", "response": str(i), "usage": {}}
+                for i in range(30)]
+        await asyncio.gather(*(stores[i % 3].append("m", r) for i, r in enumerate(recs)))
+        # a worker sees its own records at once
+        assert stores[0].get("m", "k0")["response"] == "0"
+        for t in tasks:
+            t.cancel()
+        coord.close()
+
+    asyncio.run(main())
+    path = cassette_path(tmp_path, "m")
+    members = read_members(path.read_bytes())
+    assert len(members) == 1 and members[0].complete  # one writer session, one member
+    c = Cassette(path)
+    assert sorted(c.index) == [f"k{i}" for i in range(7)]  # each key written once
+    assert sum(1 for _ in members[0].data.splitlines()) == 7
