@@ -284,7 +284,7 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
                     reference_cache=cache_dir() / "reference-results", shard=shard)
     out.stats = runner.stats
     llm = LLMOptions(reg, treg, cassette_dir, mode, cfg.offline, cfg.use_cache, cfg.max_cost,
-                     cfg.strict_protocol, store) if conditions else None
+                     cfg.strict_protocol, store, cfg.templates) if conditions else None
     agents = [*refs, *(c.agent for c in conditions)]
     from rich.progress import (
         BarColumn,

@@ -67,3 +67,25 @@ def leaderboard(
     else:
         out.write_text(text, encoding="utf-8")
         typer.echo(f"wrote {out} ({fmt})", err=True)
+
+
+def merge(
+    run_dirs: list[Path] = typer.Argument(..., help="Run directories: the shards of one run "
+                                          "(harness run --shard K/N), or runs of other "
+                                          "conditions on the same data and keyframes."),
+    out: Path = typer.Option(..., "--out", help="The merged run directory (new)."),
+) -> None:
+    """Combine run directories (shards) into one run directory; its leaderboard is that of one
+    unsharded run."""
+    from harness.api import command_line
+    from harness.openloop.rundir import RunDirError, merge_run_dirs
+
+    try:
+        path, notes = merge_run_dirs(run_dirs, out, command=command_line())
+    except (RunDirError, FileNotFoundError, ValueError) as e:
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(2) from None
+    for n in notes:
+        typer.echo(f"note: {n}", err=True)
+    typer.echo(f"merged {len(run_dirs)} run directories into {path}; "
+               f"harness leaderboard {path}", err=True)

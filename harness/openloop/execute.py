@@ -9,7 +9,6 @@ here (one worker, or too little work to share) or on a
 from __future__ import annotations
 
 import contextlib
-import multiprocessing as mp
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +31,7 @@ class LLMOptions:
     max_cost: float | None
     strict_protocol: bool
     cassettes: Any = None  # LocalCassettes: read once (preflight), written by this process
+    templates_dir: Path | None = None  # where ``templates`` came from (spawned workers)
 
 
 def set_torch_threads(n: int = 1) -> None:
@@ -63,14 +63,15 @@ def play_local(runner: Runner, *, workers: int, model: Any, llm: LLMOptions | No
         return 1
     from harness.openloop.workers import LLMWorkerSpec, WorkerPool, WorkerSpec
 
-    coordinator = spend = None
+    coordinator = None
+    spend = False
     wspec = None
     if conditions:
         assert llm is not None
         from harness.providers.shared import Coordinator
 
         coordinator = Coordinator(llm.registry, llm.cassette_dir, cassettes=llm.cassettes)
-        spend = mp.get_context().Value("d", 0.0)
+        spend = True
         models = sorted({c.model for c in runner.conditions})
         store = coordinator.cassettes
         wspec = LLMWorkerSpec(llm.registry, llm.templates, str(llm.cassette_dir),
@@ -78,7 +79,8 @@ def play_local(runner: Runner, *, workers: int, model: Any, llm: LLMOptions | No
                               llm.strict_protocol,
                               {m: store.existed(m) for m in models},
                               # the replay index, read once here (forked workers share it)
-                              {m: store.cassette(m).index for m in models})
+                              {m: store.cassette(m).index for m in models},
+                              None if llm.templates_dir is None else str(llm.templates_dir))
     spec = WorkerSpec(runner.data, model, [p.name for p in runner.references], wspec)
     pool = WorkerPool(n, spec, coordinator, spend)
     pool.start()  # forked before this process runs an event loop or a display thread

@@ -60,7 +60,8 @@ def ray_init(address: str | None = None, *, num_cpus: int | None = None):
     env = {"PYTHONPATH": os.pathsep.join(
         p for p in (harness_source(), os.environ.get("PYTHONPATH", "")) if p),
         "LITELLM_LOCAL_MODEL_COST_MAP": "True"}
-    for var in ("HARNESS_CACHE_DIR", "HARNESS_DATA_DIR", "HARNESS_UVLOOP"):
+    for var in ("HARNESS_CACHE_DIR", "HARNESS_DATA_DIR", "HARNESS_UVLOOP", "HARNESS_TEMPLATES",
+                "HARNESS_MODELS", "HARNESS_CASSETTE_DIR"):
         if os.environ.get(var):
             env[var] = os.environ[var]
     kw: dict[str, Any] = {"runtime_env": {"env_vars": env}, "log_to_driver": False,
@@ -122,7 +123,9 @@ def play_ray(runner: Runner, *, cfg, model: Any, llm, display: Callable[[], Any]
         models = sorted({c.model for c in runner.conditions})
         wspec = LLMWorkerSpec(split_limits(llm.registry, models, slots), llm.templates,
                               str(llm.cassette_dir), llm.record_mode, llm.offline,
-                              llm.use_cache, llm.max_cost, llm.strict_protocol)
+                              llm.use_cache, llm.max_cost, llm.strict_protocol,
+                              templates_dir=None if llm.templates_dir is None
+                              else str(llm.templates_dir))
         index_ref = ray.put(_cassette_index(llm.cassette_dir, models))
     spec_ref = ray.put(WorkerSpec(runner.data, model, [p.name for p in runner.references],
                                   wspec))
@@ -236,7 +239,7 @@ def play_shard(spec, index, units: list[Unit], max_cost: float | None) -> dict[s
         client = ProviderClient(reg, cassette_dir=llm.cassette_dir,
                                 record_mode=llm.record_mode, offline=llm.offline,
                                 use_cache=llm.use_cache, cassettes=cassettes)
-        setup = LLMSetup.for_data(llm.templates, client, spec.data, max_cost=max_cost,
+        setup = LLMSetup.for_data(llm.template_registry(), client, spec.data, max_cost=max_cost,
                                   strict_protocol=llm.strict_protocol)
     policies: dict[str, Any] = {}
     sent: dict[str, dict[str, Any]] = {}

@@ -345,3 +345,73 @@ class RunDir:
         for w in (self._results, self._decisions, self._events):
             w.close()
         self._lockfile.close()
+
+
+# -- merging ---------------------------------------------------------------------------------
+
+def merge_run_dirs(dirs: list[str | Path], out: str | Path, *, command: str | None = None
+                   ) -> tuple[Path, list[str]]:
+    """Combine run directories (the shards of one run, or runs of other conditions of the same
+    data) into a new run directory ``out``: the committed results and decisions of all, one
+    manifest. Returns ``(out, notes)``; the notes name shards that are missing.
+
+    Raises:
+        RunDirError: ``out`` is not empty, the runs differ in what :data:`RESUME_KEYS` guards
+            (other data, outcome model, keyframes, parser, game), or a condition appears with
+            two identities.
+        FileNotFoundError, ValueError: a directory is not a readable run directory.
+    """
+    out = Path(out)
+    if out.exists() and any(out.iterdir()):
+        raise RunDirError(f"{out}: not empty; --out must name a new directory")
+    runs = [read_run(d) for d in dirs]
+    if not runs:
+        raise RunDirError("no run directory given")
+    first = runs[0]
+    conditions: dict[str, Any] = {}
+    for r in runs:
+        for key in RESUME_KEYS:
+            if key != "shard" and r.manifest.get(key) != first.manifest.get(key):
+                raise RunDirError(f"{r.path}: {key} differs from {first.path} "
+                                  f"({r.manifest.get(key)!r} vs {first.manifest.get(key)!r}); "
+                                  "only runs of the same data and keyframes combine")
+        for agent, cond in (r.manifest.get("conditions") or {}).items():
+            prev = conditions.setdefault(agent, cond)
+            if isinstance(prev, dict) and prev.get("identity") != cond.get("identity"):
+                raise RunDirError(f"{r.path}: condition {agent!r} has another identity than in "
+                                  "an earlier directory (another configuration)")
+    notes: list[str] = []
+    shards = [r.manifest.get("shard") for r in runs if r.manifest.get("shard")]
+    if shards:
+        n = {int(s.split("/")[1]) for s in shards}
+        have = {int(s.split("/")[0]) for s in shards}
+        for total in sorted(n):
+            missing = sorted(set(range(1, total + 1)) - have)
+            if missing:
+                notes.append(f"shards {', '.join(f'{k}/{total}' for k in missing)} missing: "
+                             "their keyframes are not in the merged run")
+    results: dict[tuple[str, str], KeyframeResult] = {}
+    decisions: dict[tuple[str, str, int], DecisionRecord] = {}
+    for r in runs:
+        for x in r.results:
+            results.setdefault((x.agent, x.keyframe_id), x)
+        for d in r.decisions:
+            decisions.setdefault((d.agent, d.keyframe_id, d.decision_index), d)
+    manifest = {k: v for k, v in first.manifest.items() if k not in ("shard", "invocations")}
+    manifest["conditions"] = conditions
+    manifest["skipped"] = {k: v for r in runs for k, v in (r.manifest.get("skipped") or {}).items()
+                           if k not in conditions}
+    manifest["merged_from"] = [{"path": str(r.path), "shard": r.manifest.get("shard")}
+                               for r in runs]
+    manifest["command"] = command or "merge_run_dirs(" + ", ".join(map(str, dirs)) + ")"
+    rd = RunDir(out, manifest)
+    try:
+        rs = sorted(results.values(), key=lambda x: (x.agent, x.keyframe_id))
+        ds = sorted(decisions.values(), key=lambda d: (d.agent, d.keyframe_id, d.decision_index))
+        rd._decisions.write_many(row(d) for d in ds)  # their chunk ids are kept
+        rd._results.write_many(row(x) for x in rs)
+        for r in runs:
+            rd._events.write_many({**e, "from": str(r.path)} for e in r.events)
+    finally:
+        rd.close()
+    return out, notes

@@ -15,8 +15,10 @@ its results line is committed by the parent; a killed parent takes its workers w
 exit when their link closes), a killed worker's chunks are played again by the others.
 
 Workers are forked (they inherit the prepared data; each sets torch to one thread first:
-a forked process that runs torch's OpenMP pool with more threads hangs) unless
-``HARNESS_MP_START`` names another start method.
+a forked process that runs torch's OpenMP pool with more threads hangs), unless this process
+has started litellm's native (Rust) runtime already, whose threads do not survive a fork (a
+notebook or test process that used a Router): then they are spawned and rebuild what they
+need. ``HARNESS_MP_START`` names another start method.
 """
 
 from __future__ import annotations
@@ -47,7 +49,7 @@ class LLMWorkerSpec:
     """What a worker needs for LLM conditions: the provider client's options."""
 
     registry: Any  # ModelRegistry (concurrency overrides applied)
-    templates: Any  # TemplateRegistry
+    templates: Any  # TemplateRegistry (not picklable: a spawned worker loads templates_dir)
     cassette_dir: str
     record_mode: str
     offline: bool
@@ -56,6 +58,18 @@ class LLMWorkerSpec:
     strict_protocol: bool
     existed: dict[str, bool] = field(default_factory=dict)
     index: dict[str, dict[str, dict]] = field(default_factory=dict)  # model -> slim index
+    templates_dir: str | None = None  # the run's extra template directory
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {**self.__dict__, "templates": None}
+
+    def template_registry(self) -> Any:
+        """The templates (loaded here when this spec was pickled)."""
+        if self.templates is None:
+            from harness.prompts import load_registry
+
+            self.templates = load_registry(self.templates_dir)
+        return self.templates
 
 
 @dataclass
@@ -79,7 +93,18 @@ def start_method() -> str:
     env = os.environ.get(START_ENV)
     if env:
         return env
-    return "fork" if sys.platform.startswith("linux") else "spawn"
+    if not sys.platform.startswith("linux") or _native_runtime_started():
+        return "spawn"
+    return "fork"
+
+
+def _native_runtime_started() -> bool:
+    """Whether litellm's Rust runtime runs in this process (its threads die in a fork)."""
+    native = sys.modules.get("litellm.rust_bridge._native")
+    try:
+        return bool(native is not None and native.process_state_started())
+    except Exception:  # noqa: BLE001 - another litellm: assume the worst
+        return True
 
 
 # -- the worker process ----------------------------------------------------------------------
@@ -165,7 +190,7 @@ class _Worker:
                 limits=RemoteLimits(self.link),
                 cassettes=RemoteCassettes(self.link, llm.cassette_dir, llm.existed,
                                           llm.index))
-            self.setup = LLMSetup.for_data(llm.templates, self.client, self.spec.data,
+            self.setup = LLMSetup.for_data(llm.template_registry(), self.client, self.spec.data,
                                            max_cost=llm.max_cost,
                                            strict_protocol=llm.strict_protocol,
                                            spend=SharedSpend(self.spend))
@@ -268,11 +293,13 @@ class WorkerPool:
         spec: what they play with.
         coordinator: the parent's limits and cassette writer (``None`` without LLM
             conditions).
-        spend: the shared ``multiprocessing.Value("d")`` of live spend (``None`` without).
+        spend: share a live-spend total between the workers (the budget).
     """
 
-    def __init__(self, n: int, spec: WorkerSpec, coordinator=None, spend: Any = None) -> None:
-        self.n, self.spec, self.coordinator, self.spend = n, spec, coordinator, spend
+    def __init__(self, n: int, spec: WorkerSpec, coordinator=None, spend: bool = False) -> None:
+        self.n, self.spec, self.coordinator = n, spec, coordinator
+        self.share_spend = spend
+        self.spend: Any = None  # the multiprocessing.Value("d") of the run's live spend
         self.procs: list[Any] = []
         self.socks: list[socket.socket] = []
         self.channels: dict[int, Any] = {}
@@ -286,6 +313,8 @@ class WorkerPool:
         global _FORKED
         method = start_method()
         ctx = mp.get_context(method)
+        if self.share_spend:
+            self.spend = ctx.Value("d", 0.0)
         _FORKED = self.spec if method == "fork" else None
         try:
             for i in range(self.n):

@@ -185,12 +185,13 @@ class ModelSpec(BaseModel):
             return [Deployment(litellm_model=self.litellm_model, api_base=self.api_base,
                                api_key_env=self.api_key_env, headers=dict(self.headers))]
         out = []
+        own = {"litellm_model": self.litellm_model, "api_base": self.api_base,
+               "api_key_env": self.api_key_env, "headers": dict(self.headers)}
         for d in self.deployments:
-            fields = d.model_dump(exclude_unset=True)
-            fields.setdefault("litellm_model", self.litellm_model)
-            fields.setdefault("api_base", self.api_base)
-            fields.setdefault("api_key_env", self.api_key_env)
-            fields.setdefault("headers", dict(self.headers))
+            fields = d.model_dump()
+            for k, v in own.items():
+                if fields.get(k) is None:
+                    fields[k] = v
             out.append(Deployment(**fields))
         return out
 

@@ -16,8 +16,10 @@ def load_run(run_dir: str | Path) -> tuple[list[KeyframeResult], list[DecisionRe
     """Read one run directory (:func:`harness.openloop.rundir.read_run`, which owns the format).
 
     Returns:
-        ``(results, decisions, run_info)``: the committed records; the run info names the data
-        set, the planned keyframes and the models that were skipped (with their reasons).
+        ``(results, decisions, run_info)``: the committed records, in a canonical order (by
+        agent and keyframe id: every statistic then comes out the same whatever order the
+        chunks were committed in, by workers or shards); the run info names the data set, the
+        planned keyframes and the models that were skipped (with their reasons).
 
     Raises:
         FileNotFoundError: missing manifest or results.
@@ -38,7 +40,15 @@ def load_run(run_dir: str | Path) -> tuple[list[KeyframeResult], list[DecisionRe
     }
     if isinstance(planned, int):
         info["n_planned"] = planned
-    return rec.results, rec.decisions, info
+    return canonical(rec.results, rec.decisions) + (info,)
+
+
+def canonical(results: Sequence[KeyframeResult], decisions: Sequence[DecisionRecord]
+              ) -> tuple[list[KeyframeResult], list[DecisionRecord]]:
+    """Records sorted by (agent, keyframe id[, decision index]): sums and resampling draws do
+    not depend on the order in which chunks were written."""
+    return (sorted(results, key=lambda r: (r.agent, r.keyframe_id)),
+            sorted(decisions, key=lambda d: (d.agent, d.keyframe_id, d.decision_index)))
 
 
 def merge_runs(
@@ -67,7 +77,7 @@ def merge_runs(
                 seen.append(v)
         return ", ".join(seen)
 
-    rs = list(results.values())
+    rs, decs = canonical(list(results.values()), list(decisions.values()))
     skipped: dict[str, str] = {}
     for i in infos:
         for k, v in (i.get("skipped") or {}).items():
@@ -83,7 +93,7 @@ def merge_runs(
     }
     if planned:
         merged["n_planned"] = max(planned)
-    return rs, list(decisions.values()), merged
+    return rs, decs, merged
 
 
 def load_runs(

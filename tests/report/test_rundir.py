@@ -33,7 +33,10 @@ def test_load_run_roundtrip_and_truncated_line(tmp_path, run):
     d = write_run(tmp_path / "a", results, decisions, truncate=True)
     with pytest.warns(UserWarning, match="truncated"):
         res, decs, info = load_run(d)
-    assert res == results and decs == decisions
+    # every record, in the canonical order (agent, keyframe[, decision]): statistics do not
+    # depend on the order chunks were committed in
+    assert res == sorted(results, key=lambda r: (r.agent, r.keyframe_id))
+    assert decs == sorted(decisions, key=lambda d: (d.agent, d.keyframe_id, d.decision_index))
     assert info["data_name"] == "synthetic-v1" and info["synthetic"] is True
     assert info["run_id"] == "r1" and info["n_keyframes"] == 60
 

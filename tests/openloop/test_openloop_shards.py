@@ -1,0 +1,115 @@
+"""``harness run --shard K/N``: a deterministic partition of the work; shards combine (by
+``harness leaderboard DIR...`` or ``harness merge``) into the results of one unsharded run."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from harness.api import run
+from harness.openloop import shards
+from harness.openloop.config import ConfigError, make_config
+from harness.openloop.rundir import RunDirError, merge_run_dirs, read_run
+from harness.openloop.shards import parse_shard, shard_keyframes
+
+REPO = Path(__file__).resolve().parents[2]
+DEMO = REPO / "cassettes" / "demo"
+
+
+def _kfs(n):
+    return [{"keyframe_id": f"k{i}"} for i in range(n)]
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 7])
+def test_shards_partition_every_agents_keyframes(n):
+    kfs = _kfs(1000)
+    for agent in ("human", "hold", "gpt-5.4-mini/hsn", "mock-cautious/base"):
+        parts = [shard_keyframes(agent, kfs, (k, n)) for k in range(1, n + 1)]
+        ids = [k["keyframe_id"] for p in parts for k in p]
+        assert sorted(ids) == sorted(k["keyframe_id"] for k in kfs)  # a partition
+        sizes = [len(p) for p in parts]
+        assert max(sizes) - min(sizes) <= shards.SHARD_CHUNK  # about 1/N each
+        for p in parts:  # in the run's order, whole chunks
+            pos = [int(k["keyframe_id"][1:]) for k in p]
+            assert pos == sorted(pos)
+    # the split depends on the agent's name and N only
+    assert shard_keyframes("hold", kfs, (2, 3)) == shard_keyframes("hold", list(kfs), (2, 3))
+
+
+def test_shard_option_is_checked():
+    assert parse_shard(" 2/ 5") == (2, 5)
+    for bad in ("0/3", "4/3", "3", "a/b", "1/0"):
+        with pytest.raises(ValueError, match="--shard"):
+            parse_shard(bad)
+    with pytest.raises(ConfigError, match="--shard"):
+        make_config({"shard": "5/4"})
+    with pytest.raises(ConfigError, match="--backend ray"):
+        make_config({"address": "auto"})
+    assert make_config({"shard": "1/2"}).shard_spec() == (1, 2)
+
+
+pytestmark_demo = pytest.mark.skipif(not (DEMO / "keyframes.csv").exists(), reason="no demo")
+
+
+def _run(tmp_path, name, **kw):
+    out = run(models="mock-assertive", strategies="hsn", references="human,hold", offline=True,
+              data=DEMO / "data", keyframes_file=DEMO / "keyframes.csv",
+              run_dir=tmp_path / name, quiet=True, **kw)
+    assert out.exit_code == 0, out.messages
+    return out.run_dir
+
+
+def _results(rec):
+    return sorted((r.agent, r.keyframe_id, r.collision_probability,
+                   r.first_passage_probability, r.outcome) for r in rec.results)
+
+
+def _decisions(rec):
+    return sorted((d.agent, d.keyframe_id, d.decision_index, d.target_speed, d.agent_class,
+                   d.raw_answer) for d in rec.decisions)
+
+
+def _board(dirs):
+    res = CliRunner().invoke(__import__("harness.cli", fromlist=["app"]).app,
+                             ["leaderboard", *map(str, dirs), "--format", "json",
+                              "--n-resamples", "500"])
+    assert res.exit_code == 0, res.output
+    lb = json.loads(res.output)
+    for k in ("run_info", "dataset"):  # name the directories
+        lb.pop(k)
+    return lb
+
+
+@pytestmark_demo
+def test_shards_combine_into_the_unsharded_run(tmp_path, monkeypatch):
+    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setenv("HARNESS_RUNS_DIR", str(tmp_path / "runs"))
+    monkeypatch.setattr(shards, "SHARD_CHUNK", 16)  # 48 keyframes: three chunks per agent
+    whole = _run(tmp_path, "whole", workers=1)
+    parts = [_run(tmp_path, f"s{k}", shard=f"{k}/3", workers=1 + k % 2) for k in (1, 2, 3)]
+    recs = [read_run(p) for p in parts]
+    assert all(r.manifest["shard"] == f"{k}/3" for k, r in zip((1, 2, 3), recs, strict=True))
+    sizes = [len(r.results) for r in recs]
+    assert all(0 < s < len(read_run(whole).results) for s in sizes)  # each plays a part
+    merged_results = sorted(x for r in recs for x in _results(r))
+    assert merged_results == _results(read_run(whole))
+    assert sorted(x for r in recs for x in _decisions(r)) == _decisions(read_run(whole))
+    # harness leaderboard over the shards = over the unsharded run
+    assert _board(parts) == _board([whole])
+    # harness merge: one run directory with the unsharded run's records
+    out, notes = merge_run_dirs(parts, tmp_path / "merged")
+    assert notes == []
+    assert _results(read_run(out)) == _results(read_run(whole))
+    assert _board([out]) == _board([whole])
+    _, notes = merge_run_dirs(parts[:2], tmp_path / "partial")
+    assert notes and "3/3" in notes[0]
+    with pytest.raises(RunDirError, match="not empty"):
+        merge_run_dirs(parts, tmp_path / "merged")
+    # a shard's directory never resumes as another shard or as the whole run
+    out = run(models="mock-assertive", strategies="hsn", references="human,hold",
+              offline=True, data=DEMO / "data", keyframes_file=DEMO / "keyframes.csv",
+              run_dir=parts[0], quiet=True, shard="2/3")
+    assert out.exit_code == 2 and "shard" in out.messages[0]
