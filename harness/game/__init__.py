@@ -25,23 +25,24 @@ from harness.game.sim import (
     ACTION_NAMES,
     COLLISION,
     DEC,
+    EDGE_TOL,
     HOLD,
     PED_FIRST,
     RUNNING,
     TIMEOUT,
+    TTC_CAP,
     VEH_FIRST,
     BatchGame,
     BatchResult,
-    Game,
     simulate_actions,
     ttc,
 )
 
 __all__ = [
     "ACC", "ACTION_CODES", "ACTION_NAMES", "BatchGame", "BatchResult", "CATEGORY_NAMES",
-    "COLLISION", "DEC", "DEFAULT_CONFIG", "Game", "GameConfig", "HOLD", "InitialConditions",
+    "COLLISION", "DEC", "DEFAULT_CONFIG", "EDGE_TOL", "GameConfig", "HOLD", "InitialConditions",
     "LEVELS", "ORIENTATIONS", "OUTCOME_CODES", "OUTCOME_NAMES", "PED_FIRST", "RUNNING",
     "RoleParams", "TIMEOUT", "VEH_FIRST", "category_codes", "category_names",
     "factorial_condition", "factorial_conditions", "load_game_config", "random_conditions",
-    "role_scores", "simulate_actions", "speed_change_cost", "ttc",
+    "TTC_CAP", "role_scores", "simulate_actions", "speed_change_cost", "ttc",
 ]

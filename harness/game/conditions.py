@@ -95,14 +95,3 @@ def random_conditions(
         "pos_offset": p_off,
         "speed_offset": v_off,
     }
-
-
-def pedestrian_offsets(
-    ped_x0: np.ndarray | float, ped_v0: np.ndarray | float, config: GameConfig = DEFAULT_CONFIG
-) -> tuple[np.ndarray, np.ndarray]:
-    """The pedestrian's position (m) and speed (m/s) offsets from the balanced condition.
-
-    Positive means the pedestrian is advantaged. Used for the continuous version of the
-    situation-dependent advantage.
-    """
-    return (np.asarray(ped_x0, float) - config.ped.start, np.asarray(ped_v0, float) - config.ped.v0)

@@ -1,10 +1,9 @@
 """The pedestrian-vehicle game: kinematics, collision and termination (Supp. Note 1).
 
-Two APIs with identical results (a property test checks it):
-
-* :class:`Game` steps one game frame by frame in plain Python floats (agents, the open loop);
-* :class:`BatchGame` steps N games in lockstep with numpy (populations, tournaments), and
-  :func:`simulate_actions` replays whole action sequences for N games at once.
+:class:`BatchGame` steps N games in lockstep with numpy (every loop of the harness runs on it,
+through :mod:`harness.game.episode`), and :func:`simulate_actions` replays whole action
+sequences for N games at once. A plain-Python single-game oracle in the tests
+(tests/game/game_helpers.py) checks them frame by frame.
 
 Rules (Supp. Note 1.2, DESIGN.md):
 
@@ -27,7 +26,6 @@ import numpy as np
 from harness.game.config import DEFAULT_CONFIG, GameConfig
 from harness.game.scoring import (
     COLLISION,
-    OUTCOME_NAMES,
     PED_FIRST,
     RUNNING,
     TIMEOUT,
@@ -45,7 +43,11 @@ ACTION_NAMES: dict[int, str] = {ACC: "acc", HOLD: "hold", DEC: "dec"}
 ACTION_CODES: dict[str, int] = {"acc": ACC, "hold": HOLD, "dec": DEC}
 
 
-def ttc(distance, speed, cap: float = 10.0):
+#: Cap of the estimated time to the intersection, s (Fig. S3; Supp. Note 6.1).
+TTC_CAP = 10.0
+
+
+def ttc(distance, speed, cap: float = TTC_CAP):
     """Estimated time to the intersection: distance / speed clipped to [0, cap] s (Fig. S3).
 
     A standing agent (speed 0) gets the cap.
@@ -55,15 +57,6 @@ def ttc(distance, speed, cap: float = 10.0):
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(speed > 0, distance / np.where(speed > 0, speed, 1.0), cap)
     return np.clip(t, 0.0, cap)
-
-
-def _advance(p: float, v: float, action: int, lo: float, hi: float, a_acc: float, a_dec: float,
-             dt: float) -> tuple[float, float]:
-    if action == ACC:
-        v = min(v + a_acc * dt, hi)
-    elif action == DEC:
-        v = max(v - a_dec * dt, lo)
-    return p + v * dt, v
 
 
 def _target_action(v, target):
@@ -80,82 +73,6 @@ def _land_on_target(v_new, v_old, target, action):
     landed = np.where(action == ACC, np.minimum(v_new, target),
                       np.where(action == DEC, np.maximum(v_new, target), v_new))
     return np.where(tracked, landed, v_new)
-
-
-class Game:
-    """One game stepped frame by frame.
-
-    Attributes:
-        frame: index of the current frame (0 = initial state).
-        ped_x, ped_v, veh_y, veh_v: current state (m, m/s).
-        outcome: ``None`` while running, else a name of ``OUTCOME_NAMES``.
-        history: per frame ``(ped_x, ped_v, veh_y, veh_v)``; ``actions`` per applied frame.
-    """
-
-    def __init__(self, ped_x0: float, veh_y0: float, ped_v0: float, veh_v0: float,
-                 config: GameConfig = DEFAULT_CONFIG) -> None:
-        self.config = config
-        self.frame = 0
-        self.ped_x, self.veh_y = float(ped_x0), float(veh_y0)
-        self.ped_v, self.veh_v = float(ped_v0), float(veh_v0)
-        self.outcome: str | None = None
-        self.ped_change_frames = 0
-        self.veh_change_frames = 0
-        self.history: list[tuple[float, float, float, float]] = [
-            (self.ped_x, self.ped_v, self.veh_y, self.veh_v)
-        ]
-        self.actions: list[tuple[int, int]] = []
-
-    @property
-    def done(self) -> bool:
-        """Whether the game has ended."""
-        return self.outcome is not None
-
-    @property
-    def t(self) -> float:
-        """Game time of the current frame, s."""
-        return self.frame * self.config.dt
-
-    def step(self, ped_action: int, veh_action: int) -> str | None:
-        """Apply one frame of actions; return the outcome if the game ended, else ``None``."""
-        if self.outcome is not None:
-            raise RuntimeError("step() on a finished game")
-        c, ped, veh = self.config, self.config.ped, self.config.veh
-        self.ped_change_frames += ped_action != HOLD
-        self.veh_change_frames += veh_action != HOLD
-        px, py = self.ped_x, self.veh_y
-        self.ped_x, self.ped_v = _advance(px, self.ped_v, ped_action, ped.v_min, ped.v_max,
-                                          ped.a_acc, ped.a_dec, c.dt)
-        self.veh_y, self.veh_v = _advance(py, self.veh_v, veh_action, veh.v_min, veh.v_max,
-                                          veh.a_acc, veh.a_dec, c.dt)
-        self.frame += 1
-        self.actions.append((ped_action, veh_action))
-        self.history.append((self.ped_x, self.ped_v, self.veh_y, self.veh_v))
-        if (abs(self.ped_x) < c.collision_x - EDGE_TOL
-                and abs(self.veh_y) < c.collision_y - EDGE_TOL):
-            self.outcome = "collision"
-        else:
-            ped_in = self.ped_x >= ped.destination - EDGE_TOL
-            veh_in = self.veh_y >= veh.destination - EDGE_TOL
-            if ped_in and veh_in:
-                tp = (ped.destination - px) / self.ped_v
-                tv = (veh.destination - py) / self.veh_v
-                self.outcome = "ped_first" if tp <= tv + EDGE_TOL else "veh_first"
-            elif ped_in:
-                self.outcome = "ped_first"
-            elif veh_in:
-                self.outcome = "veh_first"
-            elif self.frame >= c.max_frames:
-                self.outcome = "timeout"
-        return self.outcome
-
-    def scores(self) -> tuple[float, float]:
-        """(ped_score, veh_score) of the finished game (eq. S1)."""
-        if self.outcome is None:
-            raise RuntimeError("scores() on a running game")
-        code = OUTCOME_NAMES.index(self.outcome)
-        p, v = role_scores(code, self.ped_change_frames, self.veh_change_frames, self.config)
-        return float(p), float(v)
 
 
 class BatchGame:
@@ -330,6 +247,6 @@ def simulate_actions(ped_x0, veh_y0, ped_v0, veh_v0, ped_actions, veh_actions,
 
 
 __all__ = [
-    "ACC", "HOLD", "DEC", "ACTION_NAMES", "ACTION_CODES", "Game", "BatchGame", "BatchResult",
+    "ACC", "HOLD", "DEC", "ACTION_NAMES", "ACTION_CODES", "BatchGame", "BatchResult", "EDGE_TOL",
     "simulate_actions", "ttc", "COLLISION", "PED_FIRST", "VEH_FIRST", "TIMEOUT", "RUNNING",
 ]

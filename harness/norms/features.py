@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.game import ttc
+from harness.game import TTC_CAP, ttc
 
 #: Frames per window (Supp. Note 6.1: "the twenty most recent frames", 1 s at 20 Hz).
 WINDOW = 20
@@ -31,8 +31,7 @@ FEATURE_NAMES: tuple[str, ...] = (
     "ped_x", "ped_v", "ped_dist", "ped_ttc", "veh_y", "veh_v", "veh_dist", "veh_ttc",
 )
 N_FEATURES = len(FEATURE_NAMES)
-#: Clip of the time-to-intersection features, s (Supp. Note 6.1).
-TTC_CAP = 10.0
+#: Clip of the time-to-intersection features, s (Supp. Note 6.1): harness.game.TTC_CAP.
 
 
 def features(ped_x, ped_v, veh_y, veh_v) -> np.ndarray:

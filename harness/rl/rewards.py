@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass, replace
 
 from harness.closedloop.env import Transition
 from harness.game import DEFAULT_CONFIG, GameConfig
+from harness.norms.entropy import PAPER_ENTROPY_THRESHOLD
 from harness.norms.svo import svo_angles
 
 VARIANTS: tuple[str, str] = ("base", "hsn")
@@ -56,7 +57,7 @@ BASE = RewardCoefficients(beta=0.020, alpha_p=0.035, alpha_a=0.003, alpha_s=0.00
 #: the outcome model's recomputed one, :func:`coefficients`).
 HSN = RewardCoefficients(beta=0.020, alpha_p=0.025, alpha_a=0.003, alpha_s=0.003,
                          alpha_u=0.008, alpha_c=0.030, alpha_w=0.010, alpha_e=0.010,
-                         alpha_svo=0.020, entropy_threshold=5.27)
+                         alpha_svo=0.020, entropy_threshold=PAPER_ENTROPY_THRESHOLD)
 
 
 def coefficients(variant: str, entropy_threshold: float | None = None) -> RewardCoefficients:

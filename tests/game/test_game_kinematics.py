@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from game_helpers import Game
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -14,7 +15,6 @@ from harness.game import (
     HOLD,
     LEVELS,
     BatchGame,
-    Game,
     factorial_condition,
     factorial_conditions,
     random_conditions,

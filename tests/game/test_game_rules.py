@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from game_helpers import Game
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -20,7 +21,6 @@ from harness.game import (
     TIMEOUT,
     VEH_FIRST,
     BatchGame,
-    Game,
     GameConfig,
     category_codes,
     category_names,
