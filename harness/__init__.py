@@ -1,4 +1,30 @@
 """harness: evaluate LLM agents in the pedestrian-vehicle dynamic game of
-"Learning social norms enhances compatibility in dynamic human-AI coordination"."""
+"Learning social norms enhances compatibility in dynamic human-AI coordination".
+
+The library entry points (:mod:`harness.api`, imported on first use so that ``import harness``
+stays cheap):
+
+* ``harness.run(config)`` — the open-loop evaluation (``harness run``);
+* ``harness.tournament(config)`` — the round robin of Methods 4.4 (``harness tournament``);
+* ``harness.load_run(dir)`` — a run directory as pandas DataFrames (results, decisions).
+"""
 
 __version__ = "0.1.0"
+
+_API = ("run", "tournament", "load_run", "RunConfig", "TournamentConfig")
+
+
+def __getattr__(name: str):
+    if name in ("run", "tournament", "load_run"):
+        from harness import api
+
+        return getattr(api, name)
+    if name == "RunConfig":
+        from harness.openloop.config import RunConfig
+
+        return RunConfig
+    if name == "TournamentConfig":
+        from harness.closedloop.tournament import TournamentConfig
+
+        return TournamentConfig
+    raise AttributeError(f"module 'harness' has no attribute {name!r}")

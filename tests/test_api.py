@@ -1,0 +1,44 @@
+"""The library entry points: harness.run(config), harness.load_run(dir), harness.tournament."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+import harness
+
+REPO = Path(__file__).resolve().parents[1]
+DEMO = REPO / "cassettes" / "demo"
+
+
+def test_run_from_a_notebook_and_load_as_dataframes(tmp_path, monkeypatch):
+    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
+    cfg = harness.RunConfig(models="mock-cautious", strategies="base", offline=True,
+                            data=DEMO / "data", keyframes_file=DEMO / "keyframes.csv",
+                            keyframes=12, references="hold", run_dir=tmp_path / "run")
+    out = harness.run(cfg)
+    assert out.exit_code == 0, out.messages
+    results, decisions = harness.load_run(out.run_dir)
+    assert set(results["agent"]) == {"human", "hold", "mock-cautious/base"}
+    assert len(results) == 3 * 12
+    llm = decisions[decisions["agent"] == "mock-cautious/base"]
+    assert (llm["source"] == "cassette").all() and len(llm) > 12
+    assert results.attrs["manifest"]["conditions"]["mock-cautious/base"]["kind"] == "llm"
+    best = out.leaderboard.rows[0]
+    assert best.agent in set(results["agent"])
+
+
+def test_bad_options_are_refused_with_the_option_named():
+    with pytest.raises(ValueError, match="--max-cost"):
+        harness.run(max_cost=-1)
+    with pytest.raises(ValueError, match="unknown option; did you mean models"):
+        harness.run(modles="all")
+
+
+def test_tournament_from_python(tmp_path):
+    cfg = harness.TournamentConfig(policies=("hold", "robot-yielding"), games=5)
+    rep, games = harness.tournament(cfg, out=tmp_path / "t")
+    assert len(games) == 4 * 5
+    assert {r.name for r in rep.ranking} == {"hold", "robot-yielding"}
+    assert (tmp_path / "t" / "report.html").exists()
