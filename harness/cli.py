@@ -8,12 +8,22 @@ answer fast.
 from __future__ import annotations
 
 import os
+import sys
+from pathlib import Path
 
 import typer
+from typer.core import TyperGroup
+
+try:  # typer >= 0.22 vendors click as typer._click: its exceptions are not click's
+    from typer._click import exceptions as cx
+except ImportError:  # pragma: no cover - an older typer on plain click
+    from click import exceptions as cx
+_ABORT = tuple({typer.Abort, getattr(cx, "Abort", typer.Abort)})
 
 # litellm must never fetch its price map from the network: users are offline too, sometimes.
 os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
 
+from harness import exitcodes  # noqa: E402
 from harness.commands import closedloop as closedloop_cmds  # noqa: E402
 from harness.commands import data as data_cmds  # noqa: E402
 from harness.commands import leaderboard as leaderboard_cmds  # noqa: E402
@@ -25,15 +35,92 @@ from harness.commands import rl as rl_cmds  # noqa: E402
 from harness.commands import run as run_cmds  # noqa: E402
 from harness.commands import templates as templates_cmds  # noqa: E402
 from harness.commands import web as web_cmds  # noqa: E402
+from harness.commands.common import debug, load_env_file, print_error, set_debug  # noqa: E402
+
+
+class HarnessGroup(TyperGroup):
+    """The root command: every refusal is one line ``error: ...`` with an exit code of
+    :mod:`harness.exitcodes`, never a traceback unless ``--debug``."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True,
+             **extra):
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        try:
+            rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except cx.NoArgsIsHelpError as exc:  # the help, already printed by rich
+            if exc.format_message().strip():
+                typer.echo(exc.format_message(), err=True)
+            sys.exit(exc.exit_code)
+        except cx.UsageError as exc:
+            where = f" (see '{exc.ctx.command_path} --help')" if exc.ctx is not None else ""
+            print_error(exc.format_message() + where)
+            sys.exit(exitcodes.USAGE)
+        except cx.ClickException as exc:
+            print_error(exc.format_message())
+            sys.exit(exc.exit_code)
+        except _ABORT:
+            print_error("aborted")
+            sys.exit(exitcodes.INTERRUPTED)
+        except Exception as exc:  # noqa: BLE001 - the last line of defence: one line, no traceback
+            if debug():
+                raise
+            print_error(f"{type(exc).__name__}: {exc} (run 'harness --debug ...' for the "
+                        "traceback)")
+            sys.exit(exit_code_of(exc))
+        sys.exit(rv if isinstance(rv, int) and not isinstance(rv, bool) else exitcodes.OK)
+
+
+def exit_code_of(exc: BaseException) -> int:
+    """The exit code of an exception no command handled: invalid input (a value, a key, a
+    missing or unreadable file) is a usage error, anything else a failure."""
+    if isinstance(exc, ValueError | LookupError | FileNotFoundError | IsADirectoryError
+                  | NotADirectoryError | PermissionError):
+        return exitcodes.USAGE
+    return exitcodes.FAILED
+
+
+def _version(value: bool) -> None:
+    if value:
+        from harness import __version__
+
+        typer.echo(f"harness {__version__}")
+        raise typer.Exit(exitcodes.OK)
+
 
 app = typer.Typer(
     name="harness",
+    cls=HarnessGroup,
     help="Evaluate LLM agents in the pedestrian-vehicle dynamic game "
     "(Learning social norms enhances compatibility in dynamic human-AI coordination).",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
 )
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", is_eager=True, callback=_version,
+                                 help="Print the version and exit."),
+    debug_: bool = typer.Option(False, "--debug", help="Show the traceback of an error "
+                                "(also HARNESS_DEBUG=1); without it an error is one line."),
+    env_file: Path | None = typer.Option(None, "--env-file", help="Read variables (API keys) "
+                                         "from this file instead of ./.env; the environment "
+                                         "wins over the file."),
+) -> None:
+    """Evaluate LLM agents in the pedestrian-vehicle dynamic game (Learning social norms
+    enhances compatibility in dynamic human-AI coordination).
+
+    Exit codes: 0 ok, 1 a run or check failed, 2 usage error or invalid input, 3 budget stop
+    (--max-cost), 130 interrupted. A .env file in the working directory is read at start
+    (python-dotenv; HARNESS_NO_DOTENV=1 skips it); its keys are masked like any other.
+    """
+    set_debug(debug_)
+    if env_file is not None:
+        load_env_file(env_file, required=True)
+    elif os.environ.get("HARNESS_NO_DOTENV", "").strip().lower() not in ("1", "true", "yes"):
+        load_env_file(Path.cwd() / ".env")
 app.add_typer(data_cmds.app, name="data", help="Recorded games: synthesise, verify, summarise, keyframes.")
 app.add_typer(outcome_cmds.app, name="outcome", help="The outcome LSTM (Supp. Note 6): train, evaluate, info.")
 app.add_typer(norms_cmds.app, name="norms", help="Norm metrics per frame and the Fig. 3 analysis.")
@@ -52,7 +139,7 @@ app.add_typer(rl_cmds.app, name="rl", help="RL-Base / RL-HSN (Supp. Note 7): tra
 
 def main() -> None:
     """Console-script entry point."""
-    app()
+    app(prog_name="harness")
 
 
 if __name__ == "__main__":

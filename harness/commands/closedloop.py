@@ -15,7 +15,8 @@ from typing import Any
 
 import typer
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+from harness.commands.common import choice, print_error
+from harness.exitcodes import USAGE as EXIT_USAGE
 
 
 @dataclass
@@ -99,7 +100,7 @@ def _console(stderr: bool = False, quiet: bool = False):
 
 
 def _fail(exc: BaseException) -> typer.Exit:
-    typer.echo(f"error: {exc}", err=True)
+    print_error(exc)
     return typer.Exit(EXIT_USAGE)
 
 
@@ -128,8 +129,7 @@ def match(
     from harness.closedloop.matches import CONDITION_SETS, play_pairing
     from harness.data.io import write_dataset
 
-    if conditions not in CONDITION_SETS:
-        raise _fail(ValueError(f"--conditions must be one of {', '.join(CONDITION_SETS)}"))
+    conditions = choice("--conditions", conditions, tuple(CONDITION_SETS))
     opts = _llm_opts(registry, templates, cassettes, record_mode, offline, outcome_model,
                      paper_threshold, max_cost)
     try:
@@ -184,15 +184,18 @@ def tournament(
     from pydantic import ValidationError
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
+    from harness.closedloop.matches import CONDITION_SETS
     from harness.closedloop.tournament import TournamentConfig, TournamentError, run_tournament
     from harness.report.closedloop import build_report, to_rich_table, write_reports
 
+    conditions = choice("--conditions", conditions, tuple(CONDITION_SETS))
     names = [p for n in policies for p in n.split(",") if p.strip()]
     try:
         cfg = TournamentConfig(policies=tuple(names), games=games, seed=seed,
                                conditions=conditions, self_play=not no_self_play)
     except ValidationError as exc:
-        raise _fail(ValueError("; ".join(e["msg"] for e in exc.errors()))) from None
+        raise _fail(ValueError("; ".join(
+            f"{'.'.join(str(x) for x in e['loc'])}: {e['msg']}" for e in exc.errors()))) from None
     out = out or _default_out("tournament", cfg.model_dump_json())
     opts = _llm_opts(registry, templates, cassettes, record_mode, offline, outcome_model,
                      paper_threshold, max_cost)

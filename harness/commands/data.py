@@ -13,6 +13,9 @@ from pathlib import Path
 
 import typer
 
+from harness import exitcodes
+from harness.commands.common import fail
+
 app = typer.Typer(help="Trajectory data: verify, summary, keyframes (docs/data-format.md).",
                   no_args_is_help=True)
 
@@ -24,16 +27,13 @@ _CONFIG = typer.Option(None, "--game-config", help="game configuration YAML (def
 
 def _load(path: Path, config=None):
     """The data set at ``path``, checked against ``config`` (default: the paper's game)."""
-    from rich.console import Console
-
     from harness.data import DataFormatError, load_dataset
     from harness.game import DEFAULT_CONFIG
 
     try:
         return load_dataset(path, config=config or DEFAULT_CONFIG)
-    except DataFormatError as exc:
-        Console(stderr=True).print(f"[red]data format error:[/red] {exc}", highlight=False)
-        raise typer.Exit(2) from None
+    except (DataFormatError, OSError) as exc:
+        fail(exc)
 
 
 def _config(path: Path | None):
@@ -41,9 +41,8 @@ def _config(path: Path | None):
 
     try:
         return load_game_config(path)
-    except ValueError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
+    except (ValueError, OSError) as exc:
+        fail(f"--game-config: {exc}")
 
 
 def _label(ds) -> str:
@@ -78,7 +77,7 @@ def verify(
         console.print(f"  ... {len(rep.mismatches) - max_show} more")
     console.print(f"[red]MISMATCH[/red]: {len(rep.bad_games)} of {rep.n_games} games "
                   f"({len(rep.mismatches)} mismatches)")
-    raise typer.Exit(1)
+    raise typer.Exit(exitcodes.FAILED)
 
 
 def _fmt(x: float, nd: int = 3) -> str:
@@ -166,8 +165,7 @@ def keyframes(
     try:
         kfs = sample_keyframes(cands, count, seed, allow_fewer=allow_fewer)
     except KeyframeShortageError as exc:
-        typer.echo(f"error: {exc}; use --allow-fewer to write {exc.available}", err=True)
-        raise typer.Exit(1) from None
+        fail(f"{exc}; use --allow-fewer to write {exc.available}", exitcodes.FAILED)
     if len(kfs) < count:
         typer.echo(f"warning: only {len(kfs)} of {count} keyframes available at 1:1:1",
                    err=True)
@@ -260,8 +258,7 @@ def calibrate(
         pop = generate_population(seed, groups)
         hh, hr = pop.human_human, pop.human_robot
     elif path is None:
-        typer.echo("error: give a data directory or --synth", err=True)
-        raise typer.Exit(2)
+        fail("give a data directory or --synth")
     else:
         hh_dir, hr_dir = _population_dirs(path)
         hh = _load(hh_dir)
@@ -289,4 +286,4 @@ def calibrate(
             console.print(f"[red]{len(rep.misses)} target(s) missed:[/red] "
                           + "; ".join(m.name for m in rep.misses))
     if not rep.ok:
-        raise typer.Exit(1)
+        raise typer.Exit(exitcodes.FAILED)

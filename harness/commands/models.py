@@ -8,6 +8,9 @@ from pathlib import Path
 
 import typer
 
+from harness import exitcodes
+from harness.commands.common import fail
+
 app = typer.Typer(help="Model registry: list models, check credentials and endpoints.",
                   no_args_is_help=True)
 cassettes_app = typer.Typer(help="Cassettes: recorded exchanges with the models.",
@@ -27,8 +30,7 @@ def _select(registry: Path | None, select: str):
         reg = load_registry(registry)
         return reg, select_models(reg, select)
     except RegistryError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
+        fail(exc)
 
 
 def _key_state(m) -> str:
@@ -96,7 +98,7 @@ def check(
     Console(width=200).print(t)
     if bad:
         typer.echo(f"{bad} model(s) not ready", err=True)
-        raise typer.Exit(1)
+        raise typer.Exit(exitcodes.FAILED)
 
 
 @cassettes_app.command("compress")
@@ -109,8 +111,7 @@ def compress(
 
     d = directory or default_cassette_dir()
     if not d.is_dir():
-        typer.echo(f"error: {d}: not a directory", err=True)
-        raise typer.Exit(2)
+        fail(f"{d}: not a directory")
     done = compress_cassettes(d)
     for name, before, after in done:
         typer.echo(f"{name}: {before:,} -> {after:,} bytes ({before / max(after, 1):.1f}x)")

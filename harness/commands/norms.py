@@ -7,6 +7,8 @@ from pathlib import Path
 
 import typer
 
+from harness.commands.common import fail
+
 app = typer.Typer(help="Norm metrics (entropy, cumulative entropy, SVO) per frame and the "
                        "Fig. 3 analysis (docs/norms.md).", no_args_is_help=True)
 
@@ -40,14 +42,12 @@ def _load(data_dir: Path, model_dir: Path | None):
 
     try:
         ds = load_dataset(data_dir)
-    except (DataFormatError, FileNotFoundError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
+    except (DataFormatError, OSError) as exc:
+        fail(exc)
     try:
         model = load_outcome_model(model_dir)
-    except (FileNotFoundError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
+    except (OSError, ValueError) as exc:
+        fail(f"--model: {exc}")
     return ds, model
 
 
@@ -70,8 +70,7 @@ def frames(
     try:
         table = frames_table(ds, model, ids, recorded=rec)
     except KeyError as exc:
-        typer.echo(f"error: {data_dir}: {exc.args[0]}", err=True)
-        raise typer.Exit(2) from None
+        fail(f"{data_dir}: {exc.args[0]}")
     write_frames_csv(table, out)
     typer.echo(f"wrote {out}: {len(table['frame'])} frames of "
                f"{len(ids) if ids else len(ds)} games (model {model.hash[:12]})")

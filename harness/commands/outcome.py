@@ -10,6 +10,8 @@ from pathlib import Path
 
 import typer
 
+from harness.commands.common import fail
+
 app = typer.Typer(help="Outcome prediction model (Supp. Note 6): train, evaluate, info "
                        "(docs/outcome-model.md).", no_args_is_help=True)
 
@@ -21,9 +23,8 @@ def _load_data(path: Path):
 
     try:
         return load_dataset(path)
-    except (DataFormatError, FileNotFoundError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
+    except (DataFormatError, OSError) as exc:
+        fail(exc)
 
 
 def _load_model(path: Path | None):
@@ -31,16 +32,16 @@ def _load_model(path: Path | None):
 
     try:
         return load_outcome_model(path)
-    except (FileNotFoundError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
+    except (OSError, ValueError) as exc:
+        fail(f"--model: {exc}")
 
 
 def _default_data() -> Path | None:
-    marker = Path.cwd() / ".harness-cache" / "SYNTH_READY"
-    if marker.is_file():
-        return Path(marker.read_text().strip())
-    return None
+    """The default synthetic population (in the user data directory) if it is generated."""
+    from harness.openloop.session import default_data_path
+
+    path = default_data_path()
+    return path if (path / "frames.csv").is_file() else None
 
 
 @app.command()
@@ -119,8 +120,8 @@ def evaluate(
         d = model.metadata.get("data_dir")
         data_dir = Path(d) if d and Path(d).is_dir() else _default_data()
         if data_dir is None:
-            typer.echo("error: no DATA_DIR given and none known", err=True)
-            raise typer.Exit(2)
+            fail("no DATA_DIR given and none known (the model's metadata names none and the "
+                 "default synthetic population is not generated)")
     ds = _load_data(data_dir)
     labels = outcome_labels(ds.simulate().outcome)
     split = model.metadata.get("split", {})

@@ -17,6 +17,9 @@ from pathlib import Path
 
 import typer
 
+from harness import exitcodes
+from harness.commands.common import fail
+
 _OPTIONAL_STR = ("finish_reason", "reasoning")
 _MAX_LISTED = 20
 
@@ -61,13 +64,11 @@ def parse(
     from harness.prompts import PARSER_VERSION, read_answer
 
     if out.resolve() == file.resolve():
-        typer.echo(f"error: --out {out} is the input file; choose another path", err=True)
-        raise typer.Exit(2)
+        fail(f"--out {out} is the input file; choose another path")
     try:
         data = file.read_bytes()
     except OSError as exc:
-        typer.echo(f"error: {file}: cannot read: {exc.strerror or exc}", err=True)
-        raise typer.Exit(2) from None
+        fail(f"{file}: cannot read: {exc.strerror or exc}")
     results, errors, kinds = [], [], Counter()
     for lineno, line in enumerate(data.splitlines(), 1):
         try:
@@ -100,8 +101,7 @@ def parse(
         tmp.write_text("".join(x + "\n" for x in results), encoding="utf-8")
         os.replace(tmp, out)
     except OSError as exc:
-        typer.echo(f"error: {out}: cannot write: {exc.strerror or exc}", err=True)
-        raise typer.Exit(2) from None
+        fail(f"{out}: cannot write: {exc.strerror or exc}")
     mode = "strict protocol" if strict_protocol else "default reading"
     summary = ", ".join(f"{k} {n}" for k, n in kinds.most_common())
     typer.echo(f"{len(results)} answers -> {out} (parser {PARSER_VERSION}, {mode})" + (f": {summary}" if summary else ""))
@@ -111,4 +111,4 @@ def parse(
         typer.echo(f"error: ... and {len(errors) - _MAX_LISTED} more bad lines", err=True)
     if errors:
         typer.echo(f"{len(errors)} bad line(s) skipped; {out} holds the {len(results)} good ones", err=True)
-        raise typer.Exit(1)
+        raise typer.Exit(exitcodes.FAILED)

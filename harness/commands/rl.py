@@ -10,13 +10,15 @@ from pathlib import Path
 
 import typer
 
+from harness import exitcodes
+from harness.commands.common import fail
+
 app = typer.Typer(help="RL agents with social norms as rewards (Supp. Note 7; docs/rl.md).",
                   no_args_is_help=True)
 
 
 def _fail(msg: str) -> None:
-    typer.echo(f"error: {msg}", err=True)
-    raise typer.Exit(2)
+    fail(msg)
 
 
 @app.command()
@@ -118,7 +120,7 @@ def train(
         except KeyboardInterrupt:
             console.print(f"interrupted: rerun the same command to resume from the last "
                           f"checkpoint in {out / 'checkpoints'}")
-            raise typer.Exit(130) from None
+            raise typer.Exit(exitcodes.INTERRUPTED) from None
     meta = json.loads((out / "metadata.json").read_text())
     fm = meta["final_metrics_last_50_updates"]
 

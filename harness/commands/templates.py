@@ -1,7 +1,8 @@
 """``harness templates``: list, show, render and validate prompt templates (Supp. Note 3).
 
-Templates come from the repo's prompt_templates/ plus ``--templates DIR`` (or $HARNESS_TEMPLATES);
-user files override or extend the repo's. Imports of the prompts stage happen inside commands.
+Templates come from the repo's prompt_templates/ plus ``--templates DIR`` (or $HARNESS_TEMPLATES),
+given before or after the sub-command; user files override or extend the repo's. Strategy ids are
+case-insensitive. Imports of the prompts stage happen inside commands.
 """
 
 from __future__ import annotations
@@ -10,6 +11,9 @@ import json
 from pathlib import Path
 
 import typer
+
+from harness import exitcodes
+from harness.commands.common import choice, fail
 
 app = typer.Typer(help="Prompt templates: list, show, render, validate (Supp. Note 3).", no_args_is_help=True)
 
@@ -24,28 +28,46 @@ def _main(
     ctx.obj = {"templates": templates}
 
 
-def _registry(ctx: typer.Context):
+#: ``--templates`` after the sub-command (``harness templates show hsn --templates DIR``).
+_TEMPLATES = typer.Option(None, "--templates", help="Extra templates directory (also accepted "
+                          "before the sub-command; default $HARNESS_TEMPLATES).")
+
+
+def _user_dir(ctx: typer.Context, templates: Path | None) -> Path | None:
+    return templates if templates is not None else (ctx.obj or {}).get("templates")
+
+
+def _registry(ctx: typer.Context, templates: Path | None = None):
     from harness.prompts.registry import load_registry
 
-    user = (ctx.obj or {}).get("templates")
     try:
-        return load_registry(user)
-    except FileNotFoundError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
+        return load_registry(_user_dir(ctx, templates))
+    except (FileNotFoundError, NotADirectoryError) as exc:
+        _fail(f"--templates: {exc}")
 
 
-def _fail(message: str, code: int = 1) -> None:
-    typer.echo(f"error: {message}", err=True)
-    raise typer.Exit(code)
+def _canonical(reg, template_id: str) -> str:
+    """The template id ``template_id`` names (case-insensitive), else the usage error."""
+    from harness.prompts.errors import UnknownTemplateError
+    from harness.prompts.selectors import canonical_id
+
+    try:
+        return canonical_id(template_id, reg.ids())
+    except UnknownTemplateError as exc:
+        _fail(str(exc))
+
+
+def _fail(message: str, code: int = exitcodes.USAGE) -> None:
+    fail(message, code)
 
 
 @app.command("list")
-def list_cmd(ctx: typer.Context, as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
+def list_cmd(ctx: typer.Context, as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+             templates: Path | None = _TEMPLATES) -> None:
     """List the discovered strategy templates (a broken one is listed with its error)."""
     from harness.prompts.errors import TemplateError
 
-    reg = _registry(ctx)
+    reg = _registry(ctx, templates)
     rows = []
     for tid in reg.ids():
         try:
@@ -105,12 +127,15 @@ def show_cmd(
     template_id: str = typer.Argument(..., help="Strategy id."),
     rendered: bool = typer.Option(False, "--rendered", help="Render against the built-in sample context."),
     role: str = typer.Option("ped", "--role", help="Role for --rendered: ped or veh."),
+    templates: Path | None = _TEMPLATES,
 ) -> None:
     """Show a template's header, files (template + partials) and source; --rendered renders a sample."""
     from harness.prompts.context import sample_context
     from harness.prompts.errors import TemplateError
 
-    reg = _registry(ctx)
+    role = choice("--role", role, ("ped", "veh"))
+    reg = _registry(ctx, templates)
+    template_id = _canonical(reg, template_id)
     try:
         info = reg.info(template_id)
         deps = reg.dependencies(template_id)
@@ -124,8 +149,6 @@ def show_cmd(
         if path != info.path:
             typer.echo(f"  {name}  ({path})")
     if rendered:
-        if role not in ("ped", "veh"):
-            _fail("--role must be ped or veh", 2)
         try:
             _print_prompt(reg.render(template_id, sample_context(role)), False)
         except (TemplateError, ValueError) as exc:
@@ -149,16 +172,18 @@ def render_cmd(
     outcome_model: Path | None = typer.Option(None, "--outcome-model", help="Outcome model "
                                               "directory for the augmented fields (default: shipped)."),
     as_json: bool = typer.Option(False, "--json", help="Print the RenderedPrompt as JSON."),
+    templates: Path | None = _TEMPLATES,
 ) -> None:
     """Render a template for one decision context (a JSON file, a recorded game, or a sample)."""
     from harness.prompts.context import load_context, sample_context
     from harness.prompts.errors import TemplateError
 
-    if role is not None and role not in ("ped", "veh"):
-        _fail("--role must be ped or veh", 2)
+    if role is not None:
+        role = choice("--role", role, ("ped", "veh"))
     if data is not None and (game is None or frame is None or role is None):
-        _fail("--data needs --game, --frame and --role", 2)
-    reg = _registry(ctx)
+        _fail("--data needs --game, --frame and --role")
+    reg = _registry(ctx, templates)
+    template_id = _canonical(reg, template_id)
     try:
         if data is not None:
             from harness.data.io import load_dataset
@@ -188,8 +213,7 @@ def sample_context_cmd(
     """Print the built-in sample PromptContext as JSON (a starting point for --context)."""
     from harness.prompts.context import context_to_dict, sample_context
 
-    if role not in ("ped", "veh"):
-        _fail("--role must be ped or veh", 2)
+    role = choice("--role", role, ("ped", "veh"))
     typer.echo(json.dumps(context_to_dict(sample_context(role, n_frames=frames)), indent=2))
 
 
@@ -199,17 +223,19 @@ def validate_cmd(
     path: Path | None = typer.Argument(
         None, help="Template file or directory; default: every discovered template directory."
     ),
+    templates: Path | None = _TEMPLATES,
 ) -> None:
     """Validate templates: header, Jinja syntax, partials, undefined variables, render limits
     (file:line). Every file is checked; exit code 1 if any has a problem."""
     from harness.prompts.registry import template_dirs
     from harness.prompts.validate import validate
 
-    user = (ctx.obj or {}).get("templates")
     try:
-        dirs = template_dirs(user)
-    except FileNotFoundError as exc:
-        _fail(str(exc), 2)
+        dirs = template_dirs(_user_dir(ctx, templates))
+    except (FileNotFoundError, NotADirectoryError) as exc:
+        _fail(f"--templates: {exc}")
+    if path is not None and not path.exists():
+        _fail(f"{path}: no such file or directory")
     targets = [path] if path is not None else dirs
     issues = []
     for t in targets:
@@ -217,5 +243,5 @@ def validate_cmd(
     for issue in issues:
         typer.echo(str(issue), err=True)
     if issues:
-        raise typer.Exit(1)
+        raise typer.Exit(exitcodes.FAILED)
     typer.echo(f"ok: {', '.join(str(t) for t in targets)}")

@@ -9,12 +9,14 @@ from pathlib import Path
 
 import typer
 
+from harness import exitcodes
+from harness.commands.common import choice, fail
+
 MODES = ("solo", "pair", "human-human", "human-ai")
 
 
-def _fail(msg: str, code: int = 2):
-    typer.echo(f"error: {msg}", err=True)
-    raise typer.Exit(code)
+def _fail(msg: str, code: int = exitcodes.USAGE):
+    fail(msg, code)
 
 
 def play(
@@ -63,10 +65,8 @@ def play(
     from harness.web.recorder import DataRecorder
     from harness.web.server import play_app, serve
 
-    if mode not in MODES:
-        _fail(f"--mode must be one of {', '.join(MODES)}, got {mode!r}")
-    if role not in ("ped", "veh", "random"):
-        _fail(f"--role must be ped, veh or random, got {role!r}")
+    mode = choice("--mode", mode, MODES)
+    role = choice("--role", role, ("ped", "veh", "random"))
     if speed <= 0 or min(countdown, feedback, break_s) < 0:
         _fail("--speed must be > 0 and --countdown/--feedback/--break >= 0")
     try:

@@ -9,8 +9,16 @@ file, undefined variable, exceeded render limit, any error raised while renderin
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass
 from pathlib import Path
+
+
+def suggest(word: str, choices: list[str], n: int = 2) -> str:
+    """``" (did you mean X?)"`` for the closest ids (case-insensitive), or ``""``."""
+    low = {c.lower(): c for c in choices}
+    close = difflib.get_close_matches(word.lower(), list(low), n=n, cutoff=0.6)
+    return f" (did you mean {' or '.join(low[c] for c in close)}?)" if close else ""
 
 
 class TemplateError(ValueError):
@@ -36,7 +44,8 @@ class UnknownTemplateError(TemplateError, KeyError):
     """No strategy template has this id (a ``KeyError`` too, for callers that catch that)."""
 
     def __init__(self, template_id: str, available: list[str]):
-        super().__init__(template_id, 0, f"unknown template {template_id!r}; available: {', '.join(available)}")
+        super().__init__(template_id, 0, f"unknown template {template_id!r}{suggest(template_id, list(available))}; "
+                         f"available: {', '.join(available)}")
 
     def __str__(self) -> str:
         return self.message

@@ -21,15 +21,33 @@ def order_ids(ids: Iterable[str]) -> list[str]:
     return known + sorted(ids - set(known))
 
 
+def canonical_id(template_id: str, available: Sequence[str]) -> str:
+    """The id of ``available`` that ``template_id`` names: itself, else the one id equal to it
+    ignoring case (strategy ids are case-insensitive: ``HSN`` is ``hsn``).
+
+    Raises:
+        UnknownTemplateError: none (the message suggests the closest ids and lists them all).
+    """
+    if template_id in available:
+        return template_id
+    same = [t for t in available if t.lower() == template_id.lower()]
+    if len(same) == 1:
+        return same[0]
+    from harness.prompts.errors import UnknownTemplateError
+
+    raise UnknownTemplateError(template_id, list(available))
+
+
 def resolve_strategies(spec: str, registry: TemplateRegistry | None = None) -> list[str]:
     """Expand a comma-separated strategy selector into template ids (duplicates dropped).
 
-    Tokens: a template id; ``paper`` = base, scot, ra, hsn (Supp. Note 3); ``ablations`` = Fig. 5a's
+    Tokens: a template id (case-insensitive); ``paper`` = base, scot, ra, hsn (Supp. Note 3); ``ablations`` = Fig. 5a's
     order base, a, v, p, va, pa, pv, hsn (Base and HSN are the ends of the ladder); ``all`` =
     every discovered template (paper, then ablations, then the rest by name).
 
     Raises:
-        ValueError: empty selector or unknown id (the message lists the available ids).
+        ValueError: empty selector or unknown id (the message suggests the closest ids and lists
+            the available ones).
     """
     if registry is None:
         from harness.prompts.registry import load_registry
@@ -50,8 +68,15 @@ def resolve_strategies(spec: str, registry: TemplateRegistry | None = None) -> l
         else:
             ids = (tok,)
         for t in ids:
+            if t not in available and len([a for a in available if a.lower() == t.lower()]) == 1:
+                t = canonical_id(t, available)
             if t not in available:
-                raise ValueError(f"unknown strategy {t!r} (from {tok!r}); available: {', '.join(available)}")
+                from harness.prompts.errors import suggest
+
+                src = f" (from {tok!r})" if tok != t else ""
+                raise ValueError(f"unknown strategy {t!r}{src}"
+                                 f"{suggest(t, [*available, 'paper', 'ablations', 'all'])}; "
+                                 f"available: {', '.join(available)} (or paper, ablations, all)")
             if t not in out:
                 out.append(t)
     return out

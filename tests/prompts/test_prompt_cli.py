@@ -42,9 +42,10 @@ def test_render_errors(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text('{"role": "ped", "ped_x0": 1}')
     res = runner.invoke(app, ["render", "base", "--context", str(bad)])
-    assert res.exit_code == 1 and "bad.json" in res.output and "missing field 'veh_y0'" in res.output
+    # invalid input is exit code 2 everywhere (harness/exitcodes.py)
+    assert res.exit_code == 2 and "bad.json" in res.output and "missing field 'veh_y0'" in res.output
     res = runner.invoke(app, ["render", "nope"])
-    assert res.exit_code == 1 and "unknown template 'nope'" in res.output
+    assert res.exit_code == 2 and "unknown template 'nope'" in res.output
 
 
 def test_show_and_sample_context():
@@ -82,4 +83,4 @@ def test_one_bad_file_does_not_break_list_or_validate(tmp_path):
     assert {ln.split(":")[0].rsplit("/", 1)[-1] for ln in lines if ".md.j2:" in ln} == {"trav.md.j2", "loop.md.j2", "bin.md.j2"}
     assert "Traceback" not in res.output
     res = runner.invoke(app, ["--templates", str(tmp_path), "render", "loop"])
-    assert res.exit_code == 1 and "loop.md.j2:8:" in res.output and "range" in res.output
+    assert res.exit_code == 2 and "loop.md.j2:8:" in res.output and "range" in res.output
