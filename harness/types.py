@@ -106,11 +106,15 @@ class ParsedAnswer:
 
 @dataclass(frozen=True, slots=True)
 class Usage:
-    """Accounting of one exchange with a provider."""
+    """Accounting of one exchange with a provider.
+
+    ``cost_usd`` is ``None`` when the model's price is unknown (in neither the registry's
+    ``prices`` nor litellm's price map): unknown, not free (docs/decisions.md "Unknown prices").
+    """
 
     prompt_tokens: int = 0
     completion_tokens: int = 0
-    cost_usd: float = 0.0
+    cost_usd: float | None = 0.0
     latency_s: float = 0.0
     retries: int = 0
     failed_cost_usd: float = 0.0
@@ -273,7 +277,8 @@ class DecisionRecord:
 
     ``human_class`` is the class (Acc/Con/Dec) of the recorded human's own decision at the same
     point, ``agent_class`` the agent's: the residual (target - current) over the role's v_max,
-    |.| < 0.05 is ``con`` (Supp. Note 5.3; DESIGN.md).
+    |.| < 0.05 is ``con`` (Supp. Note 5.3; docs/decisions.md "Agent decision class").
+    ``cost_usd`` is ``None`` when the model's price is unknown.
     """
 
     agent: str
@@ -289,7 +294,7 @@ class DecisionRecord:
     prompt_hash: str | None = None
     prompt_tokens: int = 0
     completion_tokens: int = 0
-    cost_usd: float = 0.0
+    cost_usd: float | None = 0.0
     latency_s: float = 0.0
     retries: int = 0
     source: str | None = None

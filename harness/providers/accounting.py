@@ -1,8 +1,9 @@
 """Accounting of one answer: tokens and cost in USD.
 
 Cost is the registry's ``prices`` (USD per 1M tokens) when a model has them, else litellm's
-price map (:func:`litellm.completion_cost`); a model in neither costs 0 and is flagged
-``cost_known=False`` so that reports can say "unknown" instead of 0.
+price map (:func:`litellm.completion_cost`); a model in neither has an unknown cost: ``None``
+(and ``cost_known=False``), never 0, so that every report says "unknown" (docs/decisions.md
+"Unknown prices").
 """
 
 from __future__ import annotations
@@ -23,8 +24,10 @@ def usage_of(resp: Any) -> tuple[int, int]:
     return pt, ct
 
 
-def cost_usd(spec: ModelSpec, resp: Any, prompt_tokens: int, completion_tokens: int) -> tuple[float, bool]:
-    """``(cost in USD, whether the price is known)`` of one answer."""
+def cost_usd(spec: ModelSpec, resp: Any, prompt_tokens: int,
+             completion_tokens: int) -> tuple[float | None, bool]:
+    """``(cost in USD, whether the price is known)`` of one answer; the cost is ``None`` when
+    the price is not known."""
     if spec.prices is not None:
         return (prompt_tokens * spec.prices.input + completion_tokens * spec.prices.output) / 1e6, True
     from harness.providers.lite import litellm_module
@@ -32,7 +35,7 @@ def cost_usd(spec: ModelSpec, resp: Any, prompt_tokens: int, completion_tokens: 
     try:
         return float(litellm_module().completion_cost(completion_response=resp) or 0.0), True
     except Exception:  # noqa: BLE001 - not in litellm's price map
-        return 0.0, False
+        return None, False
 
 
 class PriceBook:

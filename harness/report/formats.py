@@ -58,6 +58,8 @@ def cell(row: LeaderboardRow, key: str, baseline: str = "human") -> str:
     if key in ("acc", "con", "dec", "violation_rate"):
         return "–" if v is None else f"{100 * v:.1f}%"
     if key == "cost_usd":
+        if v is None and row.calls is not None:  # a model's price is unknown: not free
+            return "?"
         return _num(v, ".4f")
     if key.startswith("latency"):
         return _num(v, ".2f")

@@ -105,7 +105,8 @@ class LeaderboardRow:
     both have (paired test) or over all keyframes of each (unpaired); ``*_p`` the two-sided
     permutation p (Holm-adjusted when the leaderboard says so), ``*_mark`` stars + arrow of
     Fig. 2. The baseline's own comparison fields are ``None``. Usage fields are ``None`` for
-    reference agents.
+    reference agents; ``cost_usd`` is also ``None`` for a model whose price is unknown (its
+    ``calls`` are set: the reports show ``?``, JSON ``null``; unknown is never 0).
     """
 
     rank: int

@@ -111,16 +111,19 @@ class UsageSummary:
 
     ``calls`` counts decisions (one request each; ``retries`` counts extra attempts);
     latency percentiles are in seconds over every decision, whatever its source
-    (live / cache / cassette: the recorded latency).
+    (live / cache / cassette: the recorded latency). ``cost_usd`` is ``None`` (unknown) when
+    any decision's price is unknown: a partial sum would pass for the whole cost;
+    ``unknown_cost_calls`` says how many decisions have no price.
     """
 
     calls: int
     prompt_tokens: int
     completion_tokens: int
-    cost_usd: float
+    cost_usd: float | None
     latency_p50_s: float
     latency_p95_s: float
     retries: int
+    unknown_cost_calls: int = 0
 
     @property
     def tokens(self) -> int:
@@ -129,19 +132,22 @@ class UsageSummary:
 
 
 def usage_summary(decisions: Iterable[DecisionRecord]) -> UsageSummary:
-    """Calls, tokens, cost (USD) and latency p50 / p95 (s) of one agent's decisions.
+    """Calls, tokens, cost (USD; ``None`` if any price is unknown) and latency p50 / p95 (s) of
+    one agent's decisions.
 
     Meaningful only for agents backed by a model; callers skip reference agents.
     """
     ds = list(decisions)
+    unknown = sum(1 for d in ds if d.cost_usd is None)
     lat = np.array([d.latency_s for d in ds], dtype=np.float64)
     p50, p95 = (np.percentile(lat, [50, 95]).tolist() if lat.size else [float("nan")] * 2)
     return UsageSummary(
         calls=len(ds),
         prompt_tokens=int(sum(d.prompt_tokens for d in ds)),
         completion_tokens=int(sum(d.completion_tokens for d in ds)),
-        cost_usd=float(sum(d.cost_usd for d in ds)),
+        cost_usd=None if unknown else float(sum(d.cost_usd for d in ds)),
         latency_p50_s=float(p50),
         latency_p95_s=float(p95),
         retries=int(sum(d.retries for d in ds)),
+        unknown_cost_calls=unknown,
     )

@@ -67,3 +67,9 @@ def board(run):
     info = {"data_name": "synthetic-population-v1", "synthetic": True, "data_hash": "abc123",
             "run_id": "run-7"}
     return build_leaderboard(results, decisions, run_info=info, n_resamples=2500, n_boot=200)
+
+
+@pytest.fixture(scope="session")
+def run_factory():
+    """:func:`make_run` itself, for tests that change the synthetic run."""
+    return make_run
