@@ -3,7 +3,8 @@
 One row per LLM condition (``<model>/<strategy>``) and per reference agent (``human``,
 ``hold``, ``robot-*``; ``model is None``). Each row carries p̄C and p̄F (Methods 4.2), their
 difference from the human baseline with the significance marks of Fig. 2, the action shares of
-Supp. Note 4, the protocol-violation rate, and provider usage.
+Supp. Note 4 (at the keyframe decisions, like the human reference: docs/decisions.md "Fig. S9
+reference"), the protocol-violation rate and provider usage (over every decision).
 
 Ranking rule (the paper's reading of Fig. 2: the best condition is the safest one that does not
 pay for safety with assertiveness):
@@ -29,6 +30,7 @@ from harness.stats.behaviour import (
     action_shares,
     group_by_agent,
     human_action_shares,
+    keyframe_decisions,
     transition_matrix,
     usage_summary,
     violation_rate,
@@ -164,7 +166,8 @@ class Leaderboard:
         paired, holm, n_resamples, seed: how the tests were run.
         ablation: ``model -> adjacent-condition comparisons`` of Fig. 5a.
         transitions: ``agent -> human → agent transition matrix`` of Fig. S9.
-        human_shares: Acc / Con / Dec shares of the recorded humans at the decision points.
+        human_shares: Acc / Con / Dec shares of the recorded humans at the keyframes (the
+            balanced reference of Supp. Note 4; docs/decisions.md "Fig. S9 reference").
         scores: ``agent -> metric -> per-keyframe values`` (for the plots; not serialised).
     """
 
@@ -305,12 +308,14 @@ def rank_rows(rows: Sequence[LeaderboardRow], baseline: str) -> list[Leaderboard
 def _human_shares(
     decisions: Sequence[DecisionRecord], baseline: str, by_agent: dict[str, list[DecisionRecord]]
 ) -> dict[str, float]:
+    """The human reference of Fig. S9: the recorded decisions at the keyframes (balanced 1:1:1
+    by the sampling of Methods 4.2), not the later decision points of the window."""
     if baseline in by_agent:
-        return action_shares(by_agent[baseline])
-    # the recorded human's class at each decision point, counted once per point
-    seen: dict[tuple[str, int], DecisionRecord] = {}
-    for d in decisions:
-        seen.setdefault((d.keyframe_id, d.decision_index), d)
+        return action_shares(keyframe_decisions(by_agent[baseline]))
+    # the recorded human's class at each keyframe, counted once per keyframe
+    seen: dict[str, DecisionRecord] = {}
+    for d in keyframe_decisions(decisions):
+        seen.setdefault(d.keyframe_id, d)
     return human_action_shares(seen.values())
 
 
@@ -415,14 +420,14 @@ def build_leaderboard(
                 fields_[f"{key}_effect"] = _f(c.test.effect_size)
                 fields_[f"{key}_mark"] = c.stars + c.arrow
         ds = dec_by_agent.get(agent, [])
-        if ds:
-            sh = action_shares(ds)
-            vr: float | None = violation_rate(ds)
+        kds = keyframe_decisions(ds)
+        vr: float | None = violation_rate(ds) if ds else None  # every decision
+        if kds:
+            sh = action_shares(kds)  # Fig. S9's right nodes: the keyframe decisions
         elif agent == baseline and decs:
             sh = hum_shares
-            vr = None
         else:
-            sh, vr = {"acc": None, "con": None, "dec": None}, None
+            sh = {"acc": None, "con": None, "dec": None}
         if first.model is not None and ds:
             u = usage_summary(ds)
             usage = dict(calls=u.calls, tokens=u.tokens, cost_usd=u.cost_usd,
@@ -465,8 +470,9 @@ def build_leaderboard(
                              holm_correction=holm)
         if ablation else {}
     )
-    transitions = {a: transition_matrix(ds) for a, ds in sorted(dec_by_agent.items())
-                   if a != baseline}
+    transitions = {a: transition_matrix(keyframe_decisions(ds))
+                   for a, ds in sorted(dec_by_agent.items())
+                   if a != baseline and keyframe_decisions(ds)}
     return Leaderboard(
         rows=ordered, run_info=info, baseline=baseline, paired=paired, holm=holm,
         n_resamples=n_resamples, seed=seed, ablation=abl, transitions=transitions,

@@ -1,6 +1,14 @@
 """Action distributions, human → agent transitions, protocol violations and usage (Supp. Note 4).
 
-Inputs are :class:`harness.types.DecisionRecord` (one per decision of one agent at one keyframe).
+Inputs are :class:`harness.types.DecisionRecord` (one per decision of one agent at one keyframe:
+decision 0 at the keyframe itself, 1-3 every 0.5 s after it, Methods 4.2).
+
+The Fig. S9 comparison (action shares, the human reference, transitions) uses the keyframe
+decision only (:func:`keyframe_decisions`): Supp. Note 4 replays "each recorded human decision
+point" — the keyframes, "uniformly sampled [...] to provide a balanced reference distribution"
+— and compares the model's decision "for the same interaction states". Only at the keyframe is
+the state the one the human saw; later points follow the agent's own trajectory (docs/
+decisions.md "Fig. S9 reference"). Violations and usage count every decision.
 """
 
 from __future__ import annotations
@@ -15,6 +23,14 @@ from harness.types import DecisionRecord
 #: Action classes in display order (Fig. S9: Acc, Con, Dec).
 CLASSES: tuple[str, str, str] = ("acc", "con", "dec")
 _INDEX = {c: i for i, c in enumerate(CLASSES)}
+#: The decision at the keyframe itself (the recorded human decision point of Supp. Note 4).
+KEYFRAME_DECISION = 0
+
+
+def keyframe_decisions(decisions: Iterable[DecisionRecord]) -> list[DecisionRecord]:
+    """The decisions taken at the keyframe itself (``decision_index == 0``): the points of the
+    Fig. S9 comparison, where the agent faces exactly the state the recorded human faced."""
+    return [d for d in decisions if d.decision_index == KEYFRAME_DECISION]
 
 
 def _check_class(value: str, what: str, rec: DecisionRecord) -> int:

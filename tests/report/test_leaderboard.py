@@ -92,7 +92,7 @@ def test_ablation_edges_in_board(board):
 
 def test_transitions_present_for_agents(board):
     tm = board.transitions["m1/hsn"]
-    assert tm.counts.sum() == 120
+    assert tm.counts.sum() == 60  # one keyframe decision per keyframe (Fig. S9 reference)
     assert "human" not in board.transitions
 
 
