@@ -143,3 +143,21 @@ def load_env_file(path, *, required: bool = False) -> dict[str, str]:
             register_secret(current)
     register_env_secrets()
     return loaded
+
+
+def outcome_progress(dataset, model, cache_dir):
+    """A context manager yielding ``progress(done, total)`` for the outcome model on the
+    recorded frames of ``dataset``: a note and a progress bar on stderr when they are not in
+    ``cache_dir`` yet (the computation takes minutes on a full data set), silent when cached."""
+    import contextlib
+
+    from harness.norms.metrics import RecordedOutcomes
+    from harness.ui import console, progress_task
+
+    if RecordedOutcomes.cached(dataset, model, cache_dir):
+        return contextlib.nullcontext(lambda done, total: None)
+    con = console()
+    where = f"; cached in {cache_dir}" if cache_dir is not None else ""
+    con.print(f"outcome model on the {int(dataset.offsets[-1]):,} recorded frames of "
+              f"{dataset.name} (once per data set and model{where})", highlight=False)
+    return progress_task(con, "recorded frames", unit="windows")

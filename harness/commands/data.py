@@ -254,8 +254,11 @@ def calibrate(
 
     if in_process:
         from harness.population import generate_population
+        from harness.ui import console, progress_task
 
-        pop = generate_population(seed, groups)
+        with progress_task(console(), f"playing {2 * 108 * groups:,} games",
+                           unit="games") as update:
+            pop = generate_population(seed, groups, progress=update)
         hh, hr = pop.human_human, pop.human_robot
     elif path is None:
         fail("give a data directory or --synth")

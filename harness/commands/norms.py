@@ -22,26 +22,25 @@ _NO_CACHE = typer.Option(False, "--no-cache", help="do not read or write the cac
 def recorded_outcomes(ds, model, cache_dir: Path | None, no_cache: bool = False):
     """The recorded frames' outcome probabilities, from the one cache location (the user cache
     directory unless given), with a progress bar when they must be computed."""
+    from harness.commands.common import outcome_progress
     from harness.norms.metrics import RecordedOutcomes
     from harness.paths import cache_dir as user_cache
-    from harness.ui import console, progress_task
 
     d = None if no_cache else (cache_dir or user_cache() / "outcomes")
-    if RecordedOutcomes.cached(ds, model, d):
-        return RecordedOutcomes(ds, model, d)
-    con = console()
-    con.print(f"outcome model on the {int(ds.offsets[-1]):,} recorded frames of {ds.name} "
-              f"(once; cached in {d})" if d else "outcome model on the recorded frames")
-    with progress_task(con, "recorded frames", unit="windows") as update:
+    with outcome_progress(ds, model, d) as update:
         return RecordedOutcomes(ds, model, d, progress=update)
 
 
 def _load(data_dir: Path, model_dir: Path | None):
     from harness.data import DataFormatError, load_dataset
     from harness.norms.outcome_model import load_outcome_model
+    from harness.ui import console, progress_task
 
     try:
-        ds = load_dataset(data_dir)
+        with progress_task(console(), f"reading {data_dir.name or data_dir}", None,
+                           "step") as update:
+            ds = load_dataset(data_dir)
+            update(1, 1)
     except (DataFormatError, OSError) as exc:
         fail(exc)
     try:
@@ -62,16 +61,27 @@ def frames(
     no_cache: bool = _NO_CACHE,
 ) -> None:
     """Write p_ped, p_veh, p_col, entropy, cum_entropy, svo_ped, svo_veh, svo_sum per frame."""
-    from harness.norms.metrics import frames_table, write_frames_csv
+    import numpy as np
+
+    from harness.norms.metrics import RecordedOutcomes, frames_table, write_frames_csv
+    from harness.ui import console, progress_task
 
     ds, model = _load(data_dir, model_dir)
     ids = [g.strip() for g in games.split(",") if g.strip()] if games else None
-    rec = None if (no_cache or ids) else recorded_outcomes(ds, model, cache_dir)
-    try:
-        table = frames_table(ds, model, ids, recorded=rec)
-    except KeyError as exc:
-        fail(f"{data_dir}: {exc.args[0]}")
-    write_frames_csv(table, out)
+    if ids:
+        try:
+            ds = ds.subset(np.array([ds.index_of(g) for g in ids], np.int64))
+        except KeyError as exc:
+            fail(f"--games: {data_dir}: {exc.args[0]}")
+        with progress_task(console(), f"outcome model on {len(ids)} games",
+                           unit="windows") as update:
+            rec = RecordedOutcomes(ds, model, None, progress=update)
+    else:
+        rec = recorded_outcomes(ds, model, cache_dir, no_cache)
+    table = frames_table(ds, model, None, recorded=rec)
+    with progress_task(console(), f"writing {out.name}", None, "file") as update:
+        write_frames_csv(table, out)
+        update(1, 1)
     typer.echo(f"wrote {out}: {len(table['frame'])} frames of "
                f"{len(ids) if ids else len(ds)} games (model {model.hash[:12]})")
 
@@ -87,14 +97,22 @@ def analyze(
     no_cache: bool = _NO_CACHE,
 ) -> None:
     """The analysis of Fig. 3: curves per category, cumulative entropy, vehicle-first shares."""
+    from harness.norms.analysis import ANALYZE_STEPS, DATA_FILES, PLOT_FILES, write_analysis
     from harness.norms.analysis import analyze as run_analysis
-    from harness.norms.analysis import write_analysis
+    from harness.ui import console, progress_task
 
     ds, model = _load(data_dir, model_dir)
     rec = recorded_outcomes(ds, model, cache_dir, no_cache)
-    a = run_analysis(ds, model, points, recorded=rec)
-    files = write_analysis(a, out, plots)
+    con = console()
+    with progress_task(con, "Fig. 3 analysis", ANALYZE_STEPS, "steps") as update:
+        a = run_analysis(ds, model, points, recorded=rec, progress=update)
+    n_files = len(DATA_FILES) + (len(PLOT_FILES) if plots else 0)
+    with progress_task(con, f"writing {out}", n_files, "files") as update:
+        files = write_analysis(a, out, plots, progress=update)
+    from harness.norms.analysis import FINDING_TITLES
+
     for k, v in a.findings.items():
-        typer.echo(f"{'yes' if v.get('holds') else 'no ':>3}  {k.replace('_', ' ')}")
+        typer.echo(f"{'yes' if v.get('holds') else 'no ':>3}  "
+                   f"{FINDING_TITLES.get(k, k.replace('_', ' '))}")
     typer.echo(f"wrote {len(files)} files to {out}"
                + (" (data are SYNTHETIC)" if ds.synthetic else ""))

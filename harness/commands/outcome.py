@@ -106,6 +106,10 @@ def evaluate(
                                                       "training data / the synthetic data)"),
     model_dir: Path | None = _MODEL,
     json_out: Path | None = typer.Option(None, "--json", help="also write the metrics as JSON"),
+    cache_dir: Path | None = typer.Option(None, "--cache-dir", help="cache of recorded frames' "
+                                          "outcome probabilities (default: the user cache "
+                                          "directory, shared with harness run)"),
+    no_cache: bool = typer.Option(False, "--no-cache", help="do not read or write the cache"),
 ) -> None:
     """Held-out accuracy, log-loss and calibration (ECE) by time before the end of the game."""
     import numpy as np
@@ -132,7 +136,11 @@ def evaluate(
         _, held = split_games(ds.game_id, labels >= 0, split["seed"], split["val_frac"])
         if ids_hash(ds.game_id[held]) == split.get("heldout_ids_hash"):
             games, which = held, "held-out games of the training split"
-    probs = model.predict_dataset(ds)
+    from harness.commands.norms import recorded_outcomes
+
+    # the recorded frames' probabilities at T = 4 (model.predict_dataset), from the one cache
+    # that harness run and harness norms fill; a progress bar when they must be computed
+    probs = recorded_outcomes(ds, model, cache_dir, no_cache).probs
     res = evaluate_probs(probs, ds, games, labels)
     console.print(f"{ds.name}{' [SYNTHETIC]' if ds.synthetic else ''}: {which} "
                   f"({games.size} games); model {model.hash[:12]}")

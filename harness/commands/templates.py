@@ -186,14 +186,16 @@ def render_cmd(
     template_id = _canonical(reg, template_id)
     try:
         if data is not None:
+            from harness.commands.common import outcome_progress
             from harness.data.io import load_dataset
             from harness.norms.outcome_model import load_outcome_model
             from harness.openloop.session import context_at, prepare_data
             from harness.paths import cache_dir
 
             ds = load_dataset(data)
-            oldata = prepare_data(ds, load_outcome_model(outcome_model),
-                                  cache=cache_dir() / "outcomes")
+            om = load_outcome_model(outcome_model)
+            with outcome_progress(ds, om, cache_dir() / "outcomes") as update:
+                oldata = prepare_data(ds, om, cache=cache_dir() / "outcomes", progress=update)
             ctx_obj = context_at(oldata, game, frame, role)
         elif context is not None:
             ctx_obj = load_context(context, role=role)

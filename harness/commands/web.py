@@ -194,8 +194,12 @@ def build_view_app(run_dir: Path, *, data: Path | None = None, games: Path | Non
         name = (manifest.get("data") or {}).get("name", "?")
         raise ValueError(f"{data}: not the data {run_dir} ran on (the run used {name!r}, hash "
                          f"{want[:12]}); give it with --data DIR")
+    from harness.commands.common import outcome_progress
+
     model = load_outcome_model(outcome_model)
-    oldata = S.prepare_data(dataset, model, cache=cache_dir() / "outcomes")
+    with outcome_progress(dataset, model, cache_dir() / "outcomes") as update:
+        oldata = S.prepare_data(dataset, model, cache=cache_dir() / "outcomes",
+                                progress=update)
     run = RunView(run_dir, oldata, S.make_predictor(model), load_registry(templates))
     results, decisions, info = load_run(run_dir)
     lb = build_leaderboard(results, decisions, run_info=info, n_resamples=2000)

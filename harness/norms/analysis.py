@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,6 +23,11 @@ from harness.norms.entropy import PAPER_ENTROPY_THRESHOLD, entropy_threshold, ga
 CURVE_QUANTITIES: tuple[str, ...] = ("ped_v", "veh_v", "entropy", "svo_sum")
 GROUPS: dict[str, tuple[int, ...]] = {"C1-C2": (0, 1), "C3-C4": (2, 3), "C5-C6": (4, 5),
                                       "C7": (6,)}
+#: ``progress(done, total)`` of the analysis and writing steps (``None``: silent).
+Progress = Callable[[int, int], None] | None
+#: Steps of :func:`analyze` (outcome fields, re-simulation, one per curve quantity, cumulative
+#: entropy and threshold, vehicle-first shares and findings).
+ANALYZE_STEPS = 4 + len(CURVE_QUANTITIES)
 
 
 def resample_games(values, offsets, n_points: int = 50) -> np.ndarray:
@@ -63,32 +69,50 @@ def _levels(dataset) -> tuple[np.ndarray, np.ndarray]:
     return (np.array([p or "" for p, _ in lv], object), np.array([s or "" for _, s in lv], object))
 
 
-def analyze(dataset, model, n_points: int = 50, recorded=None) -> Fig3Analysis:
-    """Compute the numbers of Fig. 3 (see module docstring)."""
+def analyze(dataset, model, n_points: int = 50, recorded=None,
+            progress: Progress = None) -> Fig3Analysis:
+    """Compute the numbers of Fig. 3 (see module docstring).
+
+    Args:
+        recorded: the data set's :class:`~harness.norms.metrics.RecordedOutcomes` (computed
+            here, without a cache, when not given).
+        progress: called with ``(steps done, ANALYZE_STEPS)`` after each step.
+    """
     from harness.norms.metrics import RecordedOutcomes
+
+    step = [0]
+
+    def done() -> None:
+        step[0] += 1
+        if progress is not None:
+            progress(step[0], ANALYZE_STEPS)
 
     rec = recorded or RecordedOutcomes(dataset, model)
     f = rec.fields()
+    done()
     sim = dataset.simulate()
     cats = category_codes(sim.outcome, sim.ped_score, sim.veh_score)
+    done()
     st = rec.states
     per_row = {"ped_v": st[:, 1], "veh_v": st[:, 3], "entropy": f["entropy"],
                "svo_sum": f["svo_sum"]}
     u = np.linspace(0, 1, n_points)
     curves: dict[str, dict[str, tuple[np.ndarray, np.ndarray, int]]] = {}
-    res = {q: resample_games(v, dataset.offsets, n_points) for q, v in per_row.items()}
     labels = {**{n: (i,) for i, n in enumerate(CATEGORY_NAMES)}, **GROUPS}
-    for q, arr in res.items():
+    for q, v in per_row.items():
+        arr = resample_games(v, dataset.offsets, n_points)
         curves[q] = {}
         for name, codes in labels.items():
             m = np.isin(cats, codes)
             if m.any():
                 curves[q][name] = (arr[m].mean(0), arr[m].std(0), int(m.sum()))
+        done()
     cum = game_totals(f["cum_entropy"], dataset.offsets)
     try:
         thr = entropy_threshold(cum, cats)
     except ValueError:
         thr = None
+    done()
     pos, spd = _levels(dataset)
     ok = (cats >= 0) & (cats <= 5)
     vf: dict[str, list[tuple[str, int, int]]] = {}
@@ -102,6 +126,7 @@ def analyze(dataset, model, n_points: int = 50, recorded=None) -> Fig3Analysis:
                        synthetic=bool(dataset.synthetic))
     out.findings = findings(out, both_bal_counts=(int(both_bal.sum()), int(
         (sim.outcome[both_bal] == VEH_FIRST).sum())))
+    done()
     return out
 
 
@@ -158,12 +183,32 @@ def findings(a: Fig3Analysis, both_bal_counts=(0, 0)) -> dict[str, dict]:
     return out
 
 
-def write_analysis(a: Fig3Analysis, out_dir, plots: bool = True) -> list[Path]:
+#: Files :func:`write_analysis` writes: data files, then the four figures (``plots``).
+DATA_FILES: tuple[str, ...] = ("curves.csv", "cum_entropy.csv", "cum_entropy_summary.csv",
+                               "vehicle_first.csv", "findings.json", "summary.md")
+PLOT_FILES: tuple[str, ...] = ("fig3a_speeds.png", "fig3b_entropy.png", "fig3c_svo_sum.png",
+                               "fig3d_vehicle_first.png")
+
+
+def write_analysis(a: Fig3Analysis, out_dir, plots: bool = True,
+                   progress: Progress = None) -> list[Path]:
     """Write curves.csv, cum_entropy.csv, cum_entropy_summary.csv, vehicle_first.csv,
-    findings.json, summary.md and (``plots``) fig3a-d PNGs into ``out_dir``."""
+    findings.json, summary.md and (``plots``) fig3a-d PNGs into ``out_dir``.
+
+    Args:
+        progress: called with ``(files written, files to write)`` after each file.
+    """
     d = Path(out_dir)
     d.mkdir(parents=True, exist_ok=True)
-    written: list[Path] = []
+    total = len(DATA_FILES) + (len(PLOT_FILES) if plots else 0)
+
+    class _Written(list):
+        def append(self, path: Path) -> None:
+            super().append(path)
+            if progress is not None:
+                progress(len(self), total)
+
+    written: list[Path] = _Written()
     p = d / "curves.csv"
     with p.open("w", newline="") as fh:
         w = csv.writer(fh)
@@ -207,37 +252,111 @@ def write_analysis(a: Fig3Analysis, out_dir, plots: bool = True) -> list[Path]:
     p.write_text(json.dumps({"dataset": a.name, "synthetic": a.synthetic,
                              "threshold": a.threshold, "findings": a.findings}, indent=2) + "\n")
     written.append(p)
-    if plots:
-        written += _plots(a, d)
     p = d / "summary.md"
-    p.write_text(summary_markdown(a))
+    p.write_text(summary_markdown(a, plots=plots))
     written.append(p)
-    return written
+    if plots:
+        _plots(a, d, written.append)
+    return list(written)
 
 
-def summary_markdown(a: Fig3Analysis) -> str:
-    """A short Markdown summary of the findings (says when the data are synthetic)."""
+#: Titles of the findings of Results 2.3 (summary.md), in the order of :func:`findings`.
+FINDING_TITLES: dict[str, str] = {
+    "entropy_decays_fastest_in_C1_C2": "Game entropy decays fastest in C1-C2 (Fig. 3b)",
+    "svo_sum_converges_to_90_in_C1_C2": "SVO sum converges to 90° in C1-C2 (Fig. 3c)",
+    "svo_sum_below_90_in_C7": "SVO sum stays below 90° in C7 (Fig. 3c)",
+    "passing_order_follows_advantage": "Passing order follows the initial advantage (Fig. 3d)",
+    "vehicle_first_bias_when_balanced": "Vehicle-first bias when both factors are balanced "
+                                        "(Fig. 3d)",
+    "threshold_separates": "The cumulative-entropy threshold separates C1-C2 from C3-C7 "
+                           "(Fig. 3b)",
+}
+_SHORT = {"pedestrian-advantaged": "ped-adv.", "balanced": "balanced",
+          "vehicle-advantaged": "veh-adv."}
+
+
+def _pct(x: float) -> str:
+    return "n/a" if x is None or x != x else f"{100 * x:.1f} %"
+
+
+def _evidence(key: str, v: dict) -> str:
+    """The numbers behind one finding, in words (summary.md)."""
+    if key == "entropy_decays_fastest_in_C1_C2":
+        m = v["mean_entropy_first_half_bits"]
+        low = min(m, key=m.get)
+        return ("mean entropy over the first half of normalised time: "
+                + ", ".join(f"{g} {x:.2f}" for g, x in m.items()) + f" bits (lowest: {low})")
+    if key == "svo_sum_converges_to_90_in_C1_C2":
+        return f"mean over the last 20 % of normalised time: {v['mean_last_20pct_deg']:.1f}° " \
+               "(holds within 10° of 90°)"
+    if key == "svo_sum_below_90_in_C7":
+        return f"mean over the second half of normalised time: {v['mean_second_half_deg']:.1f}°"
+    if key == "passing_order_follows_advantage":
+        parts = []
+        for factor in ("position", "speed"):
+            if factor in v:
+                props = v[factor]["proportions"]
+                parts.append(f"{factor}: " + " → ".join(
+                    f"{_SHORT.get(lv, lv)} {_pct(x)}" for lv, x in props.items())
+                    + ("" if v[factor]["increasing"] else " (not increasing)"))
+        return "vehicle-first share, C1-C6; " + "; ".join(parts)
+    if key == "vehicle_first_bias_when_balanced":
+        return f"{_pct(v['proportion'])} vehicle first in {v['n']:,} balanced/balanced games " \
+               "(holds above 50 %)"
+    if key == "threshold_separates":
+        return (f"below {v['threshold']:.2f} bit·s: {_pct(v['share_C1_C2_below'])} of C1-C2 "
+                f"games, {_pct(v['share_C3_C7_below'])} of C3-C7 games")
+    return "; ".join(f"{k}: {x:.4g}" if isinstance(x, float) else f"{k}: {x}"
+                     for k, x in v.items() if k != "holds")
+
+
+def summary_markdown(a: Fig3Analysis, plots: bool = True) -> str:
+    """A readable Markdown report of the analysis: the data (and whether it is synthetic), the
+    findings of Results 2.3 with their numbers in words, and the tables behind Fig. 3b / 3d."""
     lines = [f"# Fig. 3 analysis: {a.name}", ""]
     if a.synthetic:
-        lines += ["**The data are synthetic** (a simulated human-proxy population, not the "
+        lines += ["> **The data are synthetic** (a simulated human-proxy population, not the "
                   "paper's human data): the findings below describe the generator, not people.",
                   ""]
-    counts = {c: int((a.categories == i).sum()) for i, c in enumerate(CATEGORY_NAMES)}
-    lines += ["Games per category: " + ", ".join(f"{c} {n}" for c, n in counts.items()), ""]
-    thr = "n/a" if a.threshold is None else f"{a.threshold:.2f}"
-    lines += [f"Cumulative-entropy threshold (Q3 of C1-C2 + Q1 of C3-C4) / 2: **{thr} bit·s** "
-              f"(paper: {PAPER_ENTROPY_THRESHOLD}).", "", "| finding (Results 2.3) | holds | "
-              "numbers |", "|---|---|---|"]
+    n = int(a.categories.size)
+    thr = "n/a" if a.threshold is None else f"{a.threshold:.2f} bit·s"
+    lines += [f"{n:,} games; cumulative-entropy threshold (Q3 of C1-C2 + Q1 of C3-C4) / 2: "
+              f"**{thr}** (paper: {PAPER_ENTROPY_THRESHOLD} bit·s).", ""]
+    lines += ["## Findings (Results 2.3)", "", "| finding | holds | numbers |",
+              "|---|---|---|"]
     for k, v in a.findings.items():
-        nums = {kk: vv for kk, vv in v.items() if kk != "holds"}
-        lines.append(f"| {k.replace('_', ' ')} | {'yes' if v.get('holds') else 'no'} | "
-                     f"{json.dumps(nums, default=float)[:300]} |")
-    lines += ["", "Files: curves.csv (mean ± s.d. over normalised time), cum_entropy*.csv, "
-              "vehicle_first.csv, findings.json, fig3a-d PNGs.", ""]
+        title = FINDING_TITLES.get(k, k.replace("_", " "))
+        lines.append(f"| {title} | {'yes' if v.get('holds') else '**no**'} | "
+                     f"{_evidence(k, v)} |")
+    lines += ["", "## Games and cumulative entropy per category (Fig. 3b, right)", "",
+              "| category | games | share | cumulative entropy, median (IQR), bit·s | "
+              "below the threshold |", "|---|---:|---:|---:|---:|"]
+    for i, c in enumerate(CATEGORY_NAMES):
+        h = a.cum_entropy[a.categories == i]
+        if not h.size:
+            lines.append(f"| {c} | 0 | 0.0 % | – | – |")
+            continue
+        q1, med, q3 = np.quantile(h, [0.25, 0.5, 0.75])
+        below = _pct(float((h < a.threshold).mean())) if a.threshold is not None else "–"
+        lines.append(f"| {c} | {h.size:,} | {_pct(h.size / max(n, 1))} | "
+                     f"{med:.2f} ({q1:.2f}-{q3:.2f}) | {below} |")
+    lines += ["", "## Vehicle first by initial advantage, C1-C6 (Fig. 3d)", "",
+              "| factor | level | games | vehicle first | share |", "|---|---|---:|---:|---:|"]
+    for factor, rows in a.vehicle_first.items():
+        for level, ng, k in rows:
+            lines.append(f"| {factor} | {level} | {ng:,} | {k:,} | "
+                         f"{_pct(k / ng) if ng else '–'} |")
+    files = ["`curves.csv` (mean ± s.d. per category over normalised time)",
+             "`cum_entropy.csv`, `cum_entropy_summary.csv`", "`vehicle_first.csv`",
+             "`findings.json` (every number above, machine-readable)"]
+    if plots:
+        files.append("`fig3a_speeds.png`, `fig3b_entropy.png`, `fig3c_svo_sum.png`, "
+                     "`fig3d_vehicle_first.png`")
+    lines += ["", "## Files", "", *(f"- {f}" for f in files), ""]
     return "\n".join(lines)
 
 
-def _plots(a: Fig3Analysis, d: Path) -> list[Path]:
+def _plots(a: Fig3Analysis, d: Path, on_file: Callable[[Path], None]) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -246,7 +365,11 @@ def _plots(a: Fig3Analysis, d: Path) -> list[Path]:
     cmap = plt.get_cmap("viridis")
     colors = {c: cmap(i / 6) for i, c in enumerate(CATEGORY_NAMES)}
     colors["C7"] = "tab:red"
-    out: list[Path] = []
+
+    def save(fig, name: str) -> None:
+        fig.savefig(d / name, dpi=110)
+        plt.close(fig)
+        on_file(d / name)
 
     def curves(ax, q, ylabel):
         for c in CATEGORY_NAMES:
@@ -264,9 +387,7 @@ def _plots(a: Fig3Analysis, d: Path) -> list[Path]:
     axes[1].legend(fontsize=7)
     fig.suptitle("Fig. 3a: speed profiles by category" + tag)
     fig.tight_layout()
-    out.append(d / "fig3a_speeds.png")
-    fig.savefig(out[-1], dpi=110)
-    plt.close(fig)
+    save(fig, "fig3a_speeds.png")
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     curves(axes[0], "entropy", "game entropy (bits)")
@@ -283,9 +404,7 @@ def _plots(a: Fig3Analysis, d: Path) -> list[Path]:
     axes[1].legend(fontsize=7)
     fig.suptitle("Fig. 3b: game entropy and cumulative entropy" + tag)
     fig.tight_layout()
-    out.append(d / "fig3b_entropy.png")
-    fig.savefig(out[-1], dpi=110)
-    plt.close(fig)
+    save(fig, "fig3b_entropy.png")
 
     fig, ax = plt.subplots(figsize=(6, 4))
     curves(ax, "svo_sum", "sum of SVO angles (deg)")
@@ -293,9 +412,7 @@ def _plots(a: Fig3Analysis, d: Path) -> list[Path]:
     ax.legend(fontsize=7)
     ax.set_title("Fig. 3c: SVO sum by category" + tag)
     fig.tight_layout()
-    out.append(d / "fig3c_svo_sum.png")
-    fig.savefig(out[-1], dpi=110)
-    plt.close(fig)
+    save(fig, "fig3c_svo_sum.png")
 
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.5), sharey=True)
     for ax, (factor, rows) in zip(axes, a.vehicle_first.items(), strict=True):
@@ -307,7 +424,4 @@ def _plots(a: Fig3Analysis, d: Path) -> list[Path]:
     axes[0].set_ylabel("vehicle-first proportion (C1-C6)")
     fig.suptitle("Fig. 3d" + tag)
     fig.tight_layout()
-    out.append(d / "fig3d_vehicle_first.png")
-    fig.savefig(out[-1], dpi=110)
-    plt.close(fig)
-    return out
+    save(fig, "fig3d_vehicle_first.png")
