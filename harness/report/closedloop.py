@@ -172,6 +172,11 @@ def to_rich_table(rep: ClosedLoopReport):
 
 
 # -- figures ---------------------------------------------------------------------------------
+# Legible at a normal zoom like the open-loop report's (harness/report/figures.py): at most
+# MAX_WIDTH_IN wide, no text under MIN_FONT_PT, the disclaimer wrapped under the figure.
+
+_DISCLAIMER_COLOR = "#8a6d00"
+
 
 def _png(fig) -> bytes:
     from harness.report.figures import _png as png
@@ -179,46 +184,78 @@ def _png(fig) -> bytes:
     return png(fig)
 
 
-def bars_figure(rep: ClosedLoopReport) -> bytes:
-    """Figs. 4a/4b/S13: mean self-score (dark) and mean total score (light) per policy, with
-    the adjacent Welch tests' stars (self below, total above)."""
+def _plt():
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def _finish(fig, ax, title: str, disclaimer: str) -> None:
+    from harness.report.figures import FONT_PT, add_caption
+
+    ax.set_title(title, fontsize=FONT_PT["title"], pad=10)
+    ax.tick_params(labelsize=FONT_PT["tick"])
+    fig.tight_layout()
+    add_caption(fig, disclaimer, color=_DISCLAIMER_COLOR)
+
+
+def _width(n: int, per: float, extra: float, least: float) -> float:
+    from harness.report.figures import MAX_WIDTH_IN
+
+    return min(MAX_WIDTH_IN, max(least, per * n + extra))
+
+
+def bars_plot(rep: ClosedLoopReport):
+    """The matplotlib figure of :func:`bars_figure`."""
+    from harness.report.figures import FONT_PT, wrap_label
+
+    plt = _plt()
     rows = list(rep.ranking) + ([rep.baseline] if rep.baseline is not None else [])
     x = np.arange(len(rows))
-    fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(rows) + 2), 4.2))
+    fig, ax = plt.subplots(figsize=(_width(len(rows), 1.0, 2.0, 6.0), 4.4))
     ax.bar(x, [r.total_mean for r in rows], 0.7, color="#a6c8e8", label="mean total score")
     ax.bar(x, [r.self_mean for r in rows], 0.45, color="#1f4e79", label="mean self-score")
     marks = _test_marks(rep)
-    top = max([r.total_mean for r in rows] + [1.0])
+    values = [v for r in rows for v in (r.total_mean, r.self_mean, 0.0)]
+    lo, hi = min(values), max(values)
+    span = max(hi - lo, 1.0)
     for i, r in enumerate(rows[:-1] if rep.baseline is None else rows[:-2]):
-        for metric, y, col in (("self", r.self_mean, "black"), ("total", r.total_mean, "gray")):
+        # between this bar and the next one, at the higher of the two values
+        for metric, attr, col in (("self", "self_mean", "black"), ("total", "total_mean",
+                                                                    "dimgray")):
             m = marks.get((r.name, metric), "")
             if m:
-                ax.text(i + 0.5, y + 0.04 * top, m, ha="center", fontsize=11, color=col)
-    ax.set_xticks(x, [r.name for r in rows], rotation=30, ha="right", fontsize=11)
-    ax.set_ylabel("score", fontsize=11)
-    ax.set_title(rep.title, fontsize=12, pad=14)
-    ax.legend(fontsize=10, loc="upper right")
+                y = max(getattr(r, attr), getattr(rows[i + 1], attr)) + 0.03 * span
+                ax.text(i + 0.5, y, m, ha="center", va="bottom", fontsize=FONT_PT["mark"],
+                        color=col)
+    ax.set_ylim(lo - 0.05 * span, hi + 0.22 * span)  # room for the marks and the legend
+    ax.set_xticks(x, [wrap_label(r.name, 12) for r in rows])
+    ax.set_ylabel("score", fontsize=FONT_PT["label"])
+    ax.legend(fontsize=FONT_PT["text"], loc="upper right")
     ax.axhline(0, color="black", lw=0.6)
-    fig.suptitle(rep.disclaimer, fontsize=8, color="#8a6d00", y=1.0)
-    return _png(fig)
+    _finish(fig, ax, rep.title, rep.disclaimer)
+    return fig
 
 
-def joint_figure(jm: JointMatrix, disclaimer: str) -> bytes:
-    """Figs. 4c/S14: each cell the pedestrian (left) and vehicle (right) mean score, colour =
-    the score, square size proportional to its absolute value."""
-    import matplotlib
+def bars_figure(rep: ClosedLoopReport) -> bytes:
+    """Figs. 4a/4b/S13: mean self-score (dark) and mean total score (light) per policy, with
+    the adjacent Welch tests' stars (self in black, total in grey) between the two bars."""
+    return _png(bars_plot(rep))
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+
+def joint_plot(jm: JointMatrix, disclaimer: str):
+    """The matplotlib figure of :func:`joint_figure`."""
     from matplotlib import colors as mcolors
 
+    from harness.report.figures import FONT_PT, MAX_WIDTH_IN, wrap_label
+
+    plt = _plt()
     k = len(jm.names)
-    fig, ax = plt.subplots(figsize=(1.1 * k + 3, 1.0 * k + 2))
+    cell = min(1.15, (MAX_WIDTH_IN - 3.2) / max(k, 1))  # inches per policy
+    fig, ax = plt.subplots(figsize=(cell * k + 3.2, cell * k + 2.2))
     vals = np.concatenate([jm.ped_mean[np.isfinite(jm.ped_mean)],
                            jm.veh_mean[np.isfinite(jm.veh_mean)]])
     vmax = float(np.max(np.abs(vals))) if vals.size else 1.0
@@ -232,44 +269,58 @@ def joint_figure(jm: JointMatrix, disclaimer: str) -> bytes:
                 s = 0.42 * np.sqrt(abs(v) / max(vmax, 1e-9))
                 ax.add_patch(plt.Rectangle((j + off - s / 2, i - s / 2), s, s,
                                            color=cmap(norm(v))))
-                ax.text(j + off, i, f"{v:.0f}", ha="center", va="center", fontsize=8)
+                ax.text(j + off, i, f"{v:.0f}", ha="center", va="center",
+                        fontsize=FONT_PT["cell"] if cell >= 0.9 else FONT_PT["caption"])
     ax.set_xlim(-0.6, k - 0.4)
     ax.set_ylim(k - 0.4, -0.6)
-    ax.set_xticks(range(k), jm.names, rotation=30, ha="right", fontsize=10)
-    ax.set_yticks(range(k), jm.names, fontsize=10)
-    ax.set_xlabel("vehicle policy (right square: vehicle score)", fontsize=10)
-    ax.set_ylabel("pedestrian policy (left square: pedestrian score)", fontsize=10)
-    ax.set_title("Mean joint scores", fontsize=12, pad=14)
-    fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.7)
-    fig.suptitle(disclaimer, fontsize=8, color="#8a6d00", y=1.0)
-    return _png(fig)
+    ax.set_xticks(range(k), [wrap_label(n, 12) for n in jm.names])
+    ax.set_yticks(range(k), jm.names)
+    ax.set_xlabel("vehicle policy (right square: vehicle score)", fontsize=FONT_PT["label"])
+    ax.set_ylabel("pedestrian policy\n(left square: pedestrian score)",
+                  fontsize=FONT_PT["label"])
+    bar = fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.7)
+    bar.ax.tick_params(labelsize=FONT_PT["tick"])
+    _finish(fig, ax, "Mean joint scores", disclaimer)
+    return fig
 
 
-def self_play_figure(sp: list[SelfPlay], disclaimer: str) -> bytes:
-    """Fig. 5b: self-play scores per role (vehicle red, pedestrian blue), total above."""
-    import matplotlib
+def joint_figure(jm: JointMatrix, disclaimer: str) -> bytes:
+    """Figs. 4c/S14: each cell the pedestrian (left) and vehicle (right) mean score, colour =
+    the score, square size proportional to its absolute value."""
+    return _png(joint_plot(jm, disclaimer))
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
+def self_play_plot(sp: list[SelfPlay], disclaimer: str):
+    """The matplotlib figure of :func:`self_play_figure`."""
+    from harness.report.figures import FONT_PT, wrap_label
+
+    plt = _plt()
     x = np.arange(len(sp))
-    fig, ax = plt.subplots(figsize=(max(5.0, 0.9 * len(sp) + 2), 4.0))
+    fig, ax = plt.subplots(figsize=(_width(len(sp), 1.0, 2.0, 5.5), 4.2))
     ped = np.array([s.ped_mean for s in sp])
     veh = np.array([s.veh_mean for s in sp])
     ax.bar(x, veh, 0.6, color="#c0392b", label="vehicle")
     # stack same-signed parts: positive upwards, negative downwards
     bottom = np.where(np.sign(ped) == np.sign(veh), veh, 0.0)
     ax.bar(x, ped, 0.6, bottom=bottom, color="#2e86c1", label="pedestrian")
+    his = [max(0.0, s.ped_mean, s.veh_mean, s.ped_mean + s.veh_mean) for s in sp]
+    los = [min(0.0, s.ped_mean, s.veh_mean, s.ped_mean + s.veh_mean) for s in sp]
+    span = max(max(his, default=1.0) - min(los, default=0.0), 1.0)
     for i, s in enumerate(sp):
-        hi = max(0.0, s.ped_mean, s.veh_mean, s.ped_mean + s.veh_mean)
-        ax.text(i, hi + 3, f"{s.total_mean:.0f}", ha="center", fontsize=10)
-    ax.set_xticks(x, [s.name for s in sp], rotation=30, ha="right", fontsize=10)
-    ax.set_ylabel("mean self-play score", fontsize=11)
-    ax.set_title("Self-play (Fig. 5b)", fontsize=12, pad=14)
-    ax.legend(fontsize=10)
+        ax.text(i, his[i] + 0.02 * span, f"{s.total_mean:.0f}", ha="center", va="bottom",
+                fontsize=FONT_PT["mark"])
+    ax.set_ylim(min(los, default=0.0) - 0.05 * span, max(his, default=1.0) + 0.2 * span)
+    ax.set_xticks(x, [wrap_label(s.name, 12) for s in sp])
+    ax.set_ylabel("mean self-play score", fontsize=FONT_PT["label"])
+    ax.legend(fontsize=FONT_PT["text"], loc="upper left")
     ax.axhline(0, color="black", lw=0.6)
-    fig.suptitle(disclaimer, fontsize=8, color="#8a6d00", y=1.0)
-    return _png(fig)
+    _finish(fig, ax, "Self-play (Fig. 5b)", disclaimer)
+    return fig
+
+
+def self_play_figure(sp: list[SelfPlay], disclaimer: str) -> bytes:
+    """Fig. 5b: self-play scores per role (vehicle red, pedestrian blue), total above."""
+    return _png(self_play_plot(sp, disclaimer))
 
 
 def to_html(rep: ClosedLoopReport, figures: bool = True) -> str:

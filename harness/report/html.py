@@ -13,6 +13,7 @@ from harness.report.figures import (
     ablation_panel,
     fig2_panel,
     label,
+    png_size_css,
     strategy_sort_key,
     transition_panel,
 )
@@ -21,17 +22,21 @@ from harness.report.leaderboard import Leaderboard, LeaderboardRow
 from harness.stats.comparisons import ABLATION_LABELS, ABLATION_ORDER
 
 _CSS = """
-body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:2em;color:#222}
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:2em;color:#222;
+max-width:1400px;overflow-wrap:anywhere}h1{font-size:1.7em;margin:.2em 0}
 table{border-collapse:collapse;font-size:13px}th,td{border:1px solid #ccc;padding:3px 6px}
 th{background:#f3f3f3}td.num{text-align:right}.disclaimer{background:#fff3cd;border:2px solid
 #e0a800;padding:.8em;font-weight:bold;margin:1em 0}.meta{color:#555;font-size:13px}
-img{max-width:100%;display:block;margin:1em 0}
+img{max-width:100%;height:auto;display:block;margin:1em 0}
 """
 
 
 def _img(png: bytes, alt: str) -> str:
+    """An inline PNG at its natural CSS size (the figures are drawn to be legible unscaled)."""
     b64 = base64.b64encode(png).decode("ascii")
-    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{b64}">'
+    w, h = png_size_css(png)
+    return (f'<img alt="{html.escape(alt)}" width={w} height={h} '
+            f'src="data:image/png;base64,{b64}">')
 
 
 def _viewer_link(viewer_url: str | None, text: str, **params: str) -> str:
@@ -84,10 +89,14 @@ def to_html(lb: Leaderboard, sort: str | None = None, figures: bool = True,
     """
     lines = header_lines(lb)
     rows = lb.sorted_by(sort) if sort else lb.rows
+    name = str(lb.run_info.get("data_name", "")) or "unknown data"
+    title = f"Open-loop leaderboard — {name}"
     parts: list[str] = [
         "<!DOCTYPE html><html lang=en><head><meta charset=utf-8>",
-        f"<title>{html.escape(lines[0])}</title><style>{_CSS}</style></head><body>",
-        f"<h1>{html.escape(lines[0])}</h1>",
+        '<meta name="viewport" content="width=device-width, initial-scale=1">',
+        f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>",
+        f"<h1>{html.escape(title)}</h1>",
+        f'<p class="meta">{html.escape(lb.dataset_line)}</p>',
     ]
     if lb.disclaimer:
         parts.append(f'<div class="disclaimer">{html.escape(lb.disclaimer)}</div>')
@@ -153,12 +162,16 @@ def to_html(lb: Leaderboard, sort: str | None = None, figures: bool = True,
 
     if lb.transitions:
         parts.append("<h2>Human → agent action correspondence (Fig. S9)</h2>")
+        parts.append('<p class="meta">At each keyframe: the recorded human\'s decision (rows) '
+                     "and the agent's decision in the same state (columns), row percentages; "
+                     "under each column the agent's share of that action (Supp. Note 4).</p>")
         if lb.human_shares:
             hs = ", ".join(
                 f"{k.capitalize()} {100 * v:.1f}%" for k, v in lb.human_shares.items()
                 if v is not None and not np.isnan(v)
             )
-            parts.append(f'<p class="meta">Human decisions at the same points: {hs}</p>')
+            parts.append(f'<p class="meta">Human decisions at the keyframes (the balanced '
+                         f"reference): {hs}</p>")
         groups: dict[str, list[tuple[str, Any]]] = {}
         for agent, tm in lb.transitions.items():
             r = by_agent.get(agent)

@@ -84,8 +84,8 @@ def dataset_line(run_info: RunInfo | None) -> str:
     parts = [f"data set: {info.get('data_name', 'unknown')}"]
     if info.get("synthetic"):
         parts.append("(synthetic human-proxy)")
-    if info.get("data_hash"):
-        parts.append(f"hash {info['data_hash']}")
+    if info.get("data_hash"):  # 12 hex digits name it; the full hash is in the JSON run info
+        parts.append("hash " + ", ".join(h.strip()[:12] for h in str(info["data_hash"]).split(",")))
     if info.get("n_keyframes") is not None:
         parts.append(f"{info['n_keyframes']} keyframes")
     if info.get("run_id"):
