@@ -6,7 +6,7 @@ Two APIs with identical results (a property test checks it):
 * :class:`BatchGame` steps N games in lockstep with numpy (populations, tournaments), and
   :func:`simulate_actions` replays whole action sequences for N games at once.
 
-Rules (Supp. Note 1.2, DESIGN.md):
+Rules (Supp. Note 1.2; docs/game.md, docs/decisions.md "Game"):
 
 * actions are ``ACC = 1``, ``HOLD = 0``, ``DEC = -1``; the action of frame f is applied from f to
   f + 1: v <- clamp(v + a_acc dt) or clamp(v - a_dec dt), then p <- p + v dt, dt = 0.05 s;
@@ -215,7 +215,8 @@ class BatchGame:
         Args:
             ped_action, veh_action: action codes (ACC / HOLD / DEC).
             ped_target, veh_target: optional (N,) target speeds (m/s); where finite they
-                replace the action with target tracking (DESIGN.md, open loop): the speed moves
+                replace the action with target tracking (open loop; docs/decisions.md "Target
+                tracking"): the speed moves
                 toward the target at the role's fixed acceleration or deceleration, landing
                 exactly on it, then holds; such a frame counts as ACC / DEC while it moves.
         """

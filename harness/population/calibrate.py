@@ -1,4 +1,5 @@
-"""Calibration of the synthetic population against the paper's figures (DESIGN.md table).
+"""Calibration of the synthetic population against the paper's figures (docs/population.md
+"Calibration", docs/decisions.md "Calibration targets").
 
 :func:`calibration_report` computes every target statistic of a human-human data set (and,
 where given, the human-robot one) with the same rules as ``harness data summary``
@@ -143,7 +144,7 @@ def population_stats(hh: Dataset, hr: Dataset | None = None,
 def calibration_report(hh: Dataset, hr: Dataset | None = None,
                        config: GameConfig = DEFAULT_CONFIG, loose: bool = False,
                        keyframes_target: int | None = None) -> CalibrationReport:
-    """Compare a data set with the paper's figures (DESIGN.md calibration table).
+    """Compare a data set with the paper's figures (docs/population.md "Calibration").
 
     Args:
         hh: the human-human games.

@@ -1,6 +1,6 @@
 """Prompt figures S2-S8, verbatim from Supplementary Note 3 of the paper (paper.md lines 469-622).
 
-Copied once from /work/shared/paper.md so the tests run without it; the golden tests
+Copied once from the paper (Supplementary Note 3) so the tests run without it; the golden tests
 normalise only what docs/prompts.md documents (### headings -> **bold** lines, the
 placeholders, the "..." between frames, the RA and advantage alternatives).
 """
