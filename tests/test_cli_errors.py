@@ -218,3 +218,20 @@ def test_dotenv_in_the_working_directory_is_read_and_its_keys_are_secrets(
     monkeypatch.setenv("HARNESS_NO_DOTENV", "1")
     assert runner.invoke(app, ["templates", "list", "--json"]).exit_code == 0
     assert "T_DOTENV_PROVIDER_KEY" not in os.environ
+
+
+def test_llm_policy_strategy_is_case_insensitive_and_suggests():
+    from harness.policies import PolicyContext, resolve
+    from harness.prompts import UnknownTemplateError, load_registry
+
+    class Setup:
+        templates = load_registry()
+
+        def llm_policy(self, model, strategy):
+            return (model, strategy)
+
+    ctx = PolicyContext()
+    ctx.llm = Setup()
+    assert resolve("llm:m/HSN", ctx) == ("m", "hsn")
+    with pytest.raises(UnknownTemplateError, match="did you mean hsn"):
+        resolve("llm:m/hsm", ctx)

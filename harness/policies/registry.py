@@ -123,6 +123,11 @@ def _llm(rest: str, ctx: PolicyContext) -> Policy:
     if ctx.llm is None:
         raise ValueError(f"policy 'llm:{rest}' needs the model registry and the templates; "
                          "this command was not given them")
+    templates = getattr(ctx.llm, "templates", None)
+    if templates is not None:  # strategy ids are case-insensitive (llm:model/HSN)
+        from harness.prompts.selectors import canonical_id
+
+        strategy = canonical_id(strategy, templates.ids())
     return ctx.llm.llm_policy(model, strategy)
 
 
