@@ -34,13 +34,11 @@ def recorded_outcomes(ds, model, cache_dir: Path | None, no_cache: bool = False)
 def _load(data_dir: Path, model_dir: Path | None):
     from harness.data import DataFormatError, load_dataset
     from harness.norms.outcome_model import load_outcome_model
-    from harness.ui import console, progress_task
+    from harness.ui import console
 
-    try:
-        with progress_task(console(), f"reading {data_dir.name or data_dir}", None,
-                           "step") as update:
+    try:  # a spinner (nothing is left on the screen, so a refusal stays one line)
+        with console().status(f"reading {data_dir} ..."):
             ds = load_dataset(data_dir)
-            update(1, 1)
     except (DataFormatError, OSError) as exc:
         fail(exc)
     try:
@@ -79,9 +77,8 @@ def frames(
     else:
         rec = recorded_outcomes(ds, model, cache_dir, no_cache)
     table = frames_table(ds, model, None, recorded=rec)
-    with progress_task(console(), f"writing {out.name}", None, "file") as update:
+    with console().status(f"writing {out} ({len(table['frame']):,} frames) ..."):
         write_frames_csv(table, out)
-        update(1, 1)
     typer.echo(f"wrote {out}: {len(table['frame'])} frames of "
                f"{len(ids) if ids else len(ds)} games (model {model.hash[:12]})")
 

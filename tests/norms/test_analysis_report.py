@@ -85,6 +85,6 @@ def test_cli_shows_progress_for_each_step(tiny_model, sep_ds, tmp_path, monkeypa
                                    "--no-plots"])
     assert res.exit_code == 0, res.output
     err = res.stderr
-    for step in ("reading", "recorded frames", "Fig. 3 analysis", "writing"):
+    for step in ("recorded frames", "Fig. 3 analysis", "writing"):
         assert step in err, (step, err)
     assert json.loads((tmp_path / "o" / "findings.json").read_text())["synthetic"] is True
