@@ -1,6 +1,14 @@
 """Action distributions, human → agent transitions, protocol violations and usage (Supp. Note 4).
 
-Inputs are :class:`harness.types.DecisionRecord` (one per decision of one agent at one keyframe).
+Inputs are :class:`harness.types.DecisionRecord` (one per decision of one agent at one keyframe:
+decision 0 at the keyframe itself, 1-3 every 0.5 s after it, Methods 4.2).
+
+The Fig. S9 comparison (action shares, the human reference, transitions) uses the keyframe
+decision only (:func:`keyframe_decisions`): Supp. Note 4 replays "each recorded human decision
+point" — the keyframes, "uniformly sampled [...] to provide a balanced reference distribution"
+— and compares the model's decision "for the same interaction states". Only at the keyframe is
+the state the one the human saw; later points follow the agent's own trajectory (docs/
+decisions.md "Fig. S9 reference"). Violations and usage count every decision.
 """
 
 from __future__ import annotations
@@ -15,6 +23,14 @@ from harness.types import DecisionRecord
 #: Action classes in display order (Fig. S9: Acc, Con, Dec).
 CLASSES: tuple[str, str, str] = ("acc", "con", "dec")
 _INDEX = {c: i for i, c in enumerate(CLASSES)}
+#: The decision at the keyframe itself (the recorded human decision point of Supp. Note 4).
+KEYFRAME_DECISION = 0
+
+
+def keyframe_decisions(decisions: Iterable[DecisionRecord]) -> list[DecisionRecord]:
+    """The decisions taken at the keyframe itself (``decision_index == 0``): the points of the
+    Fig. S9 comparison, where the agent faces exactly the state the recorded human faced."""
+    return [d for d in decisions if d.decision_index == KEYFRAME_DECISION]
 
 
 def _check_class(value: str, what: str, rec: DecisionRecord) -> int:
@@ -111,16 +127,19 @@ class UsageSummary:
 
     ``calls`` counts decisions (one request each; ``retries`` counts extra attempts);
     latency percentiles are in seconds over every decision, whatever its source
-    (live / cache / cassette: the recorded latency).
+    (live / cache / cassette: the recorded latency). ``cost_usd`` is ``None`` (unknown) when
+    any decision's price is unknown: a partial sum would pass for the whole cost;
+    ``unknown_cost_calls`` says how many decisions have no price.
     """
 
     calls: int
     prompt_tokens: int
     completion_tokens: int
-    cost_usd: float
+    cost_usd: float | None
     latency_p50_s: float
     latency_p95_s: float
     retries: int
+    unknown_cost_calls: int = 0
 
     @property
     def tokens(self) -> int:
@@ -129,19 +148,22 @@ class UsageSummary:
 
 
 def usage_summary(decisions: Iterable[DecisionRecord]) -> UsageSummary:
-    """Calls, tokens, cost (USD) and latency p50 / p95 (s) of one agent's decisions.
+    """Calls, tokens, cost (USD; ``None`` if any price is unknown) and latency p50 / p95 (s) of
+    one agent's decisions.
 
     Meaningful only for agents backed by a model; callers skip reference agents.
     """
     ds = list(decisions)
+    unknown = sum(1 for d in ds if d.cost_usd is None)
     lat = np.array([d.latency_s for d in ds], dtype=np.float64)
     p50, p95 = (np.percentile(lat, [50, 95]).tolist() if lat.size else [float("nan")] * 2)
     return UsageSummary(
         calls=len(ds),
         prompt_tokens=int(sum(d.prompt_tokens for d in ds)),
         completion_tokens=int(sum(d.completion_tokens for d in ds)),
-        cost_usd=float(sum(d.cost_usd for d in ds)),
+        cost_usd=None if unknown else float(sum(d.cost_usd for d in ds)),
         latency_p50_s=float(p50),
         latency_p95_s=float(p95),
         retries=int(sum(d.retries for d in ds)),
+        unknown_cost_calls=unknown,
     )
