@@ -398,6 +398,7 @@ class Runner:
         if not conditions:
             return
         stop: dict[str, str] = {}
+        pool.on_counters = lambda counters: merge_counters(self.stats, counters)
 
         def done(unit, res, dec, counters) -> None:
             merge_counters(self.stats, counters)

@@ -273,6 +273,10 @@ async def _serve(index: int, sock: socket.socket, spec: WorkerSpec, spend: Any) 
         await asyncio.wait(others, timeout=drain_s)
     for t in others:
         t.cancel()
+    # what those calls counted after their chunk reported (the parent merges it)
+    final = worker.counters()
+    if final:
+        channel.send(("counters", 0, final))
     worker.close()
     await channel.drain()
     reader.cancel()
@@ -300,6 +304,8 @@ class WorkerPool:
         self.n, self.spec, self.coordinator = n, spec, coordinator
         self.share_spend = spend
         self.spend: Any = None  # the multiprocessing.Value("d") of the run's live spend
+        #: called with a worker's last counter changes (calls that finished while it drained)
+        self.on_counters: Callable[[dict[str, dict[str, Any]]], None] | None = None
         self.procs: list[Any] = []
         self.socks: list[socket.socket] = []
         self.channels: dict[int, Any] = {}
@@ -349,6 +355,10 @@ class WorkerPool:
             if msg is None:
                 break
             if self.coordinator is not None and self.coordinator.handle(i, ch, msg):
+                continue
+            if msg[0] == "counters":  # a worker's last counts, after its chunks reported
+                if self.on_counters is not None:
+                    self.on_counters(msg[2])
                 continue
             if msg[0] != "ready" and self._on_message is not None:
                 self._on_message(i, msg)
