@@ -15,6 +15,7 @@ import typer
 os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
 
 from harness.commands import data as data_cmds  # noqa: E402
+from harness.commands import distill as distill_cmds  # noqa: E402
 from harness.commands import leaderboard as leaderboard_cmds  # noqa: E402
 from harness.commands import models as models_cmds  # noqa: E402
 from harness.commands import norms as norms_cmds  # noqa: E402
@@ -36,6 +37,7 @@ app.add_typer(norms_cmds.app, name="norms", help="Norm metrics per frame and the
 app.add_typer(templates_cmds.app, name="templates", help="Prompt templates: list, show, render, validate.")
 app.add_typer(models_cmds.app, name="models", help="The model registry: list, check.")
 app.command("run")(run_cmds.run)
+app.add_typer(distill_cmds.app, name="distill", help="Distilled students and imitation agents (Supp. Note 5): from-run, from-data, train, evaluate, info.")
 app.add_typer(leaderboard_cmds.app, name="leaderboard")
 
 

@@ -16,6 +16,12 @@ Network (Supp. Note 5.2): a 2-layer LSTM (input 10, hidden 128, dropout 0.2 betw
 layers) read in temporal order; its last hidden state feeds an intent head (FC 64, ReLU,
 3 logits: Con, Acc, Dec) and a residual head (FC 64, ReLU, 3 residuals r_con, r_acc, r_dec).
 The predicted mode selects the residual; v_tar = v_cur + r_sel.
+
+Targets (Supp. Note 5.3, :func:`decision_targets`): the residual is target - current speed; it
+is normalised by the role's v_max (the paper regresses "the normalized residual target"), so
+the network's residuals are in units of v_max and inference de-normalises them:
+v_tar = v_cur + r_sel * v_max (docs/decisions.md, "Distillation"). The action label is Con where
+|residual / v_max| < 0.05, else Acc or Dec by its sign.
 """
 
 from __future__ import annotations
@@ -39,7 +45,37 @@ N_STUDENT_FEATURES = len(STUDENT_FEATURES)
 N_SCALED = 9  # the physical features; the role id is not scaled
 #: Action modes, in the order of the intent logits (Supp. Note 5.2).
 MODES: tuple[str, str, str] = ("con", "acc", "dec")
+MODE_CODES: dict[str, int] = {m: i for i, m in enumerate(MODES)}
 HIDDEN, HEAD, DROPOUT = 128, 64, 0.2
+#: |residual| / v_max below which a decision is Con (Supp. Note 5.3).
+CON_THRESHOLD = 0.05
+
+
+def role_speed_range(role_is_veh, config: GameConfig = DEFAULT_CONFIG
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """(v_min, v_max) per slot, m/s (Table S2)."""
+    veh = np.asarray(role_is_veh, bool)
+    return (np.where(veh, config.veh.v_min, config.ped.v_min),
+            np.where(veh, config.veh.v_max, config.ped.v_max))
+
+
+def decision_targets(current_speed, target_speed, role_is_veh,
+                     config: GameConfig = DEFAULT_CONFIG) -> tuple[np.ndarray, np.ndarray]:
+    """The two supervision targets of a decision (Supp. Note 5.3).
+
+    Args:
+        current_speed, target_speed: (n,) m/s.
+        role_is_veh: (n,) the deciding player's role.
+
+    Returns:
+        ``(label, residual)``: the action mode as an index into :data:`MODES` (0 Con, 1 Acc,
+        2 Dec) and the normalised residual (target - current) / v_max of the role.
+    """
+    _, vmax = role_speed_range(role_is_veh, config)
+    r = (np.asarray(target_speed, np.float64) - np.asarray(current_speed, np.float64)) / vmax
+    label = np.where(np.abs(r) < CON_THRESHOLD, MODE_CODES["con"],
+                     np.where(r > 0, MODE_CODES["acc"], MODE_CODES["dec"]))
+    return label.astype(np.int64), r
 
 
 def window_frames(frame, length: int = WINDOW) -> np.ndarray:

@@ -1,0 +1,152 @@
+"""The student model (Supp. Note 5.2): inference, files, shipped students, registry."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from harness.game import DEFAULT_CONFIG, random_conditions
+from harness.game.episode import GameBatch, pairing, play_sync
+from harness.policies import UnknownPolicy, known_names, resolve
+from harness.policies.student import (
+    SHIPPED,
+    SHIPPED_DIR,
+    StudentModel,
+    StudentPolicy,
+    load_student,
+    quantise_half,
+)
+from harness.policies.student_net import (
+    MinMaxScaler,
+    decision_targets,
+    make_student_net,
+    student_features,
+    window_frames,
+)
+
+
+def _windows(n: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    w = np.empty((n, 20, 4))
+    w[..., 0] = rng.uniform(-15, 2, (n, 1)) + np.linspace(0, 1, 20)
+    w[..., 1] = rng.uniform(0, 3, (n, 1))
+    w[..., 2] = rng.uniform(-30, 4, (n, 1)) + np.linspace(0, 2, 20)
+    w[..., 3] = rng.uniform(0, 6, (n, 1))
+    frames = window_frames(rng.integers(0, 200, n))
+    veh = rng.random(n) < 0.5
+    cur = np.where(veh, w[:, -1, 3], w[:, -1, 1])
+    return w, frames, veh, cur
+
+
+@pytest.fixture(scope="module")
+def model():
+    import torch
+
+    torch.manual_seed(0)
+    net = make_student_net()
+    with torch.no_grad():  # larger residuals than the initialisation gives, to test the scale
+        net.residual[2].bias.copy_(torch.tensor([0.01, 0.3, -0.2]))
+    w, f, veh, _ = _windows(300, 1)
+    return StudentModel(net, MinMaxScaler.fit(student_features(w, f, veh)), {"kind": "student"})
+
+
+def test_target_is_the_current_speed_plus_the_selected_residual_times_vmax(model):
+    import torch
+
+    w, f, veh, cur = _windows(64)
+    mode, target = model.predict(w, f, veh, cur)
+    x = torch.from_numpy(model.scaler.transform(student_features(w, f, veh)))
+    with torch.no_grad():
+        logits, res = model.net(x)
+    want_mode = logits.numpy().argmax(1)
+    vmax = np.where(veh, 6.0, 3.0)
+    want = np.clip(cur + res.numpy()[np.arange(64), want_mode] * vmax, 0, vmax)
+    assert (mode == want_mode).all()
+    np.testing.assert_allclose(target, want, rtol=0, atol=1e-6)
+
+
+def test_labels_and_normalised_residuals():
+    label, r = decision_targets([1.0, 1.0, 1.0, 3.0, 3.0], [1.149, 1.151, 0.5, 3.29, 2.0],
+                                [False, False, False, True, True])
+    assert label.tolist() == [0, 1, 2, 0, 2]  # con, acc, dec, con, dec
+    np.testing.assert_allclose(r, [0.149 / 3, 0.151 / 3, -0.5 / 3, 0.29 / 6, -1 / 6])
+
+
+def test_save_load_float32_exact_and_float16_dequantised(model, tmp_path):
+    w, f, veh, cur = _windows(50, 3)
+    model.save(tmp_path / "f32")
+    a = load_student(tmp_path / "f32")
+    assert a.hash == model.hash
+    assert np.array_equal(a.predict(w, f, veh, cur)[1], model.predict(w, f, veh, cur)[1])
+    model.save(tmp_path / "f16", half=True)
+    b = load_student(tmp_path / "f16")
+    assert json.loads((tmp_path / "f16" / "metadata.json").read_text())["weights_dtype"] == "float16"
+    with np.load(tmp_path / "f16" / "weights.npz") as z:
+        assert {z[k].dtype for k in z.files} == {np.dtype(np.float16)}
+    assert all(p.dtype.is_floating_point and p.dtype.itemsize == 4 for p in b.net.parameters())
+    import copy
+
+    q = quantise_half(copy.deepcopy(model))
+    assert b.hash == q.hash
+    np.testing.assert_array_equal(b.predict(w, f, veh, cur)[1], q.predict(w, f, veh, cur)[1])
+    assert (tmp_path / "f16" / "weights.npz").stat().st_size < 0.6 * (
+        tmp_path / "f32" / "weights.npz").stat().st_size
+
+
+def test_bad_student_directories_are_named(tmp_path, model):
+    with pytest.raises(FileNotFoundError, match="not a shipped name"):
+        load_student(tmp_path / "nowhere")
+    model.save(tmp_path / "s")
+    (tmp_path / "s" / "scaler.json").unlink()
+    with pytest.raises(FileNotFoundError, match="missing scaler.json"):
+        load_student(tmp_path / "s")
+    model.save(tmp_path / "t")
+    np.savez(tmp_path / "t" / "weights.npz", w=np.zeros(3, np.float32))
+    with pytest.raises(ValueError, match=r"weights\.npz: not the student network"):
+        load_student(tmp_path / "t")
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_students_are_small_synthetic_and_evaluated(name):
+    d = SHIPPED_DIR / name
+    assert (d / "weights.npz").stat().st_size < 512 * 1024
+    m = load_student(name)
+    meta = m.metadata
+    assert meta["synthetic"] is True and meta["weights_dtype"] == "float16"
+    assert meta["hashes"]["model"] == m.hash  # the stored hash is that of what loads
+    assert meta["training"]["epochs"] == 100 and meta["training"]["seed"] == 42
+    cats = {"hum": "all", "h1-2": "C1-C2", "h1-4": "C1-C4", "h1-6": "C1-C6"}[name]
+    assert meta["categories"] == cats
+    held = meta["metrics"]["heldout"]
+    assert held["n"] > 0 and held["accuracy"] > held["majority_accuracy"]
+    assert held["target_mae"] < held["hold_mae"]
+
+
+def test_registry_resolves_students(tmp_path, model):
+    p = resolve("student:hum")
+    assert isinstance(p, StudentPolicy) and p.output == "action" and p.interval == 1
+    assert resolve("STUDENT:H1-2").name == "student:h1-2"
+    assert {f"student:{s}" for s in SHIPPED} <= set(known_names())
+    model.save(tmp_path / "mine")
+    assert resolve(f"student:{tmp_path / 'mine'}").model.hash == model.hash
+    with pytest.raises(UnknownPolicy, match="not a shipped name"):
+        resolve("student:h1-3")
+
+
+def test_shipped_student_plays_closed_loop_games_to_their_end():
+    n = 100
+    c = random_conditions(np.random.default_rng(0), n)
+    b = GameBatch.from_initial(c["ped_x0"], c["veh_y0"], c["ped_v0"], c["veh_v0"])
+    for ped, veh in (("student:hum", "robot-neutral"), ("robot-neutral", "student:h1-6")):
+        ep = play_sync(b, pairing(resolve(ped), resolve(veh), n), record=True)
+        assert (ep.terminal_frame > 0).all()
+        assert (ep.outcome != 3).all()  # nobody stalls into the 60-s timeout
+        for a in (ep.ped_actions, ep.veh_actions):
+            assert not ((a[:, 1:].astype(int) * a[:, :-1]) < 0).any()  # no chatter
+    # self-play: one player holds both seats
+    s = resolve("student:h1-4")
+    ep = play_sync(b, pairing(s, s, n))
+    assert (ep.terminal_frame > 0).all()
+    assert DEFAULT_CONFIG.max_frames > ep.terminal_frame.max()
