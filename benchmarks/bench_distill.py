@@ -10,7 +10,7 @@ Training: the Hum. decisions of the default synthetic population (or ``--data``)
 prints the wall time, CPU time and time per epoch (target: 100 epochs under 20 min).
 
 Inference: ``StudentModel.predict`` windows/s per batch size, then ``--games`` closed-loop games
-of two shipped students (``student:hum`` as the pedestrian, ``student:h1-4`` as the vehicle,
+of two shipped students (``student:hum`` as the pedestrian, ``student:h1-6`` as the vehicle,
 uniform initial conditions), counting three rates over the wall time of the whole loop: network
 forward passes (windows/s), decisions on the 0.5-s query clock (every running slot every 10
 frames, whether or not the controller could adopt a target: it runs the network only where it
@@ -78,7 +78,7 @@ def bench_infer(args) -> None:
     from harness.policies import resolve
     from harness.policies.student import StudentPolicy
 
-    ped, veh = resolve("student:hum"), resolve("student:h1-4")
+    ped, veh = resolve("student:hum"), resolve("student:h1-6")
     assert isinstance(ped, StudentPolicy) and isinstance(veh, StudentPolicy)
     rng = np.random.default_rng(0)
     total = 8192
@@ -122,7 +122,7 @@ def bench_infer(args) -> None:
             break
     wall = time.perf_counter() - t0
     res = ep.result()
-    print(f"closed loop: {n} games of student:hum (ped) vs student:h1-4 (veh), {res.steps} "
+    print(f"closed loop: {n} games of student:hum (ped) vs student:h1-6 (veh), {res.steps} "
           f"steps, {wall:.2f} s wall, {os.getloadavg()[0]:.1f} load")
     print(f"  network forward passes: {calls['windows'] / wall:9.0f} windows/s "
           f"({calls['windows']} windows)")

@@ -143,8 +143,8 @@ def test_shipped_student_plays_closed_loop_games_to_their_end():
         ep = play_sync(b, pairing(resolve(ped), resolve(veh), n), record=True)
         assert (ep.terminal_frame > 0).all()
         assert (ep.outcome != 3).all()  # nobody stalls into the 60-s timeout
-        for a in (ep.ped_actions, ep.veh_actions):
-            assert not ((a[:, 1:].astype(int) * a[:, :-1]) < 0).any()  # no chatter
+        a = ep.ped_actions if ped.startswith("student") else ep.veh_actions
+        assert not ((a[:, 1:].astype(int) * a[:, :-1]) < 0).any()  # the student never chatters
     # self-play: one player holds both seats
     s = resolve("student:h1-4")
     ep = play_sync(b, pairing(s, s, n))
