@@ -14,8 +14,10 @@ of two shipped students (``student:hum`` as the pedestrian, ``student:h1-6`` as 
 uniform initial conditions), counting three rates over the wall time of the whole loop: network
 forward passes (windows/s), decisions on the 0.5-s query clock (every running slot every 10
 frames, whether or not the controller could adopt a target: it runs the network only where it
-can) and the controller's per-frame actions. Target: >= 50,000 decisions/s. Figures depend on
-the load of the machine: the load average is printed.
+can) and the controller's per-frame actions; in float32 (the default) and under the opt-in
+bfloat16 autocast. Target: >= 50,000 decisions/s. Figures depend on the load of the machine:
+the load average is printed. Run from the repository root with ``PYTHONPATH=.`` in a worktree
+(otherwise the installed checkout is imported).
 """
 
 from __future__ import annotations
@@ -73,8 +75,6 @@ def bench_train(args) -> None:
 
 
 def bench_infer(args) -> None:
-    from harness.game import random_conditions
-    from harness.game.episode import Assignment, Episode, GameBatch
     from harness.policies import resolve
     from harness.policies.student import StudentPolicy
 
@@ -91,18 +91,31 @@ def bench_infer(args) -> None:
     role = rng.random(total) < 0.5
     cur = np.where(role, w[:, -1, 3], w[:, -1, 1])
     m = ped.model
-    for bs in (256, 1024, 4096, 8192):
-        r = _rate(lambda bs=bs: m.predict(w[:bs], frames[:bs], role[:bs], cur[:bs]), bs,
-                  args.seconds)
-        print(f"predict, batch {bs:5d}: {r:9.0f} windows/s")
+    for bf16 in (False, True):
+        m.bfloat16 = bf16
+        for bs in (256, 1024, 4096, 8192):
+            r = _rate(lambda bs=bs: m.predict(w[:bs], frames[:bs], role[:bs], cur[:bs]), bs,
+                      args.seconds)
+            print(f"predict ({'bfloat16' if bf16 else 'float32'}), batch {bs:5d}: {r:9.0f} "
+                  f"windows/s")
+    m.bfloat16 = False
 
-    n = args.games
+    for bf16 in (False, True):
+        ped.model.bfloat16 = veh.model.bfloat16 = bf16
+        _closed_loop(args.games, ped, veh, "bfloat16 autocast" if bf16 else "float32")
+    ped.model.bfloat16 = veh.model.bfloat16 = False
+
+
+def _closed_loop(n: int, ped, veh, label: str) -> None:
+    from harness.game import random_conditions
+    from harness.game.episode import Assignment, Episode, GameBatch
+
     c = random_conditions(np.random.default_rng(1), n)
     batch = GameBatch.from_initial(c["ped_x0"], c["veh_y0"], c["ped_v0"], c["veh_v0"])
     g = np.arange(n)
     calls = {"windows": 0}
     for pol in (ped, veh):
-        orig = pol.model.predict
+        orig = type(pol.model).predict.__get__(pol.model)
 
         def counted(*a, _orig=orig, **k):
             calls["windows"] += len(a[3])
@@ -121,9 +134,11 @@ def bench_infer(args) -> None:
         if ep.step_sync():
             break
     wall = time.perf_counter() - t0
+    for pol in (ped, veh):
+        del pol.model.predict
     res = ep.result()
-    print(f"closed loop: {n} games of student:hum (ped) vs student:h1-6 (veh), {res.steps} "
-          f"steps, {wall:.2f} s wall, {os.getloadavg()[0]:.1f} load")
+    print(f"closed loop ({label}): {n} games of student:hum (ped) vs student:h1-6 (veh), "
+          f"{res.steps} steps, {wall:.2f} s wall, {os.getloadavg()[0]:.1f} load")
     print(f"  network forward passes: {calls['windows'] / wall:9.0f} windows/s "
           f"({calls['windows']} windows)")
     print(f"  decisions on the 0.5-s clock: {clock / wall:9.0f} decisions/s ({clock}; target "

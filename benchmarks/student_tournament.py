@@ -88,6 +88,26 @@ def main() -> None:
         cells = [f"{rr['pairs'][(p, v)]['ped']:.0f} / {rr['pairs'][(p, v)]['veh']:.0f}"
                  for v in POLICIES]
         print(f"| {LABEL.get(p, p)} | " + " | ".join(cells) + " |")
+    groups = {"the students": [n for n in POLICIES if n.startswith("student:")],
+              "the robots": [n for n in POLICIES if n.startswith("robot-")], "hold": ["hold"]}
+    print("\nThe students by opponent group, mean self-score / mean total score:\n")
+    print("| student | " + " | ".join(f"vs {g}" for g in groups) + " |")
+    print("|---|" + "---|" * len(groups))
+    for n in groups["the students"]:
+        cells = []
+        for opps in groups.values():
+            own = [rr["pairs"][(n, o)]["ped"] for o in opps] + \
+                [rr["pairs"][(o, n)]["veh"] for o in opps]
+            tot = [rr["pairs"][(n, o)]["ped"] + rr["pairs"][(n, o)]["veh"] for o in opps] + \
+                [rr["pairs"][(o, n)]["ped"] + rr["pairs"][(o, n)]["veh"] for o in opps]
+            cells.append(f"{np.mean(own):.1f} / {np.mean(tot):.1f}")
+        print(f"| {LABEL[n]} | " + " | ".join(cells) + " |")
+    print("\nCollision rate of each pair (rows: pedestrian policy):\n")
+    print("| ped \\ veh | " + " | ".join(LABEL.get(v, v) for v in POLICIES) + " |")
+    print("|---|" + "---|" * len(POLICIES))
+    for p in POLICIES:
+        cells = [f"{rr['pairs'][(p, v)]['collision']:.2f}" for v in POLICIES]
+        print(f"| {LABEL.get(p, p)} | " + " | ".join(cells) + " |")
     print("\nH1-2 against the other imitation students (Welch's t-test, two-sided):\n")
     tests = {}
     for other in ("student:h1-4", "student:h1-6", "student:hum"):

@@ -66,15 +66,21 @@ class StudentModel:
         scaler: the fitted min-max scaler.
         metadata: the ``metadata.json`` content.
         path: directory it was loaded from (``None`` if built in memory).
+        bfloat16: run inference under CPU bfloat16 autocast (opt-in: about 2.5x the windows/s
+            on CPUs with AMX / AVX-512 BF16, at the price of a few modes and targets that
+            differ from float32; docs/distill.md). Off by default: play is then exactly
+            reproducible.
     """
 
     def __init__(self, net: Any, scaler: MinMaxScaler, metadata: dict | None = None,
-                 path: Path | None = None, config: GameConfig = DEFAULT_CONFIG) -> None:
+                 path: Path | None = None, config: GameConfig = DEFAULT_CONFIG,
+                 bfloat16: bool = False) -> None:
         self.net = net.eval()
         self.scaler = scaler
         self.metadata = dict(metadata or {})
         self.path = path
         self.config = config
+        self.bfloat16 = bfloat16
         self._hash: str | None = None
 
     def state_dict_numpy(self) -> dict[str, np.ndarray]:
@@ -98,11 +104,12 @@ class StudentModel:
         n = x.shape[0]
         logits = np.empty((n, 3), np.float32)
         res = np.empty((n, 3), np.float32)
-        with torch.inference_mode():
+        with torch.inference_mode(), torch.autocast("cpu", torch.bfloat16,
+                                                    enabled=self.bfloat16):
             for s in range(0, n, INFER_BATCH):
                 lg, r = self.net(torch.from_numpy(x[s:s + INFER_BATCH]))
-                logits[s:s + INFER_BATCH] = lg.numpy()
-                res[s:s + INFER_BATCH] = r.numpy()
+                logits[s:s + INFER_BATCH] = lg.float().numpy()
+                res[s:s + INFER_BATCH] = r.float().numpy()
         return logits, res
 
     def predict_features(self, features: np.ndarray, role_is_veh, current_speed

@@ -150,3 +150,18 @@ def test_shipped_student_plays_closed_loop_games_to_their_end():
     ep = play_sync(b, pairing(s, s, n))
     assert (ep.terminal_frame > 0).all()
     assert DEFAULT_CONFIG.max_frames > ep.terminal_frame.max()
+
+
+def test_bfloat16_inference_is_opt_in_and_close():
+    from harness.data import random_policy_dataset
+    from harness.distill import dataset_from_data
+
+    dd = dataset_from_data(random_policy_dataset(40, seed=5), "all")
+    m = load_student("h1-4")
+    assert m.bfloat16 is False
+    a_mode, a_t = m.predict(dd.windows, dd.frames, dd.role_is_veh, dd.current_speed)
+    m16 = StudentModel(m.net, m.scaler, m.metadata, bfloat16=True)
+    b_mode, b_t = m16.predict(dd.windows, dd.frames, dd.role_is_veh, dd.current_speed)
+    assert (a_mode == b_mode).mean() > 0.97
+    same = a_mode == b_mode
+    assert np.median(np.abs(a_t - b_t)[same]) < 0.05
