@@ -249,6 +249,9 @@ class ControllerParams:
 
 
 DEFAULT_CONTROLLER = ControllerParams()
+#: Float tolerance of the deadband tests, m/s: a speed one rounding error outside the band
+#: neither moves (no reversal from rounding) nor counts as unreached (no stall from rounding).
+_EPS = 1e-9
 
 
 def deadband_action(speed, target, deadband, v_min, v_max) -> np.ndarray:
@@ -259,8 +262,8 @@ def deadband_action(speed, target, deadband, v_min, v_max) -> np.ndarray:
     """
     v, t = np.asarray(speed, float), np.asarray(target, float)
     db, lo, hi = np.asarray(deadband, float), np.asarray(v_min, float), np.asarray(v_max, float)
-    acc = (v < t - db) | ((t >= hi - db) & (v < hi))
-    dec = (v > t + db) | ((t <= lo + db) & (v > lo))
+    acc = (v < t - db - _EPS) | ((t >= hi - db) & (v < hi))
+    dec = (v > t + db + _EPS) | ((t <= lo + db) & (v > lo))
     return np.where(acc, ACC, np.where(dec, DEC, HOLD)).astype(np.int8)
 
 
@@ -271,10 +274,10 @@ def adoptable(speed, target, recent_speeds, deadband) -> np.ndarray:
     """
     v = np.asarray(speed, float)
     db = np.asarray(deadband, float)
-    reached = np.abs(v - np.asarray(target, float)) <= db + 1e-12
+    reached = np.abs(v - np.asarray(target, float)) <= db + _EPS
     rs = np.asarray(recent_speeds, float)
     if rs.ndim == 2 and rs.shape[1]:
-        stable = (np.abs(rs - v[:, None]).max(axis=1) <= db + 1e-12)
+        stable = np.abs(rs - v[:, None]).max(axis=1) <= db + _EPS
     else:
         stable = np.ones(v.shape, bool)
     return reached & stable

@@ -141,8 +141,8 @@ def test_controller_in_the_episode_loop_neither_chatters_nor_stalls():
         # adoption happens exactly at the query frames where the target was reached and the
         # speed had stayed within the deadband over the last 5 frames
         for f in range(params.query_every, steps, params.query_every):
-            reached = abs(v[f] - tg[f - 1]) <= db[g] + 1e-12
-            stable = np.abs(v[f - params.stable_frames:f] - v[f]).max() <= db[g] + 1e-12
+            reached = abs(v[f] - tg[f - 1]) <= db[g] + 1e-9
+            stable = np.abs(v[f - params.stable_frames:f] - v[f]).max() <= db[g] + 1e-9
             assert new[g, f] == (reached and stable), (g, f)
         # and so the controller never sits out the network for long: reach (at most 2 s from
         # one speed limit to the other) + 0.25 s stable + the 0.5-s query clock
