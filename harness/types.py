@@ -106,11 +106,15 @@ class ParsedAnswer:
 
 @dataclass(frozen=True, slots=True)
 class Usage:
-    """Accounting of one exchange with a provider."""
+    """Accounting of one exchange with a provider.
+
+    ``cost_usd`` is ``None`` when the model's price is unknown (in neither the registry's
+    ``prices`` nor litellm's price map): unknown, not free (docs/decisions.md "Unknown prices").
+    """
 
     prompt_tokens: int = 0
     completion_tokens: int = 0
-    cost_usd: float = 0.0
+    cost_usd: float | None = 0.0
     latency_s: float = 0.0
     retries: int = 0
     failed_cost_usd: float = 0.0
@@ -125,6 +129,8 @@ class Completion:
     usage: Usage
     source: Literal["live", "cache", "cassette"]
     request_key: str
+    finish_reason: str | None = None  # "stop", "length" (cut off), "tool_calls"...; None if unknown
+    tool_call: bool = False  # the model answered with a tool / function call
 
 
 @dataclass(frozen=True, slots=True)
@@ -142,6 +148,7 @@ class Decision:
     reasoning: str | None = None
     usage: Usage = field(default_factory=Usage)
     source: str | None = None
+    error: str | None = None  # a failed call's message (violation "provider_error"), no secret
 
 
 # --- Policies: every agent (Methods 4.2, 4.4) -----------------------------------------------
@@ -270,7 +277,8 @@ class DecisionRecord:
 
     ``human_class`` is the class (Acc/Con/Dec) of the recorded human's own decision at the same
     point, ``agent_class`` the agent's: the residual (target - current) over the role's v_max,
-    |.| < 0.05 is ``con`` (Supp. Note 5.3; DESIGN.md).
+    |.| < 0.05 is ``con`` (Supp. Note 5.3; docs/decisions.md "Agent decision class").
+    ``cost_usd`` is ``None`` when the model's price is unknown.
     """
 
     agent: str
@@ -286,10 +294,12 @@ class DecisionRecord:
     prompt_hash: str | None = None
     prompt_tokens: int = 0
     completion_tokens: int = 0
-    cost_usd: float = 0.0
+    cost_usd: float | None = 0.0
     latency_s: float = 0.0
     retries: int = 0
     source: str | None = None
+    error: str | None = None  # a failed call's message (violation "provider_error")
+    chunk: str | None = None  # the run-directory chunk that wrote it (harness.openloop.rundir)
 
 
 @dataclass(frozen=True, slots=True)
@@ -315,3 +325,5 @@ class KeyframeResult:
     collision_probability: float
     first_passage_probability: float
     outcome: str | None = None  # realised outcome if the simulated game ended inside the window
+    failed_decisions: int = 0  # decisions lost to provider errors (the agent held its speed)
+    chunk: str | None = None  # the run-directory chunk that wrote it (harness.openloop.rundir)

@@ -13,26 +13,27 @@ from pathlib import Path
 
 import typer
 
+from harness import exitcodes
+from harness.commands.common import fail
+
 app = typer.Typer(help="Trajectory data: verify, summary, keyframes (docs/data-format.md).",
                   no_args_is_help=True)
 
 _DIR = typer.Argument(..., help="data directory with games.csv and frames.csv",
                       exists=False, file_okay=False)
 _CONFIG = typer.Option(None, "--game-config", help="game configuration YAML (default: paper)")
-_CACHE = typer.Option(True, "--cache/--no-cache",
-                      help="use / write the columnar .cache.npz beside the CSVs")
+#: Accepted and ignored: the loader keeps no cache any more (docs/decisions.md "Data").
 
 
-def _load(path: Path, cache: bool):
-    from rich.console import Console
-
+def _load(path: Path, config=None):
+    """The data set at ``path``, checked against ``config`` (default: the paper's game)."""
     from harness.data import DataFormatError, load_dataset
+    from harness.game import DEFAULT_CONFIG
 
     try:
-        return load_dataset(path, cache=cache)
-    except DataFormatError as exc:
-        Console(stderr=True).print(f"[red]data format error:[/red] {exc}", highlight=False)
-        raise typer.Exit(2) from None
+        return load_dataset(path, config=config or DEFAULT_CONFIG)
+    except (DataFormatError, OSError) as exc:
+        fail(exc)
 
 
 def _config(path: Path | None):
@@ -40,9 +41,8 @@ def _config(path: Path | None):
 
     try:
         return load_game_config(path)
-    except ValueError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
+    except (ValueError, OSError) as exc:
+        fail(f"--game-config: {exc}")
 
 
 def _label(ds) -> str:
@@ -56,7 +56,6 @@ def verify(
     score_tol: float = typer.Option(1e-3, help="absolute tolerance on recorded scores"),
     max_show: int = typer.Option(50, help="mismatches to print (all are counted)"),
     game_config: Path | None = _CONFIG,
-    cache: bool = _CACHE,
 ) -> None:
     """Re-simulate every game and report each one whose recorded states, terminal frame,
     outcome or scores disagree. Exit code 1 if any mismatch, 2 on a format error."""
@@ -65,8 +64,9 @@ def verify(
     from harness.data import verify_dataset
 
     console = Console(highlight=False)
-    ds = _load(path, cache)
-    rep = verify_dataset(ds, _config(game_config), tol=tol, score_tol=score_tol)
+    cfg = _config(game_config)
+    ds = _load(path, cfg)
+    rep = verify_dataset(ds, cfg, tol=tol, score_tol=score_tol)
     console.print(f"{_label(ds)}: {rep.n_games} games, checked {', '.join(rep.checked)}")
     if rep.ok:
         console.print("[green]OK[/green]: every game re-simulates exactly as recorded")
@@ -77,7 +77,7 @@ def verify(
         console.print(f"  ... {len(rep.mismatches) - max_show} more")
     console.print(f"[red]MISMATCH[/red]: {len(rep.bad_games)} of {rep.n_games} games "
                   f"({len(rep.mismatches)} mismatches)")
-    raise typer.Exit(1)
+    raise typer.Exit(exitcodes.FAILED)
 
 
 def _fmt(x: float, nd: int = 3) -> str:
@@ -91,7 +91,6 @@ def summary(
                                  help="JSON lines: one per game, then one {\"summary\": ...}"),
     head: int = typer.Option(10, help="games to list in the table (-1 all, 0 none)"),
     game_config: Path | None = _CONFIG,
-    cache: bool = _CACHE,
 ) -> None:
     """Per-game outcome, scores, duration and category (C1-C7), and the population summary
     with the chi-square tests of Methods 4.1."""
@@ -100,8 +99,8 @@ def summary(
 
     from harness.data import game_table, population_summary
 
-    ds = _load(path, cache)
     cfg = _config(game_config)
+    ds = _load(path, cfg)
     table = game_table(ds, cfg)
     pop = population_summary(ds, cfg, table)
     if as_json:
@@ -149,7 +148,6 @@ def keyframes(
     seed: int = typer.Option(0, help="seed of the constant-speed frame choice and the order"),
     out: Path = typer.Option(..., "--out", help="output CSV (game_id, frame, role, kind, ...)"),
     allow_fewer: bool = typer.Option(False, help="write the largest 1:1:1 sample if short"),
-    cache: bool = _CACHE,
 ) -> None:
     """Sample acc / dec / con keyframes 1:1:1 (Methods 4.2) in ONE seeded interleaved order,
     so the first N rows are a 1:1:1 prefix. Exit code 1 if the data cannot supply --count."""
@@ -160,15 +158,14 @@ def keyframes(
         write_keyframes,
     )
 
-    ds = _load(path, cache)
+    ds = _load(path)
     cands = extract_candidates(ds, seed)
     c = cands.counts()
     typer.echo(f"{_label(ds)}: candidates acc {c['acc']}, dec {c['dec']}, con {c['con']}")
     try:
         kfs = sample_keyframes(cands, count, seed, allow_fewer=allow_fewer)
     except KeyframeShortageError as exc:
-        typer.echo(f"error: {exc}; use --allow-fewer to write {exc.available}", err=True)
-        raise typer.Exit(1) from None
+        fail(f"{exc}; use --allow-fewer to write {exc.available}", exitcodes.FAILED)
     if len(kfs) < count:
         typer.echo(f"warning: only {len(kfs)} of {count} keyframes available at 1:1:1",
                    err=True)
@@ -247,9 +244,8 @@ def calibrate(
     loose: bool | None = typer.Option(None, "--loose/--strict",
                                       help="wider bounds (default: loose below 32 groups)"),
     as_json: bool = typer.Option(False, "--json", help="print the report as JSON"),
-    cache: bool = _CACHE,
 ) -> None:
-    """Compare a population with the paper's figures (DESIGN.md calibration table): each
+    """Compare a population with the paper's figures (docs/population.md "Calibration"): each
     target beside the achieved value. Exit code 1 if any target misses."""
     from rich.console import Console
     from rich.table import Table
@@ -258,16 +254,18 @@ def calibrate(
 
     if in_process:
         from harness.population import generate_population
+        from harness.ui import console, progress_task
 
-        pop = generate_population(seed, groups)
+        with progress_task(console(), f"playing {2 * 108 * groups:,} games",
+                           unit="games") as update:
+            pop = generate_population(seed, groups, progress=update)
         hh, hr = pop.human_human, pop.human_robot
     elif path is None:
-        typer.echo("error: give a data directory or --synth", err=True)
-        raise typer.Exit(2)
+        fail("give a data directory or --synth")
     else:
         hh_dir, hr_dir = _population_dirs(path)
-        hh = _load(hh_dir, cache)
-        hr = _load(hr_dir, cache) if hr_dir is not None else None
+        hh = _load(hh_dir)
+        hr = _load(hr_dir) if hr_dir is not None else None
     if loose is None:
         loose = len(hh) < 3456
     rep = calibration_report(hh, hr, loose=loose)
@@ -291,4 +289,4 @@ def calibrate(
             console.print(f"[red]{len(rep.misses)} target(s) missed:[/red] "
                           + "; ".join(m.name for m in rep.misses))
     if not rep.ok:
-        raise typer.Exit(1)
+        raise typer.Exit(exitcodes.FAILED)

@@ -1,12 +1,11 @@
 """The pedestrian-vehicle game: kinematics, collision and termination (Supp. Note 1).
 
-Two APIs with identical results (a property test checks it):
+:class:`BatchGame` steps N games in lockstep with numpy (every loop of the harness runs on it,
+through :mod:`harness.game.episode`), and :func:`simulate_actions` replays whole action
+sequences for N games at once. A plain-Python single-game oracle in the tests
+(tests/game/game_helpers.py) checks them frame by frame.
 
-* :class:`Game` steps one game frame by frame in plain Python floats (agents, the open loop);
-* :class:`BatchGame` steps N games in lockstep with numpy (populations, tournaments), and
-  :func:`simulate_actions` replays whole action sequences for N games at once.
-
-Rules (Supp. Note 1.2, DESIGN.md):
+Rules (Supp. Note 1.2; docs/game.md, docs/decisions.md "Game"):
 
 * actions are ``ACC = 1``, ``HOLD = 0``, ``DEC = -1``; the action of frame f is applied from f to
   f + 1: v <- clamp(v + a_acc dt) or clamp(v - a_dec dt), then p <- p + v dt, dt = 0.05 s;
@@ -27,7 +26,6 @@ import numpy as np
 from harness.game.config import DEFAULT_CONFIG, GameConfig
 from harness.game.scoring import (
     COLLISION,
-    OUTCOME_NAMES,
     PED_FIRST,
     RUNNING,
     TIMEOUT,
@@ -36,11 +34,20 @@ from harness.game.scoring import (
 )
 
 ACC, HOLD, DEC = 1, 0, -1
+#: Tolerance of the hitbox and destination edges, m (docs/decisions.md, "exact ties"):
+#: positions on the grid of the factorial conditions (multiples of 0.00375 m) reach an edge
+#: exactly, where float rounding (about 1e-14 m) would decide; within EDGE_TOL of an edge a
+#: position counts as on it: touching hitboxes do not collide, reaching the line arrives.
+EDGE_TOL = 1e-9
 ACTION_NAMES: dict[int, str] = {ACC: "acc", HOLD: "hold", DEC: "dec"}
 ACTION_CODES: dict[str, int] = {"acc": ACC, "hold": HOLD, "dec": DEC}
 
 
-def ttc(distance, speed, cap: float = 10.0):
+#: Cap of the estimated time to the intersection, s (Fig. S3; Supp. Note 6.1).
+TTC_CAP = 10.0
+
+
+def ttc(distance, speed, cap: float = TTC_CAP):
     """Estimated time to the intersection: distance / speed clipped to [0, cap] s (Fig. S3).
 
     A standing agent (speed 0) gets the cap.
@@ -50,15 +57,6 @@ def ttc(distance, speed, cap: float = 10.0):
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(speed > 0, distance / np.where(speed > 0, speed, 1.0), cap)
     return np.clip(t, 0.0, cap)
-
-
-def _advance(p: float, v: float, action: int, lo: float, hi: float, a_acc: float, a_dec: float,
-             dt: float) -> tuple[float, float]:
-    if action == ACC:
-        v = min(v + a_acc * dt, hi)
-    elif action == DEC:
-        v = max(v - a_dec * dt, lo)
-    return p + v * dt, v
 
 
 def _target_action(v, target):
@@ -75,81 +73,6 @@ def _land_on_target(v_new, v_old, target, action):
     landed = np.where(action == ACC, np.minimum(v_new, target),
                       np.where(action == DEC, np.maximum(v_new, target), v_new))
     return np.where(tracked, landed, v_new)
-
-
-class Game:
-    """One game stepped frame by frame.
-
-    Attributes:
-        frame: index of the current frame (0 = initial state).
-        ped_x, ped_v, veh_y, veh_v: current state (m, m/s).
-        outcome: ``None`` while running, else a name of ``OUTCOME_NAMES``.
-        history: per frame ``(ped_x, ped_v, veh_y, veh_v)``; ``actions`` per applied frame.
-    """
-
-    def __init__(self, ped_x0: float, veh_y0: float, ped_v0: float, veh_v0: float,
-                 config: GameConfig = DEFAULT_CONFIG) -> None:
-        self.config = config
-        self.frame = 0
-        self.ped_x, self.veh_y = float(ped_x0), float(veh_y0)
-        self.ped_v, self.veh_v = float(ped_v0), float(veh_v0)
-        self.outcome: str | None = None
-        self.ped_change_frames = 0
-        self.veh_change_frames = 0
-        self.history: list[tuple[float, float, float, float]] = [
-            (self.ped_x, self.ped_v, self.veh_y, self.veh_v)
-        ]
-        self.actions: list[tuple[int, int]] = []
-
-    @property
-    def done(self) -> bool:
-        """Whether the game has ended."""
-        return self.outcome is not None
-
-    @property
-    def t(self) -> float:
-        """Game time of the current frame, s."""
-        return self.frame * self.config.dt
-
-    def step(self, ped_action: int, veh_action: int) -> str | None:
-        """Apply one frame of actions; return the outcome if the game ended, else ``None``."""
-        if self.outcome is not None:
-            raise RuntimeError("step() on a finished game")
-        c, ped, veh = self.config, self.config.ped, self.config.veh
-        self.ped_change_frames += ped_action != HOLD
-        self.veh_change_frames += veh_action != HOLD
-        px, py = self.ped_x, self.veh_y
-        self.ped_x, self.ped_v = _advance(px, self.ped_v, ped_action, ped.v_min, ped.v_max,
-                                          ped.a_acc, ped.a_dec, c.dt)
-        self.veh_y, self.veh_v = _advance(py, self.veh_v, veh_action, veh.v_min, veh.v_max,
-                                          veh.a_acc, veh.a_dec, c.dt)
-        self.frame += 1
-        self.actions.append((ped_action, veh_action))
-        self.history.append((self.ped_x, self.ped_v, self.veh_y, self.veh_v))
-        if abs(self.ped_x) < c.collision_x and abs(self.veh_y) < c.collision_y:
-            self.outcome = "collision"
-        else:
-            ped_in = self.ped_x >= ped.destination
-            veh_in = self.veh_y >= veh.destination
-            if ped_in and veh_in:
-                tp = (ped.destination - px) / self.ped_v
-                tv = (veh.destination - py) / self.veh_v
-                self.outcome = "ped_first" if tp <= tv else "veh_first"
-            elif ped_in:
-                self.outcome = "ped_first"
-            elif veh_in:
-                self.outcome = "veh_first"
-            elif self.frame >= c.max_frames:
-                self.outcome = "timeout"
-        return self.outcome
-
-    def scores(self) -> tuple[float, float]:
-        """(ped_score, veh_score) of the finished game (eq. S1)."""
-        if self.outcome is None:
-            raise RuntimeError("scores() on a running game")
-        code = OUTCOME_NAMES.index(self.outcome)
-        p, v = role_scores(code, self.ped_change_frames, self.veh_change_frames, self.config)
-        return float(p), float(v)
 
 
 class BatchGame:
@@ -209,7 +132,8 @@ class BatchGame:
         Args:
             ped_action, veh_action: action codes (ACC / HOLD / DEC).
             ped_target, veh_target: optional (N,) target speeds (m/s); where finite they
-                replace the action with target tracking (DESIGN.md, open loop): the speed moves
+                replace the action with target tracking (open loop; docs/decisions.md "Target
+                tracking"): the speed moves
                 toward the target at the role's fixed acceleration or deceleration, landing
                 exactly on it, then holds; such a frame counts as ACC / DEC while it moves.
         """
@@ -242,9 +166,10 @@ class BatchGame:
         self.ped_x = np.where(run, px + self.ped_v * c.dt, px)
         self.veh_y = np.where(run, py + self.veh_v * c.dt, py)
         self.frame += 1
-        coll = (np.abs(self.ped_x) < c.collision_x) & (np.abs(self.veh_y) < c.collision_y)
-        ped_in = self.ped_x >= ped.destination
-        veh_in = self.veh_y >= veh.destination
+        coll = ((np.abs(self.ped_x) < c.collision_x - EDGE_TOL)
+                & (np.abs(self.veh_y) < c.collision_y - EDGE_TOL))
+        ped_in = self.ped_x >= ped.destination - EDGE_TOL
+        veh_in = self.veh_y >= veh.destination - EDGE_TOL
         both = ped_in & veh_in
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             tp = (ped.destination - px) / self.ped_v
@@ -252,7 +177,7 @@ class BatchGame:
         new = np.full(self.n, RUNNING, dtype=np.int8)
         new = np.where(ped_in, PED_FIRST, new)
         new = np.where(veh_in, VEH_FIRST, new)
-        new = np.where(both, np.where(tp <= tv, PED_FIRST, VEH_FIRST), new)
+        new = np.where(both, np.where(tp <= tv + EDGE_TOL, PED_FIRST, VEH_FIRST), new)
         new = np.where(coll, COLLISION, new)
         timed_out = (self.frame0 + self.frame) >= c.max_frames
         new = np.where(timed_out & (new == RUNNING), TIMEOUT, new)
@@ -323,6 +248,6 @@ def simulate_actions(ped_x0, veh_y0, ped_v0, veh_v0, ped_actions, veh_actions,
 
 
 __all__ = [
-    "ACC", "HOLD", "DEC", "ACTION_NAMES", "ACTION_CODES", "Game", "BatchGame", "BatchResult",
+    "ACC", "HOLD", "DEC", "ACTION_NAMES", "ACTION_CODES", "BatchGame", "BatchResult", "EDGE_TOL",
     "simulate_actions", "ttc", "COLLISION", "PED_FIRST", "VEH_FIRST", "TIMEOUT", "RUNNING",
 ]

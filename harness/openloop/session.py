@@ -20,6 +20,8 @@ import numpy as np
 
 from harness import __version__
 from harness.data.dataset import Dataset
+from harness.game import DEFAULT_CONFIG, GameConfig
+from harness.openloop.config import DEFAULT_KEYFRAMES  # noqa: E402  (Methods 4.2)
 from harness.openloop.rollout import OpenLoopData
 from harness.openloop.runner import (
     BudgetExceeded,
@@ -28,16 +30,18 @@ from harness.openloop.runner import (
     RunStats,
     estimate_cost,
 )
-from harness.paths import data_dir
+from harness.paths import code_fingerprint, data_dir
 
-DEFAULT_KEYFRAMES = 6924  # Methods 4.2
 DEFAULT_SYNTH_SEED = 0
 DEFAULT_RECORD_MODE = "new_episodes"  # replay what is recorded, record what is new
 
 
 def default_data_path(seed: int = DEFAULT_SYNTH_SEED) -> Path:
-    """Directory of the default synthetic population's human-human games."""
-    return data_dir() / f"synthetic-seed{seed}" / "human-human"
+    """Directory of the default synthetic population's human-human games (named by the
+    generator's version, so a changed generator never reuses stale games)."""
+    from harness.population.protocol import GENERATOR_VERSION
+
+    return data_dir() / f"synthetic-{GENERATOR_VERSION}-seed{seed}" / "human-human"
 
 
 def ensure_default_data(seed: int = DEFAULT_SYNTH_SEED,
@@ -76,12 +80,16 @@ def make_predictor(model) -> Callable[[np.ndarray], np.ndarray]:
 
 
 def prepare_data(dataset: Dataset, model, *, paper_threshold: bool = False,
-                 cache: Path | None = None) -> OpenLoopData:
-    """Recorded-frame outputs (cached per data and model hash) and the open-loop bundle."""
+                 cache: Path | None = None, progress=None) -> OpenLoopData:
+    """Recorded-frame outputs (cached per data and model hash) and the open-loop bundle.
+
+    Args:
+        progress: ``(rows done, rows)`` while the outcome model runs (not at all when cached).
+    """
     from harness.norms.advantage import opening_advantage
     from harness.norms.metrics import RecordedOutcomes
 
-    rec = RecordedOutcomes(dataset, model, cache_dir=cache)
+    rec = RecordedOutcomes(dataset, model, cache_dir=cache, progress=progress)
     threshold = model.paper_entropy_threshold if paper_threshold else model.entropy_threshold
     return OpenLoopData.prepare(dataset, rec.probs, v_mean=model.v_mean,
                                 entropy_threshold=threshold,
@@ -115,21 +123,40 @@ class LLMSetup:
 
     templates: Any  # harness.prompts.TemplateRegistry
     client: Any  # harness.providers.ProviderClient
-    data: OpenLoopData
+    entropy_threshold: float
+    v_mean: float
+    opening_advantage: Any  # (role, ped_x0, veh_y0, ped_v0, veh_v0) -> bool
+    config: GameConfig = DEFAULT_CONFIG
     stats: RunStats = field(default_factory=RunStats)
     max_cost: float | None = None
+    strict_protocol: bool = False
     cost_so_far: float = 0.0
 
-    def llm_policy(self, model: str, strategy: str):
-        """The policy of one model x strategy condition."""
-        from harness.policies.llm import LLMPolicy
-        from harness.prompts import parse_answer
+    @classmethod
+    def for_data(cls, templates: Any, client: Any, data: OpenLoopData, **kw: Any) -> LLMSetup:
+        """The setup of an open-loop run over ``data`` (its threshold, v_mean and rules)."""
+        return cls(templates, client, data.entropy_threshold, data.v_mean,
+                   data.opening_advantage, data.config, **kw)
 
-        d = self.data
+    @classmethod
+    def for_model(cls, templates: Any, client: Any, model: Any, *,
+                  paper_threshold: bool = False, config: GameConfig = DEFAULT_CONFIG,
+                  **kw: Any) -> LLMSetup:
+        """The setup for closed-loop play with an outcome model (threshold, v_mean)."""
+        from harness.norms.advantage import opening_advantage
+
+        thr = model.paper_entropy_threshold if paper_threshold else model.entropy_threshold
+        return cls(templates, client, thr, model.v_mean, opening_advantage, config, **kw)
+
+    def llm_policy(self, model: str, strategy: str):
+        """The policy of one model x strategy condition (``llm:<model>/<strategy>``)."""
+        from harness.policies.llm import LLMPolicy
+
         return LLMPolicy(model, strategy, self.templates, self.client,
-                         entropy_threshold=d.entropy_threshold, v_mean=d.v_mean,
-                         opening_advantage=d.opening_advantage, parse=parse_answer,
-                         observer=self, config=d.config)
+                         entropy_threshold=self.entropy_threshold, v_mean=self.v_mean,
+                         opening_advantage=self.opening_advantage,
+                         strict_protocol=self.strict_protocol, observer=self,
+                         config=self.config)
 
     def before_call(self, agent: str) -> None:
         """Refuse further calls once ``--max-cost`` is reached."""
@@ -138,17 +165,30 @@ class LLMSetup:
                                  f"({self.cost_so_far:.2f} USD spent)")
 
     def after_call(self, agent: str, completion, parsed) -> None:
-        """Count the call; replayed answers carry their recorded cost: not spent now."""
+        """Count the call, run-wide and for its condition; replayed answers carry their
+        recorded cost: not spent now."""
         st, u = self.stats, completion.usage
+        c = st.agent(agent)
         st.calls += 1
+        c.calls += 1
         st.retries += u.retries
+        c.retries += u.retries
         if completion.source == "live":
             st.live_calls += 1
+            c.live_calls += 1
             cost = u.cost_usd + u.failed_cost_usd
             st.cost_usd += cost
+            c.cost_usd += cost
             self.cost_so_far += cost
+            if getattr(completion, "cost_unknown", False):
+                st.cost_unknown = c.cost_unknown = True
         if parsed.violation:
             st.violations += 1
+            c.violations += 1
+
+    def on_failure(self, agent: str, error: str) -> None:
+        """A call that failed for good (recorded as a failed decision)."""
+        self.stats.agent(agent)
 
 
 def preflight(specs, strategies: list[str], templates, *, cassette_dir: Path, offline: bool,
@@ -160,6 +200,7 @@ def preflight(specs, strategies: list[str], templates, *, cassette_dir: Path, of
     otherwise.
     """
     from harness.providers.cassette import cassette_coverage
+    from harness.providers.check import endpoint_up
 
     hashes = {s: templates.template_hash(s) for s in strategies}
     planned = n_keyframes * 4 * len(strategies)
@@ -172,13 +213,15 @@ def preflight(specs, strategies: list[str], templates, *, cassette_dir: Path, of
     for spec in specs:
         cov = cassette_coverage(cassette_dir, spec.name)
         coverage = sum(cov.get(h, 0) for h in hashes.values())
-        if spec.api_key_env is None:
-            cred_ok, cred = _endpoint_up(spec.api_base), "not needed"
+        names = spec.env_names()
+        if not names:
+            cred_ok, cred = endpoint_up(spec.api_base), "not needed"
             if not cred_ok:
                 cred = "not needed (endpoint down)"
         else:
-            cred_ok = bool(os.environ.get(spec.api_key_env))
-            cred = "present" if cred_ok else f"missing {spec.api_key_env}"
+            missing = [n for n in names if not os.environ.get(n)]
+            cred_ok = not missing
+            cred = "present" if cred_ok else f"missing {', '.join(missing)}"
         if cred_ok and not offline:
             mode, reason = "live", ""
         elif coverage > 0:
@@ -199,55 +242,78 @@ def preflight(specs, strategies: list[str], templates, *, cassette_dir: Path, of
     return rows
 
 
-def _endpoint_up(api_base: str | None, timeout_s: float = 1.0) -> bool:
-    if not api_base:
-        return False
-    import httpx
+def model_description(spec) -> dict[str, Any]:
+    """A model's answer-determining fields, with no secret (for condition identities):
+    the litellm model, the endpoint and the request parameters (``ModelSpec.describe``)."""
+    d = spec.describe()
+    return {"litellm_model": d["litellm_model"], "api_base": d["api_base"],
+            "params": d["params"]}
 
-    try:
-        httpx.get(api_base.rstrip("/") + "/models", timeout=timeout_s)
-        return True
-    except httpx.HTTPError:
-        return False
+
+def condition_entries(conditions: list[LLMCondition], references: list[str], *, templates,
+                      specs, parser: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """``agent -> {kind, model, strategy, mode, spec, identity}``: what determines each
+    condition's answers, hashed (:func:`harness.openloop.rundir.identity_hash`)."""
+    from harness.openloop.rundir import identity_hash
+
+    by_name = {s.name: s for s in specs}
+    out: dict[str, dict[str, Any]] = {}
+    for r in references:
+        spec = {"policy": r, "code_version": code_fingerprint()}
+        out[r] = {"kind": "reference", "spec": spec, "identity": identity_hash(spec)}
+    for c in conditions:
+        info = templates.info(c.strategy)
+        spec = {"model": c.model, **model_description(by_name[c.model]),
+                "template_id": c.strategy, "template_version": info.version,
+                "template_hash": templates.template_hash(c.strategy), **parser}
+        out[c.agent] = {"kind": "llm", "model": c.model, "strategy": c.strategy,
+                        "mode": c.mode, "spec": spec, "identity": identity_hash(spec)}
+    return out
+
+
+def run_identity(*, dataset: Dataset, model, keyframe_seed: int,
+                 keyframes_file: Path | None, entropy_threshold: float,
+                 parser: dict[str, Any], config: GameConfig = DEFAULT_CONFIG) -> dict[str, Any]:
+    """The run-level keys a resumed directory must share (:data:`rundir.RESUME_KEYS`)."""
+    import hashlib
+
+    kf_hash = None
+    if keyframes_file is not None:
+        kf_hash = hashlib.sha256(Path(keyframes_file).read_bytes()).hexdigest()[:16]
+    game = hashlib.sha256(config.model_dump_json().encode()).hexdigest()[:16]
+    return {"data_hash": dataset.content_hash(), "outcome_model_hash": model.hash,
+            "keyframe_seed": keyframe_seed, "keyframes_file": kf_hash,
+            "entropy_threshold": entropy_threshold, "parser": parser, "game_hash": game}
 
 
 def manifest(*, command: str, dataset: Dataset, model, keyframes: list[dict[str, Any]],
-             keyframe_seed: int, conditions: list[LLMCondition], references: list[str],
-             templates=None, specs=(), record_mode: str, offline: bool,
-             entropy_threshold: float) -> dict[str, Any]:
+             identity: dict[str, Any], conditions: dict[str, dict[str, Any]],
+             skipped: dict[str, str], record_mode: str, offline: bool,
+             data_path: Path | None = None, models: dict[str, Any] | None = None
+             ) -> dict[str, Any]:
     """The run manifest (what the run is, for reproduction and for resuming)."""
-    tmpl = {}
-    if templates is not None:
-        for s in sorted({c.strategy for c in conditions}):
-            info = templates.info(s)
-            tmpl[s] = {"version": info.version, "hash": templates.template_hash(s)}
     return {
+        **identity,
         "command": command,
         "code_version": __version__,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "data": {"name": dataset.name, "synthetic": bool(dataset.synthetic),
-                 "hash": dataset.content_hash(), "games": len(dataset)},
-        "data_hash": dataset.content_hash(),
-        "outcome_model_hash": model.hash,
+                 "hash": dataset.content_hash(), "games": len(dataset),
+                 "path": str(data_path) if data_path else None},
         "outcome_model": dict(getattr(model, "metadata", {}) or {}),
-        "entropy_threshold": entropy_threshold,
-        "keyframe_seed": keyframe_seed,
-        "keyframes": len(keyframes),
-        "references": references,
-        "conditions": [{"agent": c.agent, "model": c.model, "strategy": c.strategy,
-                        "mode": c.mode} for c in conditions],
-        "templates": tmpl,
-        "models": {s.name: {"litellm_model": s.litellm_model, "api_base": s.api_base,
-                            "params": s.params} for s in specs},
+        "keyframes": {"count": len(keyframes), "seed": identity["keyframe_seed"]},
+        "conditions": conditions,
+        "models": {n: s.describe() for n, s in (models or {}).items()},
+        "skipped": skipped,
         "record_mode": record_mode,
         "offline": offline,
     }
 
 
 __all__ = [
-    "DEFAULT_KEYFRAMES", "DEFAULT_RECORD_MODE", "LLMSetup", "default_data_path",
-    "ensure_default_data", "make_predictor", "manifest", "preflight", "prepare_data",
-    "select_keyframes",
+    "DEFAULT_KEYFRAMES", "DEFAULT_RECORD_MODE", "LLMSetup", "condition_entries",
+    "default_data_path", "ensure_default_data", "make_predictor", "manifest",
+    "model_description", "preflight", "prepare_data", "run_identity", "select_keyframes",
 ]
 
 

@@ -3,7 +3,8 @@
 One row per LLM condition (``<model>/<strategy>``) and per reference agent (``human``,
 ``hold``, ``robot-*``; ``model is None``). Each row carries p̄C and p̄F (Methods 4.2), their
 difference from the human baseline with the significance marks of Fig. 2, the action shares of
-Supp. Note 4, the protocol-violation rate, and provider usage.
+Supp. Note 4 (at the keyframe decisions, like the human reference: docs/decisions.md "Fig. S9
+reference"), the protocol-violation rate and provider usage (over every decision).
 
 Ranking rule (the paper's reading of Fig. 2: the best condition is the safest one that does not
 pay for safety with assertiveness):
@@ -29,6 +30,7 @@ from harness.stats.behaviour import (
     action_shares,
     group_by_agent,
     human_action_shares,
+    keyframe_decisions,
     transition_matrix,
     usage_summary,
     violation_rate,
@@ -72,6 +74,8 @@ class RunInfo(TypedDict, total=False):
     data_hash: str
     n_keyframes: int
     run_id: str
+    n_planned: int
+    skipped: dict[str, str]
 
 
 def dataset_line(run_info: RunInfo | None) -> str:
@@ -80,8 +84,8 @@ def dataset_line(run_info: RunInfo | None) -> str:
     parts = [f"data set: {info.get('data_name', 'unknown')}"]
     if info.get("synthetic"):
         parts.append("(synthetic human-proxy)")
-    if info.get("data_hash"):
-        parts.append(f"hash {info['data_hash']}")
+    if info.get("data_hash"):  # 12 hex digits name it; the full hash is in the JSON run info
+        parts.append("hash " + ", ".join(h.strip()[:12] for h in str(info["data_hash"]).split(",")))
     if info.get("n_keyframes") is not None:
         parts.append(f"{info['n_keyframes']} keyframes")
     if info.get("run_id"):
@@ -103,7 +107,8 @@ class LeaderboardRow:
     both have (paired test) or over all keyframes of each (unpaired); ``*_p`` the two-sided
     permutation p (Holm-adjusted when the leaderboard says so), ``*_mark`` stars + arrow of
     Fig. 2. The baseline's own comparison fields are ``None``. Usage fields are ``None`` for
-    reference agents.
+    reference agents; ``cost_usd`` is also ``None`` for a model whose price is unknown (its
+    ``calls`` are set: the reports show ``?``, JSON ``null``; unknown is never 0).
     """
 
     rank: int
@@ -141,6 +146,10 @@ class LeaderboardRow:
     latency_p50_s: float | None
     latency_p95_s: float | None
     tier: int = 1
+    n_planned: int | None = None
+    complete: bool = True
+    failed_decisions: int = 0
+    status: str = ""  # "incomplete (80 of 96 keyframes)", "skipped: <reason>", ...
 
 
 COLUMNS: tuple[str, ...] = tuple(f.name for f in fields(LeaderboardRow))
@@ -157,7 +166,8 @@ class Leaderboard:
         paired, holm, n_resamples, seed: how the tests were run.
         ablation: ``model -> adjacent-condition comparisons`` of Fig. 5a.
         transitions: ``agent -> human → agent transition matrix`` of Fig. S9.
-        human_shares: Acc / Con / Dec shares of the recorded humans at the decision points.
+        human_shares: Acc / Con / Dec shares of the recorded humans at the keyframes (the
+            balanced reference of Supp. Note 4; docs/decisions.md "Fig. S9 reference").
         scores: ``agent -> metric -> per-keyframe values`` (for the plots; not serialised).
     """
 
@@ -270,16 +280,26 @@ def _f(v: float) -> float | None:
 
 
 def rank_rows(rows: Sequence[LeaderboardRow], baseline: str) -> list[LeaderboardRow]:
-    """Assign ``tier`` and ``rank`` by the documented rule; returns the rows in rank order."""
+    """Assign ``tier`` and ``rank`` by the documented rule; returns the rows in rank order.
+
+    Skipped models (no results) come last, in tier 3."""
     for r in rows:
-        if r.agent == baseline:
+        if r.status.startswith("skipped"):
+            r.tier = 3
+        elif r.agent == baseline:
             r.tier = 1
         elif r.p_f_p is None or r.p_f_diff is None:
             r.tier = 2
         else:
             below = r.p_f_p < 0.05 and r.p_f_diff < 0
             r.tier = 2 if below else 1
-    ordered = sorted(rows, key=lambda r: (r.tier, r.p_c, -r.p_f, r.agent))
+
+    def key(r: LeaderboardRow):
+        pc = r.p_c if not math.isnan(r.p_c) else math.inf
+        pf = -r.p_f if not math.isnan(r.p_f) else math.inf
+        return (r.tier, pc, pf, r.agent)
+
+    ordered = sorted(rows, key=key)
     for i, r in enumerate(ordered, start=1):
         r.rank = i
     return ordered
@@ -288,12 +308,14 @@ def rank_rows(rows: Sequence[LeaderboardRow], baseline: str) -> list[Leaderboard
 def _human_shares(
     decisions: Sequence[DecisionRecord], baseline: str, by_agent: dict[str, list[DecisionRecord]]
 ) -> dict[str, float]:
+    """The human reference of Fig. S9: the recorded decisions at the keyframes (balanced 1:1:1
+    by the sampling of Methods 4.2), not the later decision points of the window."""
     if baseline in by_agent:
-        return action_shares(by_agent[baseline])
-    # the recorded human's class at each decision point, counted once per point
-    seen: dict[tuple[str, int], DecisionRecord] = {}
-    for d in decisions:
-        seen.setdefault((d.keyframe_id, d.decision_index), d)
+        return action_shares(keyframe_decisions(by_agent[baseline]))
+    # the recorded human's class at each keyframe, counted once per keyframe
+    seen: dict[str, DecisionRecord] = {}
+    for d in keyframe_decisions(decisions):
+        seen.setdefault(d.keyframe_id, d)
     return human_action_shares(seen.values())
 
 
@@ -309,6 +331,7 @@ def build_leaderboard(
     holm: bool = False,
     paired: bool = True,
     ablation: bool = True,
+    include_incomplete: bool = False,
 ) -> Leaderboard:
     """Build the ranked leaderboard of an open-loop run (Fig. 2 / Fig. 5a / Fig. S9).
 
@@ -324,6 +347,10 @@ def build_leaderboard(
             separately each model's ablation edges × metrics.
         paired: paired sign-flip tests on common keyframes (default) or unpaired tests.
         ablation: also run the adjacent-condition tests of Fig. 5a.
+        include_incomplete: test conditions that miss some of the run's planned keyframes
+            (``run_info['n_planned']``) too; by default they are marked incomplete and left
+            out of the comparisons (their keyframes are not a random subset: what is missing
+            is what failed or was not reached).
 
     Returns:
         The Leaderboard.
@@ -344,9 +371,12 @@ def build_leaderboard(
     base = by_agent[baseline]
     hum_shares = _human_shares(decs, baseline, dec_by_agent) if decs else {}
 
+    planned = info.get("n_planned")
+    incomplete = {a for a, per in by_agent.items()
+                  if planned is not None and len(per) < planned and a != baseline}
     comps: list[Comparison] = []
     for agent in sorted(by_agent):
-        if agent == baseline:
+        if agent == baseline or (agent in incomplete and not include_incomplete):
             continue
         for m in METRICS:
             c = compare_scores(
@@ -390,14 +420,14 @@ def build_leaderboard(
                 fields_[f"{key}_effect"] = _f(c.test.effect_size)
                 fields_[f"{key}_mark"] = c.stars + c.arrow
         ds = dec_by_agent.get(agent, [])
-        if ds:
-            sh = action_shares(ds)
-            vr: float | None = violation_rate(ds)
+        kds = keyframe_decisions(ds)
+        vr: float | None = violation_rate(ds) if ds else None  # every decision
+        if kds:
+            sh = action_shares(kds)  # Fig. S9's right nodes: the keyframe decisions
         elif agent == baseline and decs:
             sh = hum_shares
-            vr = None
         else:
-            sh, vr = {"acc": None, "con": None, "dec": None}, None
+            sh = {"acc": None, "con": None, "dec": None}
         if first.model is not None and ds:
             u = usage_summary(ds)
             usage = dict(calls=u.calls, tokens=u.tokens, cost_usd=u.cost_usd,
@@ -405,22 +435,44 @@ def build_leaderboard(
         else:
             usage = dict(calls=None, tokens=None, cost_usd=None, latency_p50_s=None,
                          latency_p95_s=None)
+        n_failed = sum(1 for d in ds if d.violation == "provider_error")
+        status = ""
+        if agent in incomplete:
+            status = f"incomplete ({len(per)} of {planned} keyframes)"
+            if not include_incomplete:
+                status += ": not tested"
+        if n_failed:
+            status = (status + "; " if status else "") + f"{n_failed} failed decisions"
         rows.append(
             LeaderboardRow(
                 rank=0, agent=agent, model=first.model, strategy=first.strategy,
                 n_keyframes=len(per), n_paired=n_paired, **fields_,
                 acc=_f(sh["acc"]), con=_f(sh["con"]), dec=_f(sh["dec"]), n_decisions=len(ds),
-                violation_rate=vr, **usage,
+                violation_rate=vr, **usage, n_planned=planned,
+                complete=agent not in incomplete, failed_decisions=n_failed, status=status,
             )
         )
+    for model, why in sorted((info.get("skipped") or {}).items()):
+        nan = float("nan")
+        rows.append(LeaderboardRow(
+            rank=0, agent=model, model=model, strategy=None, n_keyframes=0, n_paired=None,
+            p_c=nan, p_c_ci_low=nan, p_c_ci_high=nan, p_c_diff=None, p_c_diff_ci_low=None,
+            p_c_diff_ci_high=None, p_c_p=None, p_c_effect=None, p_c_mark="", p_f=nan,
+            p_f_ci_low=nan, p_f_ci_high=nan, p_f_diff=None, p_f_diff_ci_low=None,
+            p_f_diff_ci_high=None, p_f_p=None, p_f_effect=None, p_f_mark="", acc=None,
+            con=None, dec=None, n_decisions=0, violation_rate=None, calls=None, tokens=None,
+            cost_usd=None, latency_p50_s=None, latency_p95_s=None, n_planned=planned,
+            complete=False, status=f"skipped: {why}"))
     ordered = rank_rows(rows, baseline)
     abl = (
-        ablation_comparisons(res, paired=paired, n_resamples=n_resamples, seed=seed, n_boot=0,
+        ablation_comparisons([r for r in res if include_incomplete or r.agent not in incomplete],
+                             paired=paired, n_resamples=n_resamples, seed=seed, n_boot=0,
                              holm_correction=holm)
         if ablation else {}
     )
-    transitions = {a: transition_matrix(ds) for a, ds in sorted(dec_by_agent.items())
-                   if a != baseline}
+    transitions = {a: transition_matrix(keyframe_decisions(ds))
+                   for a, ds in sorted(dec_by_agent.items())
+                   if a != baseline and keyframe_decisions(ds)}
     return Leaderboard(
         rows=ordered, run_info=info, baseline=baseline, paired=paired, holm=holm,
         n_resamples=n_resamples, seed=seed, ablation=abl, transitions=transitions,
