@@ -26,6 +26,7 @@ os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
 from harness import exitcodes  # noqa: E402
 from harness.commands import closedloop as closedloop_cmds  # noqa: E402
 from harness.commands import data as data_cmds  # noqa: E402
+from harness.commands import distill as distill_cmds  # noqa: E402
 from harness.commands import leaderboard as leaderboard_cmds  # noqa: E402
 from harness.commands import models as models_cmds  # noqa: E402
 from harness.commands import norms as norms_cmds  # noqa: E402
@@ -131,6 +132,7 @@ app.command("match")(closedloop_cmds.match)
 app.command("tournament")(closedloop_cmds.tournament)
 app.command("humanai")(closedloop_cmds.humanai)
 app.command("parse")(parse_cmds.parse)
+app.add_typer(distill_cmds.app, name="distill", help="Distilled students and imitation agents (Supp. Note 5): from-run, from-data, train, evaluate, info.")
 app.add_typer(leaderboard_cmds.app, name="leaderboard")
 app.command("play")(web_cmds.play)
 app.command("view")(web_cmds.view)
