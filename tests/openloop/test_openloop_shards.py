@@ -113,3 +113,39 @@ def test_shards_combine_into_the_unsharded_run(tmp_path, monkeypatch):
               offline=True, data=DEMO / "data", keyframes_file=DEMO / "keyframes.csv",
               run_dir=parts[0], quiet=True, shard="2/3")
     assert out.exit_code == 2 and "shard" in out.messages[0]
+
+
+def _cli(*args):
+    from harness.cli import app
+
+    res = CliRunner().invoke(app, [str(a) for a in args])
+    return res.exit_code, res.output
+
+
+@pytestmark_demo
+def test_cli_shards_merge_into_the_unsharded_leaderboard(tmp_path, monkeypatch):
+    """The command-line path: ``harness run --shard 1/2`` and ``2/2``, ``harness merge``,
+    ``harness leaderboard`` of the merged directory = that of one unsharded run."""
+    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setenv("HARNESS_RUNS_DIR", str(tmp_path / "runs"))
+    monkeypatch.setattr(shards, "SHARD_CHUNK", 16)  # 48 keyframes: three chunks per agent
+    common = ["run", "--models", "mock-assertive", "--strategies", "hsn", "--references",
+              "human,hold", "--offline", "--data", DEMO / "data", "--keyframes-file",
+              DEMO / "keyframes.csv", "--quiet", "--workers", "1"]
+    code, out = _cli(*common, "--run-dir", tmp_path / "whole")
+    assert code == 0, out
+    for k in (1, 2):
+        code, out = _cli(*common, "--shard", f"{k}/2", "--run-dir", tmp_path / f"s{k}")
+        assert code == 0, out
+    halves = [read_run(tmp_path / f"s{k}") for k in (1, 2)]
+    assert all(0 < len(h.results) < len(read_run(tmp_path / "whole").results) for h in halves)
+    code, out = _cli("merge", tmp_path / "s1", tmp_path / "s2", "--out", tmp_path / "merged")
+    assert code == 0, out
+    assert "merged 2 run directories" in out and "note:" not in out
+    assert _results(read_run(tmp_path / "merged")) == _results(read_run(tmp_path / "whole"))
+    assert _board([tmp_path / "merged"]) == _board([tmp_path / "whole"])
+    # a missing shard is named; an existing output directory is refused in one line
+    code, out = _cli("merge", tmp_path / "s1", "--out", tmp_path / "half")
+    assert code == 0 and "note:" in out and "2/2" in out
+    code, out = _cli("merge", tmp_path / "s1", tmp_path / "s2", "--out", tmp_path / "merged")
+    assert code == 2 and "not empty" in out and "Traceback" not in out
