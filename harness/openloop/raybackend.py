@@ -155,8 +155,9 @@ def play_ray(runner: Runner, *, cfg, model: Any, llm, display: Callable[[], Any]
                 ready, _ = ray.wait(list(pending), num_returns=1)
                 shard = pending.pop(ready[0])
                 outcome = ray.get(ready[0])
-                for model_name, rec in outcome["cassette"]:
-                    writer.append_now(model_name, rec)  # before the results that used them
+                for model_name, rec in outcome["cassette"]:  # before the results using them
+                    if rec["key"] not in writer.cassette(model_name):  # two tasks, one key
+                        writer.append_now(model_name, rec)
                 if outcome["cassette"]:
                     writer.sync()
                 spent += outcome["spent"]
@@ -208,6 +209,12 @@ class _CollectingCassettes:
         if record["key"] not in idx:
             idx[record["key"]] = record
             self.records.append((model, record))
+
+    async def claim(self, model: str, key: str) -> dict | None:
+        return None  # one task: its client's in-flight table shares answers
+
+    def unclaim(self, model: str, key: str) -> None:
+        pass
 
     def close(self) -> None:
         pass

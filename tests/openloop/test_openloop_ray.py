@@ -1,0 +1,137 @@
+"""``harness run --backend ray`` on a local Ray instance: the results of one local process;
+the driver is the cassette's one writer; the concurrency limit holds across Ray tasks.
+
+Skipped when Ray is not installed (``pip install 'harness[ray]'``)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from harness.api import run
+from harness.providers.cassette import cassette_path, read_cassette
+from harness.providers.fake_server import FakeServer
+from harness.providers.gzlog import read_members
+
+REPO = Path(__file__).resolve().parents[2]
+DEMO = REPO / "cassettes" / "demo"
+
+ray = pytest.importorskip("ray", reason="Ray is not installed (pip install 'harness[ray]'): "
+                          "the --backend ray test needs it")
+pytestmark = pytest.mark.skipif(not (DEMO / "keyframes.csv").exists(), reason="no demo data")
+
+
+def records(run_dir: Path):
+    """Results and decisions, order- and chunk-free (what a run computed)."""
+    out = []
+    for name, key in (("results.jsonl", ("agent", "keyframe_id")),
+                      ("decisions.jsonl", ("agent", "keyframe_id", "decision_index"))):
+        rows = [json.loads(x) for x in (run_dir / name).read_text().splitlines()]
+        for r in rows:
+            r.pop("chunk")
+        out.append(sorted(rows, key=lambda r, key=key: tuple(r[k] for k in key)))
+    return out
+
+
+def _live_registry(tmp_path: Path, url: str, concurrency: int) -> Path:
+    p = tmp_path / "models.yaml"
+    p.write_text(f"""models:
+  - name: mock-assertive
+    litellm_model: openai/mock-assertive
+    api_base: {url}
+    api_key_env: null
+    params: {{temperature: 0.0, max_tokens: 64}}
+    prices: {{input: 0.0, output: 0.0}}
+    concurrency: {concurrency}
+    timeout_s: 10
+    mock: true
+""")
+    return p
+
+
+@pytest.fixture(scope="module")
+def local_ray(tmp_path_factory):
+    """One two-CPU local Ray instance for this module; its workers see the module's cache
+    and runs directories (Ray passes the environment of ``ray.init`` to its workers)."""
+    base = tmp_path_factory.mktemp("ray")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("HARNESS_CACHE_DIR", str(base / "cache"))
+        mp.setenv("HARNESS_RUNS_DIR", str(base / "runs"))
+        mp.setenv("LITELLM_LOCAL_MODEL_COST_MAP", "True")
+        mp.setenv("RAY_USAGE_STATS_ENABLED", "0")
+        if ray.is_initialized():
+            ray.shutdown()
+        from harness.openloop.raybackend import ray_init
+
+        ray_init(num_cpus=2)
+        yield
+        ray.shutdown()
+
+
+def test_ray_backend_gives_the_results_of_one_process(tmp_path, local_ray, monkeypatch):
+    from harness.openloop import raybackend
+
+    tasks: list[int] = []
+    play = raybackend.play_ray
+
+    def counted(*a, **k):
+        tasks.append(play(*a, **k))
+        return tasks[-1]
+
+    monkeypatch.setattr(raybackend, "play_ray", counted)
+    common = dict(models="mock-assertive", strategies="hsn",
+                  references="human,hold", offline=True, data=DEMO / "data",
+                  keyframes_file=DEMO / "keyframes.csv", quiet=True)
+    # each run its own reference-results cache: both play the reference agents
+    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "local-cache"))
+    local = run(run_dir=tmp_path / "local", workers=1, **common)
+    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "ray-cache"))
+    on_ray = run(run_dir=tmp_path / "ray", backend="ray", workers=3, **common)
+    assert local.exit_code == on_ray.exit_code == 0, (local.messages, on_ray.messages)
+    assert tasks == [3]  # human, hold, mock-assertive/hsn: one chunk each, three tasks
+    assert records(on_ray.run_dir) == records(local.run_dir)
+    assert len(records(local.run_dir)[0]) == 3 * 48
+    s_local = json.loads((local.run_dir / "summary.json").read_text())
+    s_ray = json.loads((on_ray.run_dir / "summary.json").read_text())
+    assert s_ray["calls"] == s_local["calls"] > 0
+    assert s_ray["per_agent"] == s_local["per_agent"]
+    # the same command resumes: nothing left to play, the same records
+    again = run(run_dir=tmp_path / "ray", backend="ray", **common)
+    assert again.exit_code == 0 and records(again.run_dir) == records(local.run_dir)
+    assert tasks == [3, 0]
+
+
+def test_ray_live_calls_one_writer_and_the_concurrency_limit(tmp_path, local_ray):
+    with FakeServer(latency_s=0.02) as srv:
+        reg = _live_registry(tmp_path, srv.base_url, concurrency=4)
+        out = run(models="mock-assertive", strategies="base", references="none",
+                  data=DEMO / "data", keyframes_file=DEMO / "keyframes.csv", keyframes=24,
+                  registry=reg,
+                  cassettes=tmp_path / "cas", run_dir=tmp_path / "live", use_cache=False,
+                  quiet=True, backend="ray", workers=2)
+        peak, requests = srv.stats.max_in_flight, srv.stats.requests
+    assert out.exit_code == 0, out.messages
+    assert 0 < peak <= 4  # the model's concurrency, split over the tasks that run at once
+    path = cassette_path(tmp_path / "cas", "mock-assertive")
+    recs = read_cassette(path)
+    assert len(recs) == len({r["key"] for r in recs}) == requests  # each answer once
+    assert len(read_members(path.read_bytes())) == 1  # the driver, the one writer
+    # a replay of that cassette (offline, one local process) gives the same records
+    replay = run(models="mock-assertive", strategies="base", references="none", offline=True,
+                 data=DEMO / "data", keyframes_file=DEMO / "keyframes.csv", keyframes=24,
+                 registry=reg,
+                 cassettes=tmp_path / "cas", run_dir=tmp_path / "replay", use_cache=False,
+                 quiet=True, workers=1)
+    assert replay.exit_code == 0, replay.messages
+    live_results, live_decisions = records(out.run_dir)
+    replay_results, replay_decisions = records(replay.run_dir)
+    assert replay_results == live_results
+
+    def answers(decisions):  # what was decided (not when or from where it came)
+        return [(d["agent"], d["keyframe_id"], d["decision_index"], d["raw_answer"],
+                 d["target_speed"], d["agent_class"], d["violation"]) for d in decisions]
+
+    assert answers(replay_decisions) == answers(live_decisions)
+    assert sum(d["source"] == "live" for d in live_decisions) == requests
