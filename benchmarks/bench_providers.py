@@ -1,6 +1,6 @@
 """Benchmark of the provider layer against the local fake server (prints figures; not a test).
 
-    python benchmarks/bench_providers.py [--quick] [--profile]
+    python benchmarks/bench_providers.py [--quick] [--profile] [--loop asyncio|uvloop|both]
 
 1. throughput at 500 ms latency, concurrency 32 (bound: 32 / 0.5 s = 64 calls/s);
 2. the harness's own CPU per call beyond litellm (request key, secrets scrub, cassette write
@@ -10,6 +10,9 @@
    mode (harness/providers/lite.py), and the whole ProviderClient; rounds interleaved, median;
 4. cassette replay throughput (target >= 5,000 calls/s);
 5. with --profile: cProfile of litellm.acompletion (lean off, then on), top entries.
+
+``--loop uvloop`` runs every section on uvloop's event loop (``pip install uvloop``), ``both``
+runs the chosen sections once on each, asyncio first.
 
 The fake server runs in a separate process so it does not share this process's GIL; CPU is
 this (client) process's ``time.process_time()``.
@@ -55,6 +58,12 @@ PROMPT = (
       "3.00, Distance to intersection: 9.0, Estimated time to intersection: 3.0]\n"
 )  # about 6.6 KB (1,650 tokens), like the paper's Base prompt with a full snapshot
 MODEL = "mock-constant"
+LOOP = {"run": asyncio.run, "name": "asyncio"}
+
+
+def arun(coro):
+    """Run ``coro`` on a new event loop of the chosen kind (``--loop``)."""
+    return LOOP["run"](coro)
 
 
 def prompt(i: int, run: str) -> RenderedPrompt:
@@ -157,8 +166,8 @@ def bench_throughput(tmp: Path, n: int) -> None:
     with ServerProcess(0.5) as srv:
         c = ProviderClient(registry(srv.url, 32), cassette_dir=tmp / "c1", cache_dir=tmp / "k1",
                            retry=RetryPolicy(max_attempts=1))
-        asyncio.run(run_client(c, 32, "warm"))
-        wall, cpu = asyncio.run(run_client(c, n, "tp"))
+        arun(run_client(c, 32, "warm"))
+        wall, cpu = arun(run_client(c, n, "tp"))
         c.close()
     rate = n / wall
     print(f"[1] 500 ms latency, concurrency 32, {n} calls: {rate:.1f} calls/s "
@@ -181,15 +190,15 @@ def bench_overhead(tmp: Path, n: int) -> None:
         for fsync in (False, True):
             c = ProviderClient(registry("http://127.0.0.1:9/v1", 64), cassette_dir=tmp / f"o{fsync}",
                                cache_dir=tmp / f"ok{fsync}", fsync=fsync)
-            asyncio.run(run_client(c, 50, "warm"))
-            wall, cpu = asyncio.run(run_client(c, n, f"ov{fsync}"))
+            arun(run_client(c, 50, "warm"))
+            wall, cpu = arun(run_client(c, n, f"ov{fsync}"))
             c.close()
             print(f"[2] harness CPU per live call beyond litellm (key + scrub + cache write + gzip "
                   f"cassette write{' + fsync' if fsync else ''} + retry loop): "
                   f"{1000 * cpu / n:.3f} ms CPU, {1000 * wall / n:.3f} ms wall (target < 2 ms)")
         c = ProviderClient(registry("http://127.0.0.1:9/v1", 64), cassette_dir=tmp / "onc",
                            use_cache=False, fsync=False)
-        wall, cpu = asyncio.run(run_client(c, n, "nocache"))
+        wall, cpu = arun(run_client(c, n, "nocache"))
         c.close()
         print(f"    same without the diskcache response cache: {1000 * cpu / n:.3f} ms CPU per call")
     finally:
@@ -205,15 +214,15 @@ def bench_clients(tmp: Path, n: int, rounds: int) -> None:
             c = ProviderClient(registry(srv.url, conc), cassette_dir=tmp / f"c3{tag}",
                                cache_dir=tmp / f"k3{tag}", retry=RetryPolicy(max_attempts=1), fsync=False)
             try:
-                return asyncio.run(run_client(c, n, tag))
+                return arun(run_client(c, n, tag))
             finally:
                 c.close()
 
         paths = {
-            "bare httpx.AsyncClient": lambda tag: asyncio.run(run_httpx(srv.url, n, conc, tag)),
-            "openai SDK (AsyncOpenAI)": lambda tag: asyncio.run(run_openai(srv.url, n, conc, tag)),
-            "litellm.acompletion, as shipped": lambda tag: asyncio.run(run_litellm(srv.url, n, conc, tag)),
-            "litellm.acompletion, lean mode": lambda tag: asyncio.run(run_litellm(srv.url, n, conc, tag)),
+            "bare httpx.AsyncClient": lambda tag: arun(run_httpx(srv.url, n, conc, tag)),
+            "openai SDK (AsyncOpenAI)": lambda tag: arun(run_openai(srv.url, n, conc, tag)),
+            "litellm.acompletion, as shipped": lambda tag: arun(run_litellm(srv.url, n, conc, tag)),
+            "litellm.acompletion, lean mode": lambda tag: arun(run_litellm(srv.url, n, conc, tag)),
             "ProviderClient (lean litellm)": client_run,
         }
         for name, fn in paths.items():  # warm every path once (imports, pools, price map)
@@ -251,7 +260,7 @@ def bench_replay(tmp: Path, n: int) -> None:
     c = ProviderClient(reg, cassette_dir=tmp / "replay", offline=True)
     c.cassette(MODEL)
     load = time.perf_counter() - t0
-    wall, _ = asyncio.run(run_client(c, n, "rp"))
+    wall, _ = arun(run_client(c, n, "rp"))
     print(f"[4] cassette replay, {n} calls ({mb:.2f} MB gzip file, loaded once in {load:.2f} s): "
           f"{n / wall:,.0f} calls/s (target >= 5,000)")
 
@@ -260,10 +269,10 @@ def bench_profile(n: int) -> None:
     with ServerProcess(0.02) as srv:
         for lean in (False, True):
             (enable_lean_mode if lean else disable_lean_mode)()
-            asyncio.run(run_litellm(srv.url, 64, 64, f"pw{lean}"))
+            arun(run_litellm(srv.url, 64, 64, f"pw{lean}"))
             pr = cProfile.Profile()
             pr.enable()
-            asyncio.run(run_litellm(srv.url, n, 64, f"pp{lean}"))
+            arun(run_litellm(srv.url, n, 64, f"pp{lean}"))
             pr.disable()
             out = io.StringIO()
             st = pstats.Stats(pr, stream=out)
@@ -281,10 +290,24 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="fewer calls")
     ap.add_argument("--profile", action="store_true", help="also profile litellm's path")
     ap.add_argument("--only", choices=["1", "2", "3", "4", "5"], help="one section")
+    ap.add_argument("--loop", choices=["asyncio", "uvloop", "both"], default="asyncio")
     a = ap.parse_args()
     q = a.quick
     print(f"python {sys.version.split()[0]}, {os.cpu_count()} CPUs; litellm {_version('litellm')}, "
           f"openai {_version('openai')}, httpx {_version('httpx')}")
+    loops = ["asyncio", "uvloop"] if a.loop == "both" else [a.loop]
+    for name in loops:
+        if name == "uvloop":
+            import uvloop
+
+            LOOP.update(run=uvloop.run, name=f"uvloop {_version('uvloop')}")
+        else:
+            LOOP.update(run=asyncio.run, name="asyncio")
+        print(f"--- event loop: {LOOP['name']}")
+        sections_run(a, q)
+
+
+def sections_run(a, q: bool) -> None:
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         sections = {
