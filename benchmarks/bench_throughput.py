@@ -30,6 +30,7 @@ import io
 import json
 import os
 import pstats
+import resource
 import shutil
 import subprocess
 import sys
@@ -45,13 +46,21 @@ def load() -> str:
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
+LAST_CPU = {"s": 0.0}
+CPU_PER_CALL: dict[int, list[float]] = {}  # ms of CPU (whole command, all processes) per call
+
+
 def harness(args: list[str], env: dict[str, str], *, prefix: list[str] | None = None
             ) -> float:
-    """Run the CLI from the repository root; return its wall time (s)."""
+    """Run the CLI from the repository root; return its wall time (s). The CPU time of the
+    command and its worker processes (user + system) is left in ``LAST_CPU["s"]``."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.monotonic()
     p = subprocess.run([sys.executable, *(prefix or []), "-m", "harness.cli", *args], env=env,
                        cwd=REPO, capture_output=True, text=True)
     wall = time.monotonic() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    LAST_CPU["s"] = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
     if p.returncode != 0:
         print(p.stdout[-3000:], p.stderr[-3000:], sep="\n")
         raise SystemExit(f"harness {' '.join(args)} exited {p.returncode}")
@@ -110,6 +119,7 @@ def live_rate(env: dict[str, str], work: Path, tag: str, *, keyframes: int, conc
              "--no-cache", "--concurrency", str(concurrency), "--workers", str(workers),
              "--quiet", "--run-dir", str(run_dir)], env)
     s = json.loads((run_dir / "summary.json").read_text())
+    CPU_PER_CALL.setdefault(workers, []).append(1000 * LAST_CPU["s"] / max(s["calls"], 1))
     return s["calls"] / s["wall_s"], s["calls"]
 
 
@@ -117,6 +127,7 @@ def bench_workers(a, env: dict[str, str], work: Path) -> None:
     ensure_data(env, work)
     for latency, conc in ((0.5, 32), (0.02, 64)):
         rates: dict[int, list[float]] = {1: [], a.workers: []}
+        CPU_PER_CALL.clear()
         calls = 0
         with Server(latency, env):
             live_rate(env, work, "warm", keyframes=16, concurrency=conc, workers=1)
@@ -134,7 +145,9 @@ def bench_workers(a, env: dict[str, str], work: Path) -> None:
         print(f"    --workers 1: {one:6.1f} calls/s = {100 * one / bound:5.1f} % of the bound")
         print(f"    --workers {a.workers}: {many:6.1f} calls/s = {100 * many / bound:5.1f} % of "
               f"the bound = {many / one:.2f}x one process")
-        print(f"    all rounds: {json.dumps({w: [round(x, 1) for x in v] for w, v in rates.items()})}")
+        print(f"    all rounds: {json.dumps({w: [round(x, 1) for x in v] for w, v in rates.items()})}"
+              "; CPU per call, whole command with its workers (ms): "
+              f"{json.dumps({w: [round(x, 1) for x in v] for w, v in CPU_PER_CALL.items()})}")
 
 
 def replay_cassette(env: dict[str, str], work: Path, keyframes: int) -> Path:
@@ -155,16 +168,18 @@ def bench_replay(a, env: dict[str, str], work: Path) -> None:
     cas = replay_cassette(env, work, a.replay_keyframes)
     common = ["run", "--models", "mock-assertive", "--strategies", "hsn", "--keyframes", n,
               "--references", "none", "--offline", "--cassettes", str(cas), "--quiet"]
-    walls = {}
+    walls, cpus = {}, {}
     for w in (None, 1):
         run_dir = work / "runs" / f"replay-{w}"
         shutil.rmtree(run_dir, ignore_errors=True)
         walls[w] = harness([*common, *([] if w is None else ["--workers", str(w)]),
                             "--run-dir", str(run_dir)], env)
+        cpus[w] = LAST_CPU["s"]
     s = json.loads((work / "runs" / "replay-None" / "summary.json").read_text())
     print(f"[2] full-size replay, mock-assertive x HSN, {n} keyframes, {s['calls']} decisions "
-          f"from the cassette: {walls[None]:.1f} s (default workers), {walls[1]:.1f} s "
-          f"(--workers 1), whole command (target < 30 s)")
+          f"from the cassette, whole command (target < 30 s): {walls[None]:.1f} s wall, "
+          f"{cpus[None]:.1f} s CPU (default workers); {walls[1]:.1f} s wall, {cpus[1]:.1f} s "
+          f"CPU (--workers 1)")
     if a.profile:
         prof = work / "replay.prof"
         run_dir = work / "runs" / "replay-prof"
@@ -187,9 +202,11 @@ def bench_first_run(a, env: dict[str, str], work: Path) -> None:
     env = environment(cold)  # nothing generated, nothing cached
     args = ["run", "--models", "all", "--strategies", "hsn", "--quiet"]
     t_cold = harness([*args, "--run-dir", str(cold / "runs" / "cold")], env)
+    c_cold = LAST_CPU["s"]
     t_warm = harness([*args, "--run-dir", str(cold / "runs" / "warm")], env)
-    print(f"[3] harness run --models all --strategies hsn, no keys: cold {t_cold:.1f} s "
-          f"(target < 90 s), warm {t_warm:.1f} s (target < 10 s)")
+    print(f"[3] harness run --models all --strategies hsn, no keys: cold {t_cold:.1f} s wall "
+          f"({c_cold:.1f} s CPU; target < 90 s), warm {t_warm:.1f} s wall ({LAST_CPU['s']:.1f} "
+          f"s CPU; target < 10 s)")
 
 
 def main() -> None:
