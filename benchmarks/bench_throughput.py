@@ -127,10 +127,10 @@ def bench_workers(a, env: dict[str, str], work: Path) -> None:
     ensure_data(env, work)
     for latency, conc in ((0.5, 32), (0.02, 64)):
         rates: dict[int, list[float]] = {1: [], a.workers: []}
-        CPU_PER_CALL.clear()
         calls = 0
         with Server(latency, env):
             live_rate(env, work, "warm", keyframes=16, concurrency=conc, workers=1)
+            CPU_PER_CALL.clear()
             for r in range(a.rounds):
                 for w in rates:
                     rate, calls = live_rate(env, work, f"w{w}-{r}", keyframes=a.live_keyframes,

@@ -108,12 +108,13 @@ def to_html(lb: Leaderboard, sort: str | None = None, figures: bool = True,
     parts += ["<h2>Leaderboard</h2>", _table(lb, rows, viewer_url)]
 
     by_agent: dict[str, LeaderboardRow] = {r.agent: r for r in lb.rows}
-    models = sorted({r.model for r in lb.rows if r.model is not None})
+    # rows without scores (a skipped model: no key, no cassette) have no figure
+    models = sorted({r.model for r in lb.rows if r.model is not None and r.agent in lb.scores})
     cap = _caption(lb)
     if figures and lb.baseline in lb.scores:
         parts.append("<h2>Open-loop performance vs the human baseline (Fig. 2)</h2>")
         for model in models:
-            agents = sorted((r for r in lb.rows if r.model == model),
+            agents = sorted((r for r in lb.rows if r.model == model and r.agent in lb.scores),
                             key=lambda r: strategy_sort_key(r.strategy))
             conds = [(lb.baseline, label(None, lb.baseline), lb.scores[lb.baseline])]
             conds += [(r.agent, label(r.strategy, r.agent), lb.scores[r.agent]) for r in agents]
@@ -122,7 +123,8 @@ def to_html(lb: Leaderboard, sort: str | None = None, figures: bool = True,
                 marks[(r.agent, "collision_probability")] = r.p_c_mark
                 marks[(r.agent, "first_passage_probability")] = r.p_f_mark
             parts.append(_img(fig2_panel(model, conds, marks, cap), f"Fig. 2 panel {model}"))
-        refs = [r for r in lb.rows if r.model is None and r.agent != lb.baseline]
+        refs = [r for r in lb.rows
+                if r.model is None and r.agent != lb.baseline and r.agent in lb.scores]
         if refs:
             conds = [(lb.baseline, label(None, lb.baseline), lb.scores[lb.baseline])]
             conds += [(r.agent, r.agent, lb.scores[r.agent]) for r in refs]

@@ -72,3 +72,18 @@ def test_markdown_escapes_stars(board):
 def test_unknown_format(board):
     with pytest.raises(ValueError, match="unknown format"):
         render(board, "pdf")
+
+
+def test_skipped_model_rows_render_in_every_format(run):
+    """``harness run --models all`` without keys: the skipped models are rows without scores;
+    the HTML report draws the figures of the others (it once raised KeyError on them)."""
+    results, decisions = run
+    lb = build_leaderboard(results, decisions, n_resamples=200, n_boot=0, ablation=False,
+                           run_info={"data_name": "synthetic-population-v1", "synthetic": True,
+                                     "skipped": {"deepseek-v4-flash": "missing DEEPSEEK_API_KEY"}})
+    row = next(r for r in lb.rows if r.agent.startswith("deepseek-v4-flash"))
+    assert row.status.startswith("skipped") and row.agent not in lb.scores
+    for fmt in ("table", "md", "csv", "json", "html"):
+        text = render(lb, fmt)
+        assert "deepseek-v4-flash" in text
+    assert render(lb, "html").count("data:image/png;base64,") >= 2  # the others' Fig. 2 panels
