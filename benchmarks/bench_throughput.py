@@ -2,6 +2,7 @@
 
     python benchmarks/bench_throughput.py [--only workers|replay|first-run] [--profile]
         [--workdir DIR] [--live-keyframes 512] [--replay-keyframes 6924] [--workers 2]
+        [--rounds 1] [--case 500ms|20ms]
 
 Every figure is one ``harness run`` command line (a subprocess, as a user runs it):
 
@@ -126,6 +127,8 @@ def live_rate(env: dict[str, str], work: Path, tag: str, *, keyframes: int, conc
 def bench_workers(a, env: dict[str, str], work: Path) -> None:
     ensure_data(env, work)
     for latency, conc in ((0.5, 32), (0.02, 64)):
+        if a.case and f"{latency * 1000:.0f}ms" != a.case:
+            continue
         rates: dict[int, list[float]] = {1: [], a.workers: []}
         calls = 0
         with Server(latency, env):
@@ -218,6 +221,7 @@ def main() -> None:
     ap.add_argument("--replay-keyframes", type=int, default=6924)
     ap.add_argument("--workers", type=int, default=2, help="the worker count beside 1")
     ap.add_argument("--rounds", type=int, default=1)
+    ap.add_argument("--case", choices=["500ms", "20ms"], help="workers: one latency only")
     a = ap.parse_args()
     work = a.workdir or Path(tempfile.mkdtemp(prefix="bench-throughput-"))
     work.mkdir(parents=True, exist_ok=True)
