@@ -1,8 +1,9 @@
-"""The event loop of a run's processes: asyncio's, or uvloop's when it is installed.
+"""The event loop of a run's processes: asyncio's, or uvloop's when asked for.
 
-uvloop (``pip install 'harness[fast]'``) runs the same coroutines on libuv; it is used when
-it can be imported unless ``HARNESS_UVLOOP=0`` (docs/benchmarks.md has the figures that
-decided it).
+uvloop (``pip install uvloop``) runs the same coroutines on libuv. It is opt-in
+(``HARNESS_UVLOOP=1``): measured on a whole live run it saved about 3 % of the CPU per call
+and no calls/s beyond the noise (docs/benchmarks.md, "uvloop"), too little to make it a
+dependency or the default.
 """
 
 from __future__ import annotations
@@ -13,32 +14,33 @@ from collections.abc import Coroutine
 from typing import Any, TypeVar
 
 T = TypeVar("T")
-#: Environment switch: ``0`` never uses uvloop, ``1`` requires it, unset uses it if present.
+#: Environment switch: ``1`` runs on uvloop (it must be installed); unset or ``0``: asyncio.
 UVLOOP_ENV = "HARNESS_UVLOOP"
 
 
 def uvloop_module() -> Any:
-    """The uvloop module when it is to be used, else ``None``.
+    """The uvloop module when it is to be used (``HARNESS_UVLOOP=1``), else ``None``.
 
     Raises:
         ImportError: ``HARNESS_UVLOOP=1`` and uvloop is not installed.
     """
-    want = os.environ.get(UVLOOP_ENV, "")
-    if want == "0":
+    if os.environ.get(UVLOOP_ENV, "").strip().lower() not in ("1", "true", "yes"):
         return None
     try:
         import uvloop
     except ImportError:
-        if want == "1":
-            raise ImportError(f"{UVLOOP_ENV}=1 but uvloop is not installed "
-                              "(pip install 'harness[fast]')") from None
-        return None
+        raise ImportError(f"{UVLOOP_ENV}=1 but uvloop is not installed (pip install uvloop)"
+                          ) from None
     return uvloop
 
 
 def run_loop(coro: Coroutine[Any, Any, T]) -> T:
-    """Run ``coro`` to completion on a new event loop (uvloop's when available)."""
-    uv = uvloop_module()
+    """Run ``coro`` to completion on a new event loop (uvloop's with ``HARNESS_UVLOOP=1``)."""
+    try:
+        uv = uvloop_module()
+    except ImportError:
+        coro.close()  # never started: no "never awaited" warning
+        raise
     if uv is not None:
         return uv.run(coro)
     return asyncio.run(coro)
