@@ -24,9 +24,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from harness import exitcodes
 from harness.openloop.config import ConfigError, RunConfig, make_config
-
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_BUDGET = 0, 1, 2, 3
 
 
 @dataclass
@@ -34,8 +33,9 @@ class RunOutcome:
     """What :func:`run` returns.
 
     Attributes:
-        exit_code: 0 ok, 1 a condition failed or was interrupted, 2 a usage error, 3 the
-            budget stopped live calls.
+        exit_code: :mod:`harness.exitcodes`: ``OK``, ``FAILED`` (a condition failed or the
+            run was interrupted), ``USAGE`` (invalid input) or ``BUDGET`` (``--max-cost``
+            stopped the live calls).
         run_dir: the run directory (``None`` if the run never started).
         leaderboard: the ranked leaderboard (``None`` on failure before it).
         stats: the run's counters.
@@ -121,7 +121,7 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
     err = console if console is not None else Console(quiet=True)
     con = err if not cfg.quiet else Console(quiet=True)
     t0 = time.monotonic()
-    out = RunOutcome(EXIT_OK)
+    out = RunOutcome(exitcodes.OK)
     command = command or "harness.run(" + ", ".join(
         f"{k}={v!r}" for k, v in cfg.model_dump(exclude_defaults=True).items()) + ")"
 
@@ -140,10 +140,13 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
     from harness.providers.cassette import default_cassette_dir
     from harness.providers.registry import load_registry, select_models
 
-    def fail(msg: str, code: int = EXIT_USAGE) -> RunOutcome:
+    def fail(msg: str, code: int = exitcodes.USAGE) -> RunOutcome:
         out.exit_code = code
         out.messages.append(msg)
-        err.print(f"[red]error:[/] {msg}", markup=True, highlight=False)
+        from rich.markup import escape
+
+        # one line however long (soft_wrap), and a message's brackets are not markup
+        err.print(f"[red]error:[/] {escape(msg)}", highlight=False, soft_wrap=True)
         return out
 
     # ---- selections (fail fast on typos, before any heavy work) ----------------------------
@@ -154,7 +157,9 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
         reg = load_registry(cfg.registry)
         specs = [] if cfg.models.strip().lower() == "none" else select_models(reg, cfg.models)
         treg = load_templates(cfg.templates)
-        strats = resolve_strategies(cfg.strategies, treg) if specs else []
+        strats = resolve_strategies(cfg.strategies, treg)  # a typo is refused even with no models
+        if not specs:
+            strats = []
     except (ValueError, KeyError, FileNotFoundError, OSError) as exc:
         return fail(str(exc).strip("'\""))
     cassette_dir = Path(cfg.cassettes) if cfg.cassettes else default_cassette_dir()
@@ -328,15 +333,15 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
         out.messages.append("interrupted")
         err.print("[yellow]interrupted: finished chunks are saved; run the same command to "
                   "resume.[/]")
-        out.exit_code = EXIT_FAILED
+        out.exit_code = exitcodes.FAILED
     except Exception as exc:  # a worker pool or cluster that failed: the chunks are saved
         from harness.openloop.workers import WorkerError
 
         if not isinstance(exc, WorkerError | ImportError | ConnectionError):
             raise
         out.messages.append(str(exc))
-        err.print(f"[red]error:[/] {exc}", highlight=False)
-        out.exit_code = EXIT_FAILED
+        err.print(f"[red]error:[/] {exc}", highlight=False, soft_wrap=True)
+        out.exit_code = exitcodes.FAILED
     finally:
         from harness.openloop.runner import write_summary
 
@@ -346,11 +351,12 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
     for agent, why in runner.stats.failed.items():
         out.messages.append(f"{agent}: {why}")
         if agent == "__budget__":
-            err.print(f"[yellow]stopped:[/] {why}")
-            out.exit_code = max(out.exit_code, EXIT_BUDGET)
+            err.print(f"[yellow]stopped:[/] {why}", soft_wrap=True)
+            out.exit_code = max(out.exit_code, exitcodes.BUDGET)
         else:
-            err.print(f"[red]{agent} failed:[/] {why}", highlight=False)
-            out.exit_code = EXIT_FAILED if out.exit_code != EXIT_BUDGET else out.exit_code
+            err.print(f"[red]{agent} failed:[/] {why}", highlight=False, soft_wrap=True)
+            if out.exit_code != exitcodes.BUDGET:
+                out.exit_code = exitcodes.FAILED
 
     # ---- leaderboard -----------------------------------------------------------------------
     try:
@@ -386,7 +392,7 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
         out.messages.append(f"leaderboard failed: {exc}")
         err.print(f"[red]leaderboard failed:[/] {type(exc).__name__}: {exc}; results are in "
                   f"{rd.path}")
-        out.exit_code = out.exit_code or EXIT_FAILED
+        out.exit_code = out.exit_code or exitcodes.FAILED
     return out
 
 

@@ -34,9 +34,6 @@ def _run_args(*extra: str) -> list[str]:
     return ["run", "--offline", "--data", DEMO, "--keyframes-file", KEYFRAMES, *extra]
 
 
-_WRAPS = pytest.mark.xfail(strict=True, reason="harness.api.run prints its errors through a "
-                           "rich console that wraps long lines (integrator: soft_wrap=True)")
-
 #: (id, argv with {placeholders}, exit code, substrings the one line must contain)
 MISTAKES = [
     ("unknown option", ["--versio"], exitcodes.USAGE, ["--versio", "--version"]),
@@ -92,9 +89,10 @@ MISTAKES = [
     ("run: record mode", _run_args("--record-mode", "bogus"), exitcodes.USAGE,
      ["--record-mode"]),
     ("run: negative budget", _run_args("--max-cost", "-1"), exitcodes.USAGE, ["--max-cost"]),
-    pytest.param("run: unknown model", _run_args("--models", "mock-asertive"), exitcodes.USAGE,
-                 ["mock-asertive", "did you mean 'mock-assertive'"], marks=_WRAPS,
-                 id="run: unknown model"),
+    ("run: unknown model", _run_args("--models", "mock-asertive"), exitcodes.USAGE,
+     ["mock-asertive", "did you mean 'mock-assertive'"]),
+    ("run: unknown strategy, no models", _run_args("--models", "none", "--strategies", "bogus"),
+     exitcodes.USAGE, ["'bogus'"]),
 ]
 
 
@@ -122,7 +120,7 @@ def test_exit_codes_are_the_documented_ones():
     import harness.api as api
 
     assert (exitcodes.OK, exitcodes.FAILED, exitcodes.USAGE, exitcodes.BUDGET) == (0, 1, 2, 3)
-    assert (api.EXIT_OK, api.EXIT_FAILED, api.EXIT_USAGE, api.EXIT_BUDGET) == (0, 1, 2, 3)
+    assert api.exitcodes is exitcodes  # the library returns the same codes, defined once
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
     section = readme.split("## Exit codes", 1)[1].split("\n## ", 1)[0]
     for code in exitcodes.MEANINGS:

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import click
 import typer
+
+from harness import exitcodes
 
 
 def run(
@@ -99,16 +100,25 @@ def run(
     err = console(stderr=True)
     try:
         if config_file is not None:
-            given = {k: v for k, v in values.items()
-                     if ctx.get_parameter_source(_param(k)) == click.core.ParameterSource.COMMANDLINE}
+            given = {k: v for k, v in values.items() if _on_command_line(ctx, _param(k))}
             cfg = load_config_file(config_file, given)
         else:
             cfg = make_config(values)
     except ConfigError as exc:
-        err.print(f"[red]error:[/] {exc}", highlight=False)
-        raise typer.Exit(2) from None
+        from harness.commands.common import fail
+
+        fail(exc, exitcodes.USAGE)
     outcome = run_api(cfg, console=err, command=command_line())
     raise typer.Exit(outcome.exit_code)
+
+
+def _on_command_line(ctx: typer.Context, name: str) -> bool:
+    """Whether option ``name`` was given on the command line (not a default or the file).
+
+    typer bundles its own click, so its ``ParameterSource`` is not ``click``'s: compare the
+    source by name."""
+    source = ctx.get_parameter_source(name)
+    return source is not None and source.name == "COMMANDLINE"
 
 
 def _param(field: str) -> str:
