@@ -232,6 +232,18 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
             table.add_row(r.model, r.credentials, str(r.coverage), f"[{style}]{r.mode}[/]",
                           f"{r.planned_calls:,}", cost, r.reason)
         con.print(table)
+        unbounded = []
+        if cfg.max_cost is not None:  # docs/openloop.md "Preflight"
+            from harness.providers.accounting import price_known
+
+            live_models = {r.model for r in rows if r.mode == "live"}
+            unbounded = [s.name for s in specs if s.name in live_models and not price_known(s)]
+        if unbounded:
+            out.messages.append(f"--max-cost cannot bound {', '.join(unbounded)}")
+            err.print(f"[yellow]warning:[/] --max-cost {cfg.max_cost:g} USD cannot bound "
+                      f"{', '.join(unbounded)}: the price is unknown (in neither the registry's "
+                      "prices nor litellm's price map), so those calls' cost is not counted",
+                      highlight=False, soft_wrap=True)
         skipped = {r.model: r.reason for r in rows if r.mode == "skip"}
         if skipped and cfg.strict:
             return fail(f"--strict and {len(skipped)} model(s) skipped: "

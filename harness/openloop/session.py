@@ -151,7 +151,7 @@ class LLMSetup:
             self.spend = Spend()
         self._metered = hasattr(self.client, "meter")
         if self._metered:  # spend counted the moment an answer arrives
-            self.client.meter = lambda model, usd: self.spend.add(usd)
+            self.client.meter = lambda model, usd: self.spend.add(usd or 0.0)  # None: unknown
         if self.max_cost is not None and hasattr(self.client, "gate"):
             # checked again when an attempt holds its slot: calls queued behind the
             # concurrency limit do not start once the budget is spent
@@ -211,12 +211,12 @@ class LLMSetup:
         if completion.source == "live":
             st.live_calls += 1
             c.live_calls += 1
-            cost = u.cost_usd + u.failed_cost_usd
+            cost = (u.cost_usd or 0.0) + u.failed_cost_usd
             st.cost_usd += cost
             c.cost_usd += cost
             if not self._metered:
                 self.spend.add(cost)
-            if getattr(completion, "cost_unknown", False):
+            if u.cost_usd is None:  # the model's price is unknown: so is the total
                 st.cost_unknown = c.cost_unknown = True
         if parsed.violation:
             st.violations += 1

@@ -38,6 +38,21 @@ def cost_usd(spec: ModelSpec, resp: Any, prompt_tokens: int,
         return None, False
 
 
+def price_known(spec: ModelSpec) -> bool:
+    """Whether a model's cost can be counted: it has registry ``prices`` or litellm's price map
+    knows its input and output prices."""
+    if spec.prices is not None:
+        return True
+    from harness.providers.lite import litellm_module
+
+    try:
+        info = litellm_module().get_model_info(spec.litellm_model)
+    except Exception:  # noqa: BLE001 - not in litellm's price map
+        return False
+    return info.get("input_cost_per_token") is not None \
+        and info.get("output_cost_per_token") is not None
+
+
 class PriceBook:
     """Tells litellm the registry's prices once per litellm model id, so its own per-call
     cost lookup succeeds fast instead of failing through its exception path."""

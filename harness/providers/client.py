@@ -270,7 +270,7 @@ class ProviderClient:
         usage = Usage(
             prompt_tokens=int(u.get("prompt_tokens") or 0),
             completion_tokens=int(u.get("completion_tokens") or 0),
-            cost_usd=float(rec.get("cost_usd") or 0.0),
+            cost_usd=None if rec.get("cost_usd") is None else float(rec["cost_usd"]),  # unknown
             latency_s=float(rec.get("latency_s") or 0.0),
             retries=int(rec.get("retries") or 0) if live else 0,
             failed_cost_usd=float(rec.get("failed_cost_usd") or 0.0) if live else 0.0,

@@ -181,3 +181,14 @@ def test_identical_concurrent_failure_propagates(make_client):
 
         outs = run(go())
         assert all(isinstance(o, ProviderBadRequestError) for o in outs) and srv.stats.requests == 1
+
+
+def test_an_unknown_price_is_none_live_and_replayed(server, make_client, tmp_path):
+    """No registry prices and not in litellm's price map: the cost is unknown (None), not 0,
+    both live and from the cassette (docs/decisions.md "Unknown prices")."""
+    reg = make_registry(server.base_url, prices=None, litellm_model="openai/mock-unpriced-x")
+    live = run(make_client(reg, cache_dir=tmp_path / "c1").complete(M, make_prompt(), meta={}))
+    assert live.source == "live" and live.usage.cost_usd is None
+    again = run(make_client(reg, cache_dir=tmp_path / "c2", offline=True).complete(
+        M, make_prompt(), meta={}))
+    assert again.source == "cassette" and again.usage.cost_usd is None
