@@ -9,9 +9,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 #: Outside-the-repository references: the design notes and the shared directory.
 PATTERN = re.compile(r"DESIGN\.md|\.\./shared|/work/shared")
-#: Files another helper owns, fixed at integration (see the polish report); each must still
-#: hold the reference, so that this list cannot go stale.
-PENDING = {"harness/openloop/rollout.py"}
+#: Files allowed to hold such a reference for now (none: the test covers every file); each
+#: must still hold the reference, so that this list cannot go stale.
+PENDING: set[str] = set()
 
 
 def _files():

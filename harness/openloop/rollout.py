@@ -55,7 +55,7 @@ CON_THRESHOLD = 0.05  # |residual| / v_max below which a decision is Con (Supp. 
 
 
 def action_class(residual_over_vmax) -> np.ndarray:
-    """Acc / Con / Dec of (target - current) / v_max (Supp. Note 5.3; DESIGN.md)."""
+    """Acc / Con / Dec of (target - current) / v_max (Supp. Note 5.3; docs/decisions.md "Agent decision class")."""
     r = np.asarray(residual_over_vmax, float)
     return np.where(np.abs(r) < CON_THRESHOLD, "con", np.where(r > 0, "acc", "dec"))
 

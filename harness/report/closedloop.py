@@ -68,9 +68,15 @@ def _test_marks(rep: ClosedLoopReport) -> dict[tuple[str, str], str]:
     return {(t.left, t.metric): t.stars for t in rep.tests}
 
 
-def to_markdown(rep: ClosedLoopReport) -> str:
-    """Markdown: settings, ranking with the adjacent tests, joint matrix, self-play."""
-    out = [f"# {rep.title}", "", f"> **{rep.disclaimer}**", ""]
+def to_markdown(rep: ClosedLoopReport, disclaimer: bool = True) -> str:
+    """Markdown: settings, ranking with the adjacent tests, joint matrix, self-play.
+
+    Args:
+        rep: the report.
+        disclaimer: open and close with the disclaimer (:func:`to_html` shows it once
+            itself).
+    """
+    out = [f"# {rep.title}", ""] + ([f"> **{rep.disclaimer}**", ""] if disclaimer else [])
     out += [f"- {k}: {v}" for k, v in rep.settings.items()]
     out += ["", "## Ranking (mean self-score; Welch's t-test against the next row)", "",
             "| # | policy | n | self-score | vs next | total score | vs next | collisions | "
@@ -102,7 +108,8 @@ def to_markdown(rep: ClosedLoopReport) -> str:
                 "| policy | pedestrian | vehicle | total | n |", "|---|---|---|---|---|"]
         out += [f"| {s.name} | {s.ped_mean:.2f} | {s.veh_mean:.2f} | {s.total_mean:.2f} | "
                 f"{s.n} |" for s in rep.self_play]
-    out += ["", f"_{rep.disclaimer}_", ""]
+    if disclaimer:
+        out += ["", f"_{rep.disclaimer}_", ""]
     return "\n".join(out)
 
 
@@ -324,10 +331,12 @@ def self_play_figure(sp: list[SelfPlay], disclaimer: str) -> bytes:
 
 
 def to_html(rep: ClosedLoopReport, figures: bool = True) -> str:
-    """One self-contained page: disclaimer, settings, ranking, figures."""
+    """One self-contained page: the disclaimer (once, at the top), settings, ranking,
+    figures."""
     import markdown_it  # rich depends on markdown-it-py
 
-    body = markdown_it.MarkdownIt("commonmark").enable("table").render(to_markdown(rep))
+    body = markdown_it.MarkdownIt("commonmark").enable("table").render(
+        to_markdown(rep, disclaimer=False))
     parts = ["<!DOCTYPE html><html lang=en><head><meta charset=utf-8>",
              f"<title>{html.escape(rep.title)}</title><style>{_CSS}</style></head><body>",
              f'<div class="disclaimer">{html.escape(rep.disclaimer)}</div>', body]

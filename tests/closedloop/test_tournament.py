@@ -75,7 +75,9 @@ def test_cli_writes_reports(tmp_path):
     rep = json.loads((tmp_path / "t" / "report.json").read_text())
     assert {x["name"] for x in rep["ranking"]} == {"hold", "robot-yielding"}
     assert rep["joint"]["n"] == [[6, 6], [6, 6]]
-    assert "<img" in (tmp_path / "t" / "report.html").read_text()
+    page = (tmp_path / "t" / "report.html").read_text()
+    assert "<img" in page
+    assert page.count(rep["disclaimer"][:40]) == 1  # the disclaimer once, not repeated
     bad = CliRunner().invoke(app, ["tournament", "hold", "hold", "--out", str(tmp_path / "u")])
     assert bad.exit_code == 2 and "listed twice" in bad.output
     unk = CliRunner().invoke(app, ["tournament", "hodl", "--out", str(tmp_path / "v")])
