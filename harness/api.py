@@ -126,7 +126,7 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
         f"{k}={v!r}" for k, v in cfg.model_dump(exclude_defaults=True).items()) + ")"
 
     from harness.data.io import load_dataset
-    from harness.openloop import session as S
+    from harness.openloop import session
     from harness.openloop.rundir import RunDir, RunDirError
     from harness.openloop.runner import (
         LLMCondition,
@@ -170,12 +170,12 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
     data = cfg.data
     try:
         if data is None:
-            path = S.default_data_path()
+            path = session.default_data_path()
             if not (path / "frames.csv").exists():
                 con.print(f"generating the default synthetic population (seed 0) into "
                           f"{path.parent} ...")
                 with progress_task(con, "playing 6,912 games", unit="games") as update:
-                    S.ensure_default_data(progress=update)
+                    session.ensure_default_data(progress=update)
             data = path
         dataset = load_dataset(data)
     except (ValueError, FileNotFoundError, OSError) as exc:
@@ -194,10 +194,10 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
         con.print(f"outcome model on the {int(dataset.offsets[-1]):,} recorded frames (once "
                   f"per data set and model; cached in {ocache})")
     with progress_task(con, "recorded frames", unit="windows") as update:
-        oldata = S.prepare_data(dataset, model, paper_threshold=cfg.paper_threshold,
+        open_loop_data = session.prepare_data(dataset, model, paper_threshold=cfg.paper_threshold,
                                 cache=ocache, progress=update)
     try:
-        kfs = S.select_keyframes(dataset, cfg.n_keyframes(), cfg.seed, cfg.keyframes_file)
+        kfs = session.select_keyframes(dataset, cfg.n_keyframes(), cfg.seed, cfg.keyframes_file)
     except (ValueError, FileNotFoundError, OSError) as exc:
         return fail(str(exc))
 
@@ -213,10 +213,10 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
         from harness.openloop.rollout import keyframe_context
         from harness.openloop.runner import keyframe_batch
 
-        sample = keyframe_context(oldata, keyframe_batch(kfs[:1], dataset.index_of)) \
+        sample = keyframe_context(open_loop_data, keyframe_batch(kfs[:1], dataset.index_of)) \
             if kfs else None
         try:
-            rows = S.preflight(specs, strats, treg, cassette_dir=cassette_dir,
+            rows = session.preflight(specs, strats, treg, cassette_dir=cassette_dir,
                                offline=cfg.offline, n_keyframes=len(kfs), sample_context=sample,
                                cassettes=store)
         except Exception as exc:  # a broken template: name it, never a traceback
@@ -254,18 +254,18 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
 
     # ---- run directory ---------------------------------------------------------------------
     used = [s for s in specs if any(c.model == s.name for c in conditions)]
-    identity = S.run_identity(dataset=dataset, model=model, keyframe_seed=cfg.seed,
+    identity = session.run_identity(dataset=dataset, model=model, keyframe_seed=cfg.seed,
                               keyframes_file=cfg.keyframes_file,
-                              entropy_threshold=oldata.entropy_threshold, parser=parser,
-                              config=oldata.config)
+                              entropy_threshold=open_loop_data.entropy_threshold, parser=parser,
+                              config=open_loop_data.config)
     from harness.prompts import TemplateError
 
     try:
-        entries = S.condition_entries(conditions, refs, templates=treg, specs=used,
+        entries = session.condition_entries(conditions, refs, templates=treg, specs=used,
                                       parser=parser)
     except TemplateError as exc:
         return fail(str(exc))
-    man = S.manifest(command=command, dataset=dataset, model=model, keyframes=kfs,
+    man = session.manifest(command=command, dataset=dataset, model=model, keyframes=kfs,
                      identity=identity, conditions=entries, skipped=skipped, record_mode=mode,
                      offline=cfg.offline, data_path=Path(data),
                      models={s.name: s for s in used})
@@ -293,8 +293,8 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
     from harness.openloop.execute import LLMOptions, play_local
     from harness.policies import PolicyContext, resolve
 
-    pctx = PolicyContext(config=oldata.config, dataset=dataset)
-    runner = Runner(oldata, kfs, S.make_predictor(model), rd,
+    pctx = PolicyContext(config=open_loop_data.config, dataset=dataset)
+    runner = Runner(open_loop_data, kfs, session.make_predictor(model), rd,
                     references=[resolve(r, pctx) for r in refs], conditions=conditions,
                     chunk_size=chunk, chunks_in_flight=chunks_for_concurrency(per_model, chunk),
                     max_failures=cfg.max_failures,

@@ -27,9 +27,18 @@ ActionClass = Literal["acc", "con", "dec"]
 KeyframeKind = Literal["acc", "dec", "con"]
 
 
+#: The roles' names in prose (prompts, screens): Supp. Note 3's "pedestrian" / "vehicle".
+ROLE_NAMES: dict[str, str] = {"ped": "pedestrian", "veh": "vehicle"}
+
+
+def role_name(is_veh: bool) -> Role:
+    """The role of a slot from its ``role_is_veh`` flag: ``"veh"`` or ``"ped"``."""
+    return "veh" if is_veh else "ped"
+
+
 def other_role(role: Role) -> Role:
     """The opponent's role."""
-    return "veh" if role == "ped" else "ped"
+    return role_name(role == "ped")
 
 
 @dataclass(frozen=True, slots=True)
@@ -189,7 +198,7 @@ class Seats:
     @property
     def roles(self) -> list[Role]:
         """Role names per slot."""
-        return ["veh" if v else "ped" for v in self.role_is_veh.tolist()]
+        return [role_name(v) for v in self.role_is_veh.tolist()]
 
 
 class Observation(Protocol):

@@ -48,7 +48,7 @@ from harness.game import ACC, DEC, DEFAULT_CONFIG, HOLD, RUNNING, GameConfig, ra
 from harness.game.episode import Assignment, Episode, ExternalPolicy, GameBatch, Predictor
 from harness.norms.svo import svo_angles
 from harness.policies.student_net import N_STUDENT_FEATURES, WINDOW, student_features, window_frames
-from harness.types import Policy
+from harness.types import Policy, role_name
 
 #: Action names in index order (eq. S4).
 ACTIONS: tuple[str, str, str] = ("con", "acc", "dec")
@@ -348,7 +348,7 @@ class PedVehEnv(gym.Env):
         self._view = self._match.view(0)
         self._prev, self._actions, self._steps = 0, [], 0
         self.episodes += 1
-        info = {"opponent": self._opponent.name, "role": "veh" if veh else "ped",
+        info = {"opponent": self._opponent.name, "role": role_name(veh),
                 "initial": init.tolist()}
         info.update(_step_info(self._match, self._view, self.v_mean))
         return self._view.obs.copy(), info

@@ -22,7 +22,7 @@ from harness.data.dataset import Dataset, dataset_from_actions
 from harness.game import DEFAULT_CONFIG, GameConfig, factorial_conditions, random_conditions
 from harness.game.episode import EpisodeResult, GameBatch, Predictor, pairing, play
 from harness.game.scoring import COLLISION, OUTCOME_NAMES, RUNNING, TIMEOUT
-from harness.types import Policy
+from harness.types import Policy, role_name
 
 Conditions = Literal["paper", "uniform"]
 CONDITION_SETS: tuple[str, str] = ("paper", "uniform")
@@ -145,7 +145,7 @@ async def play_pairing(ped: Policy, veh: Policy, n_games: int, *, seed: int = 0,
             u = d.usage
             decision_log.append({
                 "policy": a.policy.name, "game_id": str(ids[a.game[j]]),
-                "frame": int(obs.frame[j]), "role": "veh" if veh_slot else "ped",
+                "frame": int(obs.frame[j]), "role": role_name(veh_slot),
                 "current_speed": float(obs.current_speed[j]), "target_speed": d.target_speed,
                 "raw_answer": d.raw_answer, "violation": d.violation,
                 "prompt_hash": d.prompt_hash, "prompt_tokens": u.prompt_tokens,

@@ -209,8 +209,8 @@ def evaluate(
     which = "all decisions (not the student's training data set)"
     idx = None
     if ds.content_hash() == meta.get("hashes", {}).get("dataset"):
-        sp = meta.get("split", {})
-        _, held = split_by_game(ds.game_id, sp.get("seed", 42), sp.get("val_frac", 0.2))
+        split = meta.get("split", {})
+        _, held = split_by_game(ds.game_id, split.get("seed", 42), split.get("val_frac", 0.2))
         if ids_hash(ds.game_id[held]) == meta["hashes"].get("heldout_games"):
             idx, which = held, "held-out decisions of the training split"
     sub = ds if idx is None else ds.take(idx)

@@ -195,8 +195,8 @@ def render_cmd(
             ds = load_dataset(data)
             om = load_outcome_model(outcome_model)
             with outcome_progress(ds, om, cache_dir() / "outcomes") as update:
-                oldata = prepare_data(ds, om, cache=cache_dir() / "outcomes", progress=update)
-            ctx_obj = context_at(oldata, game, frame, role)
+                open_loop_data = prepare_data(ds, om, cache=cache_dir() / "outcomes", progress=update)
+            ctx_obj = context_at(open_loop_data, game, frame, role)
         elif context is not None:
             ctx_obj = load_context(context, role=role)
         else:

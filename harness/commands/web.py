@@ -175,7 +175,7 @@ def build_view_app(run_dir: Path, *, data: Path | None = None, games: Path | Non
     import json
 
     from harness.norms.outcome_model import load_outcome_model
-    from harness.openloop import session as S
+    from harness.openloop import session
     from harness.paths import cache_dir
     from harness.prompts import load_registry
     from harness.report import build_leaderboard
@@ -184,7 +184,7 @@ def build_view_app(run_dir: Path, *, data: Path | None = None, games: Path | Non
 
     manifest = json.loads((run_dir / "manifest.json").read_text("utf-8"))
     if data is None:
-        data = S.default_data_path()
+        data = session.default_data_path()
         if not (data / "games.csv").exists():
             raise FileNotFoundError(f"{run_dir}: give the run's data with --data DIR (the "
                                     "default synthetic population is not generated)")
@@ -198,9 +198,9 @@ def build_view_app(run_dir: Path, *, data: Path | None = None, games: Path | Non
 
     model = load_outcome_model(outcome_model)
     with outcome_progress(dataset, model, cache_dir() / "outcomes") as update:
-        oldata = S.prepare_data(dataset, model, cache=cache_dir() / "outcomes",
+        open_loop_data = session.prepare_data(dataset, model, cache=cache_dir() / "outcomes",
                                 progress=update)
-    run = RunView(run_dir, oldata, S.make_predictor(model), load_registry(templates))
+    run = RunView(run_dir, open_loop_data, session.make_predictor(model), load_registry(templates))
     results, decisions, info = load_run(run_dir)
     lb = build_leaderboard(results, decisions, run_info=info, n_resamples=2000)
     run.set_leaderboard(lb)

@@ -92,10 +92,10 @@ def _nearest_level(table: dict[str, tuple[float, float]], ped, veh) -> np.ndarra
     levels = list(LEVELS)
     ped = np.asarray(ped, float)[:, None]
     veh = np.asarray(veh, float)[:, None]
-    tp = np.array([table[lv][0] for lv in levels])[None, :]
-    tv = np.array([table[lv][1] for lv in levels])[None, :]
+    level_ped = np.array([table[lv][0] for lv in levels])[None, :]
+    level_veh = np.array([table[lv][1] for lv in levels])[None, :]
     # the vehicle's offsets are alpha times the pedestrian's (Table S3): scale them back
-    d = (ped - tp) ** 2 + ((veh - tv) / ALPHA) ** 2
+    d = (ped - level_ped) ** 2 + ((veh - level_veh) / ALPHA) ** 2
     return np.array(levels, dtype=object)[np.argmin(d, axis=1)]
 
 

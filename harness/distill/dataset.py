@@ -29,6 +29,7 @@ import numpy as np
 
 from harness.game import DEFAULT_CONFIG, GameConfig
 from harness.policies.student_net import MODES, WINDOW, decision_targets
+from harness.types import role_name
 
 CSV_FILE, WINDOWS_FILE, META_FILE = "decisions.csv", "windows.npz", "dataset.json"
 CSV_COLUMNS: tuple[str, ...] = (
@@ -141,7 +142,7 @@ class DistillDataset:
             w.writerow(CSV_COLUMNS)
             for i in range(len(self)):
                 w.writerow([self.game_id[i], self.keyframe_id[i], int(self.decision_index[i]),
-                            int(self.frames[i, -1]), "veh" if self.role_is_veh[i] else "ped",
+                            int(self.frames[i, -1]), role_name(self.role_is_veh[i]),
                             self.kind[i], self.category[i], repr(float(self.current_speed[i])),
                             repr(float(self.target_speed[i])), f"{res[i]:.6g}",
                             MODES[int(label[i])]])

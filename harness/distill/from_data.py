@@ -29,6 +29,7 @@ from harness.data.keyframes import KINDS, extract_candidates, keyframe_id
 from harness.distill.dataset import DistillDataError, DistillDataset
 from harness.game import DEFAULT_CONFIG, GameConfig, category_codes, category_names
 from harness.policies.student_net import WINDOW, window_frames
+from harness.types import role_name
 
 #: Frames between a human decision and the speed taken as its target (1 s at 20 Hz).
 TARGET_HORIZON = 20
@@ -93,7 +94,7 @@ def dataset_from_data(ds: Dataset, categories: str = "all", *, seed: int = 0,
     cur = states[off[g] + f, col]
     tgt = states[off[g] + np.minimum(f + horizon, terminal[g]), col]
     gid = ds.game_id[g].astype(object)
-    kid = np.array([keyframe_id(a, int(b), "veh" if v else "ped")
+    kid = np.array([keyframe_id(a, int(b), role_name(v))
                     for a, b, v in zip(gid, f, veh, strict=True)], dtype=object)
     meta = {
         "source": "data", "data_name": ds.name, "data_hash": ds.content_hash(),

@@ -122,12 +122,12 @@ def dataset_from_run(run_dir: str | Path, run: tuple[Sequence[KeyframeResult],
                                f"(e.g. {missing[0]}): results.jsonl and decisions.jsonl disagree")
     keyframes = list(kfs.values())
     try:
-        kb = keyframe_batch(keyframes, dataset.index_of)
+        batch = keyframe_batch(keyframes, dataset.index_of)
     except KeyError as exc:
         raise DistillDataError(f"{run_dir}: {exc.args[0]} is not in data set "
                                f"{dataset.name!r}") from None
     policy = LoggedDecisions.from_records(mine, agent)
-    tr = keyframe_trajectories(_bundle(dataset, config), kb, policy)
+    tr = keyframe_trajectories(_bundle(dataset, config), batch, policy)
     pos = {k["keyframe_id"]: i for i, k in enumerate(keyframes)}
     used = [d for d in rows if d.target_speed is not None]
     if not used:
@@ -139,7 +139,7 @@ def dataset_from_run(run_dir: str | Path, run: tuple[Sequence[KeyframeResult],
     idx = start[:, None] + np.arange(WINDOW)[None, :]
     windows = tr.states[i[:, None], idx]
     frames = tr.frames[i[:, None], idx]
-    veh = kb.role_is_veh[i]
+    veh = batch.role_is_veh[i]
     cur = np.where(veh, windows[:, -1, 3], windows[:, -1, 1])
     logged = np.array([d.current_speed for d in used])
     bad = np.flatnonzero(np.abs(cur - logged) > SPEED_TOLERANCE)
@@ -162,7 +162,7 @@ def dataset_from_run(run_dir: str | Path, run: tuple[Sequence[KeyframeResult],
         "n_logged": len(mine), "n_unparseable": len(rows) - len(used),
         "outcome_model_hash": manifest.get("outcome_model_hash"),
     }
-    kind = np.asarray(kb.kind, dtype=object)[i]
+    kind = np.asarray(batch.kind, dtype=object)[i]
     out = DistillDataset(windows, frames, veh, cur, tgt,
                          np.array([keyframes[j]["game_id"] for j in i], dtype=object),
                          np.array([d.keyframe_id for d in used], dtype=object), di, kind,

@@ -172,12 +172,12 @@ class BatchGame:
         veh_in = self.veh_y >= veh.destination - EDGE_TOL
         both = ped_in & veh_in
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            tp = (ped.destination - px) / self.ped_v
-            tv = (veh.destination - py) / self.veh_v
+            ped_t = (ped.destination - px) / self.ped_v  # s to arrive from the last position
+            veh_t = (veh.destination - py) / self.veh_v
         new = np.full(self.n, RUNNING, dtype=np.int8)
         new = np.where(ped_in, PED_FIRST, new)
         new = np.where(veh_in, VEH_FIRST, new)
-        new = np.where(both, np.where(tp <= tv + EDGE_TOL, PED_FIRST, VEH_FIRST), new)
+        new = np.where(both, np.where(ped_t <= veh_t + EDGE_TOL, PED_FIRST, VEH_FIRST), new)
         new = np.where(coll, COLLISION, new)
         timed_out = (self.frame0 + self.frame) >= c.max_frames
         new = np.where(timed_out & (new == RUNNING), TIMEOUT, new)

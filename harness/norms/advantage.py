@@ -71,9 +71,9 @@ def initial_times(ped_x0, veh_y0, ped_v0, veh_v0) -> tuple[np.ndarray, np.ndarra
 
 def advantage_seconds(ped_x0, veh_y0, ped_v0, veh_v0) -> np.ndarray:
     """Continuous advantage ``veh_t0 - ped_t0`` (s): > 0 the pedestrian is ahead."""
-    tp, tv = initial_times(ped_x0, veh_y0, ped_v0, veh_v0)
+    ped_t0, veh_t0 = initial_times(ped_x0, veh_y0, ped_v0, veh_v0)
     with np.errstate(invalid="ignore"):
-        return np.nan_to_num(tv - tp, nan=0.0)
+        return np.nan_to_num(veh_t0 - ped_t0, nan=0.0)
 
 
 def role_advantage_seconds(role: Role, ped_x0, veh_y0, ped_v0, veh_v0) -> np.ndarray:
@@ -112,10 +112,10 @@ def opening_advantage(role: Role, ped_x0: float, veh_y0: float, ped_v0: float, v
     if rule != "continuous":
         pos, spd = classify_levels(ped_x0, veh_y0, ped_v0, veh_v0)
         if pos is not None:
-            sp, ss = LEVEL_SIGN[pos], LEVEL_SIGN[spd]
+            position_sign, speed_sign = LEVEL_SIGN[pos], LEVEL_SIGN[spd]
             if role == "veh":
-                sp, ss = -sp, -ss
-            return bool(max(sp, ss) > 0 and min(sp, ss) >= 0)
+                position_sign, speed_sign = -position_sign, -speed_sign
+            return bool(max(position_sign, speed_sign) > 0 and min(position_sign, speed_sign) >= 0)
         if rule == "factorial":
             raise ValueError(f"initial state ({ped_x0}, {veh_y0}, {ped_v0}, {veh_v0}) is not "
                              f"one of the nine factorial conditions of Table S3")

@@ -62,10 +62,10 @@ def augmented_fields(probs, states, init, offsets=None, frame0=0, cum_entropy0=0
     cum = cumulative_entropy(h, offsets, config.dt, np.broadcast_to(
         np.asarray(cum_entropy0, np.float64), (n,)))
     px0, vy0, pv0, vv0 = (np.broadcast_to(np.asarray(a, np.float64), (n,))[game] for a in init)
-    sp, sv, ss = svo_angles(s[:, 0], s[:, 1], s[:, 2], s[:, 3], t, px0, vy0, pv0, vv0,
+    svo_ped, svo_veh, svo_sum = svo_angles(s[:, 0], s[:, 1], s[:, 2], s[:, 3], t, px0, vy0, pv0, vv0,
                             config, v_mean)
     return {"frame": frame, "t": t, "p_ped": p[:, 0], "p_veh": p[:, 1], "p_col": p[:, 2],
-            "entropy": h, "cum_entropy": cum, "svo_ped": sp, "svo_veh": sv, "svo_sum": ss}
+            "entropy": h, "cum_entropy": cum, "svo_ped": svo_ped, "svo_veh": svo_veh, "svo_sum": svo_sum}
 
 
 class RecordedOutcomes:

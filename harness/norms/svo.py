@@ -57,6 +57,6 @@ def svo_angles(ped_x, ped_v, veh_y, veh_v, t, ped_x0, veh_y0, ped_v0, veh_v0,
     ap, av = config.ped.svo_alpha, config.veh.svo_alpha
     mp = mean_speed_so_far(np.asarray(ped_x, float) - ped_x0, t, ped_v0)
     mv = mean_speed_so_far(np.asarray(veh_y, float) - veh_y0, t, veh_v0)
-    sp = svo_angle(mp, ped_v, mv, ap, av, vm)
-    sv = svo_angle(mv, veh_v, mp, av, ap, vm)
-    return sp, sv, sp + sv
+    svo_ped = svo_angle(mp, ped_v, mv, ap, av, vm)
+    svo_veh = svo_angle(mv, veh_v, mp, av, ap, vm)
+    return svo_ped, svo_veh, svo_ped + svo_veh

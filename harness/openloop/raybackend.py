@@ -289,8 +289,8 @@ def play_shard(spec, index, units: list[Unit], max_cost: float | None) -> dict[s
             "spent": 0.0 if setup is None else setup.cost_so_far}
 
 
-async def _play(data, kb, policy, predict, agent, cond):
+async def _play(data, keyframes, policy, predict, agent, cond):
     from harness.openloop.rollout import play_keyframes
 
-    return await play_keyframes(data, kb, policy, predict, agent=agent,
+    return await play_keyframes(data, keyframes, policy, predict, agent=agent,
                                 model=cond and cond.model, strategy=cond and cond.strategy)

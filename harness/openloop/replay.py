@@ -82,16 +82,16 @@ class KeyframeTrajectories:
     outcome: np.ndarray
 
 
-def keyframe_trajectories(data: OpenLoopData, kb: KeyframeBatch, policy: Policy
+def keyframe_trajectories(data: OpenLoopData, keyframes: KeyframeBatch, policy: Policy
                           ) -> KeyframeTrajectories:
     """Play B keyframes with ``policy`` against the replayed recording and keep every frame.
 
     ``policy`` must answer synchronously (a :class:`LoggedDecisions`, a robot, ``hold``...).
     """
-    batch = keyframe_games(data, kb)
-    b = len(kb)
+    batch = keyframe_games(data, keyframes)
+    b = len(keyframes)
     games = np.arange(b)
-    veh = kb.role_is_veh
+    veh = keyframes.role_is_veh
     seats = [Assignment(policy, games, veh.copy()),
              Assignment(ReplayPolicy(data.dataset, data.config), games, ~veh)]
     ep = play_sync(batch, seats, config=data.config, horizon=HORIZON, record=True)
@@ -99,5 +99,5 @@ def keyframe_trajectories(data: OpenLoopData, kb: KeyframeBatch, policy: Policy
     full = np.repeat(sim[:, -1:], HORIZON + 1, axis=1)
     full[:, :sim.shape[1]] = sim
     states = np.concatenate([batch.history[:, :-1], full], axis=1)
-    frames = np.maximum(kb.frame[:, None] + np.arange(-19, HORIZON + 1)[None, :], 0)
+    frames = np.maximum(keyframes.frame[:, None] + np.arange(-19, HORIZON + 1)[None, :], 0)
     return KeyframeTrajectories(states, frames, ep.end_step, ep.outcome)

@@ -134,15 +134,15 @@ def score_window(probs_after: np.ndarray, role_is_veh: np.ndarray) -> tuple[np.n
     return p_c, p_f
 
 
-def human_baseline(data: OpenLoopData, kb: KeyframeBatch) -> tuple[np.ndarray, np.ndarray]:
+def human_baseline(data: OpenLoopData, keyframes: KeyframeBatch) -> tuple[np.ndarray, np.ndarray]:
     """p̄C, p̄F of the recorded continuation (frames at or after the recorded end: one-hot)."""
-    frames = kb.frame[:, None] + np.arange(1, HORIZON + 1)[None, :]
-    rows = _row(data, kb.game[:, None], frames)
+    frames = keyframes.frame[:, None] + np.arange(1, HORIZON + 1)[None, :]
+    rows = _row(data, keyframes.game[:, None], frames)
     probs = data.probs[rows]  # (B, 40, 3)
-    ended = frames >= data.terminal[kb.game][:, None]
-    onehot = one_hot_outcome(data.outcome[kb.game])[:, None, :]
+    ended = frames >= data.terminal[keyframes.game][:, None]
+    onehot = one_hot_outcome(data.outcome[keyframes.game])[:, None, :]
     probs = np.where(ended[:, :, None], onehot, probs)
-    return score_window(probs, kb.role_is_veh)
+    return score_window(probs, keyframes.role_is_veh)
 
 
 def recorded_action(data: OpenLoopData, game: np.ndarray, frame: np.ndarray,
@@ -151,23 +151,23 @@ def recorded_action(data: OpenLoopData, game: np.ndarray, frame: np.ndarray,
     return _recorded_action(data.dataset, data.terminal, game, frame, role_is_veh)
 
 
-def keyframe_games(data: OpenLoopData, kb: KeyframeBatch) -> GameBatch:
+def keyframe_games(data: OpenLoopData, keyframes: KeyframeBatch) -> GameBatch:
     """The episode batch of B keyframes: each game starts at its keyframe from the recorded
     state, with the recorded window (states, outcome-model outputs, cumulative entropy) behind
     it."""
     ds = data.dataset
     offs = np.arange(-WINDOW + 1, 1)
-    rows = ds.offsets[kb.game][:, None] + np.clip(kb.frame[:, None] + offs[None, :], 0, None)
-    before = np.where(kb.frame > 0, data.cum_entropy[_row(data, kb.game, kb.frame - 1)], 0.0)
-    g = kb.game
+    rows = ds.offsets[keyframes.game][:, None] + np.clip(keyframes.frame[:, None] + offs[None, :], 0, None)
+    before = np.where(keyframes.frame > 0, data.cum_entropy[_row(data, keyframes.game, keyframes.frame - 1)], 0.0)
+    g = keyframes.game
     init = np.stack([ds.ped_x0[g], ds.veh_y0[g], ds.ped_v0[g], ds.veh_v0[g]], axis=1)
-    return GameBatch(init, ds.game_id[g], kb.frame.astype(np.int64), history=data.states[rows],
+    return GameBatch(init, ds.game_id[g], keyframes.frame.astype(np.int64), history=data.states[rows],
                      history_probs=data.probs[rows], history_cum_entropy=data.cum_entropy[rows],
                      cum_entropy_before=before,
-                     meta={"keyframe_id": kb.keyframe_id, "dataset_row": g})
+                     meta={"keyframe_id": keyframes.keyframe_id, "dataset_row": g})
 
 
-async def play_keyframes(data: OpenLoopData, kb: KeyframeBatch, policy: Policy,
+async def play_keyframes(data: OpenLoopData, keyframes: KeyframeBatch, policy: Policy,
                          predict: Predictor, *, agent: str | None = None,
                          model: str | None = None, strategy: str | None = None
                          ) -> tuple[list[KeyframeResult], list[DecisionRecord]]:
@@ -180,11 +180,11 @@ async def play_keyframes(data: OpenLoopData, kb: KeyframeBatch, policy: Policy,
     """
     agent = agent or policy.name
     if getattr(policy, "reproduces_recording", False):
-        return play_human(data, kb, agent)
-    batch = keyframe_games(data, kb)
-    b = len(kb)
+        return play_human(data, keyframes, agent)
+    batch = keyframe_games(data, keyframes)
+    b = len(keyframes)
     games = np.arange(b)
-    veh = kb.role_is_veh
+    veh = keyframes.role_is_veh
     seats = [Assignment(policy, games, veh.copy()),
              Assignment(ReplayPolicy(data.dataset, data.config), games, ~veh)]
     cfg = data.config
@@ -197,7 +197,7 @@ async def play_keyframes(data: OpenLoopData, kb: KeyframeBatch, policy: Policy,
             return
         d_i = step // DECISION_EVERY
         cur = obs.current_speed
-        human = recorded_action(data, kb.game, obs.frame, veh)
+        human = recorded_action(data, keyframes.game, obs.frame, veh)
         vals = np.asarray(choice.values)
         for j in np.nonzero(obs.running)[0]:
             role = "veh" if veh[j] else "ped"
@@ -206,19 +206,19 @@ async def play_keyframes(data: OpenLoopData, kb: KeyframeBatch, policy: Policy,
                 if d is None:
                     t = None if np.isnan(vals[j]) else float(vals[j])
                     d = Decision(target_speed=t)
-                tv = cur[j] if d.target_speed is None else float(
+                target = cur[j] if d.target_speed is None else float(
                     np.clip(d.target_speed, vmin[j], vmax[j]))
-                cls = str(action_class((tv - cur[j]) / vmax[j]))
+                cls = str(action_class((target - cur[j]) / vmax[j]))
                 u = d.usage
                 decisions.append(DecisionRecord(
-                    agent, str(kb.keyframe_id[j]), d_i, role, float(cur[j]), d.target_speed,
+                    agent, str(keyframes.keyframe_id[j]), d_i, role, float(cur[j]), d.target_speed,
                     ACTION_TO_CLASS[int(human[j])], cls,  # type: ignore[arg-type]
                     d.violation, d.raw_answer, d.prompt_hash, u.prompt_tokens,
                     u.completion_tokens, u.cost_usd, u.latency_s, u.retries, d.source,
                     d.error))
             else:
                 decisions.append(DecisionRecord(
-                    agent, str(kb.keyframe_id[j]), d_i, role, float(cur[j]), None,
+                    agent, str(keyframes.keyframe_id[j]), d_i, role, float(cur[j]), None,
                     ACTION_TO_CLASS[int(human[j])], ACTION_TO_CLASS[int(vals[j])]))
 
     ep = await play(batch, seats, config=cfg, horizon=HORIZON, predictor=predict,
@@ -230,23 +230,23 @@ async def play_keyframes(data: OpenLoopData, kb: KeyframeBatch, policy: Policy,
         if d.violation == "provider_error":
             failed[d.keyframe_id] = failed.get(d.keyframe_id, 0) + 1
     results = [
-        KeyframeResult(agent, model, strategy, str(kb.keyframe_id[i]),
-                       str(ds.game_id[int(kb.game[i])]), int(kb.frame[i]),
-                       "veh" if veh[i] else "ped", str(kb.kind[i]), float(p_c[i]),
+        KeyframeResult(agent, model, strategy, str(keyframes.keyframe_id[i]),
+                       str(ds.game_id[int(keyframes.game[i])]), int(keyframes.frame[i]),
+                       "veh" if veh[i] else "ped", str(keyframes.kind[i]), float(p_c[i]),
                        float(p_f[i]), _outcome_name(ep.outcome[i]),
-                       failed.get(str(kb.keyframe_id[i]), 0))
+                       failed.get(str(keyframes.keyframe_id[i]), 0))
         for i in range(b)
     ]
     return results, decisions
 
 
-def keyframe_context(data: OpenLoopData, kb: KeyframeBatch, i: int = 0) -> PromptContext:
+def keyframe_context(data: OpenLoopData, keyframes: KeyframeBatch, i: int = 0) -> PromptContext:
     """The prompt context the agent taking over keyframe ``i`` sees at the keyframe."""
     from harness.policies.llm import observation_contexts
 
-    batch = keyframe_games(data, kb)
-    obs = first_observation(batch, np.arange(len(kb)), kb.role_is_veh, data.config)
-    seats = Seats(np.arange(len(kb)), kb.role_is_veh, batch.initial, batch.start_frame,
+    batch = keyframe_games(data, keyframes)
+    obs = first_observation(batch, np.arange(len(keyframes)), keyframes.role_is_veh, data.config)
+    seats = Seats(np.arange(len(keyframes)), keyframes.role_is_veh, batch.initial, batch.start_frame,
                   batch.game_id, batch.meta)
     return observation_contexts(obs, seats, np.array([i]), v_mean=data.v_mean,
                                 entropy_threshold=data.entropy_threshold,
@@ -254,31 +254,31 @@ def keyframe_context(data: OpenLoopData, kb: KeyframeBatch, i: int = 0) -> Promp
                                 config=data.config)[0]
 
 
-def play_human(data: OpenLoopData, kb: KeyframeBatch, agent: str = "human"
+def play_human(data: OpenLoopData, keyframes: KeyframeBatch, agent: str = "human"
                ) -> tuple[list[KeyframeResult], list[DecisionRecord]]:
     """The human baseline: the recorded continuation, scored the same way (the replay of both
     slots reproduces the recording exactly, so its cached outcome-model outputs are used)."""
-    p_c, p_f = human_baseline(data, kb)
+    p_c, p_f = human_baseline(data, keyframes)
     decisions = []
     for d_i in range(N_DECISIONS):
-        f = kb.frame + DECISION_EVERY * d_i
-        act = recorded_action(data, kb.game, f, kb.role_is_veh)
-        rows = _row(data, kb.game, f)
-        speed = np.where(kb.role_is_veh, data.states[rows, 3], data.states[rows, 1])
-        alive = f < data.terminal[kb.game]
+        f = keyframes.frame + DECISION_EVERY * d_i
+        act = recorded_action(data, keyframes.game, f, keyframes.role_is_veh)
+        rows = _row(data, keyframes.game, f)
+        speed = np.where(keyframes.role_is_veh, data.states[rows, 3], data.states[rows, 1])
+        alive = f < data.terminal[keyframes.game]
         for i in np.nonzero(alive)[0]:
             c = ACTION_TO_CLASS[int(act[i])]
-            decisions.append(DecisionRecord(agent, str(kb.keyframe_id[i]), d_i,
-                                            "veh" if kb.role_is_veh[i] else "ped",
+            decisions.append(DecisionRecord(agent, str(keyframes.keyframe_id[i]), d_i,
+                                            "veh" if keyframes.role_is_veh[i] else "ped",
                                             float(speed[i]), None, c, c))
-    ended = kb.frame + HORIZON >= data.terminal[kb.game]
+    ended = keyframes.frame + HORIZON >= data.terminal[keyframes.game]
     res = []
     ds = data.dataset
-    for i in range(len(kb)):
-        g = int(kb.game[i])
-        res.append(KeyframeResult(agent, None, None, str(kb.keyframe_id[i]),
-                                  str(ds.game_id[g]), int(kb.frame[i]),
-                                  "veh" if kb.role_is_veh[i] else "ped", str(kb.kind[i]),
+    for i in range(len(keyframes)):
+        g = int(keyframes.game[i])
+        res.append(KeyframeResult(agent, None, None, str(keyframes.keyframe_id[i]),
+                                  str(ds.game_id[g]), int(keyframes.frame[i]),
+                                  "veh" if keyframes.role_is_veh[i] else "ped", str(keyframes.kind[i]),
                                   float(p_c[i]), float(p_f[i]),
                                   _outcome_name(data.outcome[g]) if ended[i] else None))
     return res, decisions

@@ -412,16 +412,16 @@ __all__ = [
 ]
 
 
-def context_at(oldata: OpenLoopData, game_id: str, frame: int, role: str):
+def context_at(open_loop_data: OpenLoopData, game_id: str, frame: int, role: str):
     """The PromptContext an agent taking over ``role`` of ``game_id`` at ``frame`` would see."""
     from harness.openloop.rollout import keyframe_context
     from harness.openloop.runner import keyframe_batch
 
-    g = oldata.dataset.index_of(game_id)
-    last = int(oldata.terminal[g])
+    g = open_loop_data.dataset.index_of(game_id)
+    last = int(open_loop_data.terminal[g])
     if not 0 <= frame < last:
         raise ValueError(f"frame {frame} outside game {game_id!r}: frames 0..{last - 1} can be "
                          f"taken over (its terminal frame is {last})")
-    kb = keyframe_batch([{"game_id": game_id, "frame": frame, "role": role, "kind": "con"}],
-                        oldata.dataset.index_of)
-    return keyframe_context(oldata, kb)
+    keyframes = keyframe_batch([{"game_id": game_id, "frame": frame, "role": role, "kind": "con"}],
+                        open_loop_data.dataset.index_of)
+    return keyframe_context(open_loop_data, keyframes)

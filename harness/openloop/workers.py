@@ -226,9 +226,9 @@ class _Worker:
 
         try:
             policy = self.policy(unit)
-            kb = keyframe_batch(unit.keyframes, self.spec.data.dataset.index_of)
+            keyframes = keyframe_batch(unit.keyframes, self.spec.data.dataset.index_of)
             c = unit.condition
-            res, dec = await play_keyframes(self.spec.data, kb, policy, self.predict,
+            res, dec = await play_keyframes(self.spec.data, keyframes, policy, self.predict,
                                             agent=unit.agent, model=c and c.model,
                                             strategy=c and c.strategy)
         except BudgetExceeded as exc:

@@ -29,6 +29,7 @@ from harness.types import (
     Role,
     Seats,
     SnapshotFrame,
+    role_name,
 )
 
 #: ``(role, ped_x0, veh_y0, ped_v0, veh_v0) -> bool``: whether the role has a clear opening
@@ -82,7 +83,7 @@ def prompt_context(states: np.ndarray, frames: np.ndarray, cum_entropy: np.ndarr
     """
     x0, y0, v0p, v0v = (float(v) for v in initial)
     t = frames * config.dt
-    sp, sv, ss = svo_angles(states[:, 0], states[:, 1], states[:, 2], states[:, 3], t, x0, y0,
+    svo_ped, svo_veh, svo_sum = svo_angles(states[:, 0], states[:, 1], states[:, 2], states[:, 3], t, x0, y0,
                             v0p, v0v, config, v_mean)
     pdist, vdist = np.abs(states[:, 0]), np.abs(states[:, 2])
     pt, vt = ttc(pdist, states[:, 1]), ttc(vdist, states[:, 3])
@@ -90,8 +91,8 @@ def prompt_context(states: np.ndarray, frames: np.ndarray, cum_entropy: np.ndarr
     snap = tuple(
         SnapshotFrame(int(frames[j]), float(t[j]), float(states[j, 0]), float(states[j, 1]),
                       float(pdist[j]), float(pt[j]), float(states[j, 2]), float(states[j, 3]),
-                      float(vdist[j]), float(vt[j]), float(sp[j]), float(sv[j]),
-                      None if cum_entropy is None else float(cum[j]), float(ss[j]))
+                      float(vdist[j]), float(vt[j]), float(svo_ped[j]), float(svo_veh[j]),
+                      None if cum_entropy is None else float(cum[j]), float(svo_sum[j]))
         for j in range(len(frames))
     )
     return PromptContext(role, x0, y0, v0p, v0v, snap,
@@ -110,7 +111,7 @@ def observation_contexts(obs: Observation, seats: Seats, idx: np.ndarray, *, v_m
         f = int(obs.frame[i])
         frames = np.arange(f - n + 1, f + 1)
         out.append(prompt_context(window[i, -n:], frames, None if cum is None else cum[i, -n:],
-                                  "veh" if seats.role_is_veh[i] else "ped", seats.initial[i],
+                                  role_name(seats.role_is_veh[i]), seats.initial[i],
                                   v_mean=v_mean, entropy_threshold=entropy_threshold,
                                   opening_advantage=opening_advantage, config=config))
     return out

@@ -14,10 +14,7 @@ from typing import Any
 from harness.prompts.errors import TemplateError
 from harness.prompts.formatting import frames_text
 from harness.prompts.header import TemplateInfo
-from harness.types import PromptContext, other_role
-
-#: The words for the roles in the prompts (Fig. S2).
-ROLE_NAMES: dict[str, str] = {"ped": "pedestrian", "veh": "vehicle"}
+from harness.types import ROLE_NAMES, PromptContext, other_role
 
 # no leading ``^`` (it defeats the regex engine's literal-prefix search); line start checked in code
 _MESSAGE_RE = re.compile(r"<\|message:(system|user|assistant)\|>[ \t]*$", re.MULTILINE)

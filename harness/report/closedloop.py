@@ -59,8 +59,8 @@ def build_report(title: str, disclaimer: str, settings: dict[str, Any], names, p
     rows = list(ranking)
     tests = adjacent_tests(rows, ped, veh, ped_score, veh_score, outcome)
     jm = joint_matrix(names, ped, veh, ped_score, veh_score) if tournament else None
-    sp = self_play(names, ped, veh, ped_score, veh_score) if tournament else []
-    return ClosedLoopReport(title, disclaimer, settings, ranking, tests, jm, sp, baseline)
+    selfplay = self_play(names, ped, veh, ped_score, veh_score) if tournament else []
+    return ClosedLoopReport(title, disclaimer, settings, ranking, tests, jm, selfplay, baseline)
 
 
 def _test_marks(rep: ClosedLoopReport) -> dict[tuple[str, str], str]:
@@ -297,27 +297,27 @@ def joint_figure(jm: JointMatrix, disclaimer: str) -> bytes:
     return _png(joint_plot(jm, disclaimer))
 
 
-def self_play_plot(sp: list[SelfPlay], disclaimer: str):
+def self_play_plot(selfplay: list[SelfPlay], disclaimer: str):
     """The matplotlib figure of :func:`self_play_figure`."""
     from harness.report.figures import FONT_PT, wrap_label
 
     plt = _plt()
-    x = np.arange(len(sp))
-    fig, ax = plt.subplots(figsize=(_width(len(sp), 1.0, 2.0, 5.5), 4.2))
-    ped = np.array([s.ped_mean for s in sp])
-    veh = np.array([s.veh_mean for s in sp])
+    x = np.arange(len(selfplay))
+    fig, ax = plt.subplots(figsize=(_width(len(selfplay), 1.0, 2.0, 5.5), 4.2))
+    ped = np.array([s.ped_mean for s in selfplay])
+    veh = np.array([s.veh_mean for s in selfplay])
     ax.bar(x, veh, 0.6, color="#c0392b", label="vehicle")
     # stack same-signed parts: positive upwards, negative downwards
     bottom = np.where(np.sign(ped) == np.sign(veh), veh, 0.0)
     ax.bar(x, ped, 0.6, bottom=bottom, color="#2e86c1", label="pedestrian")
-    his = [max(0.0, s.ped_mean, s.veh_mean, s.ped_mean + s.veh_mean) for s in sp]
-    los = [min(0.0, s.ped_mean, s.veh_mean, s.ped_mean + s.veh_mean) for s in sp]
+    his = [max(0.0, s.ped_mean, s.veh_mean, s.ped_mean + s.veh_mean) for s in selfplay]
+    los = [min(0.0, s.ped_mean, s.veh_mean, s.ped_mean + s.veh_mean) for s in selfplay]
     span = max(max(his, default=1.0) - min(los, default=0.0), 1.0)
-    for i, s in enumerate(sp):
+    for i, s in enumerate(selfplay):
         ax.text(i, his[i] + 0.02 * span, f"{s.total_mean:.0f}", ha="center", va="bottom",
                 fontsize=FONT_PT["mark"])
     ax.set_ylim(min(los, default=0.0) - 0.05 * span, max(his, default=1.0) + 0.2 * span)
-    ax.set_xticks(x, [wrap_label(s.name, 12) for s in sp])
+    ax.set_xticks(x, [wrap_label(s.name, 12) for s in selfplay])
     ax.set_ylabel("mean self-play score", fontsize=FONT_PT["label"])
     ax.legend(fontsize=FONT_PT["text"], loc="upper left")
     ax.axhline(0, color="black", lw=0.6)
@@ -325,9 +325,9 @@ def self_play_plot(sp: list[SelfPlay], disclaimer: str):
     return fig
 
 
-def self_play_figure(sp: list[SelfPlay], disclaimer: str) -> bytes:
+def self_play_figure(selfplay: list[SelfPlay], disclaimer: str) -> bytes:
     """Fig. 5b: self-play scores per role (vehicle red, pedestrian blue), total above."""
-    return _png(self_play_plot(sp, disclaimer))
+    return _png(self_play_plot(selfplay, disclaimer))
 
 
 def to_html(rep: ClosedLoopReport, figures: bool = True) -> str:

@@ -19,13 +19,12 @@ import numpy as np
 from harness.game import DEFAULT_CONFIG, LEVELS, GameConfig
 from harness.game.conditions import factorial_condition
 from harness.policies.registry import PolicyContext, resolve
+from harness.types import ROLE_NAMES
 from harness.web.live import GameOutcome, GameSpec, Timing, play_live
 from harness.web.people import Person
 from harness.web.recorder import DataRecorder
 
 log = logging.getLogger("harness.web")
-
-ROLE_NAMES = {"ped": "pedestrian", "veh": "vehicle"}
 
 
 @dataclass

@@ -157,11 +157,11 @@ class RunView:
         return LoggedDecisions.from_records(self.dec_by_key.get((agent, keyframe_id), []),
                                             agent)
 
-    def _human(self, kb: KeyframeBatch) -> tuple[np.ndarray, np.ndarray, int]:
+    def _human(self, keyframes: KeyframeBatch) -> tuple[np.ndarray, np.ndarray, int]:
         """The recording's frames k-19..k+40 (frozen after its end), probabilities of
         k..k+40 (one-hot from the end on), and the end's index in the 60 frames."""
         d = self.data
-        g, k = int(kb.game[0]), int(kb.frame[0])
+        g, k = int(keyframes.game[0]), int(keyframes.frame[0])
         last = int(d.terminal[g])
         frames = np.arange(k - WINDOW + 1, k + HORIZON + 1)
         rows = d.dataset.offsets[g] + np.clip(frames, 0, last)
@@ -173,11 +173,11 @@ class RunView:
         probs[frames[WINDOW - 1:] >= last] = onehot
         return d.states[rows], probs, last - (k - WINDOW + 1)
 
-    def _agent_pass(self, kb: KeyframeBatch, policy) -> tuple[np.ndarray, list[Any]]:
+    def _agent_pass(self, keyframes: KeyframeBatch, policy) -> tuple[np.ndarray, list[Any]]:
         """The agent's outcome probabilities of k..k+40 and the prompt contexts it saw."""
         d = self.data
-        batch = keyframe_games(d, kb)
-        veh = kb.role_is_veh
+        batch = keyframe_games(d, keyframes)
+        veh = keyframes.role_is_veh
         seats = Seats(np.arange(1), veh, batch.initial, batch.start_frame, batch.game_id,
                       batch.meta)
         contexts: list[Any] = []
@@ -205,19 +205,19 @@ class RunView:
         r = self.by_key.get((agent, keyframe_id))
         if r is None:
             raise KeyError(f"no result of agent {agent!r} on keyframe {keyframe_id!r}")
-        kb = self._batch(r)
-        h_states, h_probs, h_end = self._human(kb)
+        keyframes = self._batch(r)
+        h_states, h_probs, h_end = self._human(keyframes)
         if agent == "human":
             a_states, a_probs, a_end, contexts = h_states, h_probs, h_end, []
         else:
             policy = self._policy(agent, keyframe_id)
-            tr = keyframe_trajectories(self.data, kb, policy)
+            tr = keyframe_trajectories(self.data, keyframes, policy)
             a_states = tr.states[0]
             a_end = int(tr.end_step[0]) + WINDOW - 1 if tr.end_step[0] >= 0 else -1
-            a_probs, contexts = self._agent_pass(kb, policy)
+            a_probs, contexts = self._agent_pass(keyframes, policy)
         h_end = h_end if h_end < WINDOW + HORIZON else -1
         ds = self.data.dataset
-        g = int(kb.game[0])
+        g = int(keyframes.game[0])
         decisions = []
         strategy = r.strategy
         tmpl_note = None

@@ -28,7 +28,7 @@ def test_render_from_recorded_game(tmp_path, monkeypatch):
                                    "--game", kf["game_id"], "--frame", kf["frame"],
                                    "--role", kf["role"]])
     assert res.exit_code == 0, res.output
-    role = "pedestrian" if kf["role"] == "ped" else "vehicle"
+    role = {"ped": "pedestrian", "veh": "vehicle"}[kf["role"]]
     assert f"playing the role of {role}" in res.output
     assert "(Current frame)" in res.output and "Sum of SVO:" in res.output
     frames = min(int(kf["frame"]) + 1, 20)

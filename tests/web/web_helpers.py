@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from harness.types import role_name
+
 REPO = Path(__file__).resolve().parents[2]
 DEMO_DATA = REPO / "cassettes" / "demo" / "data"
 DEMO_KEYFRAMES = REPO / "cassettes" / "demo" / "keyframes.csv"
@@ -40,7 +42,7 @@ class AnswerPolicy:
                 decs = []
                 for i in range(len(seats)):
                     raw = ANSWERS[(k + i) % len(ANSWERS)]
-                    role = "veh" if seats.role_is_veh[i] else "ped"
+                    role = role_name(seats.role_is_veh[i])
                     p = parse_answer(raw, role)
                     if p.target_speed is not None:
                         vals[i] = p.target_speed
