@@ -168,6 +168,13 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
 
     # ---- data, outcome model, keyframes ----------------------------------------------------
     data = cfg.data
+    from harness.game import load_game_config
+
+    try:
+        game = load_game_config(cfg.game_path())
+    except (ValueError, FileNotFoundError, OSError) as exc:
+        return fail(f"--game: {exc}")
+    cadence = cfg.cadence()
     try:
         if data is None:
             path = session.default_data_path()
@@ -195,7 +202,8 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
                   f"per data set and model; cached in {ocache})")
     with progress_task(con, "recorded frames", unit="windows") as update:
         open_loop_data = session.prepare_data(dataset, model, paper_threshold=cfg.paper_threshold,
-                                cache=ocache, progress=update)
+                                              cache=ocache, progress=update, config=game,
+                                              cadence=cadence)
     try:
         kfs = session.select_keyframes(dataset, cfg.n_keyframes(), cfg.seed, cfg.keyframes_file)
     except (ValueError, FileNotFoundError, OSError) as exc:
@@ -256,8 +264,8 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
     used = [s for s in specs if any(c.model == s.name for c in conditions)]
     identity = session.run_identity(dataset=dataset, model=model, keyframe_seed=cfg.seed,
                               keyframes_file=cfg.keyframes_file,
-                              entropy_threshold=open_loop_data.entropy_threshold, parser=parser,
-                              config=open_loop_data.config)
+                              entropy_threshold=open_loop_data.entropy_threshold,
+                              parser=parser, config=game, cadence=cadence)
     from harness.prompts import TemplateError
 
     try:
@@ -293,7 +301,8 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
     from harness.openloop.execute import LLMOptions, play_local
     from harness.policies import PolicyContext, resolve
 
-    pctx = PolicyContext(config=open_loop_data.config, dataset=dataset)
+    pctx = PolicyContext(config=game, dataset=dataset,
+                         decision_interval=cadence.decision_interval)
     runner = Runner(open_loop_data, kfs, session.make_predictor(model), rd,
                     references=[resolve(r, pctx) for r in refs], conditions=conditions,
                     chunk_size=chunk, chunks_in_flight=chunks_for_concurrency(per_model, chunk),

@@ -79,6 +79,12 @@ def run(
     address: str | None = typer.Option(None, "--address", help="Ray cluster to join "
                                        "(ray://HOST:10001 or auto; default: a local Ray "
                                        "instance). With --backend ray."),
+    game: Path | None = typer.Option(None, "--game", help="Game scenario YAML (default: "
+                                     "scenarios/game.yaml, the paper's values)."),
+    decision_interval: int = typer.Option(10, "--decision-interval", help="Frames between "
+                                          "the agent's decisions (Methods 4.2: 10 = 0.5 s)."),
+    horizon: int = typer.Option(40, "--horizon", help="Frames played and scored after each "
+                                "keyframe (Methods 4.2: 40 = 2 s)."),
 ) -> None:
     """Evaluate models x strategies and the reference agents on keyframes of recorded games."""
     from harness.api import command_line
@@ -96,6 +102,7 @@ def run(
         "outcome_model": outcome_model, "paper_threshold": paper_threshold,
         "use_cache": not no_cache, "include_incomplete": include_incomplete, "quiet": quiet,
         "workers": workers, "shard": shard, "backend": backend, "address": address,
+        "game": game, "decision_interval": decision_interval, "horizon": horizon,
     }
     err = console(stderr=True)
     try:

@@ -28,7 +28,7 @@ from harness.data.dataset import Dataset
 from harness.distill.dataset import DistillDataError, DistillDataset
 from harness.game import DEFAULT_CONFIG, GameConfig
 from harness.openloop.replay import LoggedDecisions, keyframe_trajectories
-from harness.openloop.rollout import DECISION_EVERY, OpenLoopData
+from harness.openloop.rollout import Cadence, OpenLoopData
 from harness.openloop.runner import keyframe_batch
 from harness.policies.student_net import WINDOW, role_speed_range
 from harness.types import DecisionRecord, KeyframeResult
@@ -67,10 +67,11 @@ def run_data_hash(run_dir: str | Path) -> tuple[str, dict]:
     return str(h), manifest
 
 
-def _bundle(dataset: Dataset, config: GameConfig) -> OpenLoopData:
+def _bundle(dataset: Dataset, config: GameConfig, cadence: Cadence) -> OpenLoopData:
     zeros = np.zeros((int(dataset.offsets[-1]), 3))
     return OpenLoopData.prepare(dataset, zeros, v_mean=config.svo_v_mean, entropy_threshold=0.0,
-                                opening_advantage=lambda *a: False, config=config)
+                                opening_advantage=lambda *a: False, config=config,
+                                cadence=cadence)
 
 
 def dataset_from_run(run_dir: str | Path, run: tuple[Sequence[KeyframeResult],
@@ -126,8 +127,9 @@ def dataset_from_run(run_dir: str | Path, run: tuple[Sequence[KeyframeResult],
     except KeyError as exc:
         raise DistillDataError(f"{run_dir}: {exc.args[0]} is not in data set "
                                f"{dataset.name!r}") from None
-    policy = LoggedDecisions.from_records(mine, agent)
-    tr = keyframe_trajectories(_bundle(dataset, config), batch, policy)
+    cadence = Cadence.from_manifest(manifest)  # the run's decision clock
+    policy = LoggedDecisions.from_records(mine, agent, cadence.decision_interval)
+    tr = keyframe_trajectories(_bundle(dataset, config, cadence), batch, policy)
     pos = {k["keyframe_id"]: i for i, k in enumerate(keyframes)}
     used = [d for d in rows if d.target_speed is not None]
     if not used:
@@ -135,7 +137,7 @@ def dataset_from_run(run_dir: str | Path, run: tuple[Sequence[KeyframeResult],
                                f"({len(rows)} decisions, none parseable or a per-frame policy)")
     i = np.array([pos[d.keyframe_id] for d in used], np.int64)
     di = np.array([d.decision_index for d in used], np.int64)
-    start = DECISION_EVERY * di
+    start = cadence.decision_interval * di
     idx = start[:, None] + np.arange(WINDOW)[None, :]
     windows = tr.states[i[:, None], idx]
     frames = tr.frames[i[:, None], idx]

@@ -95,6 +95,10 @@ class RunConfig(BaseModel):
             ``pip install 'harness[ray]'``).
         address: the Ray cluster to join (``ray://host:10001``, ``auto``); ``None``: start a
             local Ray instance. Only with ``backend: ray``.
+        game: the game scenario file (``None``: the repository's ``scenarios/game.yaml``, the
+            paper's values; the paper's defaults without it).
+        decision_interval: frames between the agent's decisions (Methods 4.2: 10 = 0.5 s).
+        horizon: frames played and scored after each keyframe (Methods 4.2: 40 = 2 s).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -126,6 +130,9 @@ class RunConfig(BaseModel):
     shard: str | None = None
     backend: Backend = "local"
     address: str | None = Field(None, min_length=1, max_length=500)
+    game: Path | None = None
+    decision_interval: int = Field(10, ge=1, le=1200)
+    horizon: int = Field(40, ge=1, le=1200)
 
     @field_validator("shard")
     @classmethod
@@ -136,6 +143,13 @@ class RunConfig(BaseModel):
 
         k, n = parse_shard(v)
         return f"{k}/{n}"
+
+    @model_validator(mode="after")
+    def _cadence(self) -> RunConfig:
+        if self.decision_interval > self.horizon:
+            raise ValueError(f"--decision-interval {self.decision_interval} frames is longer than "
+                             f"--horizon {self.horizon} frames")
+        return self
 
     @model_validator(mode="after")
     def _backend(self) -> RunConfig:
@@ -165,6 +179,22 @@ class RunConfig(BaseModel):
     def effective_record_mode(self) -> str:
         """``none`` when offline, else the record mode."""
         return "none" if self.offline else self.record_mode
+
+    def game_path(self) -> Path | None:
+        """The game scenario to load: ``game``, else the repository's scenarios/game.yaml
+        (``None`` where there is none: the paper's defaults)."""
+        if self.game is not None:
+            return self.game
+        from harness.paths import repo_root
+
+        default = repo_root() / "scenarios" / "game.yaml"
+        return default if default.is_file() else None
+
+    def cadence(self):
+        """The :class:`~harness.openloop.rollout.Cadence` of the run."""
+        from harness.openloop.rollout import Cadence
+
+        return Cadence(self.decision_interval, self.horizon)
 
     def n_keyframes(self) -> int | None:
         """The number of keyframes asked for (``None``: all of the keyframes file)."""

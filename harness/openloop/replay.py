@@ -15,13 +15,12 @@ import numpy as np
 
 from harness.game.episode import Assignment, play_sync
 from harness.openloop.rollout import (
-    DECISION_EVERY,
-    HORIZON,
+    WINDOW,
     KeyframeBatch,
     OpenLoopData,
     keyframe_games,
 )
-from harness.policies.reference import ReplayPolicy
+from harness.policies.reference import DECISION_INTERVAL, ReplayPolicy
 from harness.types import Choice, DecisionRecord, Policy, Seats
 
 
@@ -32,20 +31,22 @@ class LoggedDecisions:
     Args:
         targets: ``{(keyframe_id, decision_index): target speed or None}``.
         name: the agent's name.
+        interval: frames between the logged decisions (the run's decision interval).
     """
 
     output = "target"
-    interval = DECISION_EVERY
     needs_outcomes = False
 
-    def __init__(self, targets: Mapping[tuple[str, int], float | None], name: str = "logged"):
-        self.targets, self.name = dict(targets), name
+    def __init__(self, targets: Mapping[tuple[str, int], float | None], name: str = "logged",
+                 interval: int = DECISION_INTERVAL):
+        self.targets, self.name, self.interval = dict(targets), name, interval
 
     @classmethod
-    def from_records(cls, records: Iterable[DecisionRecord], agent: str) -> LoggedDecisions:
+    def from_records(cls, records: Iterable[DecisionRecord], agent: str,
+                     interval: int = DECISION_INTERVAL) -> LoggedDecisions:
         """From a run's decision records of one agent."""
         return cls({(r.keyframe_id, int(r.decision_index)): r.target_speed
-                    for r in records if r.agent == agent}, agent)
+                    for r in records if r.agent == agent}, agent, interval)
 
     def start(self, seats: Seats) -> _LoggedPlayer:
         return _LoggedPlayer(self, seats)
@@ -57,7 +58,7 @@ class _LoggedPlayer:
         self.ids = [str(k) for k in seats.meta["keyframe_id"]]
 
     def act(self, obs) -> Choice:
-        d_i = obs.step // DECISION_EVERY
+        d_i = obs.step // self.p.interval
         vals = np.array([np.nan if (t := self.p.targets.get((k, d_i))) is None else t
                          for k in self.ids], float)
         return Choice(vals)
@@ -68,10 +69,10 @@ class KeyframeTrajectories:
     """The frames of B keyframes as an agent played them.
 
     Attributes:
-        states: (B, 20 + 40, 4) ``ped_x, ped_v, veh_y, veh_v`` of frames k-19 .. k+40 (the
-            recorded window, left-padded before frame 19, then the simulated horizon; frozen
-            after a game's end).
-        frames: (B, 60) the frames' indices in their games (clipped at 0 for padding).
+        states: (B, 20 + H, 4) ``ped_x, ped_v, veh_y, veh_v`` of frames k-19 .. k+H, H the
+            cadence's horizon (40) (the recorded window, left-padded before frame 19, then the
+            simulated horizon; frozen after a game's end).
+        frames: (B, 20 + H) the frames' indices in their games (clipped at 0 for padding).
         end_step: (B,) step at which the simulated game ended, -1 if it ran past the horizon.
         outcome: (B,) outcome codes (``RUNNING`` = -1 where still running).
     """
@@ -94,10 +95,12 @@ def keyframe_trajectories(data: OpenLoopData, keyframes: KeyframeBatch, policy: 
     veh = keyframes.role_is_veh
     seats = [Assignment(policy, games, veh.copy()),
              Assignment(ReplayPolicy(data.dataset, data.config), games, ~veh)]
-    ep = play_sync(batch, seats, config=data.config, horizon=HORIZON, record=True)
+    horizon = data.cadence.horizon
+    ep = play_sync(batch, seats, config=data.config, horizon=horizon, record=True)
     sim = ep.states  # (B, steps + 1, 4), steps 0..last
-    full = np.repeat(sim[:, -1:], HORIZON + 1, axis=1)
+    full = np.repeat(sim[:, -1:], horizon + 1, axis=1)
     full[:, :sim.shape[1]] = sim
     states = np.concatenate([batch.history[:, :-1], full], axis=1)
-    frames = np.maximum(keyframes.frame[:, None] + np.arange(-19, HORIZON + 1)[None, :], 0)
+    steps = np.arange(-(WINDOW - 1), horizon + 1)
+    frames = np.maximum(keyframes.frame[:, None] + steps[None, :], 0)
     return KeyframeTrajectories(states, frames, ep.end_step, ep.outcome)

@@ -33,7 +33,7 @@ from harness.game.episode import (
 )
 from harness.game.scoring import OUTCOME_NAMES, RUNNING
 from harness.norms.entropy import cumulative_entropy, game_entropy
-from harness.policies.reference import ReplayPolicy
+from harness.policies.reference import DECISION_INTERVAL, ReplayPolicy
 from harness.policies.reference import recorded_action as _recorded_action
 from harness.types import (
     ActionClass,
@@ -44,13 +44,55 @@ from harness.types import (
     Policy,
     PromptContext,
     Seats,
+    role_name,
 )
 
 WINDOW = 20  # frames of outcome-model input and of the snapshot (Supp. Notes 3.2, 6.1)
-HORIZON = 40  # frames scored after the keyframe (2 s, Methods 4.2)
-DECISION_EVERY = 10  # frames between decisions (0.5 s)
-N_DECISIONS = HORIZON // DECISION_EVERY  # 4
 CON_THRESHOLD = 0.05  # |residual| / v_max below which a decision is Con (Supp. Note 5.3)
+
+
+@dataclass(frozen=True)
+class Cadence:
+    """When the agent decides and how long it is scored (Methods 4.2): configuration of a run
+    (``RunConfig.decision_interval`` / ``horizon``), the paper's values by default.
+
+    Attributes:
+        decision_interval: frames between the agent's decisions (10 = 0.5 s at 20 Hz).
+        horizon: frames played and scored after the keyframe (40 = 2 s).
+    """
+
+    decision_interval: int = DECISION_INTERVAL
+    horizon: int = 40
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.decision_interval <= self.horizon:
+            raise ValueError(f"decision interval {self.decision_interval} frames must be 1 .. "
+                             f"the horizon ({self.horizon} frames)")
+
+    @property
+    def n_decisions(self) -> int:
+        """Decisions per keyframe: at steps 0, interval, 2 interval, ... before the horizon
+        (4 for the paper's +0, +0.5, +1.0, +1.5 s)."""
+        return -(-self.horizon // self.decision_interval)
+
+    def decides_at(self, step: int) -> bool:
+        """Whether play step ``step`` (frames since the keyframe) is a decision point."""
+        return step < self.horizon and step % self.decision_interval == 0
+
+    def identity(self) -> dict[str, int] | None:
+        """What a run's identity records of the cadence: ``None`` for the paper's (so that the
+        run directories of the paper's protocol keep their ids), else both numbers."""
+        return None if self == PAPER_CADENCE else {"decision_interval": self.decision_interval,
+                                                   "horizon": self.horizon}
+
+    @classmethod
+    def from_manifest(cls, manifest: dict) -> Cadence:
+        """The cadence a run directory's manifest records (the paper's when it records none)."""
+        return cls(**manifest["cadence"]) if manifest.get("cadence") else PAPER_CADENCE
+
+
+#: Methods 4.2: decisions every 0.5 s (10 frames) over the 2 s (40 frames) after the keyframe.
+PAPER_CADENCE = Cadence()
 
 
 
@@ -75,6 +117,9 @@ class OpenLoopData:
         outcome: (N,) recorded outcome codes; terminal: (N,) terminal frame per game.
         v_mean: the outcome model's v_mean for SVO (eq. 2).
         entropy_threshold: the HSN threshold (the model's recomputed one, or the paper's 5.27).
+        opening_advantage: ``(role, ped_x0, veh_y0, ped_v0, veh_v0) -> bool`` (HSN, Fig. S7).
+        config: the game's constants.
+        cadence: when the agent decides and how many frames are scored.
     """
 
     dataset: Dataset
@@ -87,18 +132,22 @@ class OpenLoopData:
     entropy_threshold: float
     opening_advantage: Callable[[str, float, float, float, float], bool]
     config: GameConfig = DEFAULT_CONFIG
+    cadence: Cadence = PAPER_CADENCE
 
     @classmethod
     def prepare(cls, dataset: Dataset, probs: np.ndarray, *, v_mean: float,
                 entropy_threshold: float,
                 opening_advantage: Callable[[str, float, float, float, float], bool],
-                config: GameConfig = DEFAULT_CONFIG) -> OpenLoopData:
+                config: GameConfig = DEFAULT_CONFIG,
+                cadence: Cadence = PAPER_CADENCE) -> OpenLoopData:
         """Build from a data set and the recorded frames' probabilities (M, 3)."""
         sim = dataset.simulate(config)
         states = dataset.states(config)
         cum = cumulative_entropy(game_entropy(probs), dataset.offsets, config.dt)
-        return cls(dataset, states, np.asarray(probs, float), cum, sim.outcome.copy(),
-                   dataset.n_frames - 1, v_mean, entropy_threshold, opening_advantage, config)
+        return cls(dataset=dataset, states=states, probs=np.asarray(probs, float),
+                   cum_entropy=cum, outcome=sim.outcome.copy(), terminal=dataset.n_frames - 1,
+                   v_mean=v_mean, entropy_threshold=entropy_threshold,
+                   opening_advantage=opening_advantage, config=config, cadence=cadence)
 
 
 @dataclass(frozen=True)
@@ -128,7 +177,7 @@ def _row(data: OpenLoopData, game: np.ndarray, frame: np.ndarray) -> np.ndarray:
 
 
 def score_window(probs_after: np.ndarray, role_is_veh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """p̄C and p̄F from (B, 40, 3) probabilities of frames k+1..k+40 (Methods 4.2)."""
+    """p̄C and p̄F from (B, H, 3) probabilities of frames k+1..k+H (Methods 4.2: H = 40)."""
     p_c = probs_after[:, :, 2].mean(axis=1)
     p_f = np.where(role_is_veh, probs_after[:, :, 1].mean(axis=1), probs_after[:, :, 0].mean(axis=1))
     return p_c, p_f
@@ -136,9 +185,9 @@ def score_window(probs_after: np.ndarray, role_is_veh: np.ndarray) -> tuple[np.n
 
 def human_baseline(data: OpenLoopData, keyframes: KeyframeBatch) -> tuple[np.ndarray, np.ndarray]:
     """p̄C, p̄F of the recorded continuation (frames at or after the recorded end: one-hot)."""
-    frames = keyframes.frame[:, None] + np.arange(1, HORIZON + 1)[None, :]
+    frames = keyframes.frame[:, None] + np.arange(1, data.cadence.horizon + 1)[None, :]
     rows = _row(data, keyframes.game[:, None], frames)
-    probs = data.probs[rows]  # (B, 40, 3)
+    probs = data.probs[rows]  # (B, horizon, 3)
     ended = frames >= data.terminal[keyframes.game][:, None]
     onehot = one_hot_outcome(data.outcome[keyframes.game])[:, None, :]
     probs = np.where(ended[:, :, None], onehot, probs)
@@ -157,11 +206,11 @@ def keyframe_games(data: OpenLoopData, keyframes: KeyframeBatch) -> GameBatch:
     it."""
     ds = data.dataset
     offs = np.arange(-WINDOW + 1, 1)
-    rows = ds.offsets[keyframes.game][:, None] + np.clip(keyframes.frame[:, None] + offs[None, :], 0, None)
-    before = np.where(keyframes.frame > 0, data.cum_entropy[_row(data, keyframes.game, keyframes.frame - 1)], 0.0)
-    g = keyframes.game
+    g, k = keyframes.game, keyframes.frame
+    rows = ds.offsets[g][:, None] + np.clip(k[:, None] + offs[None, :], 0, None)
+    before = np.where(k > 0, data.cum_entropy[_row(data, g, k - 1)], 0.0)
     init = np.stack([ds.ped_x0[g], ds.veh_y0[g], ds.ped_v0[g], ds.veh_v0[g]], axis=1)
-    return GameBatch(init, ds.game_id[g], keyframes.frame.astype(np.int64), history=data.states[rows],
+    return GameBatch(init, ds.game_id[g], k.astype(np.int64), history=data.states[rows],
                      history_probs=data.probs[rows], history_cum_entropy=data.cum_entropy[rows],
                      cum_entropy_before=before,
                      meta={"keyframe_id": keyframes.keyframe_id, "dataset_row": g})
@@ -173,9 +222,10 @@ async def play_keyframes(data: OpenLoopData, keyframes: KeyframeBatch, policy: P
                          ) -> tuple[list[KeyframeResult], list[DecisionRecord]]:
     """Play B keyframes with ``policy`` in the keyframe's role against the replayed recording.
 
-    The 40 frames after each keyframe are scored by the outcome model (Methods 4.2); the
-    policy's decisions at +0, +0.5, +1.0 and +1.5 s are logged (a per-frame policy's action at
-    those frames). A policy that reproduces the recording (``human``) is scored from the
+    The frames after each keyframe (``data.cadence.horizon``, 40 in the paper) are scored by
+    the outcome model (Methods 4.2); the policy's decisions at the cadence's decision points
+    (+0, +0.5, +1.0 and +1.5 s in the paper) are logged (a per-frame policy's action at those
+    frames). A policy that reproduces the recording (``human``) is scored from the
     recording's cached outputs without re-simulating it.
     """
     agent = agent or policy.name
@@ -191,53 +241,64 @@ async def play_keyframes(data: OpenLoopData, keyframes: KeyframeBatch, policy: P
     vmax = np.where(veh, cfg.veh.v_max, cfg.ped.v_max)
     vmin = np.where(veh, cfg.veh.v_min, cfg.ped.v_min)
     decisions: list[DecisionRecord] = []
+    cadence = data.cadence
 
     def log(i: int, step: int, obs, choice: Choice) -> None:
-        if i != 0 or step % DECISION_EVERY or step >= HORIZON:
+        if i != 0 or not cadence.decides_at(step):
             return
-        d_i = step // DECISION_EVERY
         cur = obs.current_speed
         human = recorded_action(data, keyframes.game, obs.frame, veh)
         vals = np.asarray(choice.values)
         for j in np.nonzero(obs.running)[0]:
-            role = "veh" if veh[j] else "ped"
-            if policy.output == "target":
-                d = choice.decisions[j] if choice.decisions is not None else None
-                if d is None:
-                    t = None if np.isnan(vals[j]) else float(vals[j])
-                    d = Decision(target_speed=t)
-                target = cur[j] if d.target_speed is None else float(
-                    np.clip(d.target_speed, vmin[j], vmax[j]))
-                cls = str(action_class((target - cur[j]) / vmax[j]))
-                u = d.usage
-                decisions.append(DecisionRecord(
-                    agent, str(keyframes.keyframe_id[j]), d_i, role, float(cur[j]), d.target_speed,
-                    ACTION_TO_CLASS[int(human[j])], cls,  # type: ignore[arg-type]
-                    d.violation, d.raw_answer, d.prompt_hash, u.prompt_tokens,
-                    u.completion_tokens, u.cost_usd, u.latency_s, u.retries, d.source,
-                    d.error))
-            else:
-                decisions.append(DecisionRecord(
-                    agent, str(keyframes.keyframe_id[j]), d_i, role, float(cur[j]), None,
-                    ACTION_TO_CLASS[int(human[j])], ACTION_TO_CLASS[int(vals[j])]))
+            at = dict(agent=agent, keyframe_id=str(keyframes.keyframe_id[j]),
+                      decision_index=step // cadence.decision_interval, role=role_name(veh[j]),
+                      current_speed=float(cur[j]), human_class=ACTION_TO_CLASS[int(human[j])])
+            if policy.output != "target":  # a per-frame policy: its action at the point
+                decisions.append(DecisionRecord(**at, target_speed=None,
+                                                agent_class=ACTION_TO_CLASS[int(vals[j])]))
+                continue
+            d = choice.decisions[j] if choice.decisions is not None else None
+            if d is None:
+                d = Decision(target_speed=None if np.isnan(vals[j]) else float(vals[j]))
+            target = cur[j] if d.target_speed is None else float(
+                np.clip(d.target_speed, vmin[j], vmax[j]))
+            u = d.usage
+            decisions.append(DecisionRecord(
+                **at, target_speed=d.target_speed,
+                agent_class=str(action_class((target - cur[j]) / vmax[j])),  # type: ignore[arg-type]
+                violation=d.violation, raw_answer=d.raw_answer, prompt_hash=d.prompt_hash,
+                prompt_tokens=u.prompt_tokens, completion_tokens=u.completion_tokens,
+                cost_usd=u.cost_usd, latency_s=u.latency_s, retries=u.retries, source=d.source,
+                error=d.error))
 
-    ep = await play(batch, seats, config=cfg, horizon=HORIZON, predictor=predict,
+    ep = await play(batch, seats, config=cfg, horizon=cadence.horizon, predictor=predict,
                     keep_probs=True, on_choice=log)
     p_c, p_f = score_window(ep.probs[:, 1:], veh)
-    ds = data.dataset
     failed: dict[str, int] = {}
     for d in decisions:
         if d.violation == "provider_error":
             failed[d.keyframe_id] = failed.get(d.keyframe_id, 0) + 1
     results = [
-        KeyframeResult(agent, model, strategy, str(keyframes.keyframe_id[i]),
-                       str(ds.game_id[int(keyframes.game[i])]), int(keyframes.frame[i]),
-                       "veh" if veh[i] else "ped", str(keyframes.kind[i]), float(p_c[i]),
-                       float(p_f[i]), _outcome_name(ep.outcome[i]),
-                       failed.get(str(keyframes.keyframe_id[i]), 0))
+        _result(data, keyframes, i, agent, p_c, p_f, _outcome_name(ep.outcome[i]),
+                model=model, strategy=strategy,
+                failed_decisions=failed.get(str(keyframes.keyframe_id[i]), 0))
         for i in range(b)
     ]
     return results, decisions
+
+
+def _result(data: OpenLoopData, keyframes: KeyframeBatch, i: int, agent: str, p_c, p_f,
+            outcome: str | None, *, model: str | None = None, strategy: str | None = None,
+            failed_decisions: int = 0) -> KeyframeResult:
+    """The result of keyframe ``i`` of the batch."""
+    return KeyframeResult(
+        agent=agent, model=model, strategy=strategy,
+        keyframe_id=str(keyframes.keyframe_id[i]),
+        game_id=str(data.dataset.game_id[int(keyframes.game[i])]),
+        frame=int(keyframes.frame[i]), role=role_name(keyframes.role_is_veh[i]),
+        kind=str(keyframes.kind[i]),  # type: ignore[arg-type]
+        collision_probability=float(p_c[i]), first_passage_probability=float(p_f[i]),
+        outcome=outcome, failed_decisions=failed_decisions)
 
 
 def keyframe_context(data: OpenLoopData, keyframes: KeyframeBatch, i: int = 0) -> PromptContext:
@@ -246,8 +307,8 @@ def keyframe_context(data: OpenLoopData, keyframes: KeyframeBatch, i: int = 0) -
 
     batch = keyframe_games(data, keyframes)
     obs = first_observation(batch, np.arange(len(keyframes)), keyframes.role_is_veh, data.config)
-    seats = Seats(np.arange(len(keyframes)), keyframes.role_is_veh, batch.initial, batch.start_frame,
-                  batch.game_id, batch.meta)
+    seats = Seats(np.arange(len(keyframes)), keyframes.role_is_veh, batch.initial,
+                  batch.start_frame, batch.game_id, batch.meta)
     return observation_contexts(obs, seats, np.array([i]), v_mean=data.v_mean,
                                 entropy_threshold=data.entropy_threshold,
                                 opening_advantage=data.opening_advantage,
@@ -259,26 +320,22 @@ def play_human(data: OpenLoopData, keyframes: KeyframeBatch, agent: str = "human
     """The human baseline: the recorded continuation, scored the same way (the replay of both
     slots reproduces the recording exactly, so its cached outcome-model outputs are used)."""
     p_c, p_f = human_baseline(data, keyframes)
+    cadence = data.cadence
     decisions = []
-    for d_i in range(N_DECISIONS):
-        f = keyframes.frame + DECISION_EVERY * d_i
+    for d_i in range(cadence.n_decisions):
+        f = keyframes.frame + cadence.decision_interval * d_i
         act = recorded_action(data, keyframes.game, f, keyframes.role_is_veh)
         rows = _row(data, keyframes.game, f)
         speed = np.where(keyframes.role_is_veh, data.states[rows, 3], data.states[rows, 1])
         alive = f < data.terminal[keyframes.game]
         for i in np.nonzero(alive)[0]:
             c = ACTION_TO_CLASS[int(act[i])]
-            decisions.append(DecisionRecord(agent, str(keyframes.keyframe_id[i]), d_i,
-                                            "veh" if keyframes.role_is_veh[i] else "ped",
-                                            float(speed[i]), None, c, c))
-    ended = keyframes.frame + HORIZON >= data.terminal[keyframes.game]
-    res = []
-    ds = data.dataset
-    for i in range(len(keyframes)):
-        g = int(keyframes.game[i])
-        res.append(KeyframeResult(agent, None, None, str(keyframes.keyframe_id[i]),
-                                  str(ds.game_id[g]), int(keyframes.frame[i]),
-                                  "veh" if keyframes.role_is_veh[i] else "ped", str(keyframes.kind[i]),
-                                  float(p_c[i]), float(p_f[i]),
-                                  _outcome_name(data.outcome[g]) if ended[i] else None))
+            decisions.append(DecisionRecord(
+                agent=agent, keyframe_id=str(keyframes.keyframe_id[i]), decision_index=d_i,
+                role=role_name(keyframes.role_is_veh[i]), current_speed=float(speed[i]),
+                target_speed=None, human_class=c, agent_class=c))
+    ended = keyframes.frame + cadence.horizon >= data.terminal[keyframes.game]
+    res = [_result(data, keyframes, i, agent, p_c, p_f,
+                   _outcome_name(data.outcome[keyframes.game[i]]) if ended[i] else None)
+           for i in range(len(keyframes))]
     return res, decisions

@@ -44,7 +44,10 @@ MANIFEST, RESULTS, DECISIONS, EVENTS, LOCK = ("manifest.json", "results.jsonl",
 #: Run-level manifest keys that must match for a directory to be resumed.
 RESUME_KEYS: tuple[str, ...] = ("data_hash", "outcome_model_hash", "keyframe_seed",
                                 "keyframes_file", "entropy_threshold", "parser", "game_hash",
-                                "shard")
+                                "shard", "cadence")
+#: Keys absent from the paper's configuration: compared when either side has one (a run of
+#: the paper's cadence never resumes into another cadence's, nor a shard into another).
+_ABSENT_BY_DEFAULT = ("shard", "cadence")
 
 
 _FIELDS: dict[type, tuple[str, ...]] = {}
@@ -276,8 +279,7 @@ class RunDir:
                 raise RunDirError(f"{mpath}: damaged manifest ({exc}); use another "
                                   "--run-dir") from None
             for key in RESUME_KEYS:
-                # (a shard never resumes the unsharded run, nor another shard)
-                present = key in old or (key == "shard" and key in manifest)
+                present = key in old or (key in _ABSENT_BY_DEFAULT and key in manifest)
                 if present and old.get(key) != manifest.get(key):
                     raise RunDirError(
                         f"{self.path}: cannot resume: {key} differs (directory has "

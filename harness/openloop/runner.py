@@ -239,7 +239,8 @@ class Runner:
             m = run_dir.manifest
             key = hashlib.sha256(json.dumps(
                 [m.get("data_hash"), m.get("outcome_model_hash"), m.get("game_hash"),
-                 m.get("code_version")], default=str).encode()).hexdigest()[:16]
+                 m.get("code_version"), *([m["cadence"]] if m.get("cadence") else [])],
+                default=str).encode()).hexdigest()[:16]
             self.reference_cache = ReferenceCache(reference_cache, key)
         #: agent -> the keyframes this run plays for it (its shard's, or all), in order
         self.planned: dict[str, list[dict[str, Any]]] = {}

@@ -22,7 +22,7 @@ from harness import __version__
 from harness.data.dataset import Dataset
 from harness.game import DEFAULT_CONFIG, GameConfig
 from harness.openloop.config import DEFAULT_KEYFRAMES  # noqa: E402  (Methods 4.2)
-from harness.openloop.rollout import OpenLoopData
+from harness.openloop.rollout import PAPER_CADENCE, Cadence, OpenLoopData
 from harness.openloop.runner import (
     BudgetExceeded,
     LLMCondition,
@@ -31,6 +31,7 @@ from harness.openloop.runner import (
     estimate_cost,
 )
 from harness.paths import code_fingerprint, data_dir
+from harness.policies.reference import DECISION_INTERVAL
 
 DEFAULT_SYNTH_SEED = 0
 DEFAULT_RECORD_MODE = "new_episodes"  # replay what is recorded, record what is new
@@ -92,11 +93,14 @@ def make_predictor(model, *, batch_invariant: bool = True) -> Callable[[np.ndarr
 
 
 def prepare_data(dataset: Dataset, model, *, paper_threshold: bool = False,
-                 cache: Path | None = None, progress=None) -> OpenLoopData:
+                 cache: Path | None = None, progress=None, config: GameConfig = DEFAULT_CONFIG,
+                 cadence: Cadence = PAPER_CADENCE) -> OpenLoopData:
     """Recorded-frame outputs (cached per data and model hash) and the open-loop bundle.
 
     Args:
         progress: ``(rows done, rows)`` while the outcome model runs (not at all when cached).
+        config: the game's constants (the scenario).
+        cadence: the decision interval and horizon of the run (Methods 4.2).
     """
     from harness.norms.advantage import opening_advantage
     from harness.norms.metrics import RecordedOutcomes
@@ -105,7 +109,8 @@ def prepare_data(dataset: Dataset, model, *, paper_threshold: bool = False,
     threshold = model.paper_entropy_threshold if paper_threshold else model.entropy_threshold
     return OpenLoopData.prepare(dataset, rec.probs, v_mean=model.v_mean,
                                 entropy_threshold=threshold,
-                                opening_advantage=opening_advantage)
+                                opening_advantage=opening_advantage, config=config,
+                                cadence=cadence)
 
 
 def select_keyframes(dataset: Dataset, count: int | None, seed: int,
@@ -145,6 +150,7 @@ class LLMSetup:
     max_cost: float | None = None
     strict_protocol: bool = False
     spend: Any = None  # Spend: the run's live spend (default: this process's)
+    decision_interval: int = DECISION_INTERVAL  # frames between an LLM's decisions
 
     def __post_init__(self) -> None:
         if self.spend is None:
@@ -170,6 +176,7 @@ class LLMSetup:
     @classmethod
     def for_data(cls, templates: Any, client: Any, data: OpenLoopData, **kw: Any) -> LLMSetup:
         """The setup of an open-loop run over ``data`` (its threshold, v_mean and rules)."""
+        kw.setdefault("decision_interval", data.cadence.decision_interval)
         return cls(templates, client, data.entropy_threshold, data.v_mean,
                    data.opening_advantage, data.config, **kw)
 
@@ -191,7 +198,7 @@ class LLMSetup:
                          entropy_threshold=self.entropy_threshold, v_mean=self.v_mean,
                          opening_advantage=self.opening_advantage,
                          strict_protocol=self.strict_protocol, observer=self,
-                         config=self.config)
+                         config=self.config, interval=self.decision_interval)
 
     def before_call(self, agent: str) -> None:
         """Refuse further calls once ``--max-cost`` is reached."""
@@ -368,8 +375,10 @@ def condition_entries(conditions: list[LLMCondition], references: list[str], *, 
 
 def run_identity(*, dataset: Dataset, model, keyframe_seed: int,
                  keyframes_file: Path | None, entropy_threshold: float,
-                 parser: dict[str, Any], config: GameConfig = DEFAULT_CONFIG) -> dict[str, Any]:
-    """The run-level keys a resumed directory must share (:data:`rundir.RESUME_KEYS`)."""
+                 parser: dict[str, Any], config: GameConfig = DEFAULT_CONFIG,
+                 cadence: Cadence = PAPER_CADENCE) -> dict[str, Any]:
+    """The run-level keys a resumed directory must share (:data:`rundir.RESUME_KEYS`); the
+    cadence only when it is not the paper's (:meth:`Cadence.identity`)."""
     import hashlib
 
     kf_hash = None
@@ -378,7 +387,8 @@ def run_identity(*, dataset: Dataset, model, keyframe_seed: int,
     game = hashlib.sha256(config.model_dump_json().encode()).hexdigest()[:16]
     return {"data_hash": dataset.content_hash(), "outcome_model_hash": model.hash,
             "keyframe_seed": keyframe_seed, "keyframes_file": kf_hash,
-            "entropy_threshold": entropy_threshold, "parser": parser, "game_hash": game}
+            "entropy_threshold": entropy_threshold, "parser": parser, "game_hash": game,
+            **({"cadence": c} if (c := cadence.identity()) is not None else {})}
 
 
 def manifest(*, command: str, dataset: Dataset, model, keyframes: list[dict[str, Any]],

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from harness.game import DEFAULT_CONFIG, GameConfig
+from harness.policies.reference import DECISION_INTERVAL
 from harness.types import Policy
 
 REFERENCE_NAMES: tuple[str, ...] = (
@@ -49,6 +50,8 @@ class PolicyContext:
         llm: an object with ``llm_policy(model, strategy) -> Policy`` (the run's templates,
             provider client and accounting; see :class:`harness.policies.llm.LLMPolicy`).
         population_seed: seed of the population the ``proxy:`` participants come from.
+        decision_interval: frames between decisions of the policies that decide on the
+            LLMs' clock (``hold``; Methods 4.2: 10).
         extra: anything a registered kind wants (e.g. the outcome model for RL policies).
     """
 
@@ -56,6 +59,7 @@ class PolicyContext:
     dataset: Any = None
     llm: Any = None
     population_seed: int = 0
+    decision_interval: int = DECISION_INTERVAL
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -74,7 +78,7 @@ def _builtin(name: str, ctx: PolicyContext) -> Policy | None:
     if name == "hold":
         from harness.policies.reference import HoldPolicy
 
-        return HoldPolicy()
+        return HoldPolicy(ctx.decision_interval)
     if name == "human":
         from harness.policies.reference import ReplayPolicy
 

@@ -29,8 +29,6 @@ from harness.data.summary import game_table
 from harness.game.episode import Assignment, play_sync
 from harness.openloop.replay import LoggedDecisions, keyframe_trajectories
 from harness.openloop.rollout import (
-    DECISION_EVERY,
-    HORIZON,
     WINDOW,
     KeyframeBatch,
     OpenLoopData,
@@ -155,7 +153,7 @@ class RunView:
             return resolve(agent, PolicyContext(config=self.data.config,
                                                 dataset=self.data.dataset))
         return LoggedDecisions.from_records(self.dec_by_key.get((agent, keyframe_id), []),
-                                            agent)
+                                            agent, self.data.cadence.decision_interval)
 
     def _human(self, keyframes: KeyframeBatch) -> tuple[np.ndarray, np.ndarray, int]:
         """The recording's frames k-19..k+40 (frozen after its end), probabilities of
@@ -163,7 +161,7 @@ class RunView:
         d = self.data
         g, k = int(keyframes.game[0]), int(keyframes.frame[0])
         last = int(d.terminal[g])
-        frames = np.arange(k - WINDOW + 1, k + HORIZON + 1)
+        frames = np.arange(k - WINDOW + 1, k + self.data.cadence.horizon + 1)
         rows = d.dataset.offsets[g] + np.clip(frames, 0, last)
         probs = d.probs[rows[WINDOW - 1:]].copy()
         onehot = np.zeros(3)
@@ -183,7 +181,7 @@ class RunView:
         contexts: list[Any] = []
 
         def on_choice(i: int, step: int, obs, choice) -> None:
-            if i == 0 and step % DECISION_EVERY == 0 and step < HORIZON and obs.running[0]:
+            if i == 0 and d.cadence.decides_at(step) and obs.running[0]:
                 contexts.append(observation_contexts(
                     obs, seats, np.array([0]), v_mean=d.v_mean,
                     entropy_threshold=d.entropy_threshold,
@@ -192,7 +190,7 @@ class RunView:
         ep = play_sync(batch, [Assignment(policy, np.arange(1), veh.copy()),
                                Assignment(ReplayPolicy(d.dataset, d.config), np.arange(1),
                                           ~veh)],
-                       config=d.config, horizon=HORIZON, predictor=self.predict,
+                       config=d.config, horizon=d.cadence.horizon, predictor=self.predict,
                        keep_probs=True, on_choice=on_choice)
         return ep.probs[0], contexts
 
@@ -215,7 +213,7 @@ class RunView:
             a_states = tr.states[0]
             a_end = int(tr.end_step[0]) + WINDOW - 1 if tr.end_step[0] >= 0 else -1
             a_probs, contexts = self._agent_pass(keyframes, policy)
-        h_end = h_end if h_end < WINDOW + HORIZON else -1
+        h_end = h_end if h_end < WINDOW + self.data.cadence.horizon else -1
         ds = self.data.dataset
         g = int(keyframes.game[0])
         decisions = []
@@ -233,7 +231,7 @@ class RunView:
                              "today's rendering")
         for dec in self.dec_by_key.get((agent, keyframe_id), []):
             item = asdict(dec)
-            item["frame"] = r.frame + DECISION_EVERY * dec.decision_index
+            item["frame"] = r.frame + self.data.cadence.decision_interval * dec.decision_index
             ctx = contexts[dec.decision_index] if dec.decision_index < len(contexts) else None
             if ctx is not None:
                 item["snapshot"] = [asdict(f) for f in ctx.frames]

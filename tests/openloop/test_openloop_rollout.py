@@ -9,7 +9,7 @@ from openloop_helpers import FnPolicy, heuristic_predict, make_data
 
 from harness.game.episode import play
 from harness.openloop.rollout import (
-    HORIZON,
+    PAPER_CADENCE,
     KeyframeBatch,
     action_class,
     keyframe_context,
@@ -126,19 +126,22 @@ def test_window_after_the_end_is_one_hot_of_the_realised_outcome():
     batch = keyframe_games(data, kb)
     seats = [Assignment(rush, games, kb.role_is_veh.copy()),
              Assignment(ReplayPolicy(data.dataset), games, ~kb.role_is_veh)]
-    ep = asyncio.run(play(batch, seats, horizon=HORIZON, predictor=heuristic_predict,
+    ep = asyncio.run(play(batch, seats, horizon=40, predictor=heuristic_predict,
                           keep_probs=True))
     i = int(ended[0].keyframe_id[1:])
     end = ep.end_step[i]
     assert 1 <= end <= 40
     tail = ep.probs[i, end:]
     assert np.all((tail == 0) | (tail == 1)) and np.allclose(tail.sum(axis=1), 1)
-    assert ep.probs.shape == (n, HORIZON + 1, 3)
+    assert ep.probs.shape == (n, 40 + 1, 3)
 
 
 def test_action_class_threshold():
     assert list(action_class([0.049, -0.049, 0.051, -0.2])) == ["con", "con", "acc", "dec"]
 
 
-def test_horizon_is_two_seconds():
-    assert HORIZON == 40
+def test_the_paper_cadence_is_four_decisions_in_two_seconds():
+    """Methods 4.2: decisions at +0, +0.5, +1.0, +1.5 s; the 2 s (40 frames) after scored."""
+    c = PAPER_CADENCE
+    assert (c.decision_interval, c.horizon, c.n_decisions) == (10, 40, 4)
+    assert [s for s in range(60) if c.decides_at(s)] == [0, 10, 20, 30]
