@@ -4,7 +4,6 @@ CSV, JSON, self-contained HTML with the Fig. 2 / Fig. 5a / Fig. S9 figures)."""
 from harness.report.leaderboard import (
     COLUMNS,
     RANKING_RULE,
-    REFERENCE_AGENTS,
     SYNTHETIC_DISCLAIMER,
     Leaderboard,
     LeaderboardRow,
@@ -16,7 +15,7 @@ from harness.report.leaderboard import (
 )
 
 __all__ = [
-    "COLUMNS", "RANKING_RULE", "REFERENCE_AGENTS", "SYNTHETIC_DISCLAIMER", "FORMATS",
+    "COLUMNS", "RANKING_RULE", "SYNTHETIC_DISCLAIMER", "FORMATS",
     "Leaderboard", "LeaderboardRow", "RunInfo", "build_leaderboard", "dataset_line",
     "disclaimer", "rank_rows", "render",
 ]

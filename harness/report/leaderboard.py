@@ -46,15 +46,6 @@ from harness.stats.comparisons import (
 from harness.stats.permutation import N_BOOT, N_RESAMPLES, bootstrap_ci
 from harness.types import DecisionRecord, KeyframeResult
 
-#: Reference agents (no model behind them).
-REFERENCE_AGENTS: tuple[str, ...] = (
-    "human",
-    "hold",
-    "robot-aggressive",
-    "robot-neutral",
-    "robot-yielding",
-)
-
 SYNTHETIC_DISCLAIMER = (
     "SYNTHETIC DATA: these figures come from synthetic human-proxy data (a simulated "
     "participant population), not from the paper's human recordings."

@@ -10,7 +10,6 @@ from harness.stats.behaviour import (
     human_action_shares,
     transition_matrix,
     usage_summary,
-    violation_kinds,
     violation_rate,
 )
 from harness.stats.comparisons import (
@@ -42,6 +41,6 @@ __all__ = [
     "ablation_comparisons", "ablation_edges_present", "action_shares", "apply_holm", "arrow",
     "bootstrap_ci", "compare_scores", "compare_to_baseline", "group_by_agent", "holm",
     "human_action_shares", "mark", "paired_permutation_test", "scores_by_agent", "stars",
-    "transition_matrix", "unpaired_permutation_test", "usage_summary", "violation_kinds",
+    "transition_matrix", "unpaired_permutation_test", "usage_summary",
     "violation_rate",
 ]

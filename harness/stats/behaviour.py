@@ -112,15 +112,6 @@ def violation_rate(decisions: Iterable[DecisionRecord]) -> float:
     return sum(d.violation is not None for d in ds) / len(ds)
 
 
-def violation_kinds(decisions: Iterable[DecisionRecord]) -> dict[str, int]:
-    """Count of each violation kind."""
-    out: dict[str, int] = {}
-    for d in decisions:
-        if d.violation is not None:
-            out[d.violation] = out.get(d.violation, 0) + 1
-    return dict(sorted(out.items()))
-
-
 @dataclass(frozen=True, slots=True)
 class UsageSummary:
     """Provider usage of one LLM agent.

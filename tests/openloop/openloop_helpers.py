@@ -53,11 +53,6 @@ def heuristic_predict(win: np.ndarray) -> np.ndarray:
     return e / e.sum(axis=1, keepdims=True)
 
 
-
-
-
-
-
 class FnPolicy:
     """A test policy: ``fn(obs, seats) -> values`` (sync or async), target speeds by default."""
 
@@ -76,7 +71,11 @@ class FnPolicy:
 
 
 def make_data(ds=None):
-    """Open-loop data over toy games, recorded outputs from :func:`heuristic_predict`."""
+    """Open-loop data over toy games, recorded outputs from :func:`heuristic_predict`.
+
+    The windows are built frame by frame as Supp. Note 6.1 defines them (frames f-19 .. f of
+    the game, the first frame repeated before the start): an expectation independent of the
+    vectorised :func:`harness.norms.features.window_indices` the harness uses."""
     from harness.openloop.rollout import OpenLoopData
 
     ds = ds or make_dataset()

@@ -21,10 +21,6 @@ from harness.policies import HoldPolicy, ReplayPolicy
 from harness.policies.llm import observation_contexts
 
 
-def _data(ds=None):
-    return make_data(ds)
-
-
 def _kb(data, frames=30, n=12):
     games = np.arange(n)
     frame = np.minimum(frames, data.terminal[games] - 1)
@@ -38,7 +34,7 @@ class _SimulatedReplay(ReplayPolicy):
 
 def test_replaying_the_human_reproduces_the_human_baseline():
     """Replaying the recorded keys through the simulation must score exactly as the human."""
-    data = _data()
+    data = make_data()
     kb = _kb(data)
     res, _ = asyncio.run(play_keyframes(data, kb, _SimulatedReplay(data.dataset),
                                         heuristic_predict, agent="replay"))
@@ -50,7 +46,7 @@ def test_replaying_the_human_reproduces_the_human_baseline():
 
 
 def test_hold_agent_keeps_its_speed_and_is_con():
-    data = _data()
+    data = make_data()
     kb = _kb(data)
     _, dec = asyncio.run(play_keyframes(data, kb, HoldPolicy(), heuristic_predict))
     assert dec and all(d.agent_class == "con" for d in dec)
@@ -64,7 +60,7 @@ def test_hold_agent_keeps_its_speed_and_is_con():
 
 
 def test_target_tracking_lands_exactly_and_decisions_see_simulated_frames():
-    data = _data()
+    data = make_data()
     kb = _kb(data, frames=25)
     seen = []
 
@@ -92,7 +88,7 @@ def test_target_tracking_lands_exactly_and_decisions_see_simulated_frames():
 
 
 def test_snapshot_starts_with_recorded_frames_and_is_capped_at_20():
-    data = _data()
+    data = make_data()
     kb = _kb(data, frames=5)
     ctx = keyframe_context(data, kb, 0)
     assert len(ctx.frames) == 6  # frames 0..5: fewer than 20 at the opening
@@ -107,7 +103,7 @@ def test_snapshot_starts_with_recorded_frames_and_is_capped_at_20():
 
 
 def test_window_after_the_end_is_one_hot_of_the_realised_outcome():
-    data = _data()
+    data = make_data()
     n = 12
     games = np.arange(n)
     kb = KeyframeBatch(games, np.maximum(data.terminal[games] - 30, 0), games % 2 == 1,

@@ -15,10 +15,6 @@ from harness.policies import HoldPolicy, ReplayPolicy
 from harness.types import Choice, Decision
 
 
-def _data(ds=None):
-    return make_data(ds)
-
-
 def _keyframes(data, n=20):
     ds = data.dataset
     out = []
@@ -91,7 +87,7 @@ def _runner(data, kfs, rd, counter, conds, **kw):
 
 
 def test_resume_repeats_no_call(tmp_path):
-    data = _data()
+    data = make_data()
     kfs = _keyframes(data)
     cond = [LLMCondition("m", "base", "replay")]
     c1 = Counter(speed=1.0)
@@ -117,7 +113,7 @@ def test_resume_repeats_no_call(tmp_path):
 
 
 def test_truncated_tail_is_redone(tmp_path):
-    data = _data()
+    data = make_data()
     kfs = _keyframes(data)
     cond = [LLMCondition("m", "base", "replay")]
     rd = RunDir(tmp_path / "run", _manifest(data))
@@ -142,7 +138,7 @@ def test_truncated_tail_is_redone(tmp_path):
 
 
 def test_failing_condition_does_not_stop_others(tmp_path):
-    data = _data()
+    data = make_data()
     kfs = _keyframes(data, 12)
     good, bad = Counter(speed=0.5), Counter(fail=True)
 
@@ -165,7 +161,7 @@ def test_failing_condition_does_not_stop_others(tmp_path):
 
 
 def test_budget_stop_keeps_finished_chunks(tmp_path):
-    data = _data()
+    data = make_data()
     kfs = _keyframes(data, 24)
     spent = {"n": 0}
 
@@ -189,15 +185,15 @@ def test_budget_stop_keeps_finished_chunks(tmp_path):
 
 
 def test_manifest_mismatch_refuses_resume(tmp_path):
-    data = _data()
+    data = make_data()
     RunDir(tmp_path / "run", _manifest(data)).close()
-    other = _data(make_dataset(seed=1))
+    other = make_data(make_dataset(seed=1))
     with pytest.raises(RunDirError, match="data_hash"):
         RunDir(tmp_path / "run", _manifest(other))
 
 
 def test_human_baseline_is_deterministic():
-    data = _data()
+    data = make_data()
     kfs = _keyframes(data)
     from harness.openloop.rollout import play_human
     from harness.openloop.runner import keyframe_batch

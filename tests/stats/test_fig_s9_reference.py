@@ -30,7 +30,9 @@ def _run():
                 # the model: at the keyframe Acc for every Acc/Con point and Dec for Dec;
                 # later always Dec
                 ac = hc if agent == "human" else ("dec" if j or hc == "dec" else "acc")
-                decisions.append(DecisionRecord(agent, f"k{k}", j, "ped", 1.0, 1.0, hc, ac))
+                decisions.append(DecisionRecord(
+                    agent=agent, keyframe_id=f"k{k}", decision_index=j, role="ped",
+                    current_speed=1.0, target_speed=1.0, human_class=hc, agent_class=ac))
     return results, decisions
 
 
