@@ -100,8 +100,28 @@ def build_windows(frame_features, offsets, rows=None, length: int = WINDOW) -> n
     return x[window_indices(offsets, rows, length)]
 
 
+class ScalerFile:
+    """``save`` / ``load`` of a scaler as JSON, for a class with ``to_dict`` and
+    ``from_dict(d, source)`` (the outcome model's :class:`Scaler`, the students' min-max
+    scaler)."""
+
+    def save(self, path) -> None:
+        """Write as JSON."""
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")  # type: ignore[attr-defined]
+
+    @classmethod
+    def load(cls, path):
+        """Read a JSON file written by :meth:`save`."""
+        path = Path(path)
+        try:
+            d = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"{path}: cannot read scaler: {exc}") from exc
+        return cls.from_dict(d, str(path))  # type: ignore[attr-defined]
+
+
 @dataclass(frozen=True)
-class Scaler:
+class Scaler(ScalerFile):
     """Per-feature standardisation (x - mean) / scale, fitted on the training games.
 
     ``scale`` is the population standard deviation (ddof = 0); a constant feature gets 1.
@@ -145,19 +165,6 @@ class Scaler:
             raise ValueError(f"{source}: mean/scale must have {N_FEATURES} values")
         return cls(mean, scale)
 
-    def save(self, path) -> None:
-        """Write as JSON."""
-        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
-
-    @classmethod
-    def load(cls, path) -> Scaler:
-        """Read a JSON file written by :meth:`save`."""
-        path = Path(path)
-        try:
-            d = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ValueError(f"{path}: cannot read scaler: {exc}") from exc
-        return cls.from_dict(d, str(path))
 
 
 def sequence_windows(states_block, first: int = 0, length: int = WINDOW) -> np.ndarray:

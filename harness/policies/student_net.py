@@ -26,13 +26,12 @@ v_tar = v_cur + r_sel * v_max (docs/decisions.md, "Distillation"). The action la
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from harness.game import DEFAULT_CONFIG, GameConfig, ttc
+from harness.norms.features import ScalerFile
 
 #: Frames per window (Supp. Note 5.1).
 WINDOW = 20
@@ -111,7 +110,7 @@ def student_features(window: np.ndarray, frames: np.ndarray, role_is_veh,
 
 
 @dataclass(frozen=True)
-class MinMaxScaler:
+class MinMaxScaler(ScalerFile):
     """Min-max scaling of the nine physical features to [0, 1] (Supp. Note 5.1).
 
     A constant feature gets range 1 (it maps to 0). The role id (last column) is untouched.
@@ -150,19 +149,6 @@ class MinMaxScaler:
             raise ValueError(f"{source}: min/max must have {N_SCALED} values")
         return cls(lo, hi)
 
-    def save(self, path) -> None:
-        """Write as JSON."""
-        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
-
-    @classmethod
-    def load(cls, path) -> MinMaxScaler:
-        """Read a JSON file written by :meth:`save`."""
-        path = Path(path)
-        try:
-            d = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ValueError(f"{path}: cannot read scaler: {exc}") from exc
-        return cls.from_dict(d, str(path))
 
 
 def make_student_net(hidden: int = HIDDEN, head: int = HEAD, dropout: float = DROPOUT):

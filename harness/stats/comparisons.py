@@ -199,25 +199,27 @@ def compare_to_baseline(
     by_agent = scores_by_agent(results)
     if baseline not in by_agent:
         raise ValueError(f"baseline agent {baseline!r} has no results; agents: {sorted(by_agent)}")
+    pairs = [(agent, baseline) for agent in sorted(by_agent) if agent != baseline]
+    out = _compare_pairs(by_agent, pairs, metrics, paired=paired, n_resamples=n_resamples,
+                         seed=seed, n_boot=n_boot)
+    return apply_holm(out) if holm_correction else out
+
+
+def _compare_pairs(by_agent, pairs: Iterable[tuple[str, str]], metrics: Sequence[str], *,
+                   paired: bool, n_resamples: int, seed: int, n_boot: int | None
+                   ) -> list[Comparison]:
+    """``compare_scores`` of every (condition, reference) agent pair on every metric (pairs
+    without a common keyframe left out)."""
     out: list[Comparison] = []
-    for agent in sorted(by_agent):
-        if agent == baseline:
-            continue
+    for condition, reference in pairs:
         for m in metrics:
-            c = compare_scores(
-                by_agent[agent],
-                by_agent[baseline],
-                m,
-                condition_name=agent,
-                reference_name=baseline,
-                paired=paired,
-                n_resamples=n_resamples,
-                seed=seed,
-                n_boot=n_boot,
-            )
+            c = compare_scores(by_agent[condition], by_agent[reference], m,
+                               condition_name=condition, reference_name=reference,
+                               paired=paired, n_resamples=n_resamples, seed=seed,
+                               n_boot=n_boot)
             if c is not None:
                 out.append(c)
-    return apply_holm(out) if holm_correction else out
+    return out
 
 
 def ablation_edges_present(strategies: Iterable[str]) -> list[tuple[str, str]]:
@@ -254,23 +256,10 @@ def ablation_comparisons(
     out: dict[str, list[Comparison]] = {}
     for model in models:
         strategies = [s for (m, s) in agent_of if m == model]
-        comps: list[Comparison] = []
-        for left, right in ablation_edges_present(strategies):
-            la, ra = agent_of[(model, left)], agent_of[(model, right)]
-            for m in metrics:
-                c = compare_scores(
-                    by_agent[ra],
-                    by_agent[la],
-                    m,
-                    condition_name=ra,
-                    reference_name=la,
-                    paired=paired,
-                    n_resamples=n_resamples,
-                    seed=seed,
-                    n_boot=n_boot,
-                )
-                if c is not None:
-                    comps.append(c)
+        pairs = [(agent_of[(model, right)], agent_of[(model, left)])
+                 for left, right in ablation_edges_present(strategies)]
+        comps = _compare_pairs(by_agent, pairs, metrics, paired=paired,
+                               n_resamples=n_resamples, seed=seed, n_boot=n_boot)
         if comps:
             out[model] = apply_holm(comps) if holm_correction else comps
     return out

@@ -251,24 +251,8 @@ def paired_permutation_test(
         bx[pos : pos + k] = xa[idx].mean(axis=1)
         by[pos : pos + k] = ya[idx].mean(axis=1)
         pos += k
-    lo, hi = _percentile_ci(bx - by, confidence)
-    return PermutationResult(
-        statistic=observed,
-        p_value=p,
-        effect_size=dz,
-        ci_low=lo,
-        ci_high=hi,
-        mean_x=float(xa.mean()),
-        mean_y=float(ya.mean()),
-        ci_x=_percentile_ci(bx, confidence),
-        ci_y=_percentile_ci(by, confidence),
-        n_x=n,
-        n_y=n,
-        n_resamples=int(null.size),
-        exact=exact,
-        paired=True,
-        confidence=confidence,
-    )
+    return _result(observed, p, dz, xa, ya, bx, by, null, exact, paired=True,
+                   confidence=confidence)
 
 
 def unpaired_permutation_test(
@@ -311,21 +295,20 @@ def unpaired_permutation_test(
     nb = N_BOOT if n_boot is None else n_boot
     bx = _boot_means(xa, nb, rng, chunk)
     by = _boot_means(ya, nb, rng, chunk)
+    return _result(observed, p, d, xa, ya, bx, by, null, exact, paired=False,
+                   confidence=confidence)
+
+
+def _result(observed: float, p: float, effect: float, xa: np.ndarray, ya: np.ndarray,
+            bx: np.ndarray, by: np.ndarray, null: np.ndarray, exact: bool, *, paired: bool,
+            confidence: float) -> PermutationResult:
+    """The result of a test from its statistic, p-value, effect size, samples and bootstrap
+    means (``bx``, ``by``: one mean per bootstrap resample of x and of y)."""
     lo, hi = _percentile_ci(bx - by, confidence)
     return PermutationResult(
-        statistic=observed,
-        p_value=p,
-        effect_size=d,
-        ci_low=lo,
-        ci_high=hi,
-        mean_x=float(xa.mean()),
-        mean_y=float(ya.mean()),
-        ci_x=_percentile_ci(bx, confidence),
-        ci_y=_percentile_ci(by, confidence),
-        n_x=nx,
-        n_y=ny,
-        n_resamples=int(null.size),
-        exact=exact,
-        paired=False,
-        confidence=confidence,
+        statistic=observed, p_value=p, effect_size=effect, ci_low=lo, ci_high=hi,
+        mean_x=float(xa.mean()), mean_y=float(ya.mean()),
+        ci_x=_percentile_ci(bx, confidence), ci_y=_percentile_ci(by, confidence),
+        n_x=int(xa.size), n_y=int(ya.size), n_resamples=int(null.size), exact=exact,
+        paired=paired, confidence=confidence,
     )
