@@ -13,14 +13,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.game.episode import Assignment, play_sync
+from harness.game.episode import play_sync
 from harness.openloop.rollout import (
     WINDOW,
     KeyframeBatch,
     OpenLoopData,
-    keyframe_games,
+    keyframe_seats,
 )
-from harness.policies.reference import DECISION_INTERVAL, ReplayPolicy
+from harness.policies.reference import DECISION_INTERVAL
 from harness.types import Choice, DecisionRecord, Policy, Seats
 
 
@@ -89,12 +89,7 @@ def keyframe_trajectories(data: OpenLoopData, keyframes: KeyframeBatch, policy: 
 
     ``policy`` must answer synchronously (a :class:`LoggedDecisions`, a robot, ``hold``...).
     """
-    batch = keyframe_games(data, keyframes)
-    b = len(keyframes)
-    games = np.arange(b)
-    veh = keyframes.role_is_veh
-    seats = [Assignment(policy, games, veh.copy()),
-             Assignment(ReplayPolicy(data.dataset, data.config), games, ~veh)]
+    batch, seats = keyframe_seats(data, keyframes, policy)
     horizon = data.cadence.horizon
     ep = play_sync(batch, seats, config=data.config, horizon=horizon, record=True)
     sim = ep.states  # (B, steps + 1, 4), steps 0..last

@@ -216,6 +216,17 @@ def keyframe_games(data: OpenLoopData, keyframes: KeyframeBatch) -> GameBatch:
                      meta={"keyframe_id": keyframes.keyframe_id, "dataset_row": g})
 
 
+def keyframe_seats(data: OpenLoopData, keyframes: KeyframeBatch, policy: Policy
+                   ) -> tuple[GameBatch, list[Assignment]]:
+    """The games of B keyframes and their seats: ``policy`` takes over each keyframe's role,
+    the opponent replays its recorded actions (Methods 4.2)."""
+    games = np.arange(len(keyframes))
+    veh = keyframes.role_is_veh
+    return keyframe_games(data, keyframes), [
+        Assignment(policy, games, veh.copy()),
+        Assignment(ReplayPolicy(data.dataset, data.config), games, ~veh)]
+
+
 async def play_keyframes(data: OpenLoopData, keyframes: KeyframeBatch, policy: Policy,
                          predict: Predictor, *, agent: str | None = None,
                          model: str | None = None, strategy: str | None = None
@@ -231,12 +242,9 @@ async def play_keyframes(data: OpenLoopData, keyframes: KeyframeBatch, policy: P
     agent = agent or policy.name
     if getattr(policy, "reproduces_recording", False):
         return play_human(data, keyframes, agent)
-    batch = keyframe_games(data, keyframes)
+    batch, seats = keyframe_seats(data, keyframes, policy)
     b = len(keyframes)
-    games = np.arange(b)
     veh = keyframes.role_is_veh
-    seats = [Assignment(policy, games, veh.copy()),
-             Assignment(ReplayPolicy(data.dataset, data.config), games, ~veh)]
     cfg = data.config
     vmax = np.where(veh, cfg.veh.v_max, cfg.ped.v_max)
     vmin = np.where(veh, cfg.veh.v_min, cfg.ped.v_min)
