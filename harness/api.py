@@ -184,7 +184,7 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
                 with progress_task(con, "playing 6,912 games", unit="games") as update:
                     session.ensure_default_data(progress=update)
             data = path
-        dataset = load_dataset(data)
+        dataset = load_dataset(data, config=game)  # checked against the scenario's ranges
     except (ValueError, FileNotFoundError, OSError) as exc:
         return fail(str(exc))
     from harness.norms.metrics import RecordedOutcomes
@@ -225,8 +225,8 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
             if kfs else None
         try:
             rows = session.preflight(specs, strats, treg, cassette_dir=cassette_dir,
-                               offline=cfg.offline, n_keyframes=len(kfs), sample_context=sample,
-                               cassettes=store)
+                                     offline=cfg.offline, n_keyframes=len(kfs),
+                                     sample_context=sample, cassettes=store)
         except Exception as exc:  # a broken template: name it, never a traceback
             return fail(f"preflight: {type(exc).__name__}: {exc}")
         out.preflight = rows
@@ -263,20 +263,20 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
     # ---- run directory ---------------------------------------------------------------------
     used = [s for s in specs if any(c.model == s.name for c in conditions)]
     identity = session.run_identity(dataset=dataset, model=model, keyframe_seed=cfg.seed,
-                              keyframes_file=cfg.keyframes_file,
-                              entropy_threshold=open_loop_data.entropy_threshold,
-                              parser=parser, config=game, cadence=cadence)
+                                    keyframes_file=cfg.keyframes_file,
+                                    entropy_threshold=open_loop_data.entropy_threshold,
+                                    parser=parser, config=game, cadence=cadence)
     from harness.prompts import TemplateError
 
     try:
         entries = session.condition_entries(conditions, refs, templates=treg, specs=used,
-                                      parser=parser)
+                                            parser=parser)
     except TemplateError as exc:
         return fail(str(exc))
     man = session.manifest(command=command, dataset=dataset, model=model, keyframes=kfs,
-                     identity=identity, conditions=entries, skipped=skipped, record_mode=mode,
-                     offline=cfg.offline, data_path=Path(data),
-                     models={s.name: s for s in used})
+                           identity=identity, conditions=entries, skipped=skipped,
+                           record_mode=mode, offline=cfg.offline, data_path=Path(data),
+                           models={s.name: s for s in used})
     shard = cfg.shard_spec()
     if shard is not None:  # a shard's directory holds its part only; merged by leaderboard
         man["shard"] = cfg.shard

@@ -40,6 +40,12 @@ def cache_dir() -> Path:
     return Path(env) if env else Path(_dirs().user_cache_dir)
 
 
+def resources_dir() -> Path:
+    """The package's shipped resources (``harness/resources``: outcome model, students, RL
+    agents)."""
+    return Path(__file__).resolve().parent / "resources"
+
+
 def repo_root() -> Path:
     """The source checkout (where ``scenarios/``, ``prompt_templates/``, ``cassettes/`` live)."""
     return Path(__file__).resolve().parent.parent

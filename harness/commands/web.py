@@ -176,6 +176,7 @@ def build_view_app(run_dir: Path, *, data: Path | None = None, games: Path | Non
 
     from harness.norms.outcome_model import load_outcome_model
     from harness.openloop import session
+    from harness.openloop.rollout import Cadence
     from harness.paths import cache_dir
     from harness.prompts import load_registry
     from harness.report import build_leaderboard
@@ -198,9 +199,11 @@ def build_view_app(run_dir: Path, *, data: Path | None = None, games: Path | Non
 
     model = load_outcome_model(outcome_model)
     with outcome_progress(dataset, model, cache_dir() / "outcomes") as update:
-        open_loop_data = session.prepare_data(dataset, model, cache=cache_dir() / "outcomes",
-                                progress=update)
-    run = RunView(run_dir, open_loop_data, session.make_predictor(model), load_registry(templates))
+        open_loop_data = session.prepare_data(  # on the run's decision clock
+            dataset, model, cache=cache_dir() / "outcomes", progress=update,
+            cadence=Cadence.from_manifest(manifest))
+    run = RunView(run_dir, open_loop_data, session.make_predictor(model),
+                  load_registry(templates))
     results, decisions, info = load_run(run_dir)
     lb = build_leaderboard(results, decisions, run_info=info, n_resamples=2000)
     run.set_leaderboard(lb)

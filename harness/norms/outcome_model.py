@@ -30,6 +30,7 @@ from harness.norms.features import (
     state_features,
     window_indices,
 )
+from harness.paths import resources_dir
 
 #: Inference temperature (Methods 4.2, Supp. Note 6.4).
 TEMPERATURE = 4.0
@@ -44,7 +45,7 @@ INFER_BATCH = 512
 #: batch; docs/decisions.md, "Batch-invariant outcome model").
 INVARIANT_BATCH = 64
 #: The model shipped with the package.
-DEFAULT_MODEL_DIR = Path(__file__).resolve().parent.parent / "resources" / "outcome_model"
+DEFAULT_MODEL_DIR = resources_dir() / "outcome_model"
 WEIGHTS_FILE, SCALER_FILE, METADATA_FILE = "weights.npz", "scaler.json", "metadata.json"
 
 

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from harness.game import ACC, DEC, DEFAULT_CONFIG, HOLD, GameConfig
+from harness.paths import resources_dir
 from harness.policies.registry import PolicyContext, UnknownPolicy, register_kind
 from harness.policies.student_net import (
     HEAD,
@@ -43,10 +44,9 @@ from harness.types import Choice, Observation, Seats
 
 #: Per-frame action codes of the modes {con, acc, dec} (eq. S4, :data:`student_net.MODES`).
 MODE_CODES = np.array([HOLD, ACC, DEC], dtype=np.int8)
-RESOURCES = Path(__file__).resolve().parent.parent / "resources"
 #: Shipped students (Supp. Note 5) and RL agents.
-STUDENTS_DIR = RESOURCES / "students"
-AGENTS_DIR = RESOURCES / "rl"
+STUDENTS_DIR = resources_dir() / "students"
+AGENTS_DIR = resources_dir() / "rl"
 WEIGHTS_FILE, SCALER_FILE, METADATA_FILE = "weights.npz", "scaler.json", "metadata.json"
 
 
@@ -112,22 +112,15 @@ def weights_hash(path: Path) -> str:
 
 def student_dir(spec: str) -> Path:
     """A student directory from ``DIR``, ``NAME`` or ``student:NAME`` (shipped students live in
-    ``harness/resources/students/NAME``).
+    ``harness/resources/students/NAME``; :func:`harness.policies.student.student_dir`).
 
     Raises:
         FileNotFoundError: neither a directory nor a shipped student (the message lists the
             shipped ones).
     """
-    rest = spec.removeprefix("student:")
-    p = Path(rest).expanduser()
-    if p.is_dir():
-        return p
-    shipped = STUDENTS_DIR / rest.lower()
-    if shipped.is_dir():
-        return shipped
-    have = sorted(d.name for d in STUDENTS_DIR.iterdir()) if STUDENTS_DIR.is_dir() else []
-    raise FileNotFoundError(f"student {spec!r}: no such directory, and no shipped student of "
-                            f"that name (shipped: {', '.join(have) or 'none yet'})")
+    from harness.policies.student import student_dir as find_student
+
+    return find_student(spec.removeprefix("student:"))
 
 
 def read_student(path) -> tuple[dict[str, np.ndarray], MinMaxScaler, dict]:

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from harness.game import ACC, DEC, DEFAULT_CONFIG, HOLD, GameConfig
+from harness.paths import resources_dir
 from harness.policies.registry import PolicyContext, UnknownPolicy, register_kind
 from harness.policies.student_net import (
     MinMaxScaler,
@@ -42,7 +43,7 @@ from harness.types import Choice, Observation, Seats
 
 #: Shipped students (imitation agents of Results 2.4, trained on the synthetic population).
 SHIPPED: tuple[str, ...] = ("hum", "h1-2", "h1-4", "h1-6")
-SHIPPED_DIR = Path(__file__).resolve().parent.parent / "resources" / "students"
+SHIPPED_DIR = resources_dir() / "students"
 WEIGHTS_FILE, SCALER_FILE, METADATA_FILE = "weights.npz", "scaler.json", "metadata.json"
 #: Windows per forward pass at inference.
 INFER_BATCH = 4096
@@ -194,8 +195,9 @@ def student_dir(path_or_name: str | Path) -> Path:
             raise FileNotFoundError(f"{p}: not a student directory (missing "
                                     f"{', '.join(missing)})")
         return p
-    raise FileNotFoundError(f"no student {s!r}: not a shipped name ({', '.join(SHIPPED)}) nor a "
-                            f"directory with {WEIGHTS_FILE}, {SCALER_FILE} and {METADATA_FILE}")
+    raise FileNotFoundError(f"no student {s!r}: not a shipped name ({', '.join(SHIPPED)}) and "
+                            f"no such directory (one with {WEIGHTS_FILE}, {SCALER_FILE} and "
+                            f"{METADATA_FILE})")
 
 
 def load_student(path_or_name: str | Path, config: GameConfig = DEFAULT_CONFIG) -> StudentModel:

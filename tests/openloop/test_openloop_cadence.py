@@ -39,8 +39,11 @@ def _decisions(run_dir: Path, agent: str) -> list[dict]:
 
 
 def test_defaults_are_the_papers_and_a_changed_cadence_is_another_run(tmp_path):
+    from harness.game import DEFAULT_CONFIG, load_game_config
+
     cfg = harness.RunConfig()
     assert cfg.cadence() == PAPER_CADENCE and cfg.game_path() == REPO / "scenarios" / "game.yaml"
+    assert load_game_config(cfg.game_path()) == DEFAULT_CONFIG  # the shipped scenario: the paper
     default = _run()
     explicit = _run(decision_interval=10, horizon=40)
     assert explicit.run_dir == default.run_dir  # the paper's values spelled out: the same run
