@@ -2,10 +2,19 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
+import pytest
 
 from harness.data.dataset import Dataset
 from harness.game import BatchGame, factorial_conditions
+
+REPO = Path(__file__).resolve().parents[2]
+#: The shipped demo: data, keyframes (cassettes/record_demo.sh).
+DEMO = REPO / "cassettes" / "demo"
+#: Skip a module when the demo is not recorded.
+NEEDS_DEMO = pytest.mark.skipif(not (DEMO / "keyframes.csv").exists(), reason="no demo data")
 
 
 def make_dataset(n: int = 36, seed: int = 0) -> Dataset:

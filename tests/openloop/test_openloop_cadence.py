@@ -8,21 +8,19 @@ import json
 from pathlib import Path
 
 import pytest
+from openloop_helpers import DEMO, NEEDS_DEMO, REPO
 
 import harness
 from harness.openloop.rollout import PAPER_CADENCE, Cadence
 from harness.openloop.rundir import RunDir, RunDirError
 
-REPO = Path(__file__).resolve().parents[2]
-DEMO = REPO / "cassettes" / "demo"
-
-pytestmark = pytest.mark.skipif(not (DEMO / "keyframes.csv").exists(), reason="no demo data")
+pytestmark = NEEDS_DEMO
 
 
 @pytest.fixture(autouse=True)
-def _dirs(tmp_path, monkeypatch):
-    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
-    monkeypatch.setenv("HARNESS_RUNS_DIR", str(tmp_path / "runs"))
+def _isolated(tmp_path, monkeypatch):
+    for var, sub in (("HARNESS_CACHE_DIR", "cache"), ("HARNESS_RUNS_DIR", "runs")):
+        monkeypatch.setenv(var, str(tmp_path / sub))
 
 
 def _run(**kw):
