@@ -22,7 +22,7 @@ from harness import __version__
 from harness.data.dataset import Dataset
 from harness.game import DEFAULT_CONFIG, GameConfig
 from harness.openloop.config import DEFAULT_KEYFRAMES  # noqa: E402  (Methods 4.2)
-from harness.openloop.rollout import OpenLoopData
+from harness.openloop.rollout import PAPER_CADENCE, Cadence, OpenLoopData
 from harness.openloop.runner import (
     BudgetExceeded,
     LLMCondition,
@@ -31,6 +31,7 @@ from harness.openloop.runner import (
     estimate_cost,
 )
 from harness.paths import code_fingerprint, data_dir
+from harness.policies.reference import DECISION_INTERVAL
 
 DEFAULT_SYNTH_SEED = 0
 DEFAULT_RECORD_MODE = "new_episodes"  # replay what is recorded, record what is new
@@ -92,11 +93,14 @@ def make_predictor(model, *, batch_invariant: bool = True) -> Callable[[np.ndarr
 
 
 def prepare_data(dataset: Dataset, model, *, paper_threshold: bool = False,
-                 cache: Path | None = None, progress=None) -> OpenLoopData:
+                 cache: Path | None = None, progress=None, config: GameConfig = DEFAULT_CONFIG,
+                 cadence: Cadence = PAPER_CADENCE) -> OpenLoopData:
     """Recorded-frame outputs (cached per data and model hash) and the open-loop bundle.
 
     Args:
         progress: ``(rows done, rows)`` while the outcome model runs (not at all when cached).
+        config: the game's constants (the scenario).
+        cadence: the decision interval and horizon of the run (Methods 4.2).
     """
     from harness.norms.advantage import opening_advantage
     from harness.norms.metrics import RecordedOutcomes
@@ -105,7 +109,8 @@ def prepare_data(dataset: Dataset, model, *, paper_threshold: bool = False,
     threshold = model.paper_entropy_threshold if paper_threshold else model.entropy_threshold
     return OpenLoopData.prepare(dataset, rec.probs, v_mean=model.v_mean,
                                 entropy_threshold=threshold,
-                                opening_advantage=opening_advantage)
+                                opening_advantage=opening_advantage, config=config,
+                                cadence=cadence)
 
 
 def select_keyframes(dataset: Dataset, count: int | None, seed: int,
@@ -145,13 +150,14 @@ class LLMSetup:
     max_cost: float | None = None
     strict_protocol: bool = False
     spend: Any = None  # Spend: the run's live spend (default: this process's)
+    decision_interval: int = DECISION_INTERVAL  # frames between an LLM's decisions
 
     def __post_init__(self) -> None:
         if self.spend is None:
             self.spend = Spend()
         self._metered = hasattr(self.client, "meter")
         if self._metered:  # spend counted the moment an answer arrives
-            self.client.meter = lambda model, usd: self.spend.add(usd)
+            self.client.meter = lambda model, usd: self.spend.add(usd or 0.0)  # None: unknown
         if self.max_cost is not None and hasattr(self.client, "gate"):
             # checked again when an attempt holds its slot: calls queued behind the
             # concurrency limit do not start once the budget is spent
@@ -170,6 +176,7 @@ class LLMSetup:
     @classmethod
     def for_data(cls, templates: Any, client: Any, data: OpenLoopData, **kw: Any) -> LLMSetup:
         """The setup of an open-loop run over ``data`` (its threshold, v_mean and rules)."""
+        kw.setdefault("decision_interval", data.cadence.decision_interval)
         return cls(templates, client, data.entropy_threshold, data.v_mean,
                    data.opening_advantage, data.config, **kw)
 
@@ -191,7 +198,7 @@ class LLMSetup:
                          entropy_threshold=self.entropy_threshold, v_mean=self.v_mean,
                          opening_advantage=self.opening_advantage,
                          strict_protocol=self.strict_protocol, observer=self,
-                         config=self.config)
+                         config=self.config, interval=self.decision_interval)
 
     def before_call(self, agent: str) -> None:
         """Refuse further calls once ``--max-cost`` is reached."""
@@ -211,12 +218,12 @@ class LLMSetup:
         if completion.source == "live":
             st.live_calls += 1
             c.live_calls += 1
-            cost = u.cost_usd + u.failed_cost_usd
+            cost = (u.cost_usd or 0.0) + u.failed_cost_usd
             st.cost_usd += cost
             c.cost_usd += cost
             if not self._metered:
                 self.spend.add(cost)
-            if getattr(completion, "cost_unknown", False):
+            if u.cost_usd is None:  # the model's price is unknown: so is the total
                 st.cost_unknown = c.cost_unknown = True
         if parsed.violation:
             st.violations += 1
@@ -368,8 +375,10 @@ def condition_entries(conditions: list[LLMCondition], references: list[str], *, 
 
 def run_identity(*, dataset: Dataset, model, keyframe_seed: int,
                  keyframes_file: Path | None, entropy_threshold: float,
-                 parser: dict[str, Any], config: GameConfig = DEFAULT_CONFIG) -> dict[str, Any]:
-    """The run-level keys a resumed directory must share (:data:`rundir.RESUME_KEYS`)."""
+                 parser: dict[str, Any], config: GameConfig = DEFAULT_CONFIG,
+                 cadence: Cadence = PAPER_CADENCE) -> dict[str, Any]:
+    """The run-level keys a resumed directory must share (:data:`rundir.RESUME_KEYS`); the
+    cadence only when it is not the paper's (:meth:`Cadence.identity`)."""
     import hashlib
 
     kf_hash = None
@@ -378,7 +387,8 @@ def run_identity(*, dataset: Dataset, model, keyframe_seed: int,
     game = hashlib.sha256(config.model_dump_json().encode()).hexdigest()[:16]
     return {"data_hash": dataset.content_hash(), "outcome_model_hash": model.hash,
             "keyframe_seed": keyframe_seed, "keyframes_file": kf_hash,
-            "entropy_threshold": entropy_threshold, "parser": parser, "game_hash": game}
+            "entropy_threshold": entropy_threshold, "parser": parser, "game_hash": game,
+            **({"cadence": c} if (c := cadence.identity()) is not None else {})}
 
 
 def manifest(*, command: str, dataset: Dataset, model, keyframes: list[dict[str, Any]],
@@ -412,16 +422,16 @@ __all__ = [
 ]
 
 
-def context_at(oldata: OpenLoopData, game_id: str, frame: int, role: str):
+def context_at(open_loop_data: OpenLoopData, game_id: str, frame: int, role: str):
     """The PromptContext an agent taking over ``role`` of ``game_id`` at ``frame`` would see."""
     from harness.openloop.rollout import keyframe_context
     from harness.openloop.runner import keyframe_batch
 
-    g = oldata.dataset.index_of(game_id)
-    last = int(oldata.terminal[g])
+    g = open_loop_data.dataset.index_of(game_id)
+    last = int(open_loop_data.terminal[g])
     if not 0 <= frame < last:
         raise ValueError(f"frame {frame} outside game {game_id!r}: frames 0..{last - 1} can be "
                          f"taken over (its terminal frame is {last})")
-    kb = keyframe_batch([{"game_id": game_id, "frame": frame, "role": role, "kind": "con"}],
-                        oldata.dataset.index_of)
-    return keyframe_context(oldata, kb)
+    keyframes = keyframe_batch([{"game_id": game_id, "frame": frame, "role": role, "kind": "con"}],
+                        open_loop_data.dataset.index_of)
+    return keyframe_context(open_loop_data, keyframes)

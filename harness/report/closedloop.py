@@ -59,8 +59,8 @@ def build_report(title: str, disclaimer: str, settings: dict[str, Any], names, p
     rows = list(ranking)
     tests = adjacent_tests(rows, ped, veh, ped_score, veh_score, outcome)
     jm = joint_matrix(names, ped, veh, ped_score, veh_score) if tournament else None
-    sp = self_play(names, ped, veh, ped_score, veh_score) if tournament else []
-    return ClosedLoopReport(title, disclaimer, settings, ranking, tests, jm, sp, baseline)
+    selfplay = self_play(names, ped, veh, ped_score, veh_score) if tournament else []
+    return ClosedLoopReport(title, disclaimer, settings, ranking, tests, jm, selfplay, baseline)
 
 
 def _test_marks(rep: ClosedLoopReport) -> dict[tuple[str, str], str]:
@@ -68,9 +68,15 @@ def _test_marks(rep: ClosedLoopReport) -> dict[tuple[str, str], str]:
     return {(t.left, t.metric): t.stars for t in rep.tests}
 
 
-def to_markdown(rep: ClosedLoopReport) -> str:
-    """Markdown: settings, ranking with the adjacent tests, joint matrix, self-play."""
-    out = [f"# {rep.title}", "", f"> **{rep.disclaimer}**", ""]
+def to_markdown(rep: ClosedLoopReport, disclaimer: bool = True) -> str:
+    """Markdown: settings, ranking with the adjacent tests, joint matrix, self-play.
+
+    Args:
+        rep: the report.
+        disclaimer: open and close with the disclaimer (:func:`to_html` shows it once
+            itself).
+    """
+    out = [f"# {rep.title}", ""] + ([f"> **{rep.disclaimer}**", ""] if disclaimer else [])
     out += [f"- {k}: {v}" for k, v in rep.settings.items()]
     out += ["", "## Ranking (mean self-score; Welch's t-test against the next row)", "",
             "| # | policy | n | self-score | vs next | total score | vs next | collisions | "
@@ -102,7 +108,8 @@ def to_markdown(rep: ClosedLoopReport) -> str:
                 "| policy | pedestrian | vehicle | total | n |", "|---|---|---|---|---|"]
         out += [f"| {s.name} | {s.ped_mean:.2f} | {s.veh_mean:.2f} | {s.total_mean:.2f} | "
                 f"{s.n} |" for s in rep.self_play]
-    out += ["", f"_{rep.disclaimer}_", ""]
+    if disclaimer:
+        out += ["", f"_{rep.disclaimer}_", ""]
     return "\n".join(out)
 
 
@@ -290,27 +297,27 @@ def joint_figure(jm: JointMatrix, disclaimer: str) -> bytes:
     return _png(joint_plot(jm, disclaimer))
 
 
-def self_play_plot(sp: list[SelfPlay], disclaimer: str):
+def self_play_plot(selfplay: list[SelfPlay], disclaimer: str):
     """The matplotlib figure of :func:`self_play_figure`."""
     from harness.report.figures import FONT_PT, wrap_label
 
     plt = _plt()
-    x = np.arange(len(sp))
-    fig, ax = plt.subplots(figsize=(_width(len(sp), 1.0, 2.0, 5.5), 4.2))
-    ped = np.array([s.ped_mean for s in sp])
-    veh = np.array([s.veh_mean for s in sp])
+    x = np.arange(len(selfplay))
+    fig, ax = plt.subplots(figsize=(_width(len(selfplay), 1.0, 2.0, 5.5), 4.2))
+    ped = np.array([s.ped_mean for s in selfplay])
+    veh = np.array([s.veh_mean for s in selfplay])
     ax.bar(x, veh, 0.6, color="#c0392b", label="vehicle")
     # stack same-signed parts: positive upwards, negative downwards
     bottom = np.where(np.sign(ped) == np.sign(veh), veh, 0.0)
     ax.bar(x, ped, 0.6, bottom=bottom, color="#2e86c1", label="pedestrian")
-    his = [max(0.0, s.ped_mean, s.veh_mean, s.ped_mean + s.veh_mean) for s in sp]
-    los = [min(0.0, s.ped_mean, s.veh_mean, s.ped_mean + s.veh_mean) for s in sp]
+    his = [max(0.0, s.ped_mean, s.veh_mean, s.ped_mean + s.veh_mean) for s in selfplay]
+    los = [min(0.0, s.ped_mean, s.veh_mean, s.ped_mean + s.veh_mean) for s in selfplay]
     span = max(max(his, default=1.0) - min(los, default=0.0), 1.0)
-    for i, s in enumerate(sp):
+    for i, s in enumerate(selfplay):
         ax.text(i, his[i] + 0.02 * span, f"{s.total_mean:.0f}", ha="center", va="bottom",
                 fontsize=FONT_PT["mark"])
     ax.set_ylim(min(los, default=0.0) - 0.05 * span, max(his, default=1.0) + 0.2 * span)
-    ax.set_xticks(x, [wrap_label(s.name, 12) for s in sp])
+    ax.set_xticks(x, [wrap_label(s.name, 12) for s in selfplay])
     ax.set_ylabel("mean self-play score", fontsize=FONT_PT["label"])
     ax.legend(fontsize=FONT_PT["text"], loc="upper left")
     ax.axhline(0, color="black", lw=0.6)
@@ -318,16 +325,18 @@ def self_play_plot(sp: list[SelfPlay], disclaimer: str):
     return fig
 
 
-def self_play_figure(sp: list[SelfPlay], disclaimer: str) -> bytes:
+def self_play_figure(selfplay: list[SelfPlay], disclaimer: str) -> bytes:
     """Fig. 5b: self-play scores per role (vehicle red, pedestrian blue), total above."""
-    return _png(self_play_plot(sp, disclaimer))
+    return _png(self_play_plot(selfplay, disclaimer))
 
 
 def to_html(rep: ClosedLoopReport, figures: bool = True) -> str:
-    """One self-contained page: disclaimer, settings, ranking, figures."""
+    """One self-contained page: the disclaimer (once, at the top), settings, ranking,
+    figures."""
     import markdown_it  # rich depends on markdown-it-py
 
-    body = markdown_it.MarkdownIt("commonmark").enable("table").render(to_markdown(rep))
+    body = markdown_it.MarkdownIt("commonmark").enable("table").render(
+        to_markdown(rep, disclaimer=False))
     parts = ["<!DOCTYPE html><html lang=en><head><meta charset=utf-8>",
              f"<title>{html.escape(rep.title)}</title><style>{_CSS}</style></head><body>",
              f'<div class="disclaimer">{html.escape(rep.disclaimer)}</div>', body]
