@@ -24,9 +24,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from harness import exitcodes
 from harness.openloop.config import ConfigError, RunConfig, make_config
-
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_BUDGET = 0, 1, 2, 3
 
 
 @dataclass
@@ -34,8 +33,9 @@ class RunOutcome:
     """What :func:`run` returns.
 
     Attributes:
-        exit_code: 0 ok, 1 a condition failed or was interrupted, 2 a usage error, 3 the
-            budget stopped live calls.
+        exit_code: :mod:`harness.exitcodes`: ``OK``, ``FAILED`` (a condition failed or the
+            run was interrupted), ``USAGE`` (invalid input) or ``BUDGET`` (``--max-cost``
+            stopped the live calls).
         run_dir: the run directory (``None`` if the run never started).
         leaderboard: the ranked leaderboard (``None`` on failure before it).
         stats: the run's counters.
@@ -121,12 +121,12 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
     err = console if console is not None else Console(quiet=True)
     con = err if not cfg.quiet else Console(quiet=True)
     t0 = time.monotonic()
-    out = RunOutcome(EXIT_OK)
+    out = RunOutcome(exitcodes.OK)
     command = command or "harness.run(" + ", ".join(
         f"{k}={v!r}" for k, v in cfg.model_dump(exclude_defaults=True).items()) + ")"
 
     from harness.data.io import load_dataset
-    from harness.openloop import session as S
+    from harness.openloop import session
     from harness.openloop.rundir import RunDir, RunDirError
     from harness.openloop.runner import (
         LLMCondition,
@@ -140,10 +140,13 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
     from harness.providers.cassette import default_cassette_dir
     from harness.providers.registry import load_registry, select_models
 
-    def fail(msg: str, code: int = EXIT_USAGE) -> RunOutcome:
+    def fail(msg: str, code: int = exitcodes.USAGE) -> RunOutcome:
         out.exit_code = code
         out.messages.append(msg)
-        err.print(f"[red]error:[/] {msg}", markup=True, highlight=False)
+        from rich.markup import escape
+
+        # one line however long (soft_wrap), and a message's brackets are not markup
+        err.print(f"[red]error:[/] {escape(msg)}", highlight=False, soft_wrap=True)
         return out
 
     # ---- selections (fail fast on typos, before any heavy work) ----------------------------
@@ -154,7 +157,9 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
         reg = load_registry(cfg.registry)
         specs = [] if cfg.models.strip().lower() == "none" else select_models(reg, cfg.models)
         treg = load_templates(cfg.templates)
-        strats = resolve_strategies(cfg.strategies, treg) if specs else []
+        strats = resolve_strategies(cfg.strategies, treg)  # a typo is refused even with no models
+        if not specs:
+            strats = []
     except (ValueError, KeyError, FileNotFoundError, OSError) as exc:
         return fail(str(exc).strip("'\""))
     cassette_dir = Path(cfg.cassettes) if cfg.cassettes else default_cassette_dir()
@@ -163,16 +168,23 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
 
     # ---- data, outcome model, keyframes ----------------------------------------------------
     data = cfg.data
+    from harness.game import load_game_config
+
+    try:
+        game = load_game_config(cfg.game_path())
+    except (ValueError, FileNotFoundError, OSError) as exc:
+        return fail(f"--game: {exc}")
+    cadence = cfg.cadence()
     try:
         if data is None:
-            path = S.default_data_path()
+            path = session.default_data_path()
             if not (path / "frames.csv").exists():
                 con.print(f"generating the default synthetic population (seed 0) into "
                           f"{path.parent} ...")
                 with progress_task(con, "playing 6,912 games", unit="games") as update:
-                    S.ensure_default_data(progress=update)
+                    session.ensure_default_data(progress=update)
             data = path
-        dataset = load_dataset(data)
+        dataset = load_dataset(data, config=game)  # checked against the scenario's ranges
     except (ValueError, FileNotFoundError, OSError) as exc:
         return fail(str(exc))
     from harness.norms.metrics import RecordedOutcomes
@@ -189,10 +201,11 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
         con.print(f"outcome model on the {int(dataset.offsets[-1]):,} recorded frames (once "
                   f"per data set and model; cached in {ocache})")
     with progress_task(con, "recorded frames", unit="windows") as update:
-        oldata = S.prepare_data(dataset, model, paper_threshold=cfg.paper_threshold,
-                                cache=ocache, progress=update)
+        open_loop_data = session.prepare_data(dataset, model, paper_threshold=cfg.paper_threshold,
+                                              cache=ocache, progress=update, config=game,
+                                              cadence=cadence)
     try:
-        kfs = S.select_keyframes(dataset, cfg.n_keyframes(), cfg.seed, cfg.keyframes_file)
+        kfs = session.select_keyframes(dataset, cfg.n_keyframes(), cfg.seed, cfg.keyframes_file)
     except (ValueError, FileNotFoundError, OSError) as exc:
         return fail(str(exc))
 
@@ -208,12 +221,12 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
         from harness.openloop.rollout import keyframe_context
         from harness.openloop.runner import keyframe_batch
 
-        sample = keyframe_context(oldata, keyframe_batch(kfs[:1], dataset.index_of)) \
+        sample = keyframe_context(open_loop_data, keyframe_batch(kfs[:1], dataset.index_of)) \
             if kfs else None
         try:
-            rows = S.preflight(specs, strats, treg, cassette_dir=cassette_dir,
-                               offline=cfg.offline, n_keyframes=len(kfs), sample_context=sample,
-                               cassettes=store)
+            rows = session.preflight(specs, strats, treg, cassette_dir=cassette_dir,
+                                     offline=cfg.offline, n_keyframes=len(kfs),
+                                     sample_context=sample, cassettes=store)
         except Exception as exc:  # a broken template: name it, never a traceback
             return fail(f"preflight: {type(exc).__name__}: {exc}")
         out.preflight = rows
@@ -227,6 +240,18 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
             table.add_row(r.model, r.credentials, str(r.coverage), f"[{style}]{r.mode}[/]",
                           f"{r.planned_calls:,}", cost, r.reason)
         con.print(table)
+        unbounded = []
+        if cfg.max_cost is not None:  # docs/openloop.md "Preflight"
+            from harness.providers.accounting import price_known
+
+            live_models = {r.model for r in rows if r.mode == "live"}
+            unbounded = [s.name for s in specs if s.name in live_models and not price_known(s)]
+        if unbounded:
+            out.messages.append(f"--max-cost cannot bound {', '.join(unbounded)}")
+            err.print(f"[yellow]warning:[/] --max-cost {cfg.max_cost:g} USD cannot bound "
+                      f"{', '.join(unbounded)}: the price is unknown (in neither the registry's "
+                      "prices nor litellm's price map), so those calls' cost is not counted",
+                      highlight=False, soft_wrap=True)
         skipped = {r.model: r.reason for r in rows if r.mode == "skip"}
         if skipped and cfg.strict:
             return fail(f"--strict and {len(skipped)} model(s) skipped: "
@@ -237,21 +262,21 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
 
     # ---- run directory ---------------------------------------------------------------------
     used = [s for s in specs if any(c.model == s.name for c in conditions)]
-    identity = S.run_identity(dataset=dataset, model=model, keyframe_seed=cfg.seed,
-                              keyframes_file=cfg.keyframes_file,
-                              entropy_threshold=oldata.entropy_threshold, parser=parser,
-                              config=oldata.config)
+    identity = session.run_identity(dataset=dataset, model=model, keyframe_seed=cfg.seed,
+                                    keyframes_file=cfg.keyframes_file,
+                                    entropy_threshold=open_loop_data.entropy_threshold,
+                                    parser=parser, config=game, cadence=cadence)
     from harness.prompts import TemplateError
 
     try:
-        entries = S.condition_entries(conditions, refs, templates=treg, specs=used,
-                                      parser=parser)
+        entries = session.condition_entries(conditions, refs, templates=treg, specs=used,
+                                            parser=parser)
     except TemplateError as exc:
         return fail(str(exc))
-    man = S.manifest(command=command, dataset=dataset, model=model, keyframes=kfs,
-                     identity=identity, conditions=entries, skipped=skipped, record_mode=mode,
-                     offline=cfg.offline, data_path=Path(data),
-                     models={s.name: s for s in used})
+    man = session.manifest(command=command, dataset=dataset, model=model, keyframes=kfs,
+                           identity=identity, conditions=entries, skipped=skipped,
+                           record_mode=mode, offline=cfg.offline, data_path=Path(data),
+                           models={s.name: s for s in used})
     shard = cfg.shard_spec()
     if shard is not None:  # a shard's directory holds its part only; merged by leaderboard
         man["shard"] = cfg.shard
@@ -276,8 +301,9 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
     from harness.openloop.execute import LLMOptions, play_local
     from harness.policies import PolicyContext, resolve
 
-    pctx = PolicyContext(config=oldata.config, dataset=dataset)
-    runner = Runner(oldata, kfs, S.make_predictor(model), rd,
+    pctx = PolicyContext(config=game, dataset=dataset,
+                         decision_interval=cadence.decision_interval)
+    runner = Runner(open_loop_data, kfs, session.make_predictor(model), rd,
                     references=[resolve(r, pctx) for r in refs], conditions=conditions,
                     chunk_size=chunk, chunks_in_flight=chunks_for_concurrency(per_model, chunk),
                     max_failures=cfg.max_failures,
@@ -328,15 +354,15 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
         out.messages.append("interrupted")
         err.print("[yellow]interrupted: finished chunks are saved; run the same command to "
                   "resume.[/]")
-        out.exit_code = EXIT_FAILED
+        out.exit_code = exitcodes.FAILED
     except Exception as exc:  # a worker pool or cluster that failed: the chunks are saved
         from harness.openloop.workers import WorkerError
 
         if not isinstance(exc, WorkerError | ImportError | ConnectionError):
             raise
         out.messages.append(str(exc))
-        err.print(f"[red]error:[/] {exc}", highlight=False)
-        out.exit_code = EXIT_FAILED
+        err.print(f"[red]error:[/] {exc}", highlight=False, soft_wrap=True)
+        out.exit_code = exitcodes.FAILED
     finally:
         from harness.openloop.runner import write_summary
 
@@ -346,11 +372,12 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
     for agent, why in runner.stats.failed.items():
         out.messages.append(f"{agent}: {why}")
         if agent == "__budget__":
-            err.print(f"[yellow]stopped:[/] {why}")
-            out.exit_code = max(out.exit_code, EXIT_BUDGET)
+            err.print(f"[yellow]stopped:[/] {why}", soft_wrap=True)
+            out.exit_code = max(out.exit_code, exitcodes.BUDGET)
         else:
-            err.print(f"[red]{agent} failed:[/] {why}", highlight=False)
-            out.exit_code = EXIT_FAILED if out.exit_code != EXIT_BUDGET else out.exit_code
+            err.print(f"[red]{agent} failed:[/] {why}", highlight=False, soft_wrap=True)
+            if out.exit_code != exitcodes.BUDGET:
+                out.exit_code = exitcodes.FAILED
 
     # ---- leaderboard -----------------------------------------------------------------------
     try:
@@ -386,7 +413,7 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
         out.messages.append(f"leaderboard failed: {exc}")
         err.print(f"[red]leaderboard failed:[/] {type(exc).__name__}: {exc}; results are in "
                   f"{rd.path}")
-        out.exit_code = out.exit_code or EXIT_FAILED
+        out.exit_code = out.exit_code or exitcodes.FAILED
     return out
 
 

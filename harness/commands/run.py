@@ -8,8 +8,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import click
 import typer
+
+from harness import exitcodes
 
 
 def run(
@@ -78,6 +79,12 @@ def run(
     address: str | None = typer.Option(None, "--address", help="Ray cluster to join "
                                        "(ray://HOST:10001 or auto; default: a local Ray "
                                        "instance). With --backend ray."),
+    game: Path | None = typer.Option(None, "--game", help="Game scenario YAML (default: "
+                                     "scenarios/game.yaml, the paper's values)."),
+    decision_interval: int = typer.Option(10, "--decision-interval", help="Frames between "
+                                          "the agent's decisions (Methods 4.2: 10 = 0.5 s)."),
+    horizon: int = typer.Option(40, "--horizon", help="Frames played and scored after each "
+                                "keyframe (Methods 4.2: 40 = 2 s)."),
 ) -> None:
     """Evaluate models x strategies and the reference agents on keyframes of recorded games."""
     from harness.api import command_line
@@ -95,20 +102,30 @@ def run(
         "outcome_model": outcome_model, "paper_threshold": paper_threshold,
         "use_cache": not no_cache, "include_incomplete": include_incomplete, "quiet": quiet,
         "workers": workers, "shard": shard, "backend": backend, "address": address,
+        "game": game, "decision_interval": decision_interval, "horizon": horizon,
     }
     err = console(stderr=True)
     try:
         if config_file is not None:
-            given = {k: v for k, v in values.items()
-                     if ctx.get_parameter_source(_param(k)) == click.core.ParameterSource.COMMANDLINE}
+            given = {k: v for k, v in values.items() if _on_command_line(ctx, _param(k))}
             cfg = load_config_file(config_file, given)
         else:
             cfg = make_config(values)
     except ConfigError as exc:
-        err.print(f"[red]error:[/] {exc}", highlight=False)
-        raise typer.Exit(2) from None
+        from harness.commands.common import fail
+
+        fail(exc, exitcodes.USAGE)
     outcome = run_api(cfg, console=err, command=command_line())
     raise typer.Exit(outcome.exit_code)
+
+
+def _on_command_line(ctx: typer.Context, name: str) -> bool:
+    """Whether option ``name`` was given on the command line (not a default or the file).
+
+    typer bundles its own click, so its ``ParameterSource`` is not ``click``'s: compare the
+    source by name."""
+    source = ctx.get_parameter_source(name)
+    return source is not None and source.name == "COMMANDLINE"
 
 
 def _param(field: str) -> str:

@@ -29,8 +29,6 @@ from harness.data.summary import game_table
 from harness.game.episode import Assignment, play_sync
 from harness.openloop.replay import LoggedDecisions, keyframe_trajectories
 from harness.openloop.rollout import (
-    DECISION_EVERY,
-    HORIZON,
     WINDOW,
     KeyframeBatch,
     OpenLoopData,
@@ -155,15 +153,15 @@ class RunView:
             return resolve(agent, PolicyContext(config=self.data.config,
                                                 dataset=self.data.dataset))
         return LoggedDecisions.from_records(self.dec_by_key.get((agent, keyframe_id), []),
-                                            agent)
+                                            agent, self.data.cadence.decision_interval)
 
-    def _human(self, kb: KeyframeBatch) -> tuple[np.ndarray, np.ndarray, int]:
+    def _human(self, keyframes: KeyframeBatch) -> tuple[np.ndarray, np.ndarray, int]:
         """The recording's frames k-19..k+40 (frozen after its end), probabilities of
         k..k+40 (one-hot from the end on), and the end's index in the 60 frames."""
         d = self.data
-        g, k = int(kb.game[0]), int(kb.frame[0])
+        g, k = int(keyframes.game[0]), int(keyframes.frame[0])
         last = int(d.terminal[g])
-        frames = np.arange(k - WINDOW + 1, k + HORIZON + 1)
+        frames = np.arange(k - WINDOW + 1, k + self.data.cadence.horizon + 1)
         rows = d.dataset.offsets[g] + np.clip(frames, 0, last)
         probs = d.probs[rows[WINDOW - 1:]].copy()
         onehot = np.zeros(3)
@@ -173,17 +171,17 @@ class RunView:
         probs[frames[WINDOW - 1:] >= last] = onehot
         return d.states[rows], probs, last - (k - WINDOW + 1)
 
-    def _agent_pass(self, kb: KeyframeBatch, policy) -> tuple[np.ndarray, list[Any]]:
+    def _agent_pass(self, keyframes: KeyframeBatch, policy) -> tuple[np.ndarray, list[Any]]:
         """The agent's outcome probabilities of k..k+40 and the prompt contexts it saw."""
         d = self.data
-        batch = keyframe_games(d, kb)
-        veh = kb.role_is_veh
+        batch = keyframe_games(d, keyframes)
+        veh = keyframes.role_is_veh
         seats = Seats(np.arange(1), veh, batch.initial, batch.start_frame, batch.game_id,
                       batch.meta)
         contexts: list[Any] = []
 
         def on_choice(i: int, step: int, obs, choice) -> None:
-            if i == 0 and step % DECISION_EVERY == 0 and step < HORIZON and obs.running[0]:
+            if i == 0 and d.cadence.decides_at(step) and obs.running[0]:
                 contexts.append(observation_contexts(
                     obs, seats, np.array([0]), v_mean=d.v_mean,
                     entropy_threshold=d.entropy_threshold,
@@ -192,7 +190,7 @@ class RunView:
         ep = play_sync(batch, [Assignment(policy, np.arange(1), veh.copy()),
                                Assignment(ReplayPolicy(d.dataset, d.config), np.arange(1),
                                           ~veh)],
-                       config=d.config, horizon=HORIZON, predictor=self.predict,
+                       config=d.config, horizon=d.cadence.horizon, predictor=self.predict,
                        keep_probs=True, on_choice=on_choice)
         return ep.probs[0], contexts
 
@@ -205,19 +203,19 @@ class RunView:
         r = self.by_key.get((agent, keyframe_id))
         if r is None:
             raise KeyError(f"no result of agent {agent!r} on keyframe {keyframe_id!r}")
-        kb = self._batch(r)
-        h_states, h_probs, h_end = self._human(kb)
+        keyframes = self._batch(r)
+        h_states, h_probs, h_end = self._human(keyframes)
         if agent == "human":
             a_states, a_probs, a_end, contexts = h_states, h_probs, h_end, []
         else:
             policy = self._policy(agent, keyframe_id)
-            tr = keyframe_trajectories(self.data, kb, policy)
+            tr = keyframe_trajectories(self.data, keyframes, policy)
             a_states = tr.states[0]
             a_end = int(tr.end_step[0]) + WINDOW - 1 if tr.end_step[0] >= 0 else -1
-            a_probs, contexts = self._agent_pass(kb, policy)
-        h_end = h_end if h_end < WINDOW + HORIZON else -1
+            a_probs, contexts = self._agent_pass(keyframes, policy)
+        h_end = h_end if h_end < WINDOW + self.data.cadence.horizon else -1
         ds = self.data.dataset
-        g = int(kb.game[0])
+        g = int(keyframes.game[0])
         decisions = []
         strategy = r.strategy
         tmpl_note = None
@@ -233,7 +231,7 @@ class RunView:
                              "today's rendering")
         for dec in self.dec_by_key.get((agent, keyframe_id), []):
             item = asdict(dec)
-            item["frame"] = r.frame + DECISION_EVERY * dec.decision_index
+            item["frame"] = r.frame + self.data.cadence.decision_interval * dec.decision_index
             ctx = contexts[dec.decision_index] if dec.decision_index < len(contexts) else None
             if ctx is not None:
                 item["snapshot"] = [asdict(f) for f in ctx.frames]

@@ -2,10 +2,19 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
+import pytest
 
 from harness.data.dataset import Dataset
 from harness.game import BatchGame, factorial_conditions
+
+REPO = Path(__file__).resolve().parents[2]
+#: The shipped demo: data, keyframes (cassettes/record_demo.sh).
+DEMO = REPO / "cassettes" / "demo"
+#: Skip a module when the demo is not recorded.
+NEEDS_DEMO = pytest.mark.skipif(not (DEMO / "keyframes.csv").exists(), reason="no demo data")
 
 
 def make_dataset(n: int = 36, seed: int = 0) -> Dataset:
@@ -53,11 +62,6 @@ def heuristic_predict(win: np.ndarray) -> np.ndarray:
     return e / e.sum(axis=1, keepdims=True)
 
 
-
-
-
-
-
 class FnPolicy:
     """A test policy: ``fn(obs, seats) -> values`` (sync or async), target speeds by default."""
 
@@ -76,7 +80,11 @@ class FnPolicy:
 
 
 def make_data(ds=None):
-    """Open-loop data over toy games, recorded outputs from :func:`heuristic_predict`."""
+    """Open-loop data over toy games, recorded outputs from :func:`heuristic_predict`.
+
+    The windows are built frame by frame as Supp. Note 6.1 defines them (frames f-19 .. f of
+    the game, the first frame repeated before the start): an expectation independent of the
+    vectorised :func:`harness.norms.features.window_indices` the harness uses."""
     from harness.openloop.rollout import OpenLoopData
 
     ds = ds or make_dataset()

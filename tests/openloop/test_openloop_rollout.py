@@ -9,7 +9,7 @@ from openloop_helpers import FnPolicy, heuristic_predict, make_data
 
 from harness.game.episode import play
 from harness.openloop.rollout import (
-    HORIZON,
+    PAPER_CADENCE,
     KeyframeBatch,
     action_class,
     keyframe_context,
@@ -19,10 +19,6 @@ from harness.openloop.rollout import (
 )
 from harness.policies import HoldPolicy, ReplayPolicy
 from harness.policies.llm import observation_contexts
-
-
-def _data(ds=None):
-    return make_data(ds)
 
 
 def _kb(data, frames=30, n=12):
@@ -38,7 +34,7 @@ class _SimulatedReplay(ReplayPolicy):
 
 def test_replaying_the_human_reproduces_the_human_baseline():
     """Replaying the recorded keys through the simulation must score exactly as the human."""
-    data = _data()
+    data = make_data()
     kb = _kb(data)
     res, _ = asyncio.run(play_keyframes(data, kb, _SimulatedReplay(data.dataset),
                                         heuristic_predict, agent="replay"))
@@ -50,7 +46,7 @@ def test_replaying_the_human_reproduces_the_human_baseline():
 
 
 def test_hold_agent_keeps_its_speed_and_is_con():
-    data = _data()
+    data = make_data()
     kb = _kb(data)
     _, dec = asyncio.run(play_keyframes(data, kb, HoldPolicy(), heuristic_predict))
     assert dec and all(d.agent_class == "con" for d in dec)
@@ -64,7 +60,7 @@ def test_hold_agent_keeps_its_speed_and_is_con():
 
 
 def test_target_tracking_lands_exactly_and_decisions_see_simulated_frames():
-    data = _data()
+    data = make_data()
     kb = _kb(data, frames=25)
     seen = []
 
@@ -92,7 +88,7 @@ def test_target_tracking_lands_exactly_and_decisions_see_simulated_frames():
 
 
 def test_snapshot_starts_with_recorded_frames_and_is_capped_at_20():
-    data = _data()
+    data = make_data()
     kb = _kb(data, frames=5)
     ctx = keyframe_context(data, kb, 0)
     assert len(ctx.frames) == 6  # frames 0..5: fewer than 20 at the opening
@@ -107,7 +103,7 @@ def test_snapshot_starts_with_recorded_frames_and_is_capped_at_20():
 
 
 def test_window_after_the_end_is_one_hot_of_the_realised_outcome():
-    data = _data()
+    data = make_data()
     n = 12
     games = np.arange(n)
     kb = KeyframeBatch(games, np.maximum(data.terminal[games] - 30, 0), games % 2 == 1,
@@ -126,19 +122,22 @@ def test_window_after_the_end_is_one_hot_of_the_realised_outcome():
     batch = keyframe_games(data, kb)
     seats = [Assignment(rush, games, kb.role_is_veh.copy()),
              Assignment(ReplayPolicy(data.dataset), games, ~kb.role_is_veh)]
-    ep = asyncio.run(play(batch, seats, horizon=HORIZON, predictor=heuristic_predict,
+    ep = asyncio.run(play(batch, seats, horizon=40, predictor=heuristic_predict,
                           keep_probs=True))
     i = int(ended[0].keyframe_id[1:])
     end = ep.end_step[i]
     assert 1 <= end <= 40
     tail = ep.probs[i, end:]
     assert np.all((tail == 0) | (tail == 1)) and np.allclose(tail.sum(axis=1), 1)
-    assert ep.probs.shape == (n, HORIZON + 1, 3)
+    assert ep.probs.shape == (n, 40 + 1, 3)
 
 
 def test_action_class_threshold():
     assert list(action_class([0.049, -0.049, 0.051, -0.2])) == ["con", "con", "acc", "dec"]
 
 
-def test_horizon_is_two_seconds():
-    assert HORIZON == 40
+def test_the_paper_cadence_is_four_decisions_in_two_seconds():
+    """Methods 4.2: decisions at +0, +0.5, +1.0, +1.5 s; the 2 s (40 frames) after scored."""
+    c = PAPER_CADENCE
+    assert (c.decision_interval, c.horizon, c.n_decisions) == (10, 40, 4)
+    assert [s for s in range(60) if c.decides_at(s)] == [0, 10, 20, 30]
