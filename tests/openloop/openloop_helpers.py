@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,36 @@ REPO = Path(__file__).resolve().parents[2]
 DEMO = REPO / "cassettes" / "demo"
 #: Skip a module when the demo is not recorded.
 NEEDS_DEMO = pytest.mark.skipif(not (DEMO / "keyframes.csv").exists(), reason="no demo data")
+
+
+def run_records(run_dir: Path) -> list[list[dict]]:
+    """A run directory's results and decisions, order- and chunk-free (what a run computed)."""
+    out = []
+    for name, key in (("results.jsonl", ("agent", "keyframe_id")),
+                      ("decisions.jsonl", ("agent", "keyframe_id", "decision_index"))):
+        rows = [json.loads(x) for x in (run_dir / name).read_text().splitlines()]
+        for r in rows:
+            r.pop("chunk")
+        out.append(sorted(rows, key=lambda r, key=key: tuple(r[k] for k in key)))
+    return out
+
+
+def live_registry(tmp_path: Path, url: str, concurrency: int, *,
+                  input_price: float = 0.0) -> Path:
+    """A registry file with mock-assertive served live by the fake server at ``url``."""
+    p = tmp_path / "models.yaml"
+    p.write_text(f"""models:
+  - name: mock-assertive
+    litellm_model: openai/mock-assertive
+    api_base: {url}
+    api_key_env: null
+    params: {{temperature: 0.0, max_tokens: 64}}
+    prices: {{input: {input_price}, output: 0.0}}
+    concurrency: {concurrency}
+    timeout_s: 10
+    mock: true
+""")
+    return p
 
 
 def make_dataset(n: int = 36, seed: int = 0) -> Dataset:

@@ -6,49 +6,18 @@ Skipped when Ray is not installed (``pip install 'harness[ray]'``)."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
+from openloop_helpers import DEMO, NEEDS_DEMO, live_registry, run_records
 
 from harness.api import run
 from harness.providers.cassette import cassette_path, read_cassette
 from harness.providers.fake_server import FakeServer
 from harness.providers.gzlog import read_members
 
-REPO = Path(__file__).resolve().parents[2]
-DEMO = REPO / "cassettes" / "demo"
-
 ray = pytest.importorskip("ray", reason="Ray is not installed (pip install 'harness[ray]'): "
                           "the --backend ray test needs it")
-pytestmark = pytest.mark.skipif(not (DEMO / "keyframes.csv").exists(), reason="no demo data")
-
-
-def records(run_dir: Path):
-    """Results and decisions, order- and chunk-free (what a run computed)."""
-    out = []
-    for name, key in (("results.jsonl", ("agent", "keyframe_id")),
-                      ("decisions.jsonl", ("agent", "keyframe_id", "decision_index"))):
-        rows = [json.loads(x) for x in (run_dir / name).read_text().splitlines()]
-        for r in rows:
-            r.pop("chunk")
-        out.append(sorted(rows, key=lambda r, key=key: tuple(r[k] for k in key)))
-    return out
-
-
-def _live_registry(tmp_path: Path, url: str, concurrency: int) -> Path:
-    p = tmp_path / "models.yaml"
-    p.write_text(f"""models:
-  - name: mock-assertive
-    litellm_model: openai/mock-assertive
-    api_base: {url}
-    api_key_env: null
-    params: {{temperature: 0.0, max_tokens: 64}}
-    prices: {{input: 0.0, output: 0.0}}
-    concurrency: {concurrency}
-    timeout_s: 10
-    mock: true
-""")
-    return p
+pytestmark = NEEDS_DEMO
 
 
 @pytest.fixture(scope="module")
@@ -91,21 +60,21 @@ def test_ray_backend_gives_the_results_of_one_process(tmp_path, local_ray, monke
     on_ray = run(run_dir=tmp_path / "ray", backend="ray", workers=3, **common)
     assert local.exit_code == on_ray.exit_code == 0, (local.messages, on_ray.messages)
     assert tasks == [3]  # human, hold, mock-assertive/hsn: one chunk each, three tasks
-    assert records(on_ray.run_dir) == records(local.run_dir)
-    assert len(records(local.run_dir)[0]) == 3 * 48
+    assert run_records(on_ray.run_dir) == run_records(local.run_dir)
+    assert len(run_records(local.run_dir)[0]) == 3 * 48
     s_local = json.loads((local.run_dir / "summary.json").read_text())
     s_ray = json.loads((on_ray.run_dir / "summary.json").read_text())
     assert s_ray["calls"] == s_local["calls"] > 0
     assert s_ray["per_agent"] == s_local["per_agent"]
     # the same command resumes: nothing left to play, the same records
     again = run(run_dir=tmp_path / "ray", backend="ray", **common)
-    assert again.exit_code == 0 and records(again.run_dir) == records(local.run_dir)
+    assert again.exit_code == 0 and run_records(again.run_dir) == run_records(local.run_dir)
     assert tasks == [3, 0]
 
 
 def test_ray_live_calls_one_writer_and_the_concurrency_limit(tmp_path, local_ray):
     with FakeServer(latency_s=0.02) as srv:
-        reg = _live_registry(tmp_path, srv.base_url, concurrency=4)
+        reg = live_registry(tmp_path, srv.base_url, concurrency=4)
         out = run(models="mock-assertive", strategies="base", references="none",
                   data=DEMO / "data", keyframes_file=DEMO / "keyframes.csv", keyframes=24,
                   registry=reg,
@@ -125,8 +94,8 @@ def test_ray_live_calls_one_writer_and_the_concurrency_limit(tmp_path, local_ray
                  cassettes=tmp_path / "cas", run_dir=tmp_path / "replay", use_cache=False,
                  quiet=True, workers=1)
     assert replay.exit_code == 0, replay.messages
-    live_results, live_decisions = records(out.run_dir)
-    replay_results, replay_decisions = records(replay.run_dir)
+    live_results, live_decisions = run_records(out.run_dir)
+    replay_results, replay_decisions = run_records(replay.run_dir)
     assert replay_results == live_results
 
     def answers(decisions):  # what was decided (not when or from where it came)

@@ -8,16 +8,14 @@ import os
 from pathlib import Path
 
 import pytest
+from openloop_helpers import DEMO, NEEDS_DEMO, REPO, live_registry, run_records
 
 from harness.api import run
 from harness.providers.cassette import cassette_path, read_cassette
 from harness.providers.fake_server import FakeServer
 from harness.providers.gzlog import read_members
 
-REPO = Path(__file__).resolve().parents[2]
-DEMO = REPO / "cassettes" / "demo"
-
-pytestmark = pytest.mark.skipif(not (DEMO / "keyframes.csv").exists(), reason="no demo data")
+pytestmark = NEEDS_DEMO
 
 
 @pytest.fixture(autouse=True)
@@ -25,18 +23,6 @@ def _dirs(tmp_path, monkeypatch):
     monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
     monkeypatch.setenv("HARNESS_RUNS_DIR", str(tmp_path / "runs"))
     monkeypatch.setenv("LITELLM_LOCAL_MODEL_COST_MAP", "True")
-
-
-def records(run_dir: Path):
-    """Results and decisions, order- and chunk-free (what a run computed)."""
-    out = []
-    for name, key in (("results.jsonl", ("agent", "keyframe_id")),
-                      ("decisions.jsonl", ("agent", "keyframe_id", "decision_index"))):
-        rows = [json.loads(x) for x in (run_dir / name).read_text().splitlines()]
-        for r in rows:
-            r.pop("chunk")
-        out.append(sorted(rows, key=lambda r, key=key: tuple(r[k] for k in key)))
-    return out
 
 
 def demo(run_dir: Path, **kw):
@@ -49,7 +35,7 @@ def test_workers_give_the_results_of_one_process(tmp_path):
     one = demo(tmp_path / "one", workers=1)
     three = demo(tmp_path / "three", workers=3)
     assert one.exit_code == three.exit_code == 0, (one.messages, three.messages)
-    a, b = records(one.run_dir), records(three.run_dir)
+    a, b = run_records(one.run_dir), run_records(three.run_dir)
     assert len(a[0]) == 7 * 48 and a == b
     s1 = json.loads((one.run_dir / "summary.json").read_text())
     s3 = json.loads((three.run_dir / "summary.json").read_text())
@@ -61,25 +47,9 @@ def test_workers_give_the_results_of_one_process(tmp_path):
     assert lb1["rows"] == lb3["rows"]
 
 
-def _live_registry(tmp_path: Path, url: str, concurrency: int) -> Path:
-    p = tmp_path / "models.yaml"
-    p.write_text(f"""models:
-  - name: mock-assertive
-    litellm_model: openai/mock-assertive
-    api_base: {url}
-    api_key_env: null
-    params: {{temperature: 0.0, max_tokens: 64}}
-    prices: {{input: 1000.0, output: 0.0}}
-    concurrency: {concurrency}
-    timeout_s: 10
-    mock: true
-""")
-    return p
-
-
 def test_budget_concurrency_and_cassette_hold_across_workers(tmp_path):
     with FakeServer(latency_s=0.05) as srv:
-        reg = _live_registry(tmp_path, srv.base_url, concurrency=3)
+        reg = live_registry(tmp_path, srv.base_url, concurrency=3, input_price=1000.0)
         out = run(models="mock-assertive", strategies="base", references="none",
                   data=DEMO / "data", keyframes_file=DEMO / "keyframes.csv",
                   registry=reg, cassettes=tmp_path / "cas", run_dir=tmp_path / "live",
@@ -139,7 +109,7 @@ def test_workers_exit_with_a_killed_parent(tmp_path):
         time.sleep(0.1)
     assert not [p for p in children if _alive(p)], "workers outlived their parent"
     subprocess.run(cmd(killed), env=env, check=True, capture_output=True, cwd=REPO)
-    assert records(killed)[0] == records(full)[0]
+    assert run_records(killed)[0] == run_records(full)[0]
 
 
 def _children(pid: int) -> set[int]:
