@@ -57,8 +57,12 @@ class Channel:
         self.writer.write(_LEN.pack(len(blob)) + blob)
 
     async def drain(self) -> None:
-        """Wait until the buffered messages are handed to the OS."""
-        await self.writer.drain()
+        """Wait until the buffered messages are handed to the OS (nothing to wait for when the
+        other side has gone: a parent that stopped reading, a worker that died)."""
+        try:
+            await self.writer.drain()
+        except ConnectionError:
+            pass
 
     async def recv(self) -> tuple | None:
         """The next message, or ``None`` at the end of the stream (the other side is gone)."""
