@@ -190,14 +190,15 @@ class _RLPlayer:
 
 
 def agent_dir(spec: str) -> Path:
-    """An agent directory from ``DIR`` or the name of a shipped agent
-    (``harness/resources/rl/NAME``)."""
+    """An agent directory from the name of a shipped agent (``harness/resources/rl/NAME``:
+    ``base``, ``hsn``) or ``DIR``. A shipped name wins over a directory of that name in the
+    working directory (as for students): write ``rl:./base`` for the latter."""
+    shipped = AGENTS_DIR / spec.strip().lower()
+    if "/" not in spec and shipped.is_dir():
+        return shipped
     p = Path(spec).expanduser()
     if p.is_dir():
         return p
-    shipped = AGENTS_DIR / spec.lower()
-    if shipped.is_dir():
-        return shipped
     have = sorted(d.name for d in AGENTS_DIR.iterdir()) if AGENTS_DIR.is_dir() else []
     raise UnknownPolicy(f"rl agent {spec!r}: no such directory, and no shipped agent of that "
                         f"name (shipped: {', '.join(have) or 'none yet'})")

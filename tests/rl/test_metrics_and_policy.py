@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -122,3 +123,20 @@ def test_rl_agent_weights_are_checked_against_metadata(tmp_path):
     (d / "metadata.json").write_text("{}")
     with pytest.raises(ValueError, match="do not fit the architecture"):
         load_rl_agent(d)
+
+
+def test_shipped_agents_resolve_by_name_even_beside_a_same_named_directory(tmp_path,
+                                                                          monkeypatch):
+    """rl:base / rl:hsn are the shipped RL-Base / RL-HSN (Supp. Note 7), whatever the working
+    directory holds; rl:./base is the local directory."""
+    from harness.policies import resolve
+    from harness.policies.rl import AGENTS_DIR, agent_dir
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "base").mkdir()
+    assert agent_dir("base") == AGENTS_DIR / "base"
+    assert agent_dir("./base") == Path("./base")
+    for name, label in (("base", "RL-Base"), ("hsn", "RL-HSN")):
+        pol = resolve(f"rl:{name}")
+        assert pol.metadata["name"] == label and pol.metadata["synthetic"] is True
+        assert pol.metadata["steps"] == 256_000
