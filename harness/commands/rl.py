@@ -136,14 +136,21 @@ def train(
 
 @app.command()
 def figure(
-    agents: list[Path] = typer.Argument(..., help="agent directories (training.csv each)"),
+    agents: list[str] = typer.Argument(..., help="agent directories (training.csv each) or "
+                                       "shipped names (base, hsn)"),
     out: Path = typer.Option(..., "--out", help="PNG to write"),
 ) -> None:
     """Fig. S12 for several agents side by side (e.g. RL-Base and RL-HSN)."""
+    from harness.policies.registry import UnknownPolicy
+    from harness.policies.rl import agent_dir
     from harness.rl.metrics import plot_training, read_rows
 
     runs, e0, synthetic = [], None, False
-    for d in agents:
+    for spec in agents:
+        try:
+            d = agent_dir(spec)
+        except UnknownPolicy as exc:
+            _fail(str(exc))
         csv = d / "training.csv"
         if not csv.is_file():
             _fail(f"{d}: no training.csv")
@@ -178,6 +185,7 @@ def figure(
         runs.append((label, rows))
     title = "Training dynamics (moving average 50, Fig. S12)" + (" — SYNTHETIC" if synthetic
                                                                   else "")
+    out.parent.mkdir(parents=True, exist_ok=True)
     plot_training(runs, out, entropy_threshold=e0, title=title)
     typer.echo(f"wrote {out}")
 

@@ -140,3 +140,12 @@ def test_shipped_agents_resolve_by_name_even_beside_a_same_named_directory(tmp_p
         pol = resolve(f"rl:{name}")
         assert pol.metadata["name"] == label and pol.metadata["synthetic"] is True
         assert pol.metadata["steps"] == 256_000
+
+
+def test_figure_of_the_shipped_agents_by_name_into_a_new_directory(tmp_path):
+    out = tmp_path / "new" / "fig_s12.png"
+    r = CliRunner().invoke(rl_app, ["figure", "base", "hsn", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    r = CliRunner().invoke(rl_app, ["figure", "nosuch", "--out", str(out)])
+    assert r.exit_code != 0 and "nosuch" in r.output
