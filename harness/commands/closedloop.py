@@ -218,8 +218,7 @@ def tournament(
         raise _fail(exc) from None
     rep = build_report(
         "Round-robin tournament (Methods 4.4)",
-        "Closed-loop games between policies in simulation; policies built on synthetic data "
-        "play as they were trained (see each policy's metadata).",
+        "Closed-loop games between policies in simulation. " + _synthetic_note(pols),
         {"games per ordered pairing": cfg.games, "initial conditions": cfg.conditions,
          "seed": cfg.seed, "pairings": len(cfg.pairings()), "games": len(res),
          "directory": str(out)},
@@ -227,6 +226,23 @@ def tournament(
     paths = write_reports(rep, out)
     _console().print(to_rich_table(rep))
     err.print("reports: " + ", ".join(paths))
+
+
+def _synthetic_note(pols) -> str:
+    """Which policies come from synthetic data: the synthetic participants (``proxy:``) and
+    every policy whose metadata says ``"synthetic": true`` (students, RL agents)."""
+    synth = []
+    for p in pols:
+        meta = getattr(p, "metadata", None)
+        if meta is None and getattr(p, "model", None) is not None:
+            meta = getattr(p.model, "metadata", None)
+        if p.name.startswith("proxy:") or (isinstance(meta, dict) and meta.get("synthetic")):
+            synth.append(p.name)
+    if not synth:
+        return "No policy here declares synthetic training data."
+    return ("SYNTHETIC: " + ", ".join(synth) + (" is" if len(synth) == 1 else " are")
+            + " built on synthetic data (simulated participants, or trained on them); "
+            "the figures describe the simulation, not people.")
 
 
 def humanai(

@@ -82,3 +82,14 @@ def test_cli_writes_reports(tmp_path):
     assert bad.exit_code == 2 and "listed twice" in bad.output
     unk = CliRunner().invoke(app, ["tournament", "hodl", "--out", str(tmp_path / "v")])
     assert unk.exit_code == 2 and "did you mean hold" in unk.output
+
+
+def test_report_names_the_policies_built_on_synthetic_data(tmp_path):
+    from harness.cli import app
+
+    r = CliRunner().invoke(app, ["tournament", "hold", "student:h1-2", "proxy:H01-1",
+                                 "--games", "2", "--out", str(tmp_path / "t"), "--quiet"])
+    assert r.exit_code == 0, r.output
+    note = json.loads((tmp_path / "t" / "report.json").read_text())["disclaimer"]
+    assert "SYNTHETIC: student:h1-2, proxy:H01-1 are" in note and "hold" not in note
+    assert note.split("SYNTHETIC")[1] in (tmp_path / "t" / "report.md").read_text()
