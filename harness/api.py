@@ -384,9 +384,9 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
         from harness.report import build_leaderboard
         from harness.report.formats import to_csv, to_json, to_markdown, to_rich_table
         from harness.report.html import to_html
-        from harness.report.rundir import load_run as load_run_records
+        from harness.report.rundir import from_records
 
-        results, decisions, info = load_run_records(rd.path)
+        results, decisions, info = from_records(rd.records())  # no re-reading (issue 16)
         kf_ids = {k["keyframe_id"] for k in kfs}
         wanted = set(agents) | {"human"}  # the human baseline is every comparison's anchor
         results = [r for r in results if r.keyframe_id in kf_ids and r.agent in wanted]

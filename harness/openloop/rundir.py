@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import operator
 import os
 import time
 import warnings
@@ -51,6 +52,13 @@ _ABSENT_BY_DEFAULT = ("shard", "cadence")
 
 
 _FIELDS: dict[type, tuple[str, ...]] = {}
+_GETTERS: dict[type, operator.attrgetter] = {}
+#: ``json.dumps(obj, separators=(",", ":"), allow_nan=True)`` without building an encoder
+#: per call (the same output: json.dumps builds exactly this encoder for these arguments)
+_encode = json.JSONEncoder(separators=(",", ":"), allow_nan=True).encode
+#: The version of the lines' text (encoder settings, field order): line prefixes kept
+#: elsewhere (:func:`line_prefixes`, the reference-results cache) are reused only under it.
+LINE_FORMAT = 1
 
 
 def row(record: KeyframeResult | DecisionRecord) -> dict[str, Any]:
@@ -60,6 +68,24 @@ def row(record: KeyframeResult | DecisionRecord) -> dict[str, Any]:
     if names is None:
         names = _FIELDS[type(record)] = tuple(f.name for f in fields(record))
     return {n: getattr(record, n) for n in names}
+
+
+def values(record: KeyframeResult | DecisionRecord) -> tuple[Any, ...]:
+    """A record's field values in field order (``cls(*values(r)) == r``)."""
+    get = _GETTERS.get(type(record))
+    if get is None:
+        names = _FIELDS.get(type(record)) or tuple(f.name for f in fields(record))
+        _FIELDS[type(record)] = names
+        get = _GETTERS[type(record)] = operator.attrgetter(*names)
+    return get(record)
+
+
+def field_names(cls: type) -> tuple[str, ...]:
+    """A record class's field names, in order."""
+    names = _FIELDS.get(cls)
+    if names is None:
+        names = _FIELDS[cls] = tuple(f.name for f in fields(cls))
+    return names
 
 
 class RunDirError(RuntimeError):
@@ -85,8 +111,10 @@ class JsonlWriter:
 
     def write_many(self, records: Iterable[dict[str, Any]]) -> None:
         """Append records as whole lines, then flush and fsync once."""
-        text = "".join(json.dumps(r, separators=(",", ":"), allow_nan=True) + "\n"
-                       for r in records)
+        self.write_text(_lines(list(records)))
+
+    def write_text(self, text: str) -> None:
+        """Append whole lines already encoded, then flush and fsync once."""
         if text:
             self._f.write(text)
             self._f.flush()
@@ -95,6 +123,33 @@ class JsonlWriter:
     def close(self) -> None:
         """Close the file."""
         self._f.close()
+
+
+def _lines(records: list[dict[str, Any]]) -> str:
+    """``"".join(json.dumps(r, separators=(",", ":"), allow_nan=True) + "\\n" ...)``, in one
+    call of the encoder: the list is encoded whole and split at the records' boundaries,
+    ``},{"<first key>":``, which no encoded string holds (its quotes are escaped); the split
+    is used only when it finds exactly one boundary per record (else record by record)."""
+    if not records:
+        return ""
+    first = next(iter(records[0]), None)
+    if first is not None:
+        sep = "},{" + _encode(first) + ":"
+        text = _encode(records)
+        if text.count(sep) == len(records) - 1:
+            return text[1:-1].replace(sep, "}\n{" + _encode(first) + ":") + "\n"
+    return "".join([_encode(r) + "\n" for r in records])
+
+
+def line_prefixes(records: list[KeyframeResult] | list[DecisionRecord]) -> list[str] | None:
+    """Each record's line in a run directory up to its chunk id (``{...,"chunk":``), to
+    commit it again under another chunk without encoding it (:meth:`RunDir.write`); ``None``
+    if a line does not end in the chunk field."""
+    tail = '"chunk":null}'
+    lines = _lines([{**row(r), "chunk": None} for r in records]).split("\n")[:-1]
+    if len(lines) != len(records) or not all(x.endswith(tail) for x in lines):
+        return None
+    return [x[:-len("null}")] for x in lines]
 
 
 def _repair_tail(path: Path) -> None:
@@ -225,6 +280,22 @@ def read_run(run_dir: str | Path) -> RunRecords:
 
 # -- writing ---------------------------------------------------------------------------------
 
+def _stamped(records: list[T], chunk: str, keep: bool, *, rows: bool = True
+             ) -> tuple[list[dict[str, Any]], list[T]]:
+    """The lines (as dicts; none without ``rows``) of a chunk's records under its chunk id,
+    and (with ``keep``) the records as they read back (``chunk`` set)."""
+    if not records or not (keep or rows):
+        return [], []
+    cls = type(records[0])
+    names = field_names(cls)
+    if any(type(r) is not cls for r in records) or names[-1] != "chunk":
+        out = [{**row(r), "chunk": chunk} for r in records]
+        return out, [type(r)(**d) for r, d in zip(records, out, strict=True)] if keep else []
+    vals = [(*values(r)[:-1], chunk) for r in records]  # chunk: the last field
+    out = [dict(zip(names, v, strict=True)) for v in vals] if rows else []
+    return out, [cls(*v) for v in vals] if keep else []
+
+
 def _lock(path: Path):
     import fcntl
 
@@ -317,26 +388,64 @@ class RunDir:
         for (agent, kf), r in last.items():
             if not r.failed_decisions:
                 self.done.setdefault(agent, set()).add(kf)
+        dpath = self.path / DECISIONS
+        #: what this invocation committed, as :func:`read_run` reads it back; kept only when
+        #: the directory held no records before (then it is the whole run: no re-reading)
+        self._memory: tuple[list[KeyframeResult], list[DecisionRecord]] | None = None
+        if not results and (not dpath.exists() or dpath.stat().st_size == 0):
+            self._memory = ([], [])
         self._results = JsonlWriter(rpath)
-        self._decisions = JsonlWriter(self.path / DECISIONS)
+        self._decisions = JsonlWriter(dpath)
         self._events = JsonlWriter(self.path / EVENTS)
 
-    def write(self, results: list[KeyframeResult], decisions: list[DecisionRecord]) -> str:
+    def write(self, results: list[KeyframeResult], decisions: list[DecisionRecord], *,
+              prefixes: tuple[list[str], list[str]] | None = None) -> str:
         """Commit a played chunk: its decisions, then its results (the commit marker), under
-        a chunk id of its own; returns the id."""
+        a chunk id of its own; returns the id.
+
+        Args:
+            results, decisions: the chunk's records.
+            prefixes: the records' lines up to the chunk id (:func:`line_prefixes` of
+                ``results`` and of ``decisions``, under :data:`LINE_FORMAT`): written as they
+                are (no encoding: the same bytes).
+        """
         # unique per invocation, agent and chunk, and the same when a run is repeated exactly
         first = results[0] if results else None
         chunk = identity_hash({"invocation": len(self.manifest.get("invocations", [])),
                                "agent": first.agent if first else None,
                                "keyframe": first.keyframe_id if first else None})[:12]
-        self._decisions.write_many({**row(d), "chunk": chunk} for d in decisions)
-        self._results.write_many({**row(r), "chunk": chunk} for r in results)
+        keep = self._memory is not None
+        if prefixes is not None and (len(prefixes[0]), len(prefixes[1])) == (
+                len(results), len(decisions)):
+            end = _encode(chunk) + "}\n"
+            self._decisions.write_text("".join([x + end for x in prefixes[1]]))
+            self._results.write_text("".join([x + end for x in prefixes[0]]))
+            dmem = _stamped(decisions, chunk, keep, rows=False)[1]
+            rmem = _stamped(results, chunk, keep, rows=False)[1]
+        else:
+            drows, dmem = _stamped(decisions, chunk, keep)
+            rrows, rmem = _stamped(results, chunk, keep)
+            self._decisions.write_many(drows)
+            self._results.write_many(rrows)
+        if self._memory is not None:
+            self._memory[1].extend(dmem)
+            self._memory[0].extend(rmem)
         for r in results:
             if r.failed_decisions:
                 self.done.get(r.agent, set()).discard(r.keyframe_id)
             else:
                 self.done.setdefault(r.agent, set()).add(r.keyframe_id)
         return chunk
+
+    def records(self) -> RunRecords:
+        """The directory as :func:`read_run` reads it (also once closed): from memory when
+        this invocation wrote every record in it, else read back."""
+        if self._memory is None:
+            return read_run(self.path)
+        results, decisions = committed(*self._memory)
+        manifest = json.loads((self.path / MANIFEST).read_text(encoding="utf-8"))
+        return RunRecords(self.path, manifest, results, decisions,
+                          read_jsonl(self.path / EVENTS))
 
     def event(self, kind: str, **fields_: Any) -> None:
         """Log a run event (skip, failure, budget stop)."""

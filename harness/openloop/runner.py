@@ -125,11 +125,26 @@ def keyframe_batch(keyframes: Sequence[dict[str, Any]], index_of: Callable[[str]
     )
 
 
+@dataclass(frozen=True, slots=True)
+class Cached:
+    """A reference policy's cached result on one keyframe: the result, its decisions and
+    their run-directory lines up to the chunk id (``None``: not stored; encoded again)."""
+
+    result: KeyframeResult
+    decisions: list[DecisionRecord]
+    result_line: str | None
+    decision_lines: list[str | None]
+
+
 class ReferenceCache:
     """Results of the reference policies, reused across runs (they never change for the
     same data, outcome model, keyframe and code): ``DIR/<key>/<policy>.jsonl``, one line per
-    keyframe with its result and decisions. The key is the run identity minus what only LLM
-    conditions depend on (docs/decisions.md)."""
+    stored chunk: ``{"result_fields": [...], "decision_fields": [...], "results": [[values]],
+    "decisions": [[values]], "line_format": 1, "result_lines": [...], "decision_lines": [...]}``
+    (columns named once, and each record's run-directory line up to its chunk id, so a warm
+    run neither parses objects nor encodes lines again: docs/decisions.md). Lines of the older layout (``{"result": {...}, "decisions": [...]}``, one per
+    keyframe) are still read. The key is the run identity minus what only LLM conditions
+    depend on (docs/decisions.md)."""
 
     def __init__(self, root: Path, key: str) -> None:
         self.dir = Path(root) / key
@@ -138,41 +153,77 @@ class ReferenceCache:
         safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
         return self.dir / f"{safe}.jsonl"
 
-    def load(self, name: str) -> dict[str, tuple[KeyframeResult, list[DecisionRecord]]]:
-        """keyframe id -> (result, decisions) of one policy."""
-        from dataclasses import fields
+    def load(self, name: str) -> dict[str, Cached]:
+        """keyframe id -> its :class:`Cached` results of one policy (a later line wins)."""
+        from harness.openloop.rundir import LINE_FORMAT, field_names, read_jsonl
 
-        from harness.openloop.rundir import read_jsonl
-
-        rn = {f.name for f in fields(KeyframeResult)}
-        dn = {f.name for f in fields(DecisionRecord)}
-        out = {}
-        for row in read_jsonl(self._path(name)):
+        out: dict[str, Cached] = {}
+        for line in read_jsonl(self._path(name)):
             try:
-                r = KeyframeResult(**{k: v for k, v in row["result"].items() if k in rn})
-                ds = [DecisionRecord(**{k: v for k, v in d.items() if k in dn})
-                      for d in row["decisions"]]
-            except (KeyError, TypeError):
-                continue  # an older layout: recompute
-            out[r.keyframe_id] = (r, ds)
+                if "results" in line:
+                    rs = _columns(KeyframeResult, line["result_fields"], line["results"])
+                    ds = _columns(DecisionRecord, line["decision_fields"], line["decisions"])
+                    rl, dl = line.get("result_lines"), line.get("decision_lines")
+                    if (line.get("line_format") != LINE_FORMAT or rl is None or dl is None
+                            or (len(rl), len(dl)) != (len(rs), len(ds))
+                            or tuple(line["result_fields"]) != field_names(KeyframeResult)
+                            or tuple(line["decision_fields"]) != field_names(DecisionRecord)):
+                        rl, dl = [None] * len(rs), [None] * len(ds)
+                    by_kf: dict[str, tuple[list[DecisionRecord], list[str | None]]] = {}
+                    for d, text in zip(ds, dl, strict=True):
+                        mine = by_kf.setdefault(d.keyframe_id, ([], []))
+                        mine[0].append(d)
+                        mine[1].append(text)
+                    for r, text in zip(rs, rl, strict=True):
+                        decs, texts = by_kf.get(r.keyframe_id, ([], []))
+                        out[r.keyframe_id] = Cached(r, decs, text, texts)
+                else:  # the older layout: one keyframe per line
+                    r = _columns(KeyframeResult, list(line["result"]),
+                                 [list(line["result"].values())])[0]
+                    decs = [_columns(DecisionRecord, list(d), [list(d.values())])[0]
+                            for d in line["decisions"]]
+                    out[r.keyframe_id] = Cached(r, decs, None, [None] * len(decs))
+            except (KeyError, TypeError, ValueError, IndexError, AttributeError):
+                continue  # another layout: recompute
         return out
 
     def store(self, name: str, results: list[KeyframeResult],
               decisions: list[DecisionRecord]) -> None:
-        """Append a played chunk."""
-        from harness.openloop.rundir import JsonlWriter, row
+        """Append a played chunk (its results and their decisions) as one line."""
+        from harness.openloop.rundir import (
+            LINE_FORMAT,
+            JsonlWriter,
+            field_names,
+            line_prefixes,
+            values,
+        )
 
-        by_kf: dict[str, list[DecisionRecord]] = {}
-        for d in decisions:
-            by_kf.setdefault(d.keyframe_id, []).append(d)
+        ids = {r.keyframe_id for r in results}
+        decisions = [d for d in decisions if d.keyframe_id in ids]
+        line: dict[str, Any] = {"result_fields": list(field_names(KeyframeResult)),
+                                "decision_fields": list(field_names(DecisionRecord)),
+                                "results": [values(r) for r in results],
+                                "decisions": [values(d) for d in decisions]}
+        rl, dl = line_prefixes(results), line_prefixes(decisions)
+        if rl is not None and dl is not None:  # the run directory's lines: no re-encoding
+            line.update(line_format=LINE_FORMAT, result_lines=rl, decision_lines=dl)
         with _locked(self._path(name).with_suffix(".lock")):  # runs (shards) side by side
             w = JsonlWriter(self._path(name))
             try:
-                w.write_many({"result": row(r),
-                              "decisions": [row(d) for d in by_kf.get(r.keyframe_id, [])]}
-                             for r in results)
+                w.write_many([line])
             finally:
                 w.close()
+
+
+def _columns(cls: type[Any], names: list[str], rows: list[list[Any]]) -> list[Any]:
+    """Records of ``cls`` from rows of values named ``names`` (fields it lacks are dropped,
+    missing ones take their defaults; positional when the layout is the current one)."""
+    from harness.openloop.rundir import field_names
+
+    if tuple(names) == field_names(cls):
+        return [cls(*v) for v in rows]
+    keep = [(i, n) for i, n in enumerate(names) if n in set(field_names(cls))]
+    return [cls(**{n: v[i] for i, n in keep}) for v in rows]
 
 
 @contextlib.contextmanager
@@ -259,8 +310,8 @@ class Runner:
     def _batch(self, chunk: list[dict[str, Any]]) -> KeyframeBatch:
         return keyframe_batch(chunk, self.data.dataset.index_of)
 
-    def _commit(self, agent: str, results, decisions) -> None:
-        self.run_dir.write(results, decisions)
+    def _commit(self, agent: str, results, decisions, prefixes=None) -> None:
+        self.run_dir.write(results, decisions, prefixes=prefixes)
         ok = sum(1 for r in results if not r.failed_decisions)
         self.stats.keyframes_done[agent] = self.stats.keyframes_done.get(agent, 0) + ok
         self.on_progress(self.stats)
@@ -276,12 +327,17 @@ class Runner:
             for i in range(0, len(hit), REFERENCE_CHUNK):
                 # committed in the chunks and the order a fresh play writes: decision index,
                 # then keyframe
-                part = hit[i:i + REFERENCE_CHUNK]
-                pos = {k["keyframe_id"]: j for j, k in enumerate(part)}
-                res = [cached[k["keyframe_id"]][0] for k in part]
-                dec = sorted((d for k in part for d in cached[k["keyframe_id"]][1]),
-                             key=lambda d: (d.decision_index, pos[d.keyframe_id]))
-                self._commit(policy.name, res, dec)
+                part = [cached[k["keyframe_id"]] for k in hit[i:i + REFERENCE_CHUNK]]
+                pos = {c.result.keyframe_id: j for j, c in enumerate(part)}
+                pairs = sorted((p for c in part
+                                for p in zip(c.decisions, c.decision_lines, strict=True)),
+                               key=lambda p: (p[0].decision_index, pos[p[0].keyframe_id]))
+                res = [c.result for c in part]
+                dec = [d for d, _ in pairs]
+                rl = [c.result_line for c in part]
+                dl = [t for _, t in pairs]
+                lines = None if None in rl or None in dl else (rl, dl)
+                self._commit(policy.name, res, dec, prefixes=lines)
             rest = [k for k in todo if k["keyframe_id"] not in cached]
             # no provider to keep busy: bigger chunks, less per-chunk overhead
             step = max(self.chunk_size, REFERENCE_CHUNK)

@@ -7,7 +7,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from harness.openloop.rundir import read_run
+from harness.openloop.rundir import RunRecords, read_run
 from harness.report.leaderboard import RunInfo
 from harness.types import DecisionRecord, KeyframeResult
 
@@ -25,7 +25,13 @@ def load_run(run_dir: str | Path) -> tuple[list[KeyframeResult], list[DecisionRe
         FileNotFoundError: missing manifest or results.
         ValueError: a malformed line (file and line named).
     """
-    rec = read_run(run_dir)
+    return from_records(read_run(run_dir))
+
+
+def from_records(rec: RunRecords
+                 ) -> tuple[list[KeyframeResult], list[DecisionRecord], RunInfo]:
+    """:func:`load_run` of a run directory already read (or held in memory by the run that
+    wrote it: :meth:`harness.openloop.rundir.RunDir.records`)."""
     manifest = rec.manifest
     data = manifest.get("data") or {}
     kf = manifest.get("keyframes")
