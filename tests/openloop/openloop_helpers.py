@@ -127,3 +127,23 @@ def make_data(ds=None):
     ])
     return OpenLoopData.prepare(ds, probs, v_mean=3.0, entropy_threshold=5.27,
                                 opening_advantage=lambda role, *a: role == "veh")
+
+
+def synthetic_keyframes(data, n: int = 20) -> list[dict]:
+    """``n`` keyframes over the games of ``data`` (frames 25.., roles and kinds alternating)."""
+    ds = data.dataset
+    out = []
+    for i in range(n):
+        g = i % len(ds)
+        f = int(min(25 + i, data.terminal[g] - 1))
+        role = "veh" if i % 2 else "ped"
+        out.append({"game_id": str(ds.game_id[g]), "frame": f, "role": role,
+                    "kind": ("acc", "dec", "con")[i % 3],
+                    "keyframe_id": f"{ds.game_id[g]}:{f}:{role}"})
+    return out
+
+
+def toy_manifest(data) -> dict:
+    """A run-directory manifest for ``data`` with a toy outcome model."""
+    return {"data_hash": data.dataset.content_hash(), "outcome_model_hash": "toy",
+            "keyframe_seed": 0, "data": {"name": "toy", "synthetic": True}}

@@ -7,30 +7,18 @@ import json
 
 import numpy as np
 import pytest
-from openloop_helpers import heuristic_predict, make_data, make_dataset
+from openloop_helpers import (
+    heuristic_predict,
+    make_data,
+    make_dataset,
+    synthetic_keyframes,
+    toy_manifest,
+)
 
 from harness.openloop.rundir import RunDir, RunDirError, read_jsonl
 from harness.openloop.runner import BudgetExceeded, LLMCondition, Runner
 from harness.policies import HoldPolicy, ReplayPolicy
 from harness.types import Choice, Decision
-
-
-def _keyframes(data, n=20):
-    ds = data.dataset
-    out = []
-    for i in range(n):
-        g = i % len(ds)
-        f = int(min(25 + i, data.terminal[g] - 1))
-        role = "veh" if i % 2 else "ped"
-        out.append({"game_id": str(ds.game_id[g]), "frame": f, "role": role,
-                    "kind": ("acc", "dec", "con")[i % 3],
-                    "keyframe_id": f"{ds.game_id[g]}:{f}:{role}"})
-    return out
-
-
-def _manifest(data):
-    return {"data_hash": data.dataset.content_hash(), "outcome_model_hash": "toy",
-            "keyframe_seed": 0, "data": {"name": "toy", "synthetic": True}}
 
 
 class _DecidePolicy:
@@ -88,10 +76,10 @@ def _runner(data, kfs, rd, counter, conds, **kw):
 
 def test_resume_repeats_no_call(tmp_path):
     data = make_data()
-    kfs = _keyframes(data)
+    kfs = synthetic_keyframes(data)
     cond = [LLMCondition("m", "base", "replay")]
     c1 = Counter(speed=1.0)
-    rd = RunDir(tmp_path / "run", _manifest(data))
+    rd = RunDir(tmp_path / "run", toy_manifest(data))
     r = _runner(data, kfs, rd, c1, cond)
     r.run_references()
     asyncio.run(r.run_conditions())
@@ -102,7 +90,7 @@ def test_resume_repeats_no_call(tmp_path):
     assert len(res) == 3 * len(kfs)
 
     c2 = Counter(speed=1.0)
-    rd2 = RunDir(tmp_path / "run", _manifest(data))
+    rd2 = RunDir(tmp_path / "run", toy_manifest(data))
     r2 = _runner(data, kfs, rd2, c2, cond)
     r2.run_references()
     asyncio.run(r2.run_conditions())
@@ -114,9 +102,9 @@ def test_resume_repeats_no_call(tmp_path):
 
 def test_truncated_tail_is_redone(tmp_path):
     data = make_data()
-    kfs = _keyframes(data)
+    kfs = synthetic_keyframes(data)
     cond = [LLMCondition("m", "base", "replay")]
-    rd = RunDir(tmp_path / "run", _manifest(data))
+    rd = RunDir(tmp_path / "run", toy_manifest(data))
     r = _runner(data, kfs, rd, Counter(), cond)
     r.run_references()
     asyncio.run(r.run_conditions())
@@ -125,7 +113,7 @@ def test_truncated_tail_is_redone(tmp_path):
     text = path.read_text()
     path.write_text(text[: len(text) - 30])  # a kill mid-line
     with pytest.warns(UserWarning):
-        rd2 = RunDir(tmp_path / "run", _manifest(data))
+        rd2 = RunDir(tmp_path / "run", toy_manifest(data))
     c = Counter()
     r2 = _runner(data, kfs, rd2, c, cond)
     r2.run_references()
@@ -139,13 +127,13 @@ def test_truncated_tail_is_redone(tmp_path):
 
 def test_failing_condition_does_not_stop_others(tmp_path):
     data = make_data()
-    kfs = _keyframes(data, 12)
+    kfs = synthetic_keyframes(data, 12)
     good, bad = Counter(speed=0.5), Counter(fail=True)
 
     def make(cond):
         return (bad if cond.model == "bad" else good).policy(cond)
 
-    rd = RunDir(tmp_path / "run", _manifest(data))
+    rd = RunDir(tmp_path / "run", toy_manifest(data))
     r = Runner(data, kfs, heuristic_predict, rd, references=_refs(data, ["human"]),
                conditions=[LLMCondition("bad", "base", "live"),
                            LLMCondition("good", "base", "live")],
@@ -162,7 +150,7 @@ def test_failing_condition_does_not_stop_others(tmp_path):
 
 def test_budget_stop_keeps_finished_chunks(tmp_path):
     data = make_data()
-    kfs = _keyframes(data, 24)
+    kfs = synthetic_keyframes(data, 24)
     spent = {"n": 0}
 
     def make(cond):
@@ -173,7 +161,7 @@ def test_budget_stop_keeps_finished_chunks(tmp_path):
             return Decision(target_speed=cur)
         return _DecidePolicy(cond.agent, decide)
 
-    rd = RunDir(tmp_path / "run", _manifest(data))
+    rd = RunDir(tmp_path / "run", toy_manifest(data))
     r = Runner(data, kfs, heuristic_predict, rd, references=[],
                conditions=[LLMCondition("m", "base", "live")], policy_for=make,
                chunk_size=4, chunks_in_flight=1)
@@ -186,15 +174,15 @@ def test_budget_stop_keeps_finished_chunks(tmp_path):
 
 def test_manifest_mismatch_refuses_resume(tmp_path):
     data = make_data()
-    RunDir(tmp_path / "run", _manifest(data)).close()
+    RunDir(tmp_path / "run", toy_manifest(data)).close()
     other = make_data(make_dataset(seed=1))
     with pytest.raises(RunDirError, match="data_hash"):
-        RunDir(tmp_path / "run", _manifest(other))
+        RunDir(tmp_path / "run", toy_manifest(other))
 
 
 def test_human_baseline_is_deterministic():
     data = make_data()
-    kfs = _keyframes(data)
+    kfs = synthetic_keyframes(data)
     from harness.openloop.rollout import play_human
     from harness.openloop.runner import keyframe_batch
 

@@ -6,34 +6,16 @@ from __future__ import annotations
 import json
 
 import pytest
-from openloop_helpers import heuristic_predict, make_data
+from openloop_helpers import heuristic_predict, make_data, synthetic_keyframes, toy_manifest
 
 from harness.openloop.rundir import RunDir, _lines, read_run, row
 from harness.openloop.runner import ReferenceCache, Runner
 from harness.policies import HoldPolicy, ReplayPolicy
 
 
-def _keyframes(data, n=14):
-    ds = data.dataset
-    out = []
-    for i in range(n):
-        g = i % len(ds)
-        f = int(min(25 + i, data.terminal[g] - 1))
-        role = "veh" if i % 2 else "ped"
-        out.append({"game_id": str(ds.game_id[g]), "frame": f, "role": role,
-                    "kind": ("acc", "dec", "con")[i % 3],
-                    "keyframe_id": f"{ds.game_id[g]}:{f}:{role}"})
-    return out
-
-
-def _manifest(data):
-    return {"data_hash": data.dataset.content_hash(), "outcome_model_hash": "toy",
-            "keyframe_seed": 0, "data": {"name": "toy", "synthetic": True}}
-
-
 def _play(data, kfs, path, cache):
     """Play human and hold into a fresh run directory; (units played, records())."""
-    rd = RunDir(path, _manifest(data))
+    rd = RunDir(path, toy_manifest(data))
     r = Runner(data, kfs, heuristic_predict, rd,
                references=[ReplayPolicy(data.dataset), HoldPolicy()], reference_cache=cache)
     units = r.plan_references()
@@ -57,7 +39,7 @@ def test_lines_are_json_dumps_per_record():
 
 def test_warm_run_writes_the_bytes_of_a_fresh_play(tmp_path):
     data = make_data()
-    kfs = _keyframes(data)
+    kfs = synthetic_keyframes(data, 14)
     cache = tmp_path / "cache"
     cold_units, cold = _play(data, kfs, tmp_path / "cold", cache)
     warm_units, warm = _play(data, kfs, tmp_path / "warm", cache)
@@ -77,7 +59,7 @@ def test_warm_run_writes_the_bytes_of_a_fresh_play(tmp_path):
 
 def test_older_cache_layout_is_read(tmp_path):
     data = make_data()
-    kfs = _keyframes(data)
+    kfs = synthetic_keyframes(data, 14)
     cache = tmp_path / "cache"
     _, cold = _play(data, kfs, tmp_path / "cold", cache)
     (key,) = [p.name for p in cache.iterdir()]
@@ -100,7 +82,7 @@ def test_older_cache_layout_is_read(tmp_path):
 
 def test_truncated_cache_line_is_dropped(tmp_path):
     data = make_data()
-    kfs = _keyframes(data)
+    kfs = synthetic_keyframes(data, 14)
     cache = tmp_path / "cache"
     _play(data, kfs, cache=cache, path=tmp_path / "cold")
     (key,) = [p.name for p in cache.iterdir()]
@@ -116,9 +98,9 @@ def test_truncated_cache_line_is_dropped(tmp_path):
 
 def test_resumed_directory_records_are_read_back(tmp_path):
     data = make_data()
-    kfs = _keyframes(data)
+    kfs = synthetic_keyframes(data, 14)
     _play(data, kfs[:8], tmp_path / "run", None)
-    rd = RunDir(tmp_path / "run", _manifest(data))  # resumed: the first part is on disk
+    rd = RunDir(tmp_path / "run", toy_manifest(data))  # resumed: the first part is on disk
     r = Runner(data, kfs, heuristic_predict, rd, references=[HoldPolicy()])
     r.run_references()
     rd.close()
