@@ -443,7 +443,8 @@ def load_run(run_dir: str | Path):
     return results, decisions
 
 
-def tournament(config, *, out: str | Path | None = None, console=None):
+def tournament(config, *, out: str | Path | None = None, console=None, backend: str = "local",
+               address: str | None = None):
     """Play (or resume) a round-robin tournament (Methods 4.4) and return its report.
 
     Args:
@@ -452,6 +453,8 @@ def tournament(config, *, out: str | Path | None = None, console=None):
             ``harness tournament`` command, which sets up the provider client).
         out: the output directory (default: derived from the configuration).
         console: a rich console for progress (``None``: silent).
+        backend, address: ``ray`` plays every pairing as a Ray task (on the cluster at
+            ``address``; see :func:`~harness.closedloop.tournament.run_tournament`).
 
     Returns:
         ``(report, games)``: the :class:`~harness.report.closedloop.ClosedLoopReport` (also
@@ -460,15 +463,16 @@ def tournament(config, *, out: str | Path | None = None, console=None):
     from harness.closedloop.tournament import run_tournament
     from harness.paths import runs_dir
     from harness.policies import resolve
-    from harness.report.closedloop import build_report, write_reports
+    from harness.report.closedloop import build_report, synthetic_note, write_reports
 
     pols = [resolve(n) for n in config.policies]
     names = tuple(p.name for p in pols)
     config = config.model_copy(update={"policies": names})
     d = Path(out) if out is not None else runs_dir() / f"tournament-{config.identity()}"
-    games = asyncio.run(run_tournament(config, pols, d))
+    games = asyncio.run(run_tournament(config, pols, d, backend=backend, address=address))
     rep = build_report("Round-robin tournament (Methods 4.4)",
-                       "Closed-loop games between policies in simulation.",
+                       "Closed-loop games between policies in simulation. "
+                       + synthetic_note(pols),
                        {"games per ordered pairing": config.games, "seed": config.seed,
                         "initial conditions": config.conditions, "directory": str(d)},
                        names, games.ped, games.veh, games.ped_score, games.veh_score,

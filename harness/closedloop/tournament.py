@@ -191,7 +191,8 @@ def _done_pairings(games: TournamentGames, n: int) -> set[tuple[str, str]]:
 async def run_tournament(config: TournamentConfig, policies: Sequence[Policy], out: Path, *,
                          game_config: GameConfig = DEFAULT_CONFIG,
                          predictor: Predictor | None = None,
-                         on_pairing: Callable[[int, int, str, str], None] | None = None
+                         on_pairing: Callable[[int, int, str, str], None] | None = None,
+                         backend: str = "local", address: str | None = None
                          ) -> TournamentGames:
     """Play (or resume) a tournament into ``out`` and return all its games.
 
@@ -202,7 +203,14 @@ async def run_tournament(config: TournamentConfig, policies: Sequence[Policy], o
         game_config: game constants.
         predictor: the outcome model (LLM policies need it).
         on_pairing: progress hook ``(done, total, ped, veh)`` after each pairing.
+        backend: ``local`` (this process) or ``ray``: every pairing a Ray task (on the cluster
+            at ``address``, or a local instance), the policies resolved by name in the task;
+            the games are written in pairing order, so the directory is the same as a local
+            one's. LLM policies play locally only.
+        address: the Ray cluster (``ray start --head`` prints it; ``auto``).
     """
+    if backend not in ("local", "ray"):
+        raise ValueError(f"backend {backend!r}: expected local or ray")
     if [p.name for p in policies] != list(config.policies):
         raise ValueError("policies must be given in the order of config.policies")
     _open_dir(out, config)
@@ -215,6 +223,9 @@ async def run_tournament(config: TournamentConfig, policies: Sequence[Policy], o
         path.write_text("\n".join([lines[0], *[lines[i + 1] for i in keep]]) + "\n")
     by_name = {p.name: p for p in policies}
     todo = config.pairings()
+    if backend == "ray":
+        _play_on_ray(config, todo, done, path, game_config, address, on_pairing)
+        return read_games(path)
     for k, (a, b) in enumerate(todo):
         if (a, b) not in done:
             # the same seed for every pairing's initial conditions; the policies' randomness
@@ -232,3 +243,41 @@ async def run_tournament(config: TournamentConfig, policies: Sequence[Policy], o
         if on_pairing is not None:
             on_pairing(k + 1, len(todo), a, b)
     return read_games(path)
+
+
+def _pairing_task(names: tuple[str, str], k: int, config: TournamentConfig,
+                  game_config: GameConfig) -> PairingResult:
+    """One pairing of :func:`run_tournament` (in a Ray task): the same seeds as locally."""
+    import asyncio
+
+    from harness.policies import PolicyContext, resolve
+
+    ctx = PolicyContext(config=game_config)
+    pols = {n: resolve(n, ctx) for n in set(names)}
+    return asyncio.run(play_pairing(pols[names[0]], pols[names[1]], config.games,
+                                    seed=config.seed + 1000 * (k + 1),
+                                    condition_seed=config.seed, conditions=config.conditions,
+                                    config=game_config, id_prefix=f"p{k:03d}-", record=False))
+
+
+def _play_on_ray(config: TournamentConfig, todo: list[tuple[str, str]],
+                 done: set[tuple[str, str]], path: Path, game_config: GameConfig,
+                 address: str | None,
+                 on_pairing: Callable[[int, int, str, str], None] | None) -> None:
+    """Every missing pairing as a Ray task; results appended in pairing order (a kill loses
+    only the pairings not yet written, as locally)."""
+    llm = [n for n in config.policies if n.startswith("llm:")]
+    if llm:
+        raise ValueError(f"--backend ray: LLM policies ({', '.join(llm)}) play locally only "
+                         "(their provider limits, cache and cassettes live in one process)")
+    from harness.openloop.raybackend import ray_init
+
+    ray = ray_init(address)
+    task = ray.remote(_pairing_task)
+    futures = {k: task.remote(ab, k, config, game_config)
+               for k, ab in enumerate(todo) if ab not in done}
+    for k, (a, b) in enumerate(todo):
+        if k in futures:
+            _append(path, ray.get(futures.pop(k)))
+        if on_pairing is not None:
+            on_pairing(k + 1, len(todo), a, b)

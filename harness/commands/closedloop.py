@@ -179,6 +179,10 @@ def tournament(
     cassettes: Path | None = _CASSETTES, record_mode: str = _RECORD, offline: bool = _OFFLINE,
     outcome_model: Path | None = _OUTCOME, paper_threshold: bool = _PAPER_THR,
     max_cost: float | None = _MAX_COST,
+    backend: str = typer.Option("local", "--backend", help="local | ray: every pairing a Ray "
+                                "task (pip install 'harness[ray]'; not for LLM policies)."),
+    address: str | None = typer.Option(None, "--address", help="Ray cluster to join (e.g. "
+                                       "auto; default: a local instance). With --backend ray."),
 ) -> None:
     """The round robin of Methods 4.4: every ordered pairing, self-play included."""
     from pydantic import ValidationError
@@ -186,9 +190,15 @@ def tournament(
 
     from harness.closedloop.matches import CONDITION_SETS
     from harness.closedloop.tournament import TournamentConfig, TournamentError, run_tournament
-    from harness.report.closedloop import build_report, to_rich_table, write_reports
+    from harness.report.closedloop import (
+        build_report,
+        synthetic_note,
+        to_rich_table,
+        write_reports,
+    )
 
     conditions = choice("--conditions", conditions, tuple(CONDITION_SETS))
+    backend = choice("--backend", backend, ("local", "ray"))
     names = [p for n in policies for p in n.split(",") if p.strip()]
     try:
         cfg = TournamentConfig(policies=tuple(names), games=games, seed=seed,
@@ -213,12 +223,13 @@ def tournament(
                     prog.update(task, completed=done, description=f"{a} vs {b}"[:40])
 
                 res = asyncio.run(run_tournament(cfg, pols, out, predictor=predictor,
-                                                 on_pairing=on_pairing))
-    except (ValueError, KeyError, FileNotFoundError, TournamentError) as exc:
+                                                 on_pairing=on_pairing, backend=backend,
+                                                 address=address))
+    except (ValueError, KeyError, FileNotFoundError, TournamentError, ImportError) as exc:
         raise _fail(exc) from None
     rep = build_report(
         "Round-robin tournament (Methods 4.4)",
-        "Closed-loop games between policies in simulation. " + _synthetic_note(pols),
+        "Closed-loop games between policies in simulation. " + synthetic_note(pols),
         {"games per ordered pairing": cfg.games, "initial conditions": cfg.conditions,
          "seed": cfg.seed, "pairings": len(cfg.pairings()), "games": len(res),
          "directory": str(out)},
@@ -226,23 +237,6 @@ def tournament(
     paths = write_reports(rep, out)
     _console().print(to_rich_table(rep))
     err.print("reports: " + ", ".join(paths))
-
-
-def _synthetic_note(pols) -> str:
-    """Which policies come from synthetic data: the synthetic participants (``proxy:``) and
-    every policy whose metadata says ``"synthetic": true`` (students, RL agents)."""
-    synth = []
-    for p in pols:
-        meta = getattr(p, "metadata", None)
-        if meta is None and getattr(p, "model", None) is not None:
-            meta = getattr(p.model, "metadata", None)
-        if p.name.startswith("proxy:") or (isinstance(meta, dict) and meta.get("synthetic")):
-            synth.append(p.name)
-    if not synth:
-        return "No policy here declares synthetic training data."
-    return ("SYNTHETIC: " + ", ".join(synth) + (" is" if len(synth) == 1 else " are")
-            + " built on synthetic data (simulated participants, or trained on them); "
-            "the figures describe the simulation, not people.")
 
 
 def humanai(

@@ -51,6 +51,23 @@ class ClosedLoopReport:
     baseline: PolicyScores | None = None
 
 
+def synthetic_note(pols) -> str:
+    """Which policies come from synthetic data: the synthetic participants (``proxy:``) and
+    every policy whose metadata says ``"synthetic": true`` (students, RL agents)."""
+    synth = []
+    for p in pols:
+        meta = getattr(p, "metadata", None)
+        if meta is None and getattr(p, "model", None) is not None:
+            meta = getattr(p.model, "metadata", None)
+        if p.name.startswith("proxy:") or (isinstance(meta, dict) and meta.get("synthetic")):
+            synth.append(p.name)
+    if not synth:
+        return "No policy here declares synthetic training data."
+    return ("SYNTHETIC: " + ", ".join(synth) + (" is" if len(synth) == 1 else " are")
+            + " built on synthetic data (simulated participants, or trained on them); "
+            "the figures describe the simulation, not people.")
+
+
 def build_report(title: str, disclaimer: str, settings: dict[str, Any], names, ped, veh,
                  ped_score, veh_score, outcome, *, tournament: bool = True,
                  baseline: PolicyScores | None = None) -> ClosedLoopReport:
