@@ -49,6 +49,14 @@ def train(
     checkpoint_every: int = typer.Option(50, help="updates between checkpoints"),
     threads: int = typer.Option(1, help="torch threads (1 is fastest for the per-step "
                                         "forward passes on a shared 2-core machine)"),
+    seeds: str | None = typer.Option(None, "--seeds", help="several seeds, comma-separated "
+                                     "(e.g. 0,1,2): one agent each in OUT/seed-K (instead of "
+                                     "--seed)"),
+    backend: str = typer.Option("local", "--backend", help="with --seeds: local (one after "
+                                "the other) | ray (one Ray task per seed; pip install "
+                                "'harness[ray]')"),
+    address: str | None = typer.Option(None, "--address", help="Ray cluster to join (e.g. "
+                                       "auto; default: a local instance). With --backend ray."),
 ) -> None:
     """Train an agent with PPO (Table S8) against randomised opponents; writes the agent
     (``rl:DIR``), Fig. S12 metrics (training.csv / training.png) and checkpoints."""
@@ -92,6 +100,9 @@ def train(
         outcome_model=str(outcome_model) if outcome_model else None,
         outcome_model_hash=om.hash, v_mean=om.v_mean, population_seed=population_seed,
         checkpoint_every=checkpoint_every, threads=threads)
+    if seeds is not None:
+        _train_seeds(cfg, out, seeds, backend, address, console)
+        return
     ds = om.metadata.get("dataset", {})
     console.print(f"{reward}: {steps} steps, seed {seed}, init {cfg.init or 'random'}, "
                   f"E_0 {e0:.3f} ({cfg.entropy_threshold_source}), outcome model "
@@ -132,6 +143,31 @@ def train(
                   f"pC {show(fm['collision_probability'], '.3f')}, SVO sum "
                   f"{show(fm['svo_sum'], '.1f')}, cumulative entropy "
                   f"{show(fm['cum_entropy'], '.2f')}, score {show(fm['score'], '.1f')}")
+
+
+def _train_seeds(cfg, out: Path, seeds: str, backend: str, address: str | None,
+                 console) -> None:
+    from harness.rl.train import train_seeds
+
+    try:
+        ks = [int(k) for k in seeds.split(",") if k.strip()]
+    except ValueError:
+        _fail(f"--seeds {seeds!r}: expected integers, comma-separated (e.g. 0,1,2)")
+    if not ks or len(set(ks)) != len(ks):
+        _fail(f"--seeds {seeds!r}: expected distinct integers, comma-separated")
+    if backend not in ("local", "ray"):
+        _fail(f"--backend {backend!r}: expected local or ray")
+    console.print(f"{cfg.reward}: {cfg.steps} steps for each of the seeds {ks} ({backend}) "
+                  f"into {out}/seed-K")
+    try:
+        dirs = train_seeds(cfg, out, ks, backend=backend, address=address, log=console.print)
+    except (ValueError, ImportError) as exc:
+        _fail(str(exc))
+    for d in dirs:
+        fm = json.loads((d / "metadata.json").read_text())["final_metrics_last_50_updates"]
+        show = {k: "-" if v is None else f"{v:.3f}" for k, v in fm.items()}
+        console.print(f"{d}: pC {show['collision_probability']}, SVO sum {show['svo_sum']}, "
+                      f"score {show['score']}")
 
 
 @app.command()

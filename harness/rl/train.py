@@ -24,7 +24,7 @@ import pickle
 import random
 import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Literal
 
@@ -405,3 +405,40 @@ def _export(out: Path, cfg: TrainConfig, model, scaler: MinMaxScaler, om, studen
 __all__ = ["AGENT_NAMES", "build_model", "make_env", "DEFAULT_INIT", "DEFAULT_OPPONENTS", "DEFAULT_STEPS",
            "FALLBACK_OPPONENTS", "TABLE_S8", "TrainConfig", "default_opponents",
            "expand_opponents", "resolve_init", "train_agent"]
+
+
+def _train_seed_task(cfg: TrainConfig, out: str) -> str:
+    """One seed of :func:`train_seeds` (a Ray task): quiet, one torch thread per task."""
+    return str(train_agent(cfg, Path(out), log=lambda _msg: None))
+
+
+def train_seeds(cfg: TrainConfig, out: Path, seeds: Sequence[int], *, backend: str = "local",
+                address: str | None = None, log: Callable[[str], None] = print) -> list[Path]:
+    """Train one agent per seed into ``out/seed-K`` (each resumable like :func:`train_agent`).
+
+    Args:
+        cfg: the configuration; its ``seed`` is replaced by each of ``seeds``.
+        out: parent directory.
+        seeds: the seeds.
+        backend: ``local`` (one after the other here) or ``ray`` (one Ray task per seed, on the
+            cluster at ``address`` or a local instance; pip install 'harness[ray]').
+        log: one-line messages.
+
+    Returns:
+        the agent directories, in ``seeds`` order.
+    """
+    if backend not in ("local", "ray"):
+        raise ValueError(f"backend {backend!r}: expected local or ray")
+    jobs = [(cfg.model_copy(update={"seed": int(k)}), out / f"seed-{int(k)}") for k in seeds]
+    if backend == "local":
+        return [train_agent(c, d, log=log) for c, d in jobs]
+    from harness.openloop.raybackend import ray_init
+
+    ray = ray_init(address)
+    task = ray.remote(num_cpus=1)(_train_seed_task)
+    futures = [task.remote(c, str(d)) for c, d in jobs]
+    done = []
+    for (c, _), f in zip(jobs, futures, strict=True):
+        done.append(Path(ray.get(f)))
+        log(f"seed {c.seed}: {done[-1]}")
+    return done
