@@ -8,8 +8,9 @@ import json
 import pytest
 from openloop_helpers import heuristic_predict, make_data, synthetic_keyframes, toy_manifest
 
+from harness.openloop.refcache import ReferenceCache
 from harness.openloop.rundir import RunDir, _lines, read_run, row
-from harness.openloop.runner import ReferenceCache, Runner
+from harness.openloop.runner import Runner
 from harness.policies import HoldPolicy, ReplayPolicy
 
 
