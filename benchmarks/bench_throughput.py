@@ -1,7 +1,7 @@
 """Throughput figures of issue 16, printed, not asserted (docs/benchmarks.md, "Throughput").
 
     python benchmarks/bench_throughput.py [--only workers|replay|first-run] [--profile]
-        [--workdir DIR] [--live-keyframes 512] [--replay-keyframes 6924] [--workers 2]
+        [--workdir DIR] [--live-keyframes 1024] [--replay-keyframes 6924] [--workers 2]
         [--rounds 1] [--case 500ms|20ms]
 
 Every figure is one ``harness run`` command line (a subprocess, as a user runs it):
@@ -154,8 +154,10 @@ def bench_workers(a, env: dict[str, str], work: Path) -> None:
 
 
 def replay_cassette(env: dict[str, str], work: Path, keyframes: int) -> Path:
+    from harness.providers.cassette import cassette_path
+
     cas = work / f"cas-replay-{keyframes}"
-    if not (cas / "mock-assertive.jsonl").exists():
+    if not cassette_path(cas, "mock-assertive").exists():
         with Server(0.0, env):
             t = harness(["run", "--models", "mock-assertive", "--strategies", "hsn",
                          "--keyframes", str(keyframes), "--references", "none", "--cassettes",
@@ -217,7 +219,7 @@ def main() -> None:
     ap.add_argument("--only", choices=["workers", "replay", "first-run"])
     ap.add_argument("--profile", action="store_true", help="cProfile top 10 of the replay")
     ap.add_argument("--workdir", type=Path, help="keep data and the replay cassette here")
-    ap.add_argument("--live-keyframes", type=int, default=512)
+    ap.add_argument("--live-keyframes", type=int, default=1024)
     ap.add_argument("--replay-keyframes", type=int, default=6924)
     ap.add_argument("--workers", type=int, default=2, help="the worker count beside 1")
     ap.add_argument("--rounds", type=int, default=1)

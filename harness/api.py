@@ -102,14 +102,15 @@ def run(config: RunConfig | None = None, *, console=None, command: str | None = 
     """
     cfg = config if config is not None else make_config(options, "harness.run")
     os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
-    import torch
+    from harness.openloop.execute import restore_torch_threads
 
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # parallelism is processes (docs/openloop.md, "Workers")
+    # torch runs one thread wherever this run uses it (parallelism is processes,
+    # docs/openloop.md "Workers"): set where it is first needed, so that a run served from the
+    # caches does not import torch at all; given back here
     try:
         return _run(cfg, console, command)
     finally:
-        torch.set_num_threads(threads)
+        restore_torch_threads()
 
 
 def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
@@ -198,6 +199,9 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
         model.workers = cfg.effective_workers()
     ocache = cache_dir() / "outcomes"
     if not RecordedOutcomes.cached(dataset, model, ocache):
+        from harness.openloop.execute import set_torch_threads
+
+        set_torch_threads(1)
         con.print(f"outcome model on the {int(dataset.offsets[-1]):,} recorded frames (once "
                   f"per data set and model; cached in {ocache})")
     with progress_task(con, "recorded frames", unit="windows") as update:
@@ -298,6 +302,12 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
                                                                for c in conditions)), default=32)
     live = any(c.mode == "live" for c in conditions)
     chunk = llm_chunk_size(per_model) if live else 128
+    if live and cfg.backend == "local":
+        # litellm's import (about 3 s) here, once: before the play clock starts and before
+        # any worker is forked (workers inherit it instead of each importing it again)
+        from harness.providers.lite import litellm_module
+
+        litellm_module()
     from harness.openloop.execute import LLMOptions, play_local
     from harness.policies import PolicyContext, resolve
 

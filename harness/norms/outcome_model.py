@@ -10,6 +10,11 @@ A model directory holds ``weights.npz`` (float32 state dict), ``scaler.json`` (t
 standardisation) and ``metadata.json`` (data set, split, metrics, ``v_mean``, entropy
 thresholds, versions). The project ships one in ``harness/resources/outcome_model/``;
 :func:`load_outcome_model` loads it by default.
+
+Loading, hashing and reading the metadata need no torch: the network
+(:class:`~harness.norms.outcome_net.OutcomeNet`) is built from the weights on the first forward
+pass, so a run whose reference results and recorded-frame outputs all come from the cache never
+imports torch (about 1 s; docs/benchmarks.md, "Throughput").
 """
 
 from __future__ import annotations
@@ -17,10 +22,9 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
-from torch import nn
 
 from harness.norms.entropy import PAPER_ENTROPY_THRESHOLD
 from harness.norms.features import (
@@ -31,6 +35,9 @@ from harness.norms.features import (
     window_indices,
 )
 from harness.paths import resources_dir
+
+if TYPE_CHECKING:
+    from harness.norms.outcome_net import OutcomeNet
 
 #: Inference temperature (Methods 4.2, Supp. Note 6.4).
 TEMPERATURE = 4.0
@@ -49,18 +56,27 @@ DEFAULT_MODEL_DIR = resources_dir() / "outcome_model"
 WEIGHTS_FILE, SCALER_FILE, METADATA_FILE = "weights.npz", "scaler.json", "metadata.json"
 
 
-class OutcomeNet(nn.Module):
-    """Two-layer LSTM + MLP head of Supp. Note 6.2; input (B, 20, 8), output logits (B, 3)."""
+def __getattr__(name: str) -> Any:  # ``from harness.norms.outcome_model import OutcomeNet``
+    if name == "OutcomeNet":
+        from harness.norms.outcome_net import OutcomeNet
 
-    def __init__(self, hidden: int = HIDDEN, head: int = HEAD) -> None:
-        super().__init__()
-        self.lstm = nn.LSTM(N_FEATURES, hidden, num_layers=2, dropout=0.2, batch_first=True)
-        self.head = nn.Sequential(nn.Linear(hidden, head), nn.ReLU(), nn.Dropout(0.1),
-                                  nn.Linear(head, N_CLASSES))
+        return OutcomeNet
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:  # noqa: D102
-        out, _ = self.lstm(x)
-        return self.head(out[:, -1, :])
+
+def state_shapes(hidden: int = HIDDEN, head: int = HEAD) -> dict[str, tuple[int, ...]]:
+    """The state dict's tensor shapes of :class:`~harness.norms.outcome_net.OutcomeNet` (checking a weights file
+    without building the network)."""
+    g = 4 * hidden  # the LSTM's four gates
+    shapes: dict[str, tuple[int, ...]] = {}
+    for layer, inputs in ((0, N_FEATURES), (1, hidden)):
+        shapes[f"lstm.weight_ih_l{layer}"] = (g, inputs)
+        shapes[f"lstm.weight_hh_l{layer}"] = (g, hidden)
+        shapes[f"lstm.bias_ih_l{layer}"] = (g,)
+        shapes[f"lstm.bias_hh_l{layer}"] = (g,)
+    shapes.update({"head.0.weight": (head, hidden), "head.0.bias": (head,),
+                   "head.3.weight": (N_CLASSES, head), "head.3.bias": (N_CLASSES,)})
+    return shapes
 
 
 def _state_hash(state: dict[str, np.ndarray], scaler: Scaler, temperature: float) -> str:
@@ -77,16 +93,21 @@ class OutcomeModel:
     """A trained outcome model with its scaler and metadata, ready for batched inference.
 
     Attributes:
-        net: the :class:`OutcomeNet` (eval mode).
+        net: the :class:`~harness.norms.outcome_net.OutcomeNet` (eval mode; built from
+            ``state`` on first use when the model was loaded from a directory).
         scaler: the fitted :class:`~harness.norms.features.Scaler`.
         metadata: the ``metadata.json`` content (dict).
         temperature: inference temperature T (4).
         path: directory the model was loaded from (``None`` if built in memory).
     """
 
-    def __init__(self, net: OutcomeNet, scaler: Scaler, metadata: dict | None = None,
-                 temperature: float = TEMPERATURE, path: Path | None = None) -> None:
-        self.net = net.eval()
+    def __init__(self, net: OutcomeNet | None, scaler: Scaler, metadata: dict | None = None,
+                 temperature: float = TEMPERATURE, path: Path | None = None, *,
+                 state: dict[str, np.ndarray] | None = None) -> None:
+        if net is None and state is None:
+            raise ValueError("an outcome model needs its network or its weights (state)")
+        self._net = None if net is None else net.eval()
+        self._state = state  # float32 weights of a network not built yet
         self.scaler = scaler
         self.metadata = dict(metadata or {})
         self.temperature = float(temperature)
@@ -95,15 +116,33 @@ class OutcomeModel:
         #: thread each; 1 = this process only)
         self.workers = 1
         self._hash: str | None = None
-        self._mean_t = torch.from_numpy(np.asarray(scaler.mean, np.float32))
-        self._scale_t = torch.from_numpy(np.asarray(scaler.scale, np.float32))
+        self._mean_t: Any = None  # the scaler as torch tensors (with the network)
+        self._scale_t: Any = None
+
+    @property
+    def net(self) -> OutcomeNet:
+        """The network (built, and torch imported, on first use)."""
+        if self._net is None:
+            import torch
+
+            from harness.norms.outcome_net import OutcomeNet
+
+            hidden = int(self.metadata.get("hidden", HIDDEN))
+            head = int(self.metadata.get("head", HEAD))
+            net = OutcomeNet(hidden=hidden, head=head)
+            assert self._state is not None
+            net.load_state_dict({k: torch.from_numpy(v) for k, v in self._state.items()})
+            self._net = net.eval()
+        return self._net
 
     # -- identity and metadata -------------------------------------------------------------
     @property
     def hash(self) -> str:
         """sha256 over weights, scaler and temperature (keys caches and manifests)."""
         if self._hash is None:
-            state = {k: v.detach().cpu().numpy() for k, v in self.net.state_dict().items()}
+            state = self._state if self._net is None else {
+                k: v.detach().cpu().numpy() for k, v in self._net.state_dict().items()}
+            assert state is not None
             self._hash = _state_hash(state, self.scaler, self.temperature)
         return self._hash
 
@@ -139,9 +178,15 @@ class OutcomeModel:
         x = np.asarray(windows, np.float32)
         if x.ndim != 3 or x.shape[1:] != (WINDOW, N_FEATURES):
             raise ValueError(f"windows must have shape (B, {WINDOW}, {N_FEATURES}), got {x.shape}")
+        import torch
+
         n = x.shape[0]
         out = np.empty((n, N_CLASSES), np.float32)
         step = max(int(batch_size), int(min_batch), 1)
+        net = self.net
+        if self._mean_t is None:
+            self._mean_t = torch.from_numpy(np.asarray(self.scaler.mean, np.float32))
+            self._scale_t = torch.from_numpy(np.asarray(self.scaler.scale, np.float32))
         with torch.inference_mode():
             for s in range(0, n, step):
                 part = x[s:s + step]
@@ -152,7 +197,7 @@ class OutcomeModel:
                 xb = torch.from_numpy(part)
                 if not scaled:
                     xb = (xb - self._mean_t) / self._scale_t
-                out[s:s + k] = self.net(xb).numpy()[:k]
+                out[s:s + k] = net(xb).numpy()[:k]
         return out
 
     def predict_windows(self, windows, batch_size: int = INFER_BATCH, scaled: bool = False,
@@ -202,6 +247,7 @@ class OutcomeModel:
                                         temperature=temperature, min_batch=INVARIANT_BATCH)
 
         if n > 1 and len(starts) > 1 and _can_fork():
+            self.net  # noqa: B018 - built here once: the forked processes inherit it
             results = _forked_map(part, starts, n)
         else:
             results = map(part, starts)
@@ -245,6 +291,8 @@ def _can_fork() -> bool:
 
 
 def _fork_init() -> None:
+    import torch
+
     torch.set_num_threads(1)  # first: a forked OpenMP pool of more threads hangs
     try:  # Linux: die with the parent (a killed run leaves no pool process behind)
         import ctypes
@@ -298,15 +346,21 @@ def load_outcome_model(path=None) -> OutcomeModel:
     except json.JSONDecodeError as exc:
         raise ValueError(f"{d / METADATA_FILE}: not valid JSON: {exc}") from exc
     scaler = Scaler.load(d / SCALER_FILE)
-    net = OutcomeNet(hidden=int(meta.get("hidden", HIDDEN)), head=int(meta.get("head", HEAD)))
     with np.load(d / WEIGHTS_FILE) as z:
-        state = {k: torch.from_numpy(np.asarray(z[k], np.float32)) for k in z.files}
-    try:
-        net.load_state_dict(state)
-    except RuntimeError as exc:
-        raise ValueError(f"{d / WEIGHTS_FILE}: weights do not fit the architecture: {exc}") \
-            from exc
-    model = OutcomeModel(net, scaler, meta, float(meta.get("temperature", TEMPERATURE)), d)
+        state = {k: np.ascontiguousarray(z[k], np.float32) for k in z.files}
+    want = state_shapes(int(meta.get("hidden", HIDDEN)), int(meta.get("head", HEAD)))
+    got = {k: tuple(v.shape) for k, v in state.items()}
+    if got != want:  # what the network's load_state_dict would refuse, checked without torch
+        missing = sorted(set(want) - set(got))
+        extra = sorted(set(got) - set(want))
+        wrong = sorted(k for k in set(want) & set(got) if want[k] != got[k])
+        parts = ([f"missing {', '.join(missing)}"] if missing else []) + \
+            ([f"unexpected {', '.join(extra)}"] if extra else []) + \
+            [f"{k} has shape {got[k]}, the architecture needs {want[k]}" for k in wrong]
+        raise ValueError(f"{d / WEIGHTS_FILE}: weights do not fit the architecture: "
+                         + "; ".join(parts))
+    model = OutcomeModel(None, scaler, meta, float(meta.get("temperature", TEMPERATURE)), d,
+                         state=state)
     stored = meta.get("model_hash")
     if stored and stored != model.hash:
         raise ValueError(f"outcome model {d}: weights/scaler hash {model.hash[:12]} does not "

@@ -32,7 +32,7 @@ from jinja2 import nodes
 from jinja2.compiler import CodeGenerator, Frame
 from jinja2.runtime import Macro
 from jinja2.sandbox import ImmutableSandboxedEnvironment
-from jinja2.utils import Namespace, pass_context
+from jinja2.utils import Namespace
 
 from harness.prompts.errors import TemplateError
 from harness.prompts.formatting import FrameText, deg, num
@@ -119,23 +119,34 @@ class _CodeGenerator(CodeGenerator):
         self._guarded_literal(super().visit_Dict, node, frame)
 
 
-@pass_context
-def _finalize(context: Any, value: Any) -> Any:
-    """Every ``{{ expression }}``: size check and accounting (``environment.finalize``)."""
-    env: BoundedEnvironment = context.environment
-    b = env.budget()
-    b.tick()
-    t = type(value)
-    if t is str:
-        n = len(value)
-        if n > b.limits.max_text:
-            raise RenderLimitError(f"text longer than {b.limits.max_text} characters")
-    elif t is int or t is float or t is bool or value is None:
-        n = 1
-    else:
-        n = size_of(value, b.limits.max_text)
-    b.produce(n)
-    return value
+def _finalize_for(env: BoundedEnvironment) -> Callable[[Any], Any]:
+    """``environment.finalize``: every ``{{ expression }}`` is size-checked and accounted.
+
+    One call per expression (the checks of :class:`~harness.prompts.limits.Budget` inlined:
+    a prompt has about 300 expressions, so this is the sandbox's hottest path).
+    """
+    get = CURRENT_BUDGET.get
+    monotonic = time.monotonic
+
+    def finalize(value: Any) -> Any:
+        b = get() or env._idle
+        t = type(value)
+        if t is str:
+            n = len(value)
+            if n > b.max_text:
+                raise RenderLimitError(f"text longer than {b.max_text} characters")
+        elif t is int or t is float or t is bool or value is None:
+            n = 1
+        else:
+            n = size_of(value, b.max_text)
+        b.work += n
+        if b.work > b.max_work:
+            b.produce(0)  # raises, with the message
+        if monotonic() > b.deadline:
+            b.tick()  # raises, with the message
+        return value
+
+    return finalize
 
 
 def _fail(message: str) -> None:
@@ -162,7 +173,7 @@ class BoundedEnvironment(ImmutableSandboxedEnvironment):
             auto_reload=False,
             cache_size=-1,
             optimized=False,
-            finalize=_finalize,
+            finalize=_finalize_for(self),
         )
         self.limits = limits or RenderLimits()
         self._idle = Budget(self.limits, deadline=float("inf"))
@@ -203,7 +214,10 @@ class BoundedEnvironment(ImmutableSandboxedEnvironment):
     # hooks of the generated code -------------------------------------------------
     def account(self, n: int) -> None:
         """Literal template text about to be written (``n`` characters)."""
-        self.budget().produce(n)
+        b = CURRENT_BUDGET.get() or self._idle
+        b.work += n
+        if b.work > b.max_work:
+            b.produce(0)  # raises, with the message
 
     def guard_iter(self, iterable: Any) -> Any:
         """A ``for`` loop's iterable: its iterations are counted against the budget."""

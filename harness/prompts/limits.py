@@ -12,7 +12,7 @@ import re
 import string
 import time
 from contextvars import ContextVar
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from jinja2.sandbox import SecurityError
@@ -58,6 +58,12 @@ class Budget:
     iterations: int = 0
     work: int = 0
     depth: int = 0
+    max_text: int = field(init=False)  # the limits the hot paths compare with, copied
+    max_work: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.max_text = self.limits.max_text
+        self.max_work = self.limits.max_work
 
     def tick(self) -> None:
         """RenderLimitError once the deadline has passed."""

@@ -173,7 +173,7 @@ class LocalCassettes:
     async def append(self, model: str, record: dict[str, Any]) -> None:
         fd = self.append_now(model, record)
         if fd is not None:  # durable across power loss too, without blocking the event loop
-            await asyncio.to_thread(fsync_quietly, fd)
+            await group_fsync(fd)
 
     def sync(self) -> None:
         """fsync every cassette written to."""
@@ -183,6 +183,65 @@ class LocalCassettes:
     def close(self) -> None:
         for c in self._cassettes.values():
             c.close()
+
+
+class _GroupSync:
+    """The fsyncs of one descriptor in one event loop: a group commit.
+
+    An append waits for the first fsync that *starts* after its write, so it is durable when
+    its wait ends, as with one fsync per record; but the records written while an fsync runs
+    share the next one (one thread hop and one fsync for a group instead of one each).
+    """
+
+    def __init__(self, fd: int, loop: asyncio.AbstractEventLoop) -> None:
+        self.fd, self.loop = fd, loop
+        self.running = False
+        self.next: asyncio.Future[None] | None = None  # the fsync that starts next
+
+    async def sync(self) -> None:
+        if self.next is None:
+            self.next = asyncio.get_running_loop().create_future()
+        fut = self.next
+        if not self.running:
+            self._start()
+        await asyncio.shield(fut)  # a cancelled waiter does not cancel the group's fsync
+
+    def _start(self) -> None:
+        fut, self.next = self.next, None
+        assert fut is not None
+        self.running = True
+        task = asyncio.ensure_future(asyncio.to_thread(fsync_quietly, self.fd))
+
+        def done(t: asyncio.Future[None]) -> None:
+            self.running = False
+            if t.cancelled():
+                fut.cancel()
+            elif t.exception() is not None:
+                fut.set_exception(t.exception())  # type: ignore[arg-type]
+            else:
+                fut.set_result(None)
+            if self.next is not None:  # written while this fsync ran: one more for them
+                self._start()
+
+        task.add_done_callback(done)
+
+
+_SYNCS: dict[tuple[int, int], _GroupSync] = {}  # (id of the loop, fd) -> its group commit
+
+
+async def group_fsync(fd: int) -> None:
+    """Wait until everything written to ``fd`` before this call is fsync'd (off the event
+    loop; concurrent callers share fsyncs, see :class:`_GroupSync`)."""
+    loop = asyncio.get_running_loop()
+    key = (id(loop), fd)
+    g = _SYNCS.get(key)
+    if g is None or g.loop is not loop:  # (a new loop may reuse a finished one's id)
+        if len(_SYNCS) > 64:  # descriptors of closed files and finished loops
+            for k, v in list(_SYNCS.items()):
+                if v.loop.is_closed() or (not v.running and v.next is None):
+                    del _SYNCS[k]
+        g = _SYNCS[key] = _GroupSync(fd, loop)
+    await g.sync()
 
 
 def fsync_quietly(fd: int) -> None:

@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from harness.providers.cassette import Cassette, cassette_path
-from harness.providers.limits import LocalCassettes, LocalModelLimits, fsync_quietly
+from harness.providers.limits import LocalCassettes, LocalModelLimits, group_fsync
 from harness.providers.registry import ModelRegistry, ModelSpec
 
 _LEN = struct.Struct(">I")
@@ -192,7 +192,7 @@ class Coordinator:
             cas = self.cassettes.cassette(model)
             fd = None if record["key"] in cas else self.cassettes.append_now(model, record)
             if fd is not None:
-                await asyncio.to_thread(fsync_quietly, fd)
+                await group_fsync(fd)
         except Exception as exc:  # noqa: BLE001 - the worker's call fails with it
             channel.send(("err", rid, f"{type(exc).__name__}: {exc}"))
             self._release_claim((model, record.get("key")), None)
@@ -288,14 +288,15 @@ class _RemoteSlot:
 class RemoteModelLimits:
     """One model's limits, held by the coordinator for every worker."""
 
-    def __init__(self, link: Link, model: str) -> None:
+    def __init__(self, link: Link, model: str, *, counts_tokens: bool = True) -> None:
         self.link, self.model = link, model
+        self.counts_tokens = counts_tokens  # False: no tpm limit, nothing to tell
 
     def slot(self) -> _RemoteSlot:
         return _RemoteSlot(self.link, self.model)
 
     def add_tokens(self, n: int) -> None:
-        if n > 0:
+        if n > 0 and self.counts_tokens:
             self.link.send(("tok", self.model, int(n)))
 
     def cool_down(self, seconds: float) -> None:
@@ -313,7 +314,8 @@ class RemoteLimits:
     def for_model(self, spec: ModelSpec) -> RemoteModelLimits:
         got = self._by_model.get(spec.name)
         if got is None:
-            got = self._by_model[spec.name] = RemoteModelLimits(self.link, spec.name)
+            got = self._by_model[spec.name] = RemoteModelLimits(
+                self.link, spec.name, counts_tokens=spec.tpm is not None)
         return got
 
 

@@ -82,3 +82,56 @@ def test_training_is_reproducible(sep_ds):
     a, _ = train_outcome_model(small, epochs=1, thin=6, threads=1)
     b, _ = train_outcome_model(small, epochs=1, thin=6, threads=1)
     assert a.hash == b.hash
+
+
+def test_loading_and_hashing_need_no_torch():
+    """load_outcome_model checks and hashes the weights without torch; the network is built
+    on the first forward pass (a run served from the caches never imports torch)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from harness.norms.outcome_model import load_outcome_model\n"
+        "m = load_outcome_model()\n"
+        "assert m.hash == m.metadata['model_hash'] and m.v_mean > 0\n"
+        "assert 'torch' not in sys.modules, 'torch imported by loading'\n"
+        "import numpy as np\n"
+        "p = m.predict_windows(np.zeros((2, 20, 8), np.float32))\n"
+        "assert 'torch' in sys.modules and p.shape == (2, 3)\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+def test_lazy_network_predicts_as_the_eager_one(tiny_model, tmp_path):
+    """A model loaded from a directory (network built on first use) gives the bytes of the
+    same model built in memory from its network."""
+    model, _ = tiny_model
+    model.save(tmp_path / "m")
+    lazy = load_outcome_model(tmp_path / "m")
+    assert lazy._net is None  # not built by loading
+    x = np.random.default_rng(1).normal(size=(70, 20, 8)).astype(np.float32)
+    eager = OutcomeModel(lazy.net, lazy.scaler, lazy.metadata, lazy.temperature)
+    np.testing.assert_array_equal(lazy.predict_windows(x, min_batch=64),
+                                  eager.predict_windows(x, min_batch=64))
+    np.testing.assert_array_equal(lazy.predict_windows(x, min_batch=64),
+                                  model.predict_windows(x, min_batch=64))
+    assert eager.hash == lazy.hash == model.hash
+
+
+def test_weights_of_another_architecture_are_refused_by_name(tiny_model, tmp_path):
+    """The shape check without torch names the file and the tensor (as load_state_dict would)."""
+    model, _ = tiny_model
+    model.save(tmp_path / "m")
+    with np.load(tmp_path / "m" / "weights.npz") as z:
+        state = {k: z[k].copy() for k in z.files}
+    state["head.0.weight"] = state["head.0.weight"][:, :100]
+    del state["head.3.bias"]
+    state["extra"] = np.zeros(3, np.float32)
+    np.savez(tmp_path / "m" / "weights.npz", **state)
+    with pytest.raises(ValueError) as e:
+        load_outcome_model(tmp_path / "m")
+    msg = str(e.value)
+    assert "weights.npz: weights do not fit the architecture" in msg
+    assert "missing head.3.bias" in msg and "unexpected extra" in msg
+    assert "head.0.weight has shape (64, 100), the architecture needs (64, 128)" in msg

@@ -132,3 +132,45 @@ def test_concurrency_one_and_more_serve_everything(server, make_client, n):
         return await asyncio.gather(*(c.complete(M, make_prompt(i), meta={}) for i in range(6)))
 
     assert len(run(go())) == 6 and server.stats.max_in_flight <= n
+
+
+def test_group_fsync_covers_every_write_with_fewer_fsyncs(monkeypatch, tmp_path):
+    """Group commit (harness/providers/limits.py): every append's wait ends only after an
+    fsync that started after its write has finished, and writes made during an fsync share
+    the next one."""
+    import os
+    import threading
+    import time
+
+    from harness.providers import limits
+
+    lock = threading.Lock()
+    fsyncs: list[tuple[float, float]] = []  # (start, end) of every fsync
+
+    def slow_fsync(fd: int) -> None:
+        t0 = time.monotonic()
+        time.sleep(0.02)  # a slow disk: the next writes arrive while this one runs
+        with lock:
+            fsyncs.append((t0, time.monotonic()))
+
+    monkeypatch.setattr(limits, "fsync_quietly", slow_fsync)
+    fd = os.open(tmp_path / "f", os.O_WRONLY | os.O_CREAT)
+    waits: list[tuple[float, float]] = []  # (write, end of the wait)
+
+    async def one(i: int) -> None:
+        await asyncio.sleep(0.003 * i)
+        wrote = time.monotonic()
+        await limits.group_fsync(fd)
+        waits.append((wrote, time.monotonic()))
+
+    async def go() -> None:
+        await asyncio.gather(*(one(i) for i in range(40)))
+
+    try:
+        run(go())
+    finally:
+        os.close(fd)
+    assert len(waits) == 40
+    for wrote, ended in waits:  # durable when the wait ends
+        assert any(wrote <= s and e <= ended for s, e in fsyncs), (wrote, ended, fsyncs)
+    assert 3 <= len(fsyncs) < 20  # 40 writes over ~0.12 s of 20 ms fsyncs: shared, not one each
