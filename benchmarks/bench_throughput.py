@@ -44,7 +44,16 @@ PORT = 18765  # the mock models' api_base in scenarios/models.yaml
 
 
 def load() -> str:
-    return " ".join(f"{x:.2f}" for x in os.getloadavg())
+    """The load average and a CPU-speed probe (ms of one fixed pure-Python loop, best of 3:
+    this shared VM's speed varies by 20 % or more from hour to hour, load average or not)."""
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.process_time()
+        x = 0
+        for i in range(2_000_000):
+            x += i & 7
+        best = min(best, time.process_time() - t0)
+    return " ".join(f"{x:.2f}" for x in os.getloadavg()) + f", CPU probe {1000 * best:.0f} ms"
 
 
 LAST_CPU = {"s": 0.0}
