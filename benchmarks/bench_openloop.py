@@ -28,6 +28,11 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from harness.providers.cassette import cassette_path, read_cassette  # noqa: E402
+from harness.providers.fake_server import ServerProcess  # noqa: E402
+
 PORT = 18765  # the mock models' api_base in scenarios/models.yaml
 
 
@@ -43,22 +48,6 @@ def harness(args: list[str], env: dict[str, str]) -> tuple[float, int, str]:
         print(p.stdout[-3000:], p.stderr[-3000:], sep="\n")
         raise SystemExit(f"harness {' '.join(args)} exited {p.returncode}")
     return wall, max(rss, before) // 1024, p.stderr[-400:]
-
-
-def server(latency: float, env):
-    proc = subprocess.Popen([sys.executable, "-m", "harness.providers.fake_server", "--port",
-                             str(PORT), "--latency", str(latency)], env=env, cwd=REPO,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    import httpx
-
-    for _ in range(100):
-        try:
-            httpx.get(f"http://127.0.0.1:{PORT}/v1/models", timeout=0.5)
-            return proc
-        except httpx.HTTPError:
-            time.sleep(0.1)
-    proc.kill()
-    raise SystemExit("fake server did not start")
 
 
 def main() -> None:
@@ -100,16 +89,13 @@ def main() -> None:
 def replay(a, tmp: Path, env, n: str, figures: dict) -> None:
     """[2] record one model x HSN against the fake server (no latency), then replay offline."""
     cas = tmp / "cassettes"
-    srv = server(0.0, env)
-    try:
+    with ServerProcess(PORT, 0.0, env=env, cwd=str(REPO)):
         t0 = time.monotonic()
         harness(["run", "--models", "mock-assertive", "--strategies", "hsn", "--keyframes", n,
                  "--references", "none", "--cassettes", str(cas), "--record-mode", "all",
                  "--no-cache", "--quiet", "--run-dir", str(tmp / "runs" / "record")], env)
         figures["record_s"] = round(time.monotonic() - t0, 1)
-    finally:
-        srv.kill()
-    lines = sum(1 for _ in open(cas / "mock-assertive.jsonl"))
+    lines = len(read_cassette(cassette_path(cas, "mock-assertive")))  # (a gzip cassette)
     wall, rss, _ = harness(["run", "--models", "mock-assertive", "--strategies", "hsn",
                             "--keyframes", n, "--references", "none", "--offline",
                             "--cassettes", str(cas), "--quiet",
@@ -125,15 +111,12 @@ def replay(a, tmp: Path, env, n: str, figures: dict) -> None:
 
 def live(a, tmp: Path, env, figures: dict) -> None:
     """[3] live against 500 ms latency, concurrency 32."""
-    srv = server(0.5, env)
-    try:
+    with ServerProcess(PORT, 0.5, env=env, cwd=str(REPO)):
         wall, _, _ = harness(["run", "--models", "mock-cautious", "--strategies", "base",
                               "--keyframes", str(a.live_keyframes), "--references", "none",
                               "--cassettes", str(tmp / "cas-live"), "--no-cache",
                               "--concurrency", "32", "--quiet",
                               "--run-dir", str(tmp / "runs" / "live")], env)
-    finally:
-        srv.kill()
     summ = json.loads((tmp / "runs" / "live" / "summary.json").read_text())
     rate = summ["calls"] / summ["wall_s"]
     figures.update(live_decisions=summ["calls"], live_play_s=round(summ["wall_s"], 1),

@@ -26,20 +26,20 @@ import cProfile
 import io
 import os
 import pstats
-import socket
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
 
 from harness.providers.cache import request_key  # noqa: E402
 from harness.providers.cassette import Cassette, cassette_path  # noqa: E402
 from harness.providers.client import ProviderClient  # noqa: E402
+from harness.providers.fake_server import ServerProcess  # noqa: E402
 from harness.providers.lite import disable_lean_mode, enable_lean_mode, litellm_module  # noqa: E402
 from harness.providers.registry import registry_from_dict  # noqa: E402
 from harness.providers.retry import RetryPolicy  # noqa: E402
@@ -68,30 +68,6 @@ def arun(coro):
 
 def prompt(i: int, run: str) -> RenderedPrompt:
     return RenderedPrompt("base", "1", "t" * 64, ({"role": "user", "content": PROMPT + f"#{run}-{i}"},))
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class ServerProcess:
-    def __init__(self, latency_s: float) -> None:
-        self.port = free_port()
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "harness.providers.fake_server", "--port", str(self.port),
-             "--latency", str(latency_s)],
-            stdout=subprocess.PIPE, cwd=str(Path(__file__).resolve().parents[1]))
-        self.proc.stdout.readline()  # "fake LLM server on ..."
-        self.url = f"http://127.0.0.1:{self.port}/v1"
-
-    def __enter__(self) -> ServerProcess:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.proc.terminate()
-        self.proc.wait(5)
 
 
 def registry(url: str, concurrency: int):
@@ -163,7 +139,7 @@ async def run_litellm(url: str, n: int, concurrency: int, tag: str) -> tuple[flo
 
 
 def bench_throughput(tmp: Path, n: int) -> None:
-    with ServerProcess(0.5) as srv:
+    with ServerProcess(0, 0.5, cwd=str(REPO)) as srv:
         c = ProviderClient(registry(srv.url, 32), cassette_dir=tmp / "c1", cache_dir=tmp / "k1",
                            retry=RetryPolicy(max_attempts=1))
         arun(run_client(c, 32, "warm"))
@@ -209,7 +185,7 @@ def bench_clients(tmp: Path, n: int, rounds: int) -> None:
     """Issue 16: bare httpx, openai SDK, litellm (shipped, lean) and the ProviderClient."""
     conc = 64
     results: dict[str, list[tuple[float, float]]] = {}
-    with ServerProcess(0.02) as srv:
+    with ServerProcess(0, 0.02, cwd=str(REPO)) as srv:
         def client_run(tag: str) -> tuple[float, float]:
             c = ProviderClient(registry(srv.url, conc), cassette_dir=tmp / f"c3{tag}",
                                cache_dir=tmp / f"k3{tag}", retry=RetryPolicy(max_attempts=1), fsync=False)
@@ -266,7 +242,7 @@ def bench_replay(tmp: Path, n: int) -> None:
 
 
 def bench_profile(n: int) -> None:
-    with ServerProcess(0.02) as srv:
+    with ServerProcess(0, 0.02, cwd=str(REPO)) as srv:
         for lean in (False, True):
             (enable_lean_mode if lean else disable_lean_mode)()
             arun(run_litellm(srv.url, 64, 64, f"pw{lean}"))

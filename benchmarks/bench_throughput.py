@@ -40,6 +40,11 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from harness.providers.cassette import cassette_path  # noqa: E402
+from harness.providers.fake_server import ServerProcess  # noqa: E402
+
 PORT = 18765  # the mock models' api_base in scenarios/models.yaml
 
 
@@ -75,32 +80,6 @@ def harness(args: list[str], env: dict[str, str], *, prefix: list[str] | None = 
         print(p.stdout[-3000:], p.stderr[-3000:], sep="\n")
         raise SystemExit(f"harness {' '.join(args)} exited {p.returncode}")
     return wall
-
-
-class Server:
-    """The fake server (``python -m harness.providers.fake_server``) on :data:`PORT`."""
-
-    def __init__(self, latency_s: float, env: dict[str, str]) -> None:
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "harness.providers.fake_server", "--port", str(PORT),
-             "--latency", str(latency_s)], env=env, cwd=REPO, stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL)
-
-    def __enter__(self) -> Server:
-        import httpx
-
-        for _ in range(200):
-            try:
-                httpx.get(f"http://127.0.0.1:{PORT}/v1/models", timeout=0.5)
-                return self
-            except httpx.HTTPError:
-                time.sleep(0.1)
-        self.proc.kill()
-        raise SystemExit("fake server did not start")
-
-    def __exit__(self, *exc: object) -> None:
-        self.proc.terminate()
-        self.proc.wait(10)
 
 
 def environment(work: Path) -> dict[str, str]:
@@ -140,7 +119,7 @@ def bench_workers(a, env: dict[str, str], work: Path) -> None:
             continue
         rates: dict[int, list[float]] = {1: [], a.workers: []}
         calls = 0
-        with Server(latency, env):
+        with ServerProcess(PORT, latency, env=env, cwd=str(REPO)):
             live_rate(env, work, "warm", keyframes=16, concurrency=conc, workers=1)
             CPU_PER_CALL.clear()
             for r in range(a.rounds):
@@ -163,11 +142,9 @@ def bench_workers(a, env: dict[str, str], work: Path) -> None:
 
 
 def replay_cassette(env: dict[str, str], work: Path, keyframes: int) -> Path:
-    from harness.providers.cassette import cassette_path
-
     cas = work / f"cas-replay-{keyframes}"
     if not cassette_path(cas, "mock-assertive").exists():
-        with Server(0.0, env):
+        with ServerProcess(PORT, 0.0, env=env, cwd=str(REPO)):
             t = harness(["run", "--models", "mock-assertive", "--strategies", "hsn",
                          "--keyframes", str(keyframes), "--references", "none", "--cassettes",
                          str(cas), "--record-mode", "all", "--no-cache", "--quiet",
@@ -249,5 +226,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(REPO))
     main()

@@ -65,8 +65,8 @@ def __getattr__(name: str) -> Any:  # ``from harness.norms.outcome_model import 
 
 
 def state_shapes(hidden: int = HIDDEN, head: int = HEAD) -> dict[str, tuple[int, ...]]:
-    """The state dict's tensor shapes of :class:`~harness.norms.outcome_net.OutcomeNet` (checking a weights file
-    without building the network)."""
+    """The state dict's tensor shapes of :class:`~harness.norms.outcome_net.OutcomeNet`
+    (checking a weights file without building the network)."""
     g = 4 * hidden  # the LSTM's four gates
     shapes: dict[str, tuple[int, ...]] = {}
     for layer, inputs in ((0, N_FEATURES), (1, hidden)):
@@ -132,18 +132,23 @@ class OutcomeModel:
             net = OutcomeNet(hidden=hidden, head=head)
             assert self._state is not None
             net.load_state_dict({k: torch.from_numpy(v) for k, v in self._state.items()})
-            self._net = net.eval()
+            self._net, self._state = net.eval(), None  # the network holds the weights now
         return self._net
+
+    def _weights(self) -> dict[str, np.ndarray]:
+        """The float32 weights by state-dict name (from the network once it is built)."""
+        if self._net is None:
+            assert self._state is not None
+            return self._state
+        return {k: v.detach().cpu().numpy().astype(np.float32)
+                for k, v in self._net.state_dict().items()}
 
     # -- identity and metadata -------------------------------------------------------------
     @property
     def hash(self) -> str:
         """sha256 over weights, scaler and temperature (keys caches and manifests)."""
         if self._hash is None:
-            state = self._state if self._net is None else {
-                k: v.detach().cpu().numpy() for k, v in self._net.state_dict().items()}
-            assert state is not None
-            self._hash = _state_hash(state, self.scaler, self.temperature)
+            self._hash = _state_hash(self._weights(), self.scaler, self.temperature)
         return self._hash
 
     @property
@@ -266,8 +271,7 @@ class OutcomeModel:
         """Write weights.npz, scaler.json and metadata.json into ``directory``."""
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
-        state = {k: v.detach().cpu().numpy().astype(np.float32)
-                 for k, v in self.net.state_dict().items()}
+        state = self._weights()
         np.savez_compressed(d / WEIGHTS_FILE, **state)
         self.scaler.save(d / SCALER_FILE)
         meta = dict(self.metadata)

@@ -366,6 +366,50 @@ class FakeServer:
         }
 
 
+class ServerProcess:
+    """``python -m harness.providers.fake_server`` in a process of its own (benchmarks: the
+    server must not share the measured client's GIL), ready once constructed; a context
+    manager that stops it.
+
+    Args:
+        port: the port (0: a free one; :attr:`url` names it).
+        latency_s: seconds per answer.
+        env, cwd: of the process (default: this process's).
+    """
+
+    def __init__(self, port: int = 0, latency_s: float = 0.0, *,
+                 env: dict[str, str] | None = None, cwd: str | None = None) -> None:
+        import subprocess
+        import sys
+
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "harness.providers.fake_server", "--port", str(port),
+             "--latency", str(latency_s)], env=env, cwd=cwd, stdout=subprocess.PIPE, text=True)
+        assert self.proc.stdout is not None
+        line = self.proc.stdout.readline()  # "fake LLM server on <url> (Ctrl-C to stop)"
+        if not line.startswith("fake LLM server on "):
+            self.stop()
+            raise RuntimeError(f"fake server did not start (port {port}): {line.strip()!r}")
+        self.url = line.split()[4]
+
+    def stop(self) -> None:
+        """Terminate the server and wait for it."""
+        self.proc.terminate()
+        try:
+            self.proc.wait(10)
+        except Exception:  # noqa: BLE001 - a server that ignores SIGTERM
+            self.proc.kill()
+            self.proc.wait(10)
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
+
+    def __enter__(self) -> ServerProcess:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
 def main() -> None:  # pragma: no cover - manual use
     import argparse
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import os
+import weakref
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -193,8 +194,8 @@ class _GroupSync:
     share the next one (one thread hop and one fsync for a group instead of one each).
     """
 
-    def __init__(self, fd: int, loop: asyncio.AbstractEventLoop) -> None:
-        self.fd, self.loop = fd, loop
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
         self.running = False
         self.next: asyncio.Future[None] | None = None  # the fsync that starts next
 
@@ -226,21 +227,19 @@ class _GroupSync:
         task.add_done_callback(done)
 
 
-_SYNCS: dict[tuple[int, int], _GroupSync] = {}  # (id of the loop, fd) -> its group commit
+#: event loop -> fd -> its group commit (an idle one holds no reference to its loop, so the
+#: entries of a finished loop go with it)
+_SYNCS: weakref.WeakKeyDictionary[asyncio.AbstractEventLoop, dict[int, _GroupSync]] = \
+    weakref.WeakKeyDictionary()
 
 
 async def group_fsync(fd: int) -> None:
     """Wait until everything written to ``fd`` before this call is fsync'd (off the event
     loop; concurrent callers share fsyncs, see :class:`_GroupSync`)."""
-    loop = asyncio.get_running_loop()
-    key = (id(loop), fd)
-    g = _SYNCS.get(key)
-    if g is None or g.loop is not loop:  # (a new loop may reuse a finished one's id)
-        if len(_SYNCS) > 64:  # descriptors of closed files and finished loops
-            for k, v in list(_SYNCS.items()):
-                if v.loop.is_closed() or (not v.running and v.next is None):
-                    del _SYNCS[k]
-        g = _SYNCS[key] = _GroupSync(fd, loop)
+    per_loop = _SYNCS.setdefault(asyncio.get_running_loop(), {})
+    g = per_loop.get(fd)
+    if g is None:
+        g = per_loop[fd] = _GroupSync(fd)
     await g.sync()
 
 

@@ -404,7 +404,7 @@ def _export(out: Path, cfg: TrainConfig, model, scaler: MinMaxScaler, om, studen
 
 __all__ = ["AGENT_NAMES", "build_model", "make_env", "DEFAULT_INIT", "DEFAULT_OPPONENTS", "DEFAULT_STEPS",
            "FALLBACK_OPPONENTS", "TABLE_S8", "TrainConfig", "default_opponents",
-           "expand_opponents", "resolve_init", "train_agent"]
+           "expand_opponents", "resolve_init", "train_agent", "train_seeds"]
 
 
 def _train_seed_task(cfg: TrainConfig, out: str) -> str:

@@ -88,3 +88,16 @@ def test_policies_read_the_real_templates():
             p = reg.render(strategy, context.sample_context(role=role))
             view = parse_game(list(p.messages))
             assert view is not None and view.role == name, (strategy, role)
+
+
+def test_server_process_serves_on_a_free_port_and_stops():
+    """ServerProcess (the benchmarks' server in its own process): ready when constructed, on
+    the port it names, gone after the with block."""
+    from harness.providers.fake_server import ServerProcess
+
+    with ServerProcess(0, 0.0) as srv:
+        r = httpx.get(f"{srv.url}/models", timeout=5)
+        assert r.status_code == 200 and "mock-assertive" in r.text
+    assert srv.proc.poll() is not None  # stopped
+    with pytest.raises(httpx.HTTPError):
+        httpx.get(f"{srv.url}/models", timeout=1)
