@@ -10,7 +10,9 @@ Every figure is one ``harness run`` command line (a subprocess, as a user runs i
    (``--workers 1``) beside ``--workers N`` in the same benchmark run: at 500 ms latency and
    concurrency 32 (bound: 32 / 0.5 s = 64 calls/s; target >= 95 % of it) and at 20 ms latency
    and concurrency 64 (target >= 1.6x the single process's calls/s). Calls/s are the run's
-   live calls over its play time (``summary.json``: ``calls / wall_s``), rounds interleaved.
+   live calls over its play time (``summary.json``: ``calls / play_s``, from the start of
+   play, once torch, the provider client and the workers are loaded), rounds interleaved;
+   ``calls / wall_s`` (from the runner's start) is printed beside.
 2. ``replay``: the full-size replay, one model (mock-assertive) x HSN on the default
    synthetic population's 6,924 keyframes x 4 decisions, every answer from a cassette (made
    once by a live run against the fake server with no latency, kept in ``--workdir``): wall
@@ -63,6 +65,7 @@ def load() -> str:
 
 LAST_CPU = {"s": 0.0}
 CPU_PER_CALL: dict[int, list[float]] = {}  # ms of CPU (whole command, all processes) per call
+OVER_WALL: dict[int, list[float]] = {}  # calls / wall_s of each run, beside calls / play_s
 
 
 def harness(args: list[str], env: dict[str, str], *, prefix: list[str] | None = None
@@ -109,7 +112,8 @@ def live_rate(env: dict[str, str], work: Path, tag: str, *, keyframes: int, conc
              "--quiet", "--run-dir", str(run_dir)], env)
     s = json.loads((run_dir / "summary.json").read_text())
     CPU_PER_CALL.setdefault(workers, []).append(1000 * LAST_CPU["s"] / max(s["calls"], 1))
-    return s["calls"] / s["wall_s"], s["calls"]
+    OVER_WALL.setdefault(workers, []).append(s["calls"] / s["wall_s"])
+    return s["calls"] / s["play_s"], s["calls"]
 
 
 def bench_workers(a, env: dict[str, str], work: Path) -> None:
@@ -122,6 +126,7 @@ def bench_workers(a, env: dict[str, str], work: Path) -> None:
         with ServerProcess(PORT, latency, env=env, cwd=str(REPO)):
             live_rate(env, work, "warm", keyframes=16, concurrency=conc, workers=1)
             CPU_PER_CALL.clear()
+            OVER_WALL.clear()
             for r in range(a.rounds):
                 for w in rates:
                     rate, calls = live_rate(env, work, f"w{w}-{r}", keyframes=a.live_keyframes,
@@ -139,6 +144,8 @@ def bench_workers(a, env: dict[str, str], work: Path) -> None:
         print(f"    all rounds: {json.dumps({w: [round(x, 1) for x in v] for w, v in rates.items()})}"
               "; CPU per call, whole command with its workers (ms): "
               f"{json.dumps({w: [round(x, 1) for x in v] for w, v in CPU_PER_CALL.items()})}")
+        print("    calls over wall_s (from the runner's start, with torch's import and the "
+              f"workers' start): {json.dumps({w: [round(x, 1) for x in v] for w, v in OVER_WALL.items()})}")
 
 
 def replay_cassette(env: dict[str, str], work: Path, keyframes: int) -> Path:

@@ -303,11 +303,15 @@ def _run(cfg: RunConfig, console, command: str | None) -> RunOutcome:
     live = any(c.mode == "live" for c in conditions)
     chunk = llm_chunk_size(per_model) if live else 128
     if live and cfg.backend == "local":
-        # litellm's import (about 3 s) here, once: before the play clock starts and before
-        # any worker is forked (workers inherit it instead of each importing it again)
-        from harness.providers.lite import litellm_module
+        # litellm's import (about 3 s) and its first-call work here, once: before the play
+        # clock starts and before any worker is forked (workers inherit both instead of each
+        # doing them again)
+        from harness.providers.lite import warm_up
 
-        litellm_module()
+        live_models = {c.model for c in conditions if c.mode == "live"}
+        warm_up(sorted({m for s in reg.models if s.name in live_models
+                        for m in (s.litellm_model, *(d.litellm_model or s.litellm_model
+                                                     for d in s.deployments))}))
     from harness.openloop.execute import LLMOptions, play_local
     from harness.policies import PolicyContext, resolve
 

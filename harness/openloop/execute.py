@@ -127,9 +127,12 @@ def _play(runner: Runner, references, conditions, n: int, model: Any, llm: LLMOp
                               None if llm.templates_dir is None else str(llm.templates_dir))
     spec = WorkerSpec(runner.data, model, [p.name for p in runner.references], wspec)
     pool = WorkerPool(n, spec, coordinator, spend)
+    import torch  # noqa: F401 - imported once here: the forked workers inherit it
+
     pool.start()  # forked before this process runs an event loop or a display thread
 
     async def main() -> None:
+        runner.stats.start_play()
         drain = 0.0
         try:
             await runner.run_pooled(pool, references, conditions)
@@ -161,6 +164,7 @@ def _play_here(runner: Runner, references, conditions, llm: LLMOptions | None,
         setup = LLMSetup.for_data(llm.templates, client, runner.data, max_cost=llm.max_cost,
                                   strict_protocol=llm.strict_protocol, stats=runner.stats)
         runner.policy_for = lambda c: setup.llm_policy(c.model, c.strategy)
+    runner.stats.start_play()
     try:
         with display():
             runner.run_references(references)

@@ -133,6 +133,7 @@ def play_ray(runner: Runner, *, cfg, model: Any, llm, display: Callable[[], Any]
     from harness.providers.limits import LocalCassettes
 
     writer = LocalCassettes(llm.cassette_dir) if conditions else None
+    runner.stats.start_play()
     stop: dict[str, str] = {}
     spent = 0.0
     pending: dict[Any, list[Unit]] = {}

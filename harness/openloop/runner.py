@@ -89,9 +89,15 @@ class AgentCounters:
 
 @dataclass
 class RunStats:
-    """Live counters for the progress display: run-wide totals and per condition."""
+    """Live counters for the progress display: run-wide totals and per condition.
+
+    Two clocks: ``started`` when the runner was made, ``play_started`` when playing began,
+    once everything it plays with is loaded (torch, the provider client, worker processes:
+    :func:`~harness.openloop.execute.play_local`). Rates are calls over play time.
+    """
 
     started: float = field(default_factory=time.monotonic)
+    play_started: float | None = None
     calls: int = 0
     live_calls: int = 0
     retries: int = 0
@@ -107,9 +113,18 @@ class RunStats:
         """The counters of one condition."""
         return self.per_agent.setdefault(name, AgentCounters())
 
+    def start_play(self) -> None:
+        """Start the play clock (the first time only)."""
+        if self.play_started is None:
+            self.play_started = time.monotonic()
+
+    def play_s(self) -> float:
+        """Seconds of play so far (0 before it began)."""
+        return 0.0 if self.play_started is None else time.monotonic() - self.play_started
+
     def calls_per_s(self) -> float:
-        """Decisions per second since the start."""
-        return self.calls / max(time.monotonic() - self.started, 1e-9)
+        """Decisions per second of play."""
+        return self.calls / max(self.play_s(), 1e-9)
 
 
 def keyframe_batch(keyframes: Sequence[dict[str, Any]], index_of: Callable[[str], int]
@@ -401,7 +416,8 @@ def llm_chunk_size(concurrency: int) -> int:
 def write_summary(path: Path, stats: RunStats) -> None:
     """A small JSON summary of the run's counters (overwritten at the end of each invocation).
 
-    Costs are ``null`` where a price is unknown: unknown stays unknown."""
+    Costs are ``null`` where a price is unknown: unknown stays unknown. ``wall_s`` counts from
+    the runner's start, ``play_s`` from the start of play (:class:`RunStats`)."""
     from dataclasses import asdict
 
     path.write_text(json.dumps({
@@ -412,4 +428,5 @@ def write_summary(path: Path, stats: RunStats) -> None:
         "per_agent": {a: {**asdict(c), "cost_usd": None if c.cost_unknown else c.cost_usd}
                       for a, c in stats.per_agent.items()},
         "wall_s": time.monotonic() - stats.started,
+        "play_s": stats.play_s(),
     }, indent=2))

@@ -158,8 +158,10 @@ class _Worker:
     def __init__(self, index: int, spec: WorkerSpec, spend: Any, link) -> None:
         from harness.openloop.session import make_predictor
         from harness.policies import PolicyContext, resolve
+        from harness.providers.shared import RemoteLimits
 
         self.index, self.spec, self.link = index, spec, link
+        self.limits = RemoteLimits(link)  # before any chunk: the leases come first
         self.predict = make_predictor(spec.model)
         ctx = PolicyContext(config=spec.data.config, dataset=spec.data.dataset)
         self.refs = {n: resolve(n, ctx) for n in spec.references}
@@ -176,7 +178,7 @@ class _Worker:
             from harness.providers.client import ProviderClient
             from harness.providers.registry import registry_from_dict
             from harness.providers.retry import RetryBudget
-            from harness.providers.shared import RemoteCassettes, RemoteLimits
+            from harness.providers.shared import RemoteCassettes
 
             llm = self.spec.llm
             assert llm is not None, "an LLM chunk for a worker without LLM conditions"
@@ -187,7 +189,7 @@ class _Worker:
                 reg, cassette_dir=llm.cassette_dir, record_mode=llm.record_mode,
                 offline=llm.offline, use_cache=llm.use_cache,
                 retry_budget=RetryBudget(min_retries=100),
-                limits=RemoteLimits(self.link),
+                limits=self.limits,
                 cassettes=RemoteCassettes(self.link, llm.cassette_dir, llm.existed,
                                           llm.index))
             self.setup = LLMSetup.for_data(llm.template_registry(), self.client, self.spec.data,
@@ -254,6 +256,8 @@ async def _serve(index: int, sock: socket.socket, spec: WorkerSpec, spend: Any) 
         if msg is None or msg[0] == "stop":
             if not done.done():
                 done.set_result(msg[1] if msg else 0.0)
+            return
+        if worker.limits.on_message(msg):  # a lease or a relayed cool-down
             return
         if msg[0] == "play":
             t = asyncio.ensure_future(worker.play(msg[1], msg[2]))
@@ -347,6 +351,8 @@ class WorkerPool:
             if self.coordinator is not None:
                 self.coordinator.add_worker(i, ch)
             self._readers[i] = asyncio.ensure_future(self._read(i, ch))
+        if self.coordinator is not None:
+            self.coordinator.start_leases()
 
     async def _read(self, i: int, ch) -> None:
         """Every message of worker ``i``: the coordinator's, else the current play's."""

@@ -110,15 +110,22 @@ class FakeServer:
 
     Args:
         port: TCP port; 0 picks a free one.
-        latency_s: delay before each chat completion answer (s).
+        latency_s: seconds from a chat completion request's arrival to its answer (a fault:
+            the delay before it).
         policy: overrides the per-model policy for every request.
         require_key: if set, requests without ``Authorization: Bearer <require_key>`` get 401.
+        keep_requests: keep every request's body, arrival time and auth header in
+            :attr:`stats` (tests read them); a long-running server (a benchmark's, thousands
+            of 6 KB prompts) keeps counts only, so that its heap, and with it its garbage
+            collector's pauses, does not grow with every request.
     """
 
     def __init__(self, port: int = 0, *, latency_s: float = 0.0,
                  policy: Callable[[list[dict[str, Any]]], Reply] | None = None,
-                 require_key: str | None = None, host: str = "127.0.0.1") -> None:
+                 require_key: str | None = None, host: str = "127.0.0.1",
+                 keep_requests: bool = True) -> None:
         self.host = host
+        self.keep_requests = keep_requests
         self.port = port
         self.latency_s = latency_s
         self.policy = policy
@@ -250,19 +257,22 @@ class FakeServer:
         if method != "POST" or not path.endswith("/chat/completions"):
             await self._send(writer, 404, self._err(404, f"no route {method} {path}", "not_found"))
             return True
+        arrived = time.monotonic()
         st = self.stats
         st.requests += 1
         st.in_flight += 1
         st.max_in_flight = max(st.max_in_flight, st.in_flight)
-        st.arrivals.append(time.monotonic())
-        st.auth_headers.append(headers.get("authorization"))
+        if self.keep_requests:
+            st.arrivals.append(time.monotonic())
+            st.auth_headers.append(headers.get("authorization"))
         try:
             try:
                 req = json.loads(body or b"{}")
             except json.JSONDecodeError:
                 await self._send(writer, 400, self._err(400, "invalid JSON body", "invalid_request_error"))
                 return True
-            st.bodies.append(req)
+            if self.keep_requests:
+                st.bodies.append(req)
             model = str(req.get("model", ""))
             st.by_model[model] += 1
             with self._lock:
@@ -270,14 +280,18 @@ class FakeServer:
             if self.require_key is not None and headers.get("authorization") != f"Bearer {self.require_key}":
                 await self._send(writer, 401, self._err(401, "Invalid API key provided.", "invalid_api_key"))
                 return True
-            if self.latency_s:
-                await asyncio.sleep(self.latency_s)
             if isinstance(item, Fault):
+                if self.latency_s:
+                    await asyncio.sleep(self.latency_s)
                 return await self._fault(item, req, headers, writer)
             if item is None:
                 policy = self.policy or policy_for_model(model)
                 item = policy(list(req.get("messages") or []))
-            await self._send(writer, 200, json.dumps(self._answer(item, req)).encode())
+            body_out = json.dumps(self._answer(item, req)).encode()
+            if self.latency_s:  # the answer latency_s after the request came in, however long
+                # the server itself took to make it (its CPU is not the provider's latency)
+                await asyncio.sleep(max(0.0, self.latency_s - (time.monotonic() - arrived)))
+            await self._send(writer, 200, body_out)
             return True
         finally:
             st.in_flight -= 1
@@ -417,7 +431,7 @@ def main() -> None:  # pragma: no cover - manual use
     ap.add_argument("--port", type=int, default=DEFAULT_PORT)
     ap.add_argument("--latency", type=float, default=0.0, help="seconds per answer")
     a = ap.parse_args()
-    srv = FakeServer(a.port, latency_s=a.latency).start()
+    srv = FakeServer(a.port, latency_s=a.latency, keep_requests=False).start()
     print(f"fake LLM server on {srv.base_url} (Ctrl-C to stop)", flush=True)
     try:
         while True:

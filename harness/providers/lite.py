@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import logging
 import os
+from collections.abc import Iterable
 from typing import Any
 
 log = logging.getLogger(__name__)
@@ -52,6 +53,30 @@ def litellm_module() -> Any:
         if os.environ.get(LEAN_ENV, "1") != "0":
             enable_lean_mode()
     return _LITELLM
+
+
+def warm_up(litellm_models: Iterable[str]) -> None:
+    """Run litellm's one-time first-call work now: one ``mock_response`` completion per
+    provider (no network, no key, no callback: lean mode registers none).
+
+    litellm's first call of a provider imports and builds its handler's modules and pydantic
+    models, about 0.3 s here, in the default executor's thread while the call holds its slot;
+    32 first calls at once held 32 slots for 0.3 s each (docs/benchmarks.md, "Throughput").
+    Called before the play clock starts and before workers are forked (they inherit it).
+    A provider whose mock call fails is skipped (its first real call does the work).
+    """
+    litellm = litellm_module()
+    done: set[str] = set()
+    for model in litellm_models:
+        provider = model.split("/", 1)[0] if "/" in model else model
+        if provider in done:
+            continue
+        done.add(provider)
+        try:
+            litellm.completion(model=model, messages=[{"role": "user", "content": "warm-up"}],
+                               mock_response="ok", api_key="warm-up", max_retries=0)
+        except Exception as exc:  # noqa: BLE001 - only a head start; the real call decides
+            log.debug("litellm warm-up of %s failed: %s", model, exc)
 
 
 def _has_callbacks(litellm: Any) -> bool:

@@ -6,7 +6,10 @@ worker (a socket pair, length-prefixed pickles). Workers make the calls; the coo
 * holds every model's concurrency and rate limits for all workers together: a worker asks
   for a slot before every attempt (``acq``) and gives it back after (``rel``); tokens
   (``tok``) and a 429's cool-down (``cool``) count for everyone; a worker that dies gives
-  back what it held;
+  back what it held. A model without rpm and tpm limits is **leased** instead: its
+  concurrency is split over the workers once (``lease``, :meth:`Coordinator.start_leases`),
+  each worker takes its slots in its own event loop with no message per call, a 429's
+  cool-down is relayed to every worker, and a dead worker's share goes to a live one;
 * is the one writer of every cassette: a worker sends a new exchange (``cas``) and gets its
   answer only once the record is in the file and fsync'd, as a single process does; an
   exchange whose key is already recorded is not written twice;
@@ -25,6 +28,7 @@ import asyncio
 import os
 import pickle
 import struct
+import time
 from collections import Counter
 from collections.abc import Awaitable, Callable
 from pathlib import Path
@@ -103,12 +107,32 @@ class Coordinator:
         self._claims: dict[tuple[str, str], list[Any]] = {}
         self._tasks: set[asyncio.Task] = set()
         self._links: dict[int, Channel] = {}
+        self._leases: dict[str, dict[int, int]] = {}  # leased model -> worker -> its slots
 
     def add_worker(self, worker: int, channel: Channel | None = None) -> None:
         """Register a worker (and its channel) before it sends anything."""
         self._held.setdefault(worker, Counter())
         if channel is not None:
             self._links[worker] = channel
+
+    def start_leases(self) -> None:
+        """Lease the concurrency of every model without rpm and tpm limits to the registered
+        workers (split as evenly as it goes; a model whose concurrency is below the worker
+        count stays with the coordinator). Sent before any chunk, so a worker knows its
+        leases before its first call."""
+        workers = sorted(self._links)
+        for spec in self.registry.models:
+            if (spec.rpm is not None or spec.tpm is not None or not workers
+                    or spec.concurrency < len(workers) or spec.name in self._leases):
+                continue
+            base, extra = divmod(spec.concurrency, len(workers))
+            self._leases[spec.name] = {w: base + (j < extra) for j, w in enumerate(workers)}
+        for w in workers:
+            self._links[w].send(("lease", {m: shares[w] for m, shares in self._leases.items()}))
+
+    def leases(self, model: str) -> dict[int, int]:
+        """The slots of a leased model per worker (empty: not leased)."""
+        return dict(self._leases.get(model, {}))
 
     def _model(self, name: str) -> LocalModelLimits:
         lim = self._limits.get(name)
@@ -132,6 +156,10 @@ class Coordinator:
             self._model(msg[1]).add_tokens(int(msg[2]))
         elif kind == "cool":
             self._model(msg[1]).cool_down(float(msg[2]))
+            if msg[1] in self._leases:  # the other workers hold their own slots: tell them
+                for w, ch in self._links.items():
+                    if w != worker:
+                        ch.send(("cool", msg[1], float(msg[2])))
         elif kind == "cas":
             self._spawn(self._append(channel, msg[1], msg[2], msg[3]))
         elif kind == "claim":
@@ -205,6 +233,13 @@ class Coordinator:
         for model, n in (self._held.pop(worker, None) or Counter()).items():
             for _ in range(n):
                 self._model(model).sem.release()
+        for model, shares in self._leases.items():  # its leases go to the live worker with
+            k = shares.pop(worker, 0)                # the fewest slots of the model
+            heirs = [w for w in shares if w in self._links and w != worker]
+            if k and heirs:
+                heir = min(heirs, key=lambda w: (shares[w], w))
+                shares[heir] += k
+                self._links[heir].send(("lease", {model: k}))
         dead = self._links.get(worker)
         for mk, claim in list(self._claims.items()):
             claim[1:] = [(ch, rid) for ch, rid in claim[1:] if ch is not dead]  # its waits
@@ -304,19 +339,69 @@ class RemoteModelLimits:
             self.link.send(("cool", self.model, float(seconds)))
 
 
+class LeasedModelLimits(LocalModelLimits):
+    """A leased model's slots in this worker: a semaphore of its share (no message per call);
+    a cool-down holds this worker at once and is relayed to the others by the coordinator."""
+
+    def __init__(self, link: Link, spec: ModelSpec, share: int) -> None:
+        super().__init__(spec.model_copy(update={"concurrency": share}))
+        self.link, self.model = link, spec.name
+
+    def grow(self, k: int) -> None:
+        """``k`` more slots (a dead worker's share)."""
+        for _ in range(k):
+            self.sem.release()
+
+    def cool_down(self, seconds: float) -> None:
+        if seconds > 0:
+            super().cool_down(seconds)
+            self.link.send(("cool", self.model, float(seconds)))
+
+
 class RemoteLimits:
-    """:class:`~harness.providers.limits.Limits` held by the coordinator."""
+    """:class:`~harness.providers.limits.Limits` held by the coordinator, or leased to this
+    worker (:meth:`on_message` takes the coordinator's ``lease`` and ``cool`` messages)."""
 
     def __init__(self, link: Link) -> None:
         self.link = link
-        self._by_model: dict[str, RemoteModelLimits] = {}
+        self._by_model: dict[str, RemoteModelLimits | LeasedModelLimits] = {}
+        self._leases: dict[str, int] = {}  # model -> slots leased to this worker
+        self._cool_until: dict[str, float] = {}  # relayed cool-downs of models not yet used
 
-    def for_model(self, spec: ModelSpec) -> RemoteModelLimits:
+    def for_model(self, spec: ModelSpec) -> RemoteModelLimits | LeasedModelLimits:
         got = self._by_model.get(spec.name)
         if got is None:
-            got = self._by_model[spec.name] = RemoteModelLimits(
-                self.link, spec.name, counts_tokens=spec.tpm is not None)
+            share = self._leases.get(spec.name)
+            if share:
+                got = LeasedModelLimits(self.link, spec, share)
+                left = self._cool_until.pop(spec.name, 0.0) - time.monotonic()
+                if left > 0:
+                    LocalModelLimits.cool_down(got, left)
+            else:
+                got = RemoteModelLimits(self.link, spec.name, counts_tokens=spec.tpm is not None)
+            self._by_model[spec.name] = got
         return got
+
+    def on_message(self, msg: tuple) -> bool:
+        """Take a ``lease`` (more slots of some models) or a relayed ``cool`` (another
+        worker's 429); ``False`` for any other message."""
+        if msg[0] == "lease":
+            for model, k in msg[1].items():
+                self._leases[model] = self._leases.get(model, 0) + k
+                got = self._by_model.get(model)
+                if isinstance(got, LeasedModelLimits):
+                    got.grow(k)
+            return True
+        if msg[0] == "cool":
+            model, seconds = msg[1], float(msg[2])
+            got = self._by_model.get(model)
+            if isinstance(got, LeasedModelLimits):
+                LocalModelLimits.cool_down(got, seconds)  # not relayed back
+            else:
+                self._cool_until[model] = max(self._cool_until.get(model, 0.0),
+                                              time.monotonic() + seconds)
+            return True
+        return False
 
 
 class RemoteCassettes:

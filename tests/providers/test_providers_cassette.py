@@ -203,7 +203,9 @@ def test_kill_9_repeats_at_most_the_call_in_flight(tmp_path):
                               cas=str(tmp_path / "cassettes"), cache=str(tmp_path / "cache"))
         proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE)
         assert proc.stdout.readline().strip() == b"ready"
-        time.sleep(0.3)
+        deadline = time.monotonic() + 20  # kill it mid-stream, however slow the machine is
+        while srv.stats.requests < 15 and time.monotonic() < deadline:
+            time.sleep(0.01)
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(10)
         proc.stdout.close()

@@ -101,3 +101,37 @@ def test_server_process_serves_on_a_free_port_and_stops():
     assert srv.proc.poll() is not None  # stopped
     with pytest.raises(httpx.HTTPError):
         httpx.get(f"{srv.url}/models", timeout=1)
+
+
+def test_latency_counts_from_the_arrival_and_includes_the_servers_own_work():
+    """latency_s is request-in to answer-out: a policy that takes 0.15 s (blocking the server)
+    inside a 0.3 s latency does not make the answer come 0.45 s after the request."""
+    import time
+
+    from harness.providers.fake_server import Reply
+
+    def slow(messages):
+        time.sleep(0.15)
+        return Reply(text="1.0")
+
+    with FakeServer(latency_s=0.3, policy=slow) as srv:
+        body = {"model": "mock-cautious", "messages": [{"role": "user", "content": "hi"}]}
+        with httpx.Client(timeout=5) as c:
+            c.get(srv.base_url + "/models")  # the connection is open before timing
+            t = time.monotonic()
+            r = c.post(srv.base_url + "/chat/completions", json=body)
+            took = time.monotonic() - t
+    assert r.json()["choices"][0]["message"]["content"] == "1.0"
+    assert 0.3 <= took < 0.42, took
+
+
+def test_keep_requests_off_keeps_counts_only():
+    body = {"model": "mock-cautious", "messages": game("pedestrian", -3.0, 1.5, -8.0, 4.0)}
+    with FakeServer(keep_requests=False) as srv:
+        for _ in range(3):
+            assert httpx.post(srv.base_url + "/chat/completions", json=body).status_code == 200
+        assert srv.stats.requests == 3 and srv.stats.by_model["mock-cautious"] == 3
+        assert srv.stats.bodies == [] and srv.stats.arrivals == [] and srv.stats.auth_headers == []
+    with FakeServer() as srv:  # the default (tests read them)
+        httpx.post(srv.base_url + "/chat/completions", json=body)
+        assert srv.stats.bodies == [body] and len(srv.stats.arrivals) == 1

@@ -174,3 +174,29 @@ def test_group_fsync_covers_every_write_with_fewer_fsyncs(monkeypatch, tmp_path)
     for wrote, ended in waits:  # durable when the wait ends
         assert any(wrote <= s and e <= ended for s, e in fsyncs), (wrote, ended, fsyncs)
     assert 3 <= len(fsyncs) < 20  # 40 writes over ~0.12 s of 20 ms fsyncs: shared, not one each
+
+
+def test_warm_up_runs_one_mock_call_per_provider_without_network(monkeypatch):
+    """lite.warm_up does litellm's first-call work before play: one mock completion per
+    provider, no connection opened, and a provider whose mock call fails is skipped."""
+    import socket
+
+    from harness.providers.lite import warm_up
+
+    litellm = litellm_module()
+    calls = []
+    real = litellm.completion
+
+    def completion(**kw):
+        calls.append(kw["model"])
+        if kw["model"].startswith("broken/"):
+            raise ValueError("no such provider")
+        return real(**kw)
+
+    def no_network(*a, **k):
+        raise AssertionError("warm_up opened a connection")
+
+    monkeypatch.setattr(litellm, "completion", completion)
+    monkeypatch.setattr(socket.socket, "connect", no_network)
+    warm_up(["openai/mock-a", "openai/mock-b", "broken/x", "anthropic/claude-x"])
+    assert calls == ["openai/mock-a", "broken/x", "anthropic/claude-x"]

@@ -142,3 +142,127 @@ def test_one_writer_per_cassette(tmp_path):
     c = Cassette(path)
     assert sorted(c.index) == [f"k{i}" for i in range(7)]  # each key written once
     assert sum(1 for _ in members[0].data.splitlines()) == 7
+
+
+async def _leased(coord: Coordinator, n: int):
+    """n workers as in a run: channels registered, leases started, each worker's Link
+    handing the coordinator's lease and cool messages to its RemoteLimits."""
+    limits, tasks, granted = [], [], []
+    real_grant = coord._grant
+
+    async def grant(*a):  # a slot granted by the coordinator: a message round trip per call
+        granted.append(a)
+        await real_grant(*a)
+
+    coord._grant = grant
+    for i in range(n):
+        a, b = socket.socketpair()
+        parent = await Channel.open(a)
+        child = await Channel.open(b)
+        coord.add_worker(i, parent)
+
+        async def serve(i=i, ch=parent):
+            while (msg := await ch.recv()) is not None:
+                assert coord.handle(i, ch, msg), msg
+
+        tasks.append(asyncio.ensure_future(serve()))
+        holder = {}
+        link = Link(child, lambda msg, h=holder: h["limits"].on_message(msg))
+        holder["limits"] = RemoteLimits(link)
+        limits.append(holder["limits"])
+        tasks.append(asyncio.ensure_future(link.run()))
+    coord.start_leases()
+    await asyncio.sleep(0.05)  # the leases arrive
+    return limits, tasks, granted
+
+
+def _two_models():
+    return registry_from_dict({"models": [
+        {"name": "m", "litellm_model": "openai/m", "api_base": "http://127.0.0.1:9/v1",
+         "api_key_env": None, "concurrency": 5},
+        {"name": "r", "litellm_model": "openai/r", "api_base": "http://127.0.0.1:9/v1",
+         "api_key_env": None, "concurrency": 4, "rpm": 1000}]})
+
+
+def test_leased_slots_hold_the_total_without_a_message_per_call(tmp_path):
+    """A model without rpm/tpm: concurrency 5 over two workers is 3 + 2 slots, taken in each
+    worker's loop (the coordinator grants none); a model with rpm stays with the coordinator."""
+    reg = _two_models()
+
+    async def main():
+        coord = Coordinator(reg, tmp_path)
+        limits, tasks, granted = await _leased(coord, 2)
+        assert coord.leases("m") == {0: 3, 1: 2} and coord.leases("r") == {}
+        lims = [lim.for_model(reg.get("m")) for lim in limits]
+        active, peak = [0, 0], [0, 0]
+
+        async def attempt(w):
+            async with lims[w].slot():
+                active[w] += 1
+                peak[w] = max(peak[w], active[w])
+                await asyncio.sleep(0.02)
+                active[w] -= 1
+
+        await asyncio.gather(*(attempt(i % 2) for i in range(20)))
+        leased_grants = len(granted)
+        async with limits[0].for_model(reg.get("r")).slot():  # rpm: through the coordinator
+            pass
+        for t in tasks:
+            t.cancel()
+        coord.close()
+        return peak, leased_grants, len(granted)
+
+    peak, leased_grants, all_grants = asyncio.run(main())
+    assert peak == [3, 2]  # each worker its share: 5 in all, never more
+    assert leased_grants == 0 and all_grants == 1
+
+
+def test_a_429_in_one_worker_cools_every_worker_of_a_leased_model(tmp_path):
+    reg = _two_models()
+
+    async def main():
+        coord = Coordinator(reg, tmp_path)
+        limits, tasks, _ = await _leased(coord, 3)
+        a = limits[0].for_model(reg.get("m"))
+        b = limits[1].for_model(reg.get("m"))
+        a.cool_down(0.3)  # worker 0 got a 429 with Retry-After: 0.3
+        await asyncio.sleep(0.02)
+        t0 = time.monotonic()
+
+        async def wait(lim):
+            async with lim.slot():
+                return time.monotonic() - t0
+
+        # worker 2 had not used the model yet when the cool-down came
+        waited_b, waited_c = await asyncio.gather(
+            wait(b), wait(limits[2].for_model(reg.get("m"))))
+        for t in tasks:
+            t.cancel()
+        coord.close()
+        return waited_b, waited_c
+
+    waited_b, waited_c = asyncio.run(main())
+    assert waited_b >= 0.25 and waited_c >= 0.25
+
+
+def test_a_dead_workers_lease_goes_to_a_live_worker(tmp_path):
+    reg = _two_models()
+
+    async def main():
+        coord = Coordinator(reg, tmp_path)
+        limits, tasks, _ = await _leased(coord, 3)  # 5 slots: 2, 2, 1
+        assert coord.leases("m") == {0: 2, 1: 2, 2: 1}
+        lim = limits[2].for_model(reg.get("m"))
+        coord.worker_gone(0)  # its 2 slots go to worker 2 (the fewest)
+        await asyncio.sleep(0.05)
+        held = []
+        async with asyncio.timeout(2):
+            for _ in range(3):
+                held.append(await lim.slot().__aenter__())
+        assert lim.sem.locked()  # 3 now, not more
+        for t in tasks:
+            t.cancel()
+        coord.close()
+        return coord.leases("m")
+
+    assert asyncio.run(main()) == {1: 2, 2: 3}

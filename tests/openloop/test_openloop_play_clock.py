@@ -1,0 +1,48 @@
+"""The play clock (RunStats.play_started): rates are calls over play time, which starts once
+everything a run plays with is loaded (harness/openloop/execute.py, docs/decisions.md)."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import pytest
+from openloop_helpers import DEMO, NEEDS_DEMO
+
+from harness.openloop import execute
+from harness.openloop.runner import RunStats
+
+
+def test_rates_are_over_play_time():
+    st = RunStats()
+    assert st.play_s() == 0.0 and st.calls_per_s() == 0.0  # nothing played yet
+    time.sleep(0.05)  # setup: on the run's clock, not on the play clock
+    st.start_play()
+    first = st.play_started
+    st.start_play()  # a second start keeps the first
+    assert st.play_started == first
+    st.calls = 10
+    time.sleep(0.05)
+    assert 0.05 <= st.play_s() < time.monotonic() - st.started
+    assert st.calls_per_s() == pytest.approx(10 / st.play_s(), rel=0.05)
+
+
+@NEEDS_DEMO
+@pytest.mark.parametrize("workers", [1, 2])
+def test_play_starts_after_torch_is_loaded(tmp_path, monkeypatch, workers):
+    from harness.api import run
+
+    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
+    order = []
+    real_threads, real_start = execute.set_torch_threads, RunStats.start_play
+    monkeypatch.setattr(execute, "set_torch_threads",
+                        lambda n=1: (order.append("torch"), real_threads(n))[1])
+    monkeypatch.setattr(RunStats, "start_play",
+                        lambda self: (order.append("play"), real_start(self))[1])
+    out = run(models="mock-*", strategies="base", references="human,hold", offline=True,
+              data=DEMO / "data", keyframes_file=DEMO / "keyframes.csv",
+              run_dir=tmp_path / "run", quiet=True, workers=workers)
+    assert out.exit_code == 0, out.messages
+    assert "play" in order and order.index("torch") < order.index("play"), order
+    s = json.loads((out.run_dir / "summary.json").read_text())
+    assert s["calls"] > 0 and 0 < s["play_s"] <= s["wall_s"]
