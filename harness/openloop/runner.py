@@ -373,7 +373,8 @@ class Runner:
         per_worker = max(1, math.ceil(self.chunks_in_flight * len(self.conditions)
                                       / max(1, pool.n)))
         await pool.play(conditions, per_worker=per_worker, on_done=done, on_failed=failed,
-                        skip=lambda u: u.agent in stop or "__budget__" in stop)
+                        skip=lambda u: u.agent in stop or "__budget__" in stop,
+                        hand_on_idle=True)
         self._budget_stop(stop)
 
 

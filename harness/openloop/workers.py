@@ -379,7 +379,8 @@ class WorkerPool:
                    on_done: Callable[[Unit, list[KeyframeResult], list[DecisionRecord],
                                       dict], None],
                    on_failed: Callable[[Unit, str, str, dict], bool],
-                   skip: Callable[[Unit], bool] | None = None) -> None:
+                   skip: Callable[[Unit], bool] | None = None,
+                   hand_on_idle: bool = False) -> None:
         """Play ``units`` on the workers, at most ``per_worker`` chunks in flight on each.
 
         Args:
@@ -388,6 +389,10 @@ class WorkerPool:
                 ``budget`` or ``error``); returns whether to go on sending chunks.
             skip: units for which it returns True when their turn comes are not played (a
                 condition stopped meanwhile).
+            hand_on_idle: once nothing is left to send, a worker with no chunk in flight
+                hands its leased slots to the worker with the most chunks in flight
+                (:meth:`~harness.providers.shared.Coordinator.retire`): the run's tail is
+                played with the whole concurrency, not with each worker's share.
 
         Raises:
             WorkerError: every worker died.
@@ -403,16 +408,25 @@ class WorkerPool:
             if not finished.done():
                 finished.set_exception(exc)
 
+        coord = self.coordinator
+        retired = coord.retired if coord is not None else set()
+
         def feed() -> None:
             nonlocal next_uid
             for i in sorted(inflight, key=lambda w: len(inflight[w])):
-                while not stopped and queue and len(inflight[i]) < per_worker:
+                while (not stopped and queue and len(inflight[i]) < per_worker
+                       and i not in retired):
                     unit = queue.pop()
                     if skip is not None and skip(unit):
                         continue
                     next_uid += 1
                     inflight[i][next_uid] = unit
                     self.channels[i].send(("play", next_uid, unit))
+            if hand_on_idle and coord is not None and not stopped and not queue:
+                busy = [w for w in inflight if inflight[w] and w not in retired]
+                for i in [w for w in inflight if not inflight[w] and w not in retired]:
+                    if busy:
+                        coord.retire(i, max(busy, key=lambda w: (len(inflight[w]), -w)))
             if not inflight:
                 fail(WorkerError(
                     f"every worker process died (exit codes "

@@ -9,7 +9,8 @@ worker (a socket pair, length-prefixed pickles). Workers make the calls; the coo
   back what it held. A model without rpm and tpm limits is **leased** instead: its
   concurrency is split over the workers once (``lease``, :meth:`Coordinator.start_leases`),
   each worker takes its slots in its own event loop with no message per call, a 429's
-  cool-down is relayed to every worker, and a dead worker's share goes to a live one;
+  cool-down is relayed to every worker, and a dead worker's share goes to a live one; a worker
+  with no chunks left hands its share to the busiest one (:meth:`Coordinator.retire`);
 * is the one writer of every cassette: a worker sends a new exchange (``cas``) and gets its
   answer only once the record is in the file and fsync'd, as a single process does; an
   exchange whose key is already recorded is not written twice;
@@ -40,7 +41,8 @@ from harness.providers.registry import ModelRegistry, ModelSpec
 
 _LEN = struct.Struct(">I")
 #: Message kinds the coordinator answers itself.
-PROVIDER_KINDS = frozenset({"acq", "rel", "tok", "cool", "cas", "claim", "unclaim"})
+PROVIDER_KINDS = frozenset({"acq", "rel", "tok", "cool", "cas", "claim", "unclaim",
+                            "returned"})
 
 
 class Channel:
@@ -108,6 +110,9 @@ class Coordinator:
         self._tasks: set[asyncio.Task] = set()
         self._links: dict[int, Channel] = {}
         self._leases: dict[str, dict[int, int]] = {}  # leased model -> worker -> its slots
+        self._transit: dict[int, tuple[int, dict[str, int]]] = {}  # retiree -> (heir, slots)
+        #: workers that handed their leases on (no chunk is sent to them while so)
+        self.retired: set[int] = set()
 
     def add_worker(self, worker: int, channel: Channel | None = None) -> None:
         """Register a worker (and its channel) before it sends anything."""
@@ -129,6 +134,41 @@ class Coordinator:
             self._leases[spec.name] = {w: base + (j < extra) for j, w in enumerate(workers)}
         for w in workers:
             self._links[w].send(("lease", {m: shares[w] for m, shares in self._leases.items()}))
+
+    def retire(self, worker: int, heir: int) -> bool:
+        """``worker`` has no chunk left: its leased slots go to ``heir`` (the worker with the
+        most work left), through the retiree so that no slot is ever held twice: it takes its
+        slots back once its calls have ended (``unlease``), then says so (``returned``) and
+        the heir gets them. Returns whether ``worker`` is retired (it held leased slots)."""
+        back = {}
+        for model, shares in self._leases.items():
+            k = shares.get(worker, 0)
+            if k and heir != worker and heir in shares:
+                shares[worker] = 0
+                back[model] = k
+        if not back or worker not in self._links:
+            return False
+        self._transit[worker] = (heir, back)
+        self.retired.add(worker)
+        self._links[worker].send(("unlease", back))
+        return True
+
+    def _give(self, heir: int | None, slots: dict[str, int], gone: int | None = None) -> None:
+        """Lease ``slots`` (model -> count) to ``heir``, or, if it is gone, to the live
+        worker with the fewest slots of the model (preferring one that is not retired; a
+        retired worker that gets slots may play again)."""
+        for model, k in slots.items():
+            shares = self._leases.get(model)
+            if not k or shares is None:
+                continue
+            live = [w for w in shares if w in self._links and w != gone]
+            to = heir if heir in live else min(
+                live, key=lambda w: (w in self.retired, shares[w], w), default=None)
+            if to is None:
+                continue
+            shares[to] += k
+            self.retired.discard(to)
+            self._links[to].send(("lease", {model: k}))
 
     def leases(self, model: str) -> dict[int, int]:
         """The slots of a leased model per worker (empty: not leased)."""
@@ -166,6 +206,9 @@ class Coordinator:
             self._claim(worker, channel, msg[1], msg[2], msg[3])
         elif kind == "unclaim":
             self._release_claim((msg[1], msg[2]), None)
+        elif kind == "returned":  # a retiree's slots, free now: to its heir
+            heir, slots = self._transit.pop(worker, (None, {}))
+            self._give(heir, slots)
         return True
 
     def _claim(self, worker: int, channel: Channel, rid: int, model: str, key: str) -> None:
@@ -233,13 +276,12 @@ class Coordinator:
         for model, n in (self._held.pop(worker, None) or Counter()).items():
             for _ in range(n):
                 self._model(model).sem.release()
-        for model, shares in self._leases.items():  # its leases go to the live worker with
-            k = shares.pop(worker, 0)                # the fewest slots of the model
-            heirs = [w for w in shares if w in self._links and w != worker]
-            if k and heirs:
-                heir = min(heirs, key=lambda w: (shares[w], w))
-                shares[heir] += k
-                self._links[heir].send(("lease", {model: k}))
+        # its leases (and slots it was handing on) go to live workers: its calls are over
+        heir, slots = self._transit.pop(worker, (None, {}))
+        own = {m: shares.pop(worker, 0) for m, shares in self._leases.items()}
+        self._give(heir, slots, gone=worker)
+        self._give(None, own, gone=worker)
+        self.retired.discard(worker)
         dead = self._links.get(worker)
         for mk, claim in list(self._claims.items()):
             claim[1:] = [(ch, rid) for ch, rid in claim[1:] if ch is not dead]  # its waits
@@ -367,6 +409,16 @@ class RemoteLimits:
         self._by_model: dict[str, RemoteModelLimits | LeasedModelLimits] = {}
         self._leases: dict[str, int] = {}  # model -> slots leased to this worker
         self._cool_until: dict[str, float] = {}  # relayed cool-downs of models not yet used
+        self._tasks: set[asyncio.Task] = set()
+
+    async def _give_back(self, slots: dict[str, int]) -> None:
+        for model, k in slots.items():
+            got = self._by_model.get(model)
+            if isinstance(got, LeasedModelLimits):
+                for _ in range(k):  # each slot once the call holding it has ended
+                    await got.sem.acquire()
+            self._leases[model] = self._leases.get(model, 0) - k
+        self.link.send(("returned", slots))
 
     def for_model(self, spec: ModelSpec) -> RemoteModelLimits | LeasedModelLimits:
         got = self._by_model.get(spec.name)
@@ -383,8 +435,14 @@ class RemoteLimits:
         return got
 
     def on_message(self, msg: tuple) -> bool:
-        """Take a ``lease`` (more slots of some models) or a relayed ``cool`` (another
-        worker's 429); ``False`` for any other message."""
+        """Take a ``lease`` (more slots of some models), an ``unlease`` (give slots back once
+        free: this worker has no chunk left) or a relayed ``cool`` (another worker's 429);
+        ``False`` for any other message."""
+        if msg[0] == "unlease":
+            task = asyncio.ensure_future(self._give_back(dict(msg[1])))
+            self._tasks.add(task)
+            task.add_done_callback(self._tasks.discard)
+            return True
         if msg[0] == "lease":
             for model, k in msg[1].items():
                 self._leases[model] = self._leases.get(model, 0) + k

@@ -266,3 +266,53 @@ def test_a_dead_workers_lease_goes_to_a_live_worker(tmp_path):
         return coord.leases("m")
 
     assert asyncio.run(main()) == {1: 2, 2: 3}
+
+
+def test_a_retired_worker_hands_its_slots_on_once_its_calls_end(tmp_path):
+    """Coordinator.retire: a worker with no chunk left gives its leased slots to the busiest
+    worker, through itself: the heir gets them only after the retiree's last call ended, so
+    the model's concurrency is never exceeded."""
+    reg = _two_models()
+
+    async def main():
+        coord = Coordinator(reg, tmp_path)
+        limits, tasks, _ = await _leased(coord, 2)  # 5 slots: 3 + 2
+        retiree, heir = (lim.for_model(reg.get("m")) for lim in limits)
+        held = await retiree.slot().__aenter__()  # a call of the retiree still running
+        assert coord.retire(0, heir=1) and coord.retired == {0}
+        await asyncio.sleep(0.05)
+        mine = [await heir.slot().__aenter__() for _ in range(2)]
+        assert heir.sem.locked()  # not yet: the retiree's call holds one of its 3
+        await held.__aexit__(None, None, None)
+        async with asyncio.timeout(2):
+            more = [await heir.slot().__aenter__() for _ in range(3)]
+        assert heir.sem.locked() and retiree.sem.locked()  # 5 in the heir, none left here
+        shares = coord.leases("m")
+        coord.worker_gone(1)  # the heir dies: its slots go back to the (un)retired worker
+        await asyncio.sleep(0.05)
+        retired_after = set(coord.retired)
+        async with asyncio.timeout(2):
+            again = [await retiree.slot().__aenter__() for _ in range(5)]
+        for t in tasks:
+            t.cancel()
+        coord.close()
+        return shares, retired_after, len(mine) + len(more), len(again), coord.leases("m")
+
+    shares, retired_after, heir_held, retiree_held, final = asyncio.run(main())
+    assert shares == {0: 0, 1: 5} and heir_held == 5
+    assert retired_after == set() and retiree_held == 5 and final == {0: 5}
+
+
+def test_retire_without_leases_is_refused(tmp_path):
+    reg = _registry(concurrency=1)  # below the worker count: not leased
+
+    async def main():
+        coord = Coordinator(reg, tmp_path)
+        _, tasks, _ = await _leased(coord, 2)
+        ok = coord.retire(0, heir=1)
+        for t in tasks:
+            t.cancel()
+        coord.close()
+        return ok, coord.retired
+
+    assert asyncio.run(main()) == (False, set())
