@@ -6,11 +6,9 @@ worker (a socket pair, length-prefixed pickles). Workers make the calls; the coo
 * holds every model's concurrency and rate limits for all workers together: a worker asks
   for a slot before every attempt (``acq``) and gives it back after (``rel``); tokens
   (``tok``) and a 429's cool-down (``cool``) count for everyone; a worker that dies gives
-  back what it held. A model without rpm and tpm limits is **leased** instead: its
-  concurrency is split over the workers once (``lease``, :meth:`Coordinator.start_leases`),
-  each worker takes its slots in its own event loop with no message per call, a 429's
-  cool-down is relayed to every worker, and a dead worker's share goes to a live one; a worker
-  with no chunks left hands its share to the busiest one (:meth:`Coordinator.retire`);
+  back what it held. A model without rpm and tpm limits is **leased** instead
+  (:mod:`harness.providers.leases`): its concurrency is split over the workers once, each
+  takes its slots in its own event loop with no message per call;
 * is the one writer of every cassette: a worker sends a new exchange (``cas``) and gets its
   answer only once the record is in the file and fsync'd, as a single process does; an
   exchange whose key is already recorded is not written twice;
@@ -29,13 +27,13 @@ import asyncio
 import os
 import pickle
 import struct
-import time
 from collections import Counter
 from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
 
 from harness.providers.cassette import Cassette, cassette_path
+from harness.providers.leases import LeasedModelLimits, Leases, WorkerLeases
 from harness.providers.limits import LocalCassettes, LocalModelLimits, group_fsync
 from harness.providers.registry import ModelRegistry, ModelSpec
 
@@ -109,10 +107,7 @@ class Coordinator:
         self._claims: dict[tuple[str, str], list[Any]] = {}
         self._tasks: set[asyncio.Task] = set()
         self._links: dict[int, Channel] = {}
-        self._leases: dict[str, dict[int, int]] = {}  # leased model -> worker -> its slots
-        self._transit: dict[int, tuple[int, dict[str, int]]] = {}  # retiree -> (heir, slots)
-        #: workers that handed their leases on (no chunk is sent to them while so)
-        self.retired: set[int] = set()
+        self.lease_book = Leases(self._links)
 
     def add_worker(self, worker: int, channel: Channel | None = None) -> None:
         """Register a worker (and its channel) before it sends anything."""
@@ -121,58 +116,23 @@ class Coordinator:
             self._links[worker] = channel
 
     def start_leases(self) -> None:
-        """Lease the concurrency of every model without rpm and tpm limits to the registered
-        workers (split as evenly as it goes; a model whose concurrency is below the worker
-        count stays with the coordinator). Sent before any chunk, so a worker knows its
-        leases before its first call."""
-        workers = sorted(self._links)
-        for spec in self.registry.models:
-            if (spec.rpm is not None or spec.tpm is not None or not workers
-                    or spec.concurrency < len(workers) or spec.name in self._leases):
-                continue
-            base, extra = divmod(spec.concurrency, len(workers))
-            self._leases[spec.name] = {w: base + (j < extra) for j, w in enumerate(workers)}
-        for w in workers:
-            self._links[w].send(("lease", {m: shares[w] for m, shares in self._leases.items()}))
+        """Lease the concurrency of every model without rpm/tpm to the registered workers
+        (:meth:`Leases.start`); sent before any chunk."""
+        self.lease_book.start(self.registry)
 
     def retire(self, worker: int, heir: int) -> bool:
-        """``worker`` has no chunk left: its leased slots go to ``heir`` (the worker with the
-        most work left), through the retiree so that no slot is ever held twice: it takes its
-        slots back once its calls have ended (``unlease``), then says so (``returned``) and
-        the heir gets them. Returns whether ``worker`` is retired (it held leased slots)."""
-        back = {}
-        for model, shares in self._leases.items():
-            k = shares.get(worker, 0)
-            if k and heir != worker and heir in shares:
-                shares[worker] = 0
-                back[model] = k
-        if not back or worker not in self._links:
-            return False
-        self._transit[worker] = (heir, back)
-        self.retired.add(worker)
-        self._links[worker].send(("unlease", back))
-        return True
+        """``worker`` has no chunk left: its leased slots go to ``heir``
+        (:meth:`Leases.retire`)."""
+        return self.lease_book.retire(worker, heir)
 
-    def _give(self, heir: int | None, slots: dict[str, int], gone: int | None = None) -> None:
-        """Lease ``slots`` (model -> count) to ``heir``, or, if it is gone, to the live
-        worker with the fewest slots of the model (preferring one that is not retired; a
-        retired worker that gets slots may play again)."""
-        for model, k in slots.items():
-            shares = self._leases.get(model)
-            if not k or shares is None:
-                continue
-            live = [w for w in shares if w in self._links and w != gone]
-            to = heir if heir in live else min(
-                live, key=lambda w: (w in self.retired, shares[w], w), default=None)
-            if to is None:
-                continue
-            shares[to] += k
-            self.retired.discard(to)
-            self._links[to].send(("lease", {model: k}))
+    @property
+    def retired(self) -> set[int]:
+        """Workers that handed their leases on (no chunk is sent to them while so)."""
+        return self.lease_book.retired
 
     def leases(self, model: str) -> dict[int, int]:
         """The slots of a leased model per worker (empty: not leased)."""
-        return dict(self._leases.get(model, {}))
+        return self.lease_book.of(model)
 
     def _model(self, name: str) -> LocalModelLimits:
         lim = self._limits.get(name)
@@ -196,10 +156,7 @@ class Coordinator:
             self._model(msg[1]).add_tokens(int(msg[2]))
         elif kind == "cool":
             self._model(msg[1]).cool_down(float(msg[2]))
-            if msg[1] in self._leases:  # the other workers hold their own slots: tell them
-                for w, ch in self._links.items():
-                    if w != worker:
-                        ch.send(("cool", msg[1], float(msg[2])))
+            self.lease_book.relay_cool(worker, msg[1], float(msg[2]))
         elif kind == "cas":
             self._spawn(self._append(channel, msg[1], msg[2], msg[3]))
         elif kind == "claim":
@@ -207,8 +164,7 @@ class Coordinator:
         elif kind == "unclaim":
             self._release_claim((msg[1], msg[2]), None)
         elif kind == "returned":  # a retiree's slots, free now: to its heir
-            heir, slots = self._transit.pop(worker, (None, {}))
-            self._give(heir, slots)
+            self.lease_book.returned(worker)
         return True
 
     def _claim(self, worker: int, channel: Channel, rid: int, model: str, key: str) -> None:
@@ -276,12 +232,7 @@ class Coordinator:
         for model, n in (self._held.pop(worker, None) or Counter()).items():
             for _ in range(n):
                 self._model(model).sem.release()
-        # its leases (and slots it was handing on) go to live workers: its calls are over
-        heir, slots = self._transit.pop(worker, (None, {}))
-        own = {m: shares.pop(worker, 0) for m, shares in self._leases.items()}
-        self._give(heir, slots, gone=worker)
-        self._give(None, own, gone=worker)
-        self.retired.discard(worker)
+        self.lease_book.gone(worker)  # its leases go to live workers: its calls are over
         dead = self._links.get(worker)
         for mk, claim in list(self._claims.items()):
             claim[1:] = [(ch, rid) for ch, rid in claim[1:] if ch is not dead]  # its waits
@@ -381,85 +332,27 @@ class RemoteModelLimits:
             self.link.send(("cool", self.model, float(seconds)))
 
 
-class LeasedModelLimits(LocalModelLimits):
-    """A leased model's slots in this worker: a semaphore of its share (no message per call);
-    a cool-down holds this worker at once and is relayed to the others by the coordinator."""
-
-    def __init__(self, link: Link, spec: ModelSpec, share: int) -> None:
-        super().__init__(spec.model_copy(update={"concurrency": share}))
-        self.link, self.model = link, spec.name
-
-    def grow(self, k: int) -> None:
-        """``k`` more slots (a dead worker's share)."""
-        for _ in range(k):
-            self.sem.release()
-
-    def cool_down(self, seconds: float) -> None:
-        if seconds > 0:
-            super().cool_down(seconds)
-            self.link.send(("cool", self.model, float(seconds)))
-
-
 class RemoteLimits:
     """:class:`~harness.providers.limits.Limits` held by the coordinator, or leased to this
-    worker (:meth:`on_message` takes the coordinator's ``lease`` and ``cool`` messages)."""
+    worker (:class:`~harness.providers.leases.WorkerLeases`: :meth:`on_message` takes the
+    coordinator's ``lease``, ``unlease`` and ``cool`` messages)."""
 
     def __init__(self, link: Link) -> None:
         self.link = link
         self._by_model: dict[str, RemoteModelLimits | LeasedModelLimits] = {}
-        self._leases: dict[str, int] = {}  # model -> slots leased to this worker
-        self._cool_until: dict[str, float] = {}  # relayed cool-downs of models not yet used
-        self._tasks: set[asyncio.Task] = set()
-
-    async def _give_back(self, slots: dict[str, int]) -> None:
-        for model, k in slots.items():
-            got = self._by_model.get(model)
-            if isinstance(got, LeasedModelLimits):
-                for _ in range(k):  # each slot once the call holding it has ended
-                    await got.sem.acquire()
-            self._leases[model] = self._leases.get(model, 0) - k
-        self.link.send(("returned", slots))
+        self.leased = WorkerLeases(link, self._by_model)
 
     def for_model(self, spec: ModelSpec) -> RemoteModelLimits | LeasedModelLimits:
         got = self._by_model.get(spec.name)
         if got is None:
-            share = self._leases.get(spec.name)
-            if share:
-                got = LeasedModelLimits(self.link, spec, share)
-                left = self._cool_until.pop(spec.name, 0.0) - time.monotonic()
-                if left > 0:
-                    LocalModelLimits.cool_down(got, left)
-            else:
-                got = RemoteModelLimits(self.link, spec.name, counts_tokens=spec.tpm is not None)
+            got = self.leased.limits(spec) or RemoteModelLimits(
+                self.link, spec.name, counts_tokens=spec.tpm is not None)
             self._by_model[spec.name] = got
         return got
 
     def on_message(self, msg: tuple) -> bool:
-        """Take a ``lease`` (more slots of some models), an ``unlease`` (give slots back once
-        free: this worker has no chunk left) or a relayed ``cool`` (another worker's 429);
-        ``False`` for any other message."""
-        if msg[0] == "unlease":
-            task = asyncio.ensure_future(self._give_back(dict(msg[1])))
-            self._tasks.add(task)
-            task.add_done_callback(self._tasks.discard)
-            return True
-        if msg[0] == "lease":
-            for model, k in msg[1].items():
-                self._leases[model] = self._leases.get(model, 0) + k
-                got = self._by_model.get(model)
-                if isinstance(got, LeasedModelLimits):
-                    got.grow(k)
-            return True
-        if msg[0] == "cool":
-            model, seconds = msg[1], float(msg[2])
-            got = self._by_model.get(model)
-            if isinstance(got, LeasedModelLimits):
-                LocalModelLimits.cool_down(got, seconds)  # not relayed back
-            else:
-                self._cool_until[model] = max(self._cool_until.get(model, 0.0),
-                                              time.monotonic() + seconds)
-            return True
-        return False
+        """A lease message taken (``False``: any other message)."""
+        return self.leased.on_message(msg)
 
 
 class RemoteCassettes:
