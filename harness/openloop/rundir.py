@@ -36,6 +36,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, TypeVar
 
+from harness.locks import DirectoryLocked, DirLock
 from harness.types import DecisionRecord, KeyframeResult
 
 FORMAT = "harness-run"
@@ -296,19 +297,6 @@ def _stamped(records: list[T], chunk: str, keep: bool, *, rows: bool = True
     return out, [cls(*v) for v in vals] if keep else []
 
 
-def _lock(path: Path):
-    import fcntl
-
-    fh = open(path, "a+")  # noqa: SIM115
-    try:
-        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        fh.close()
-        raise RunDirError(f"{path.parent}: another harness process is writing this run "
-                          "directory; wait for it to finish, or use another --run-dir") from None
-    return fh
-
-
 def _differences(old: Mapping[str, Any], new: Mapping[str, Any]) -> list[str]:
     keys = sorted(set(old) | set(new))
     return [f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in keys if old.get(k) != new.get(k)]
@@ -332,11 +320,14 @@ class RunDir:
         if self.path.exists() and not self.path.is_dir():
             raise RunDirError(f"{self.path}: not a directory (--run-dir must name a directory)")
         self.path.mkdir(parents=True, exist_ok=True)
-        self._lockfile = _lock(self.path / LOCK)
+        try:
+            self._lockfile = DirLock(self.path, "run directory")
+        except DirectoryLocked as e:
+            raise RunDirError(f"{e} (or use another --run-dir)") from None
         try:
             self._open(manifest)
         except BaseException:
-            self._lockfile.close()
+            self._lockfile.release()
             raise
 
     def _open(self, manifest: dict[str, Any]) -> None:
@@ -455,7 +446,7 @@ class RunDir:
         """Close all files and release the lock."""
         for w in (self._results, self._decisions, self._events):
             w.close()
-        self._lockfile.close()
+        self._lockfile.release()
 
 
 # -- merging ---------------------------------------------------------------------------------
