@@ -47,7 +47,8 @@ def llm_match(n_games: int, latency: float, tmp: Path) -> None:
 
     from harness.closedloop.matches import play_pairing
     from harness.norms.outcome_model import load_outcome_model
-    from harness.openloop.session import LLMSetup, make_predictor
+    from harness.openloop.accounting import LLMSetup
+    from harness.openloop.session import make_predictor
     from harness.policies import PolicyContext, resolve
     from harness.prompts import load_registry as load_templates
     from harness.providers.client import ProviderClient

@@ -13,6 +13,7 @@ outputs, the web server's data directory and the reference cache all use this on
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -49,8 +50,6 @@ class DirLock:
 
     def __init__(self, path: str | os.PathLike[str], what: str = "directory", *,
                  blocking: bool = False) -> None:
-        import fcntl
-
         self.path = Path(path)
         self.path.mkdir(parents=True, exist_ok=True)
         self._fh: IO[str] | None = open(self.path / LOCK_NAME, "a+")  # noqa: SIM115
@@ -76,8 +75,6 @@ class DirLock:
     def release(self) -> None:
         """Release the lock (idempotent)."""
         if self._fh is not None:
-            import fcntl
-
             with contextlib.suppress(OSError):
                 self._fh.seek(0)
                 self._fh.truncate()
@@ -92,7 +89,8 @@ class DirLock:
         self.release()
 
     def __del__(self) -> None:  # a lock dropped without release() is released by the OS too
-        self.release()
+        with contextlib.suppress(Exception):
+            self.release()
 
 
 @contextlib.contextmanager

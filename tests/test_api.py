@@ -54,9 +54,11 @@ def test_command_line_options_override_the_config_file(tmp_path, monkeypatch):
 
     seen = []
 
+    from harness.openloop.counters import RunStats
+
     def fake_run(cfg, **_):
         seen.append(cfg)
-        return api.RunOutcome(0)
+        return api.RunOutcome(tmp_path, stats=RunStats())
 
     monkeypatch.setattr(api, "run", fake_run)
     conf = tmp_path / "run.yaml"

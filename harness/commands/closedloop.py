@@ -64,7 +64,8 @@ def policy_context(names: list[str], opts: LLMOptions) -> Iterator[tuple[list, A
     try:
         if needs_llm:
             from harness.norms.outcome_model import load_outcome_model
-            from harness.openloop.session import LLMSetup, make_predictor
+            from harness.openloop.accounting import LLMSetup
+            from harness.openloop.session import make_predictor
             from harness.prompts import load_registry as load_templates
             from harness.providers.cassette import default_cassette_dir, normalize_mode
             from harness.providers.client import ProviderClient

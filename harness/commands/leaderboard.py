@@ -74,14 +74,19 @@ def merge(
                                           "(harness run --shard K/N), or runs of other "
                                           "conditions on the same data and keyframes."),
     out: Path = typer.Option(..., "--out", help="The merged run directory (new)."),
+    allow_incomplete: bool = typer.Option(False, "--allow-incomplete", help="Merge a shard "
+                                          "set with shards missing (their keyframes are not "
+                                          "in the merged run)."),
 ) -> None:
     """Combine run directories (shards) into one run directory; its leaderboard is that of one
     unsharded run."""
     from harness.api import command_line
-    from harness.openloop.rundir import RunDirError, merge_run_dirs
+    from harness.openloop.merge import merge_run_dirs
+    from harness.openloop.rundir import RunDirError
 
     try:
-        path, notes = merge_run_dirs(run_dirs, out, command=command_line())
+        path, notes = merge_run_dirs(run_dirs, out, command=command_line(),
+                                     allow_incomplete=allow_incomplete)
     except (RunDirError, FileNotFoundError, ValueError) as e:
         typer.echo(f"error: {e}", err=True)
         raise typer.Exit(2) from None

@@ -87,8 +87,6 @@ def run(
                                 "keyframe (Methods 4.2: 40 = 2 s)."),
 ) -> None:
     """Evaluate models x strategies and the reference agents on keyframes of recorded games."""
-    from harness.api import command_line
-    from harness.api import run as run_api
     from harness.openloop.config import ConfigError, load_config_file, make_config
     from harness.ui import console
 
@@ -115,8 +113,45 @@ def run(
         from harness.commands.common import fail
 
         fail(exc, exitcodes.USAGE)
-    outcome = run_api(cfg, console=err, command=command_line())
-    raise typer.Exit(outcome.exit_code)
+    raise typer.Exit(_play(cfg, err))
+
+
+def _play(cfg, err) -> int:
+    """Run ``cfg`` with the rich display; the library's exceptions become exit codes
+    (README "Exit codes")."""
+    from rich.markup import escape
+
+    from harness.api import command_line
+    from harness.api import run as run_api
+    from harness.commands.common import print_error
+    from harness.commands.display import RichDisplay
+    from harness.locks import DirectoryLocked
+    from harness.openloop.config import ConfigError
+    from harness.openloop.manifest import ManifestError
+    from harness.openloop.rundir import RunDirError
+    from harness.openloop.workers import WorkerError
+
+    try:
+        outcome = run_api(cfg, display=RichDisplay(err, quiet=cfg.quiet), command=command_line())
+    except (ConfigError, RunDirError, DirectoryLocked, ManifestError) as exc:
+        print_error(exc)
+        return exitcodes.USAGE
+    except KeyboardInterrupt:
+        err.print("[yellow]interrupted: finished chunks are saved; run the same command to "
+                  "resume.[/]")
+        return exitcodes.INTERRUPTED
+    except (WorkerError, ImportError, ConnectionError) as exc:  # finished chunks are saved
+        print_error(exc)
+        return exitcodes.FAILED
+    st = outcome.stats
+    if st.budget_stop is not None:
+        err.print(f"[yellow]stopped:[/] {escape(st.budget_stop)}", soft_wrap=True)
+    for agent, why in st.failed.items():
+        err.print(f"[red]{escape(agent)} failed:[/] {escape(why)}", highlight=False,
+                  soft_wrap=True)
+    if outcome.report_failed:
+        err.print(f"[red]{escape(outcome.messages[-1])}[/]", soft_wrap=True)
+    return outcome.exit_code
 
 
 def _on_command_line(ctx: typer.Context, name: str) -> bool:

@@ -172,10 +172,10 @@ def build_view_app(run_dir: Path, *, data: Path | None = None, games: Path | Non
     if not (run_dir / "manifest.json").exists():
         raise FileNotFoundError(f"{run_dir}: neither a run directory (manifest.json) nor a data "
                                 "set (games.csv)")
-    import json
 
     from harness.norms.outcome_model import load_outcome_model
     from harness.openloop import session
+    from harness.openloop.manifest import read_manifest
     from harness.openloop.rollout import Cadence
     from harness.paths import cache_dir
     from harness.prompts import load_registry
@@ -183,16 +183,16 @@ def build_view_app(run_dir: Path, *, data: Path | None = None, games: Path | Non
     from harness.report.html import to_html
     from harness.report.rundir import load_run
 
-    manifest = json.loads((run_dir / "manifest.json").read_text("utf-8"))
+    manifest = read_manifest(run_dir)
     if data is None:
         data = session.default_data_path()
         if not (data / "games.csv").exists():
             raise FileNotFoundError(f"{run_dir}: give the run's data with --data DIR (the "
                                     "default synthetic population is not generated)")
     dataset = load_dataset(data)
-    want = manifest.get("data_hash")
+    want = manifest.data_hash
     if want and want != dataset.content_hash():
-        name = (manifest.get("data") or {}).get("name", "?")
+        name = manifest.data.name
         raise ValueError(f"{data}: not the data {run_dir} ran on (the run used {name!r}, hash "
                          f"{want[:12]}); give it with --data DIR")
     from harness.commands.common import outcome_progress

@@ -16,7 +16,6 @@ not student inputs), so the open-loop bundle is built without one.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,9 +26,9 @@ import numpy as np
 from harness.data.dataset import Dataset
 from harness.distill.dataset import DistillDataError, DistillDataset
 from harness.game import DEFAULT_CONFIG, GameConfig
+from harness.openloop.manifest import ManifestError, RunManifest, read_manifest
 from harness.openloop.replay import LoggedDecisions, keyframe_trajectories
-from harness.openloop.rollout import Cadence, OpenLoopData
-from harness.openloop.runner import keyframe_batch
+from harness.openloop.rollout import Cadence, OpenLoopData, keyframe_batch
 from harness.policies.student_net import WINDOW, role_speed_range
 from harness.types import DecisionRecord, KeyframeResult
 
@@ -54,17 +53,16 @@ class RunExtraction:
     keyframes: int
 
 
-def run_data_hash(run_dir: str | Path) -> tuple[str, dict]:
+def run_data_hash(run_dir: str | Path) -> tuple[str, RunManifest]:
     """The content hash of the data a run was played on, and its manifest."""
-    mpath = Path(run_dir) / "manifest.json"
     try:
-        manifest = json.loads(mpath.read_text(encoding="utf-8"))
+        manifest = read_manifest(run_dir)
     except FileNotFoundError:
-        raise DistillDataError(f"{mpath}: missing run manifest") from None
-    except json.JSONDecodeError as exc:
-        raise DistillDataError(f"{mpath}: invalid JSON ({exc})") from None
-    h = manifest.get("data_hash") or (manifest.get("data") or {}).get("hash") or ""
-    return str(h), manifest
+        raise DistillDataError(f"{Path(run_dir) / 'manifest.json'}: missing run manifest"
+                               ) from None
+    except ManifestError as exc:
+        raise DistillDataError(str(exc)) from None
+    return manifest.data_content_hash, manifest
 
 
 def _bundle(dataset: Dataset, config: GameConfig, cadence: Cadence) -> OpenLoopData:
@@ -96,7 +94,7 @@ def dataset_from_run(run_dir: str | Path, run: tuple[Sequence[KeyframeResult],
     want, manifest = run_data_hash(run_dir)
     have = dataset.content_hash()
     if want and want != have:
-        name = (manifest.get("data") or {}).get("name", "?")
+        name = manifest.data.name
         raise DistillDataError(
             f"{run_dir / 'manifest.json'}: the run was played on data {want[:12]} ({name}); "
             f"the data given ({dataset.name}) hashes to {have[:12]}: pass --data with the run's "
@@ -162,7 +160,7 @@ def dataset_from_run(run_dir: str | Path, run: tuple[Sequence[KeyframeResult],
                            "keyframe while its game runs)",
         "target": "the agent's target speed, clipped to the role's speed range",
         "n_logged": len(mine), "n_unparseable": len(rows) - len(used),
-        "outcome_model_hash": manifest.get("outcome_model_hash"),
+        "outcome_model_hash": manifest.outcome_model_hash,
     }
     kind = np.asarray(batch.kind, dtype=object)[i]
     out = DistillDataset(windows, frames, veh, cur, tgt,

@@ -14,6 +14,9 @@ from collections.abc import Coroutine
 from typing import Any, TypeVar
 
 T = TypeVar("T")
+#: Seconds calls still in flight when play ends (a chunk stopped at the budget leaves some)
+#: may take to finish, so that what they cost reaches the cassettes.
+DRAIN_S = 30.0
 #: Environment switch: ``1`` runs on uvloop (it must be installed); unset or ``0``: asyncio.
 UVLOOP_ENV = "HARNESS_UVLOOP"
 
@@ -49,3 +52,13 @@ def run_loop(coro: Coroutine[Any, Any, T]) -> T:
 def loop_name() -> str:
     """``uvloop`` or ``asyncio`` (what :func:`run_loop` uses)."""
     return "uvloop" if uvloop_module() is not None else "asyncio"
+
+
+async def drain_calls(timeout_s: float) -> None:
+    """Let the loop's other tasks (calls of a chunk that stopped at the budget: a gather
+    does not cancel its siblings) finish for up to ``timeout_s``, then cancel them."""
+    others = [t for t in asyncio.all_tasks() if t is not asyncio.current_task()]
+    if others:
+        _, pending = await asyncio.wait(others, timeout=timeout_s)
+        for t in pending:
+            t.cancel()

@@ -20,13 +20,12 @@ cluster install it on every node (docs/openloop.md, "Ray").
 
 from __future__ import annotations
 
-import contextlib
 import os
-from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from harness.openloop.runner import Runner, Unit
+from harness.openloop.work import PlayerSpec, Unit, UnitOutcome, UnitPlayer
 
 #: CPUs of the local instance ``--backend ray`` starts without ``--address``.
 LOCAL_CPUS_ENV = "HARNESS_RAY_CPUS"
@@ -102,55 +101,68 @@ def shards_of(units: list[Unit], n: int) -> list[list[Unit]]:
     return [units[i::n] for i in range(n)]
 
 
-def play_ray(runner: Runner, *, cfg, model: Any, llm, display: Callable[[], Any] | None = None
-             ) -> int:
-    """Play ``runner``'s remaining chunks as Ray tasks; returns the number of tasks."""
-    from harness.openloop.workers import LLMWorkerSpec, WorkerSpec, merge_counters
+class RayExecutor:
+    """Players in Ray tasks (``--backend ray``): the units dealt into ``tasks`` shards (default
+    twice the cluster's CPUs), each shard one task.
 
-    display = display or contextlib.nullcontext
-    ray = ray_init(cfg.address)
-    references = runner.plan_references()
-    conditions = runner.plan_conditions()
-    units = references + conditions
-    if not units:
-        return 0
-    slots = min(cluster_cpus(ray), len(units))
-    tasks = shards_of(units, cfg.workers or 2 * slots)
-    slots = min(slots, len(tasks))
-    wspec = None
-    index_ref = None
-    if conditions:
-        models = sorted({c.model for c in runner.conditions})
-        wspec = LLMWorkerSpec(split_limits(llm.registry, models, slots), llm.templates,
-                              str(llm.cassette_dir), llm.record_mode, llm.offline,
-                              llm.use_cache, llm.max_cost, llm.strict_protocol,
-                              templates_dir=None if llm.templates_dir is None
-                              else str(llm.templates_dir))
-        index_ref = ray.put(_cassette_index(llm.cassette_dir, models))
-    spec_ref = ray.put(WorkerSpec(runner.data, model, [p.name for p in runner.references],
-                                  wspec))
-    remote = ray.remote(num_cpus=1, max_retries=1)(play_shard)
-    from harness.providers.limits import LocalCassettes
+    Args:
+        address: the cluster (``None``: a local instance).
+        tasks: shards to deal the units into (``None``: twice the cluster's CPUs).
+        cassettes: the run's cassettes; this process writes the records the tasks return.
+    """
 
-    writer = LocalCassettes(llm.cassette_dir) if conditions else None
-    runner.stats.start_play()
-    stop: dict[str, str] = {}
-    spent = 0.0
-    pending: dict[Any, list[Unit]] = {}
-    queue = list(tasks)[::-1]
+    def __init__(self, address: str | None = None, tasks: int | None = None,
+                 cassettes: Any = None) -> None:
+        self.address = address
+        self.tasks = tasks
+        self.cassettes = cassettes
+        self.description = "Ray tasks"
 
-    def submit() -> None:
-        while queue and len(pending) < slots and "__budget__" not in stop:
-            shard = [u for u in queue.pop() if u.agent not in stop]
-            if not shard:
-                continue
-            share = None
-            if llm is not None and llm.max_cost is not None:
-                share = max(0.0, llm.max_cost - spent) / slots
-            pending[remote.remote(spec_ref, index_ref, shard, share)] = shard
+    def play(self, spec: PlayerSpec, ledger, units: list[Unit], *,
+             chunks_in_flight: int) -> None:
+        ray = ray_init(self.address)
+        slots = min(cluster_cpus(ray), len(units))
+        tasks = shards_of(units, self.tasks or 2 * slots)
+        slots = min(slots, len(tasks))
+        self.description = f"{len(tasks)} Ray task(s)"
+        llm = spec.llm
+        conditions = [u for u in units if u.condition is not None]
+        index_ref = None
+        if conditions:
+            assert llm is not None, "LLM units without the LLM options"
+            models = sorted({u.condition.model for u in conditions})
+            spec = PlayerSpec(spec.data, spec.model, spec.references,
+                              replace(llm, registry=split_limits(llm.registry, models, slots)))
+            index_ref = ray.put(_cassette_index(llm.cassette_dir, models))
+        spec_ref = ray.put(spec)
+        remote = ray.remote(num_cpus=1, max_retries=1)(play_shard)
+        writer = self.cassettes
+        own_writer = writer is None and bool(conditions)
+        if own_writer:
+            from harness.providers.limits import LocalCassettes
 
-    try:
-        with display():
+            writer = LocalCassettes(llm.cassette_dir)
+        ledger.stats.start_play()
+        spent = 0.0
+        pending: dict[Any, list[Unit]] = {}
+        queue = list(tasks)[::-1]
+
+        def submit() -> None:
+            while queue and len(pending) < slots:
+                shard = []
+                for u in queue.pop():
+                    if ledger.stopped(u):
+                        ledger.finish(u, None)
+                    else:
+                        shard.append(u)
+                if not shard:
+                    continue
+                share = None
+                if llm is not None and llm.max_cost is not None:
+                    share = max(0.0, llm.max_cost - spent) / slots
+                pending[remote.remote(spec_ref, index_ref, shard, share)] = shard
+
+        try:
             submit()
             while pending:
                 ready, _ = ray.wait(list(pending), num_returns=1)
@@ -162,27 +174,14 @@ def play_ray(runner: Runner, *, cfg, model: Any, llm, display: Callable[[], Any]
                 if outcome["cassette"]:
                     writer.sync()
                 spent += outcome["spent"]
-                for i, kind, a, b, counters in outcome["units"]:
-                    unit = shard[i]
-                    merge_counters(runner.stats, counters)
-                    if kind == "done" and unit.condition is None:
-                        runner._reference_done(unit.agent, a, b)
-                    elif kind == "done" and unit.agent not in stop:
-                        runner._condition_done(stop, unit.agent, a, b)
-                    elif kind == "budget":
-                        stop["__budget__"] = a
-                    elif kind == "error":
-                        if unit.condition is None:
-                            raise RuntimeError(f"reference agent {unit.agent}: {a}")
-                        runner._halt(stop, unit.agent, a)
+                for i, out in outcome["units"]:
+                    ledger.finish(shard[i], out)
                 submit()
-    finally:
-        for ref in pending:
-            ray.cancel(ref, force=True)
-        if writer is not None:
-            writer.close()
-    runner._budget_stop(stop)
-    return len(tasks)
+        finally:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            if own_writer:
+                writer.close()
 
 
 def _cassette_index(directory, models: list[str]) -> dict[str, dict[str, dict]]:
@@ -221,84 +220,25 @@ class _CollectingCassettes:
         pass
 
 
-def play_shard(spec, index, units: list[Unit], max_cost: float | None) -> dict[str, Any]:
+def play_shard(spec: PlayerSpec, index, units: list[Unit], max_cost: float | None
+               ) -> dict[str, Any]:
     """A Ray task: play ``units`` here; their outcomes, new cassette records and spend."""
     import asyncio
 
-    from harness.openloop.execute import set_torch_threads
     from harness.openloop.loop import run_loop
-    from harness.openloop.runner import BudgetExceeded, keyframe_batch
-    from harness.openloop.session import LLMSetup, make_predictor
-    from harness.policies import PolicyContext, resolve
+    from harness.openloop.runtime import set_torch_threads
 
     set_torch_threads(1)
-    predict = make_predictor(spec.model)
-    ctx = PolicyContext(config=spec.data.config, dataset=spec.data.dataset)
-    refs = {n: resolve(n, ctx) for n in spec.references}
     cassettes = _CollectingCassettes(index)
-    setup = client = None
-    if spec.llm is not None:
-        from harness.providers.client import ProviderClient
-        from harness.providers.registry import registry_from_dict
+    player = UnitPlayer(spec, client=lambda llm: llm.client(cassettes=cassettes),
+                        max_cost=max_cost)
 
-        llm = spec.llm
-        reg = registry_from_dict({"models": [m.model_dump() for m in llm.registry.models]},
-                                 source=llm.registry.source or "registry")
-        client = ProviderClient(reg, cassette_dir=llm.cassette_dir,
-                                record_mode=llm.record_mode, offline=llm.offline,
-                                use_cache=llm.use_cache, cassettes=cassettes)
-        setup = LLMSetup.for_data(llm.template_registry(), client, spec.data, max_cost=max_cost,
-                                  strict_protocol=llm.strict_protocol)
-    policies: dict[str, Any] = {}
-    sent: dict[str, dict[str, Any]] = {}
-
-    def counters() -> dict[str, dict[str, Any]]:
-        from harness.openloop.workers import COUNTER_FIELDS
-
-        if setup is None:
-            return {}
-        out = {}
-        for agent, c in setup.stats.per_agent.items():
-            last = sent.setdefault(agent, {f: 0 for f in COUNTER_FIELDS})
-            delta = {f: getattr(c, f) - last[f] for f in COUNTER_FIELDS if f != "cost_unknown"}
-            delta["cost_unknown"] = c.cost_unknown
-            out[agent] = delta
-            sent[agent] = {f: getattr(c, f) for f in COUNTER_FIELDS}
-        return out
-
-    async def one(i: int, u: Unit):
-        if u.condition is None:
-            pol = refs[u.agent]
-        else:
-            pol = policies.get(u.agent)
-            if pol is None:
-                pol = policies[u.agent] = setup.llm_policy(u.condition.model,
-                                                           u.condition.strategy)
-        c = u.condition
-        try:
-            res, dec = await _play(spec.data, keyframe_batch(u.keyframes,
-                                                             spec.data.dataset.index_of),
-                                   pol, predict, u.agent, c)
-        except BudgetExceeded as exc:
-            return (i, "budget", str(exc), None, counters())
-        except Exception as exc:  # noqa: BLE001 - reported to the driver
-            return (i, "error", f"{type(exc).__name__}: {exc}", None, counters())
-        return (i, "done", res, dec, counters())
-
-    async def main():  # a shard's chunks all at once: its LLM calls overlap
-        return await asyncio.gather(*(one(i, u) for i, u in enumerate(units)))
+    async def main() -> list[tuple[int, UnitOutcome]]:  # a shard's units at once: calls overlap
+        outs = await asyncio.gather(*(player.play(u) for u in units))
+        return list(enumerate(outs))
 
     try:
         outcomes = run_loop(main())
     finally:
-        if client is not None:
-            client.close()
-    return {"units": outcomes, "cassette": cassettes.records,
-            "spent": 0.0 if setup is None else setup.cost_so_far}
-
-
-async def _play(data, keyframes, policy, predict, agent, cond):
-    from harness.openloop.rollout import play_keyframes
-
-    return await play_keyframes(data, keyframes, policy, predict, agent=agent,
-                                model=cond and cond.model, strategy=cond and cond.strategy)
+        player.close()
+    return {"units": outcomes, "cassette": cassettes.records, "spent": player.spent()}

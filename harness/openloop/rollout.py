@@ -16,8 +16,9 @@ one by one (concurrently).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -86,9 +87,10 @@ class Cadence:
                                                    "horizon": self.horizon}
 
     @classmethod
-    def from_manifest(cls, manifest: dict) -> Cadence:
-        """The cadence a run directory's manifest records (the paper's when it records none)."""
-        return cls(**manifest["cadence"]) if manifest.get("cadence") else PAPER_CADENCE
+    def from_manifest(cls, manifest) -> Cadence:
+        """The cadence a run's :class:`~harness.openloop.manifest.RunManifest` records (the
+        paper's when it records none)."""
+        return cls(**manifest.cadence) if manifest.cadence else PAPER_CADENCE
 
 
 #: Methods 4.2: decisions every 0.5 s (10 frames) over the 2 s (40 frames) after the keyframe.
@@ -198,6 +200,19 @@ def recorded_action(data: OpenLoopData, game: np.ndarray, frame: np.ndarray,
                     role_is_veh: np.ndarray) -> np.ndarray:
     """Recorded action of a role at a frame; HOLD at or after the recording's terminal frame."""
     return _recorded_action(data.dataset, data.terminal, game, frame, role_is_veh)
+
+
+def keyframe_batch(keyframes: Sequence[dict[str, Any]], index_of: Callable[[str], int]
+                   ) -> KeyframeBatch:
+    """Arrays for keyframes given as dicts with game_id, frame, role, kind (and id)."""
+    return KeyframeBatch(
+        game=np.array([index_of(k["game_id"]) for k in keyframes], dtype=np.int64),
+        frame=np.array([int(k["frame"]) for k in keyframes], dtype=np.int64),
+        role_is_veh=np.array([k["role"] == "veh" for k in keyframes], dtype=bool),
+        kind=np.array([k["kind"] for k in keyframes], dtype=object),
+        keyframe_id=np.array([k.get("keyframe_id") or f"{k['game_id']}:{k['frame']}:{k['role']}"
+                              for k in keyframes], dtype=object),
+    )
 
 
 def keyframe_games(data: OpenLoopData, keyframes: KeyframeBatch) -> GameBatch:

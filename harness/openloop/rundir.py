@@ -25,31 +25,30 @@ results never mix configurations.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import operator
 import os
 import time
 import warnings
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, TypeVar
 
-from harness.locks import DirectoryLocked, DirLock
+from harness.locks import LOCK_NAME, DirectoryLocked, DirLock
+from harness.openloop.identity import identity_hash
+from harness.openloop.manifest import (
+    MANIFEST,
+    ManifestError,
+    RunManifest,
+    parse_manifest,
+    read_manifest,
+    write_manifest,
+)
 from harness.types import DecisionRecord, KeyframeResult
 
-FORMAT = "harness-run"
-FORMAT_VERSION = 2
-MANIFEST, RESULTS, DECISIONS, EVENTS, LOCK = ("manifest.json", "results.jsonl",
-                                              "decisions.jsonl", "events.jsonl", ".lock")
-#: Run-level manifest keys that must match for a directory to be resumed.
-RESUME_KEYS: tuple[str, ...] = ("data_hash", "outcome_model_hash", "keyframe_seed",
-                                "keyframes_file", "entropy_threshold", "parser", "game_hash",
-                                "shard", "cadence")
-#: Keys absent from the paper's configuration: compared when either side has one (a run of
-#: the paper's cadence never resumes into another cadence's, nor a shard into another).
-_ABSENT_BY_DEFAULT = ("shard", "cadence")
+RESULTS, DECISIONS, EVENTS, LOCK = ("results.jsonl", "decisions.jsonl", "events.jsonl",
+                                    LOCK_NAME)
 
 
 _FIELDS: dict[type, tuple[str, ...]] = {}
@@ -91,12 +90,6 @@ def field_names(cls: type) -> tuple[str, ...]:
 
 class RunDirError(RuntimeError):
     """A run directory that this command cannot open (another configuration, a lock, damage)."""
-
-
-def identity_hash(spec: Mapping[str, Any]) -> str:
-    """A short hash of a condition's identity fields."""
-    blob = json.dumps(spec, sort_keys=True, default=str, separators=(",", ":"))
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
 # -- JSON Lines ------------------------------------------------------------------------------
@@ -225,7 +218,7 @@ class RunRecords:
     """A run directory as read: manifest, committed results and their decisions, events."""
 
     path: Path
-    manifest: dict[str, Any]
+    manifest: RunManifest
     results: list[KeyframeResult]
     decisions: list[DecisionRecord]
     events: list[dict[str, Any]]
@@ -233,7 +226,7 @@ class RunRecords:
     @property
     def synthetic(self) -> bool:
         """Whether the run's data set is synthetic."""
-        return bool((self.manifest.get("data") or {}).get("synthetic", False))
+        return self.manifest.synthetic
 
 
 def committed(results: list[KeyframeResult], decisions: list[DecisionRecord]
@@ -260,15 +253,7 @@ def read_run(run_dir: str | Path) -> RunRecords:
         ValueError: a malformed manifest or line (file and line named).
     """
     d = Path(run_dir)
-    mpath = d / MANIFEST
-    if not mpath.exists():
-        raise FileNotFoundError(f"{mpath}: missing run manifest (is {d} a run directory?)")
-    try:
-        manifest = json.loads(mpath.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ValueError(f"{mpath}: invalid JSON ({e})") from None
-    if not isinstance(manifest, dict):
-        raise ValueError(f"{mpath}: expected a JSON object")
+    manifest = read_manifest(d)
     rpath = d / RESULTS
     if not rpath.exists():
         raise FileNotFoundError(f"{rpath}: missing (expected one JSON object per line)")
@@ -297,25 +282,21 @@ def _stamped(records: list[T], chunk: str, keep: bool, *, rows: bool = True
     return out, [cls(*v) for v in vals] if keep else []
 
 
-def _differences(old: Mapping[str, Any], new: Mapping[str, Any]) -> list[str]:
-    keys = sorted(set(old) | set(new))
-    return [f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in keys if old.get(k) != new.get(k)]
-
-
 class RunDir:
     """A run directory opened for writing (and resuming), locked against other processes.
 
     Args:
         path: the directory (created).
-        manifest: this invocation's manifest: the run-level keys (:data:`RESUME_KEYS`) and
-            ``conditions``: ``{agent: {"identity": hash, "spec": {...}, ...}}``.
+        manifest: this invocation's :class:`~harness.openloop.manifest.RunManifest` (or its
+            JSON object): the run-level identity (``RESUME_KEYS``) and every condition with
+            its identity.
 
     Raises:
         RunDirError: the directory is locked, holds another run, or a condition's identity
             differs (the message names the differences).
     """
 
-    def __init__(self, path: Path, manifest: dict[str, Any]) -> None:
+    def __init__(self, path: Path, manifest: RunManifest | dict[str, Any]) -> None:
         self.path = Path(path)
         if self.path.exists() and not self.path.is_dir():
             raise RunDirError(f"{self.path}: not a directory (--run-dir must name a directory)")
@@ -330,44 +311,21 @@ class RunDir:
             self._lockfile.release()
             raise
 
-    def _open(self, manifest: dict[str, Any]) -> None:
-        mpath = self.path / MANIFEST
-        manifest = {"format": FORMAT, "format_version": FORMAT_VERSION, **manifest}
-        conditions = dict(manifest.get("conditions") or {})
-        if mpath.exists():
+    def _open(self, manifest: RunManifest | dict[str, Any]) -> None:
+        if not isinstance(manifest, RunManifest):
+            manifest = parse_manifest(manifest, f"{self.path}: the manifest given")
+        if (self.path / MANIFEST).exists():
             try:
-                old = json.loads(mpath.read_text(encoding="utf-8"))
-            except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-                raise RunDirError(f"{mpath}: damaged manifest ({exc}); use another "
-                                  "--run-dir") from None
-            for key in RESUME_KEYS:
-                present = key in old or (key in _ABSENT_BY_DEFAULT and key in manifest)
-                if present and old.get(key) != manifest.get(key):
-                    raise RunDirError(
-                        f"{self.path}: cannot resume: {key} differs (directory has "
-                        f"{old.get(key)!r}, this command {manifest.get(key)!r}); use another "
-                        "--run-dir")
-            old_conds = old.get("conditions") or {}
-            if isinstance(old_conds, list):  # format 1: no identities
-                old_conds = {}
-            for agent, cond in conditions.items():
-                prev = old_conds.get(agent)
-                if prev is not None and prev.get("identity") != cond.get("identity"):
-                    diff = "; ".join(_differences(prev.get("spec") or {}, cond.get("spec") or {}))
-                    raise RunDirError(
-                        f"{self.path}: condition {agent!r} is not the one this directory "
-                        f"holds ({diff or 'identity differs'}); its results would mix two "
-                        "configurations: use another --run-dir (the default run directory "
-                        "follows the configuration)")
-            merged = {**old_conds, **conditions}
-            history = old.get("invocations", [])
-            manifest = {**old, **manifest, "conditions": merged, "invocations": history}
-        manifest.setdefault("invocations", [])
-        manifest["invocations"].append({"time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-                                        "command": manifest.get("command")})
-        tmp = mpath.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str))
-        os.replace(tmp, mpath)
+                old = read_manifest(self.path)
+            except ManifestError as exc:
+                raise RunDirError(f"{exc}; damaged manifest: use another --run-dir") from None
+            why = old.resume_conflict(manifest)
+            if why:
+                raise RunDirError(f"{self.path}: cannot resume: {why}: use another --run-dir "
+                                  "(the default run directory follows the configuration)")
+            manifest = old.resumed_by(manifest)
+        manifest = manifest.with_invocation()
+        write_manifest(self.path, manifest)
         self.manifest = manifest
         rpath = self.path / RESULTS
         results = _records(read_jsonl(rpath), KeyframeResult, rpath)
@@ -402,7 +360,7 @@ class RunDir:
         """
         # unique per invocation, agent and chunk, and the same when a run is repeated exactly
         first = results[0] if results else None
-        chunk = identity_hash({"invocation": len(self.manifest.get("invocations", [])),
+        chunk = identity_hash({"invocation": len(self.manifest.invocations),
                                "agent": first.agent if first else None,
                                "keyframe": first.keyframe_id if first else None})[:12]
         keep = self._memory is not None
@@ -434,9 +392,19 @@ class RunDir:
         if self._memory is None:
             return read_run(self.path)
         results, decisions = committed(*self._memory)
-        manifest = json.loads((self.path / MANIFEST).read_text(encoding="utf-8"))
-        return RunRecords(self.path, manifest, results, decisions,
+        return RunRecords(self.path, read_manifest(self.path), results, decisions,
                           read_jsonl(self.path / EVENTS))
+
+    def append_rows(self, decisions: list[dict[str, Any]], results: list[dict[str, Any]]
+                    ) -> None:
+        """Append records as they are, chunk ids included (a merge of committed records)."""
+        self._memory = None
+        self._decisions.write_many(decisions)
+        self._results.write_many(results)
+
+    def append_events(self, events: list[dict[str, Any]]) -> None:
+        """Append events as they are (a merge)."""
+        self._events.write_many(events)
 
     def event(self, kind: str, **fields_: Any) -> None:
         """Log a run event (skip, failure, budget stop)."""
@@ -447,73 +415,3 @@ class RunDir:
         for w in (self._results, self._decisions, self._events):
             w.close()
         self._lockfile.release()
-
-
-# -- merging ---------------------------------------------------------------------------------
-
-def merge_run_dirs(dirs: list[str | Path], out: str | Path, *, command: str | None = None
-                   ) -> tuple[Path, list[str]]:
-    """Combine run directories (the shards of one run, or runs of other conditions of the same
-    data) into a new run directory ``out``: the committed results and decisions of all, one
-    manifest. Returns ``(out, notes)``; the notes name shards that are missing.
-
-    Raises:
-        RunDirError: ``out`` is not empty, the runs differ in what :data:`RESUME_KEYS` guards
-            (other data, outcome model, keyframes, parser, game), or a condition appears with
-            two identities.
-        FileNotFoundError, ValueError: a directory is not a readable run directory.
-    """
-    out = Path(out)
-    if out.exists() and any(out.iterdir()):
-        raise RunDirError(f"{out}: not empty; --out must name a new directory")
-    runs = [read_run(d) for d in dirs]
-    if not runs:
-        raise RunDirError("no run directory given")
-    first = runs[0]
-    conditions: dict[str, Any] = {}
-    for r in runs:
-        for key in RESUME_KEYS:
-            if key != "shard" and r.manifest.get(key) != first.manifest.get(key):
-                raise RunDirError(f"{r.path}: {key} differs from {first.path} "
-                                  f"({r.manifest.get(key)!r} vs {first.manifest.get(key)!r}); "
-                                  "only runs of the same data and keyframes combine")
-        for agent, cond in (r.manifest.get("conditions") or {}).items():
-            prev = conditions.setdefault(agent, cond)
-            if isinstance(prev, dict) and prev.get("identity") != cond.get("identity"):
-                raise RunDirError(f"{r.path}: condition {agent!r} has another identity than in "
-                                  "an earlier directory (another configuration)")
-    notes: list[str] = []
-    shards = [r.manifest.get("shard") for r in runs if r.manifest.get("shard")]
-    if shards:
-        n = {int(s.split("/")[1]) for s in shards}
-        have = {int(s.split("/")[0]) for s in shards}
-        for total in sorted(n):
-            missing = sorted(set(range(1, total + 1)) - have)
-            if missing:
-                notes.append(f"shards {', '.join(f'{k}/{total}' for k in missing)} missing: "
-                             "their keyframes are not in the merged run")
-    results: dict[tuple[str, str], KeyframeResult] = {}
-    decisions: dict[tuple[str, str, int], DecisionRecord] = {}
-    for r in runs:
-        for x in r.results:
-            results.setdefault((x.agent, x.keyframe_id), x)
-        for d in r.decisions:
-            decisions.setdefault((d.agent, d.keyframe_id, d.decision_index), d)
-    manifest = {k: v for k, v in first.manifest.items() if k not in ("shard", "invocations")}
-    manifest["conditions"] = conditions
-    manifest["skipped"] = {k: v for r in runs for k, v in (r.manifest.get("skipped") or {}).items()
-                           if k not in conditions}
-    manifest["merged_from"] = [{"path": str(r.path), "shard": r.manifest.get("shard")}
-                               for r in runs]
-    manifest["command"] = command or "merge_run_dirs(" + ", ".join(map(str, dirs)) + ")"
-    rd = RunDir(out, manifest)
-    try:
-        rs = sorted(results.values(), key=lambda x: (x.agent, x.keyframe_id))
-        ds = sorted(decisions.values(), key=lambda d: (d.agent, d.keyframe_id, d.decision_index))
-        rd._decisions.write_many(row(d) for d in ds)  # their chunk ids are kept
-        rd._results.write_many(row(x) for x in rs)
-        for r in runs:
-            rd._events.write_many({**e, "from": str(r.path)} for e in r.events)
-    finally:
-        rd.close()
-    return out, notes

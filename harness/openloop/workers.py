@@ -6,7 +6,7 @@ the workers and commits every finished chunk to the run directory itself: the ru
 keeps its one writer. The workers' provider clients take their limits and write their
 cassettes through the parent's :class:`~harness.providers.shared.Coordinator`, so each model's
 concurrency, rpm and tpm hold for all workers together and every cassette has one writer;
-the budget (``--max-cost``) is one shared total (:class:`~harness.openloop.session.SharedSpend`).
+the budget (``--max-cost``) is one shared total (:class:`~harness.openloop.accounting.SharedSpend`).
 
 A chunk's results do not depend on the worker that plays it (the outcome model is
 batch-invariant, :func:`~harness.openloop.session.make_predictor`), so a run gives the same
@@ -30,56 +30,24 @@ import signal
 import socket
 import sys
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Any
 
-from harness.openloop.rollout import OpenLoopData
-from harness.openloop.runner import AgentCounters, BudgetExceeded, Unit, keyframe_batch
-from harness.types import DecisionRecord, KeyframeResult
+from harness.openloop.work import PlayerSpec, Unit, UnitOutcome, UnitPlayer
 
 #: Environment variable choosing the multiprocessing start method (default: fork on Linux).
 START_ENV = "HARNESS_MP_START"
-#: The counters a worker reports per condition (summed by the parent).
-COUNTER_FIELDS = tuple(f.name for f in fields(AgentCounters) if f.name not in
-                       ("decisions", "failed"))
-
-
-@dataclass
-class LLMWorkerSpec:
-    """What a worker needs for LLM conditions: the provider client's options."""
-
-    registry: Any  # ModelRegistry (concurrency overrides applied)
-    templates: Any  # TemplateRegistry (not picklable: a spawned worker loads templates_dir)
-    cassette_dir: str
-    record_mode: str
-    offline: bool
-    use_cache: bool
-    max_cost: float | None
-    strict_protocol: bool
-    existed: dict[str, bool] = field(default_factory=dict)
-    index: dict[str, dict[str, dict]] = field(default_factory=dict)  # model -> slim index
-    templates_dir: str | None = None  # the run's extra template directory
-
-    def __getstate__(self) -> dict[str, Any]:
-        return {**self.__dict__, "templates": None}
-
-    def template_registry(self) -> Any:
-        """The templates (loaded here when this spec was pickled)."""
-        if self.templates is None:
-            from harness.prompts import load_registry
-
-            self.templates = load_registry(self.templates_dir)
-        return self.templates
 
 
 @dataclass
 class WorkerSpec:
-    """Everything a worker builds its players from (inherited when forked, else pickled)."""
+    """Everything a worker builds its player from (inherited when forked, else pickled):
+    the player's spec and, for LLM conditions, the cassettes' replay index read once by the
+    parent (forked workers share it)."""
 
-    data: OpenLoopData
-    model: Any  # OutcomeModel
-    references: list[str]
-    llm: LLMWorkerSpec | None = None
+    player: PlayerSpec
+    existed: dict[str, bool] = field(default_factory=dict)
+    index: dict[str, dict[str, dict]] = field(default_factory=dict)  # model -> slim index
 
 
 _FORKED: WorkerSpec | None = None
@@ -154,95 +122,27 @@ def _die_with_parent(parent: int) -> None:
         os._exit(1)
 
 
-class _Worker:
-    def __init__(self, index: int, spec: WorkerSpec, spend: Any, link) -> None:
-        from harness.openloop.session import make_predictor
-        from harness.policies import PolicyContext, resolve
-        from harness.providers.shared import RemoteLimits
+def _worker_player(spec: WorkerSpec, spend: Any, link) -> tuple[UnitPlayer, Any]:
+    """The worker's player; its clients take their limits from the parent and write their
+    cassettes through it."""
+    from harness.openloop.accounting import SharedSpend
+    from harness.providers.retry import RetryBudget
+    from harness.providers.shared import RemoteCassettes, RemoteLimits
 
-        self.index, self.spec, self.link = index, spec, link
-        self.limits = RemoteLimits(link)  # before any chunk: the leases come first
-        self.predict = make_predictor(spec.model)
-        ctx = PolicyContext(config=spec.data.config, dataset=spec.data.dataset)
-        self.refs = {n: resolve(n, ctx) for n in spec.references}
-        self.spend = spend
-        self.setup = None
-        self.client = None
-        self.policies: dict[str, Any] = {}
-        self.sent: dict[str, AgentCounters] = {}
-        self.tasks: set[asyncio.Task] = set()
+    limits = RemoteLimits(link)  # before any unit: the leases come first
 
-    def _llm(self):
-        if self.setup is None:
-            from harness.openloop.session import LLMSetup, SharedSpend
-            from harness.providers.client import ProviderClient
-            from harness.providers.registry import registry_from_dict
-            from harness.providers.retry import RetryBudget
-            from harness.providers.shared import RemoteCassettes
+    def client(llm):
+        return llm.client(retry_budget=RetryBudget(min_retries=100), limits=limits,
+                          cassettes=RemoteCassettes(link, str(llm.cassette_dir), spec.existed,
+                                                    spec.index))
 
-            llm = self.spec.llm
-            assert llm is not None, "an LLM chunk for a worker without LLM conditions"
-            # registering the registry's secrets in this process too (spawned workers)
-            reg = registry_from_dict({"models": [m.model_dump() for m in llm.registry.models]},
-                                     source=llm.registry.source or "registry")
-            self.client = ProviderClient(
-                reg, cassette_dir=llm.cassette_dir, record_mode=llm.record_mode,
-                offline=llm.offline, use_cache=llm.use_cache,
-                retry_budget=RetryBudget(min_retries=100),
-                limits=self.limits,
-                cassettes=RemoteCassettes(self.link, llm.cassette_dir, llm.existed,
-                                          llm.index))
-            self.setup = LLMSetup.for_data(llm.template_registry(), self.client, self.spec.data,
-                                           max_cost=llm.max_cost,
-                                           strict_protocol=llm.strict_protocol,
-                                           spend=SharedSpend(self.spend))
-        return self.setup
+    return UnitPlayer(spec.player, client=client,
+                      spend=None if spend is None else SharedSpend(spend)), limits
 
-    def policy(self, unit: Unit):
-        if unit.condition is None:
-            return self.refs[unit.agent]
-        p = self.policies.get(unit.agent)
-        if p is None:
-            c = unit.condition
-            p = self.policies[unit.agent] = self._llm().llm_policy(c.model, c.strategy)
-        return p
 
-    def counters(self) -> dict[str, dict[str, Any]]:
-        """Counter changes per condition since the last report."""
-        if self.setup is None:
-            return {}
-        out: dict[str, dict[str, Any]] = {}
-        for agent, c in self.setup.stats.per_agent.items():
-            last = self.sent.setdefault(agent, AgentCounters())
-            delta = {f: getattr(c, f) - getattr(last, f) for f in COUNTER_FIELDS
-                     if f != "cost_unknown"}
-            delta["cost_unknown"] = c.cost_unknown
-            if any(v for v in delta.values()):
-                out[agent] = delta
-            for f in COUNTER_FIELDS:
-                setattr(last, f, getattr(c, f))
-        return out
-
-    async def play(self, uid: int, unit: Unit) -> None:
-        from harness.openloop.rollout import play_keyframes
-
-        try:
-            policy = self.policy(unit)
-            keyframes = keyframe_batch(unit.keyframes, self.spec.data.dataset.index_of)
-            c = unit.condition
-            res, dec = await play_keyframes(self.spec.data, keyframes, policy, self.predict,
-                                            agent=unit.agent, model=c and c.model,
-                                            strategy=c and c.strategy)
-        except BudgetExceeded as exc:
-            self.link.send(("budget", uid, str(exc), self.counters()))
-        except Exception as exc:  # noqa: BLE001 - the condition fails, as in one process
-            self.link.send(("error", uid, f"{type(exc).__name__}: {exc}", self.counters()))
-        else:
-            self.link.send(("done", uid, res, dec, self.counters()))
-
-    def close(self) -> None:
-        if self.client is not None:
-            self.client.close()
+async def _play(player: UnitPlayer, link, uid: int, unit: Unit) -> None:
+    out = await player.play(unit)
+    link.send(("outcome", uid, out))
 
 
 async def _serve(index: int, sock: socket.socket, spec: WorkerSpec, spend: Any) -> None:
@@ -250,22 +150,22 @@ async def _serve(index: int, sock: socket.socket, spec: WorkerSpec, spend: Any) 
 
     channel = await Channel.open(sock)
     done = asyncio.get_running_loop().create_future()
-    worker: _Worker | None = None
+    tasks: set[asyncio.Task] = set()
 
     def on_message(msg: tuple | None) -> None:
         if msg is None or msg[0] == "stop":
             if not done.done():
                 done.set_result(msg[1] if msg else 0.0)
             return
-        if worker.limits.on_message(msg):  # a lease or a relayed cool-down
+        if limits.on_message(msg):  # a lease or a relayed cool-down
             return
         if msg[0] == "play":
-            t = asyncio.ensure_future(worker.play(msg[1], msg[2]))
-            worker.tasks.add(t)
-            t.add_done_callback(worker.tasks.discard)
+            t = asyncio.ensure_future(_play(player, link, msg[1], msg[2]))
+            tasks.add(t)
+            t.add_done_callback(tasks.discard)
 
     link = Link(channel, on_message)
-    worker = _Worker(index, spec, spend, link)
+    player, limits = _worker_player(spec, spend, link)
     channel.send(("ready", index, os.getpid()))
     reader = asyncio.ensure_future(link.run())
     drain_s = await done
@@ -278,10 +178,10 @@ async def _serve(index: int, sock: socket.socket, spec: WorkerSpec, spend: Any) 
     for t in others:
         t.cancel()
     # what those calls counted after their chunk reported (the parent merges it)
-    final = worker.counters()
+    final = player.counters()
     if final:
         channel.send(("counters", 0, final))
-    worker.close()
+    player.close()
     await channel.drain()
     reader.cancel()
     channel.close()
@@ -375,22 +275,14 @@ class WorkerPool:
         if self._on_gone is not None:
             self._on_gone(i)
 
-    async def play(self, units: Sequence[Unit], *, per_worker: int,
-                   on_done: Callable[[Unit, list[KeyframeResult], list[DecisionRecord],
-                                      dict], None],
-                   on_failed: Callable[[Unit, str, str, dict], bool],
-                   skip: Callable[[Unit], bool] | None = None,
+    async def play(self, units: Sequence[Unit], ledger, *, per_worker: int,
                    hand_on_idle: bool = False) -> None:
-        """Play ``units`` on the workers, at most ``per_worker`` chunks in flight on each.
+        """Play ``units`` on the workers, at most ``per_worker`` units in flight on each, and
+        give every outcome to ``ledger`` (:class:`~harness.openloop.ledger.Ledger`).
 
         Args:
-            on_done: ``(unit, results, decisions, counters)`` for every finished chunk.
-            on_failed: ``(unit, kind, message, counters)`` for a chunk that raised (kind
-                ``budget`` or ``error``); returns whether to go on sending chunks.
-            skip: units for which it returns True when their turn comes are not played (a
-                condition stopped meanwhile).
-            hand_on_idle: once nothing is left to send, a worker with no chunk in flight
-                hands its leased slots to the worker with the most chunks in flight
+            hand_on_idle: once nothing is left to send, a worker with no unit in flight
+                hands its leased slots to the worker with the most units in flight
                 (:meth:`~harness.providers.shared.Coordinator.retire`): the run's tail is
                 played with the whole concurrency, not with each worker's share.
 
@@ -401,7 +293,6 @@ class WorkerPool:
         queue = list(units)[::-1]  # pop() from the end: the first unit first
         inflight: dict[int, dict[int, Unit]] = {i: {} for i in self.channels}
         next_uid = 0
-        stopped = False
         finished = asyncio.get_running_loop().create_future()
 
         def fail(exc: BaseException) -> None:
@@ -414,15 +305,15 @@ class WorkerPool:
         def feed() -> None:
             nonlocal next_uid
             for i in sorted(inflight, key=lambda w: len(inflight[w])):
-                while (not stopped and queue and len(inflight[i]) < per_worker
-                       and i not in retired):
+                while queue and len(inflight[i]) < per_worker and i not in retired:
                     unit = queue.pop()
-                    if skip is not None and skip(unit):
+                    if ledger.stopped(unit):
+                        ledger.finish(unit, None)
                         continue
                     next_uid += 1
                     inflight[i][next_uid] = unit
                     self.channels[i].send(("play", next_uid, unit))
-            if hand_on_idle and coord is not None and not stopped and not queue:
+            if hand_on_idle and coord is not None and not queue:
                 busy = [w for w in inflight if inflight[w] and w not in retired]
                 for i in [w for w in inflight if not inflight[w] and w not in retired]:
                     if busy:
@@ -432,30 +323,27 @@ class WorkerPool:
                     f"every worker process died (exit codes "
                     f"{sorted(self.exitcodes.values(), key=str)}); finished chunks are saved: "
                     "run the same command to resume"))
-            elif not any(inflight.values()) and (stopped or not queue) and not finished.done():
+            elif not any(inflight.values()) and not queue and not finished.done():
                 finished.set_result(None)
 
         def on_message(i: int, msg: tuple) -> None:
-            nonlocal stopped
             unit = inflight.get(i, {}).pop(msg[1], None)
             if unit is None:
                 return
             try:
-                if msg[0] == "done":
-                    on_done(unit, msg[2], msg[3], msg[4])
-                elif not on_failed(unit, msg[0], msg[2], msg[3]):
-                    stopped = True
+                ledger.finish(unit, msg[2])
                 feed()
-            except Exception as exc:  # noqa: BLE001 - a callback failed: end the play with it
+            except Exception as exc:  # noqa: BLE001 - the ledger refused: end the play with it
                 fail(exc)
 
-        def on_gone(i: int) -> None:  # a dead worker's chunks go to the others
+        def on_gone(i: int) -> None:  # a dead worker's units go to the others
             try:
                 for unit in inflight.pop(i, {}).values():
                     unit.tries += 1
                     if unit.tries >= 2:
-                        on_failed(unit, "error", f"worker {i} died playing this chunk twice "
-                                  f"(exit code {self.exitcodes.get(i)})", {})
+                        ledger.finish(unit, UnitOutcome(
+                            "error", message=f"worker {i} died playing this chunk twice "
+                            f"(exit code {self.exitcodes.get(i)})"))
                     else:
                         queue.append(unit)
                 feed()
@@ -507,15 +395,62 @@ class WorkerPool:
             self.coordinator.close()
 
 
-def merge_counters(stats, counters: dict[str, dict[str, Any]]) -> None:
-    """Add a worker's counter changes to the run's :class:`~harness.openloop.runner.RunStats`."""
-    for agent, delta in counters.items():
-        c = stats.agent(agent)
-        for f, v in delta.items():
-            if f == "cost_unknown":
-                if v:
-                    c.cost_unknown = stats.cost_unknown = True
-                continue
-            setattr(c, f, getattr(c, f) + v)
-            if hasattr(stats, f):
-                setattr(stats, f, getattr(stats, f) + v)
+class WorkerExecutor:
+    """Players in ``n`` worker processes of this machine (``--workers N``).
+
+    The parent commits every outcome (the ledger); the workers' clients take their limits
+    and write their cassettes through the parent's coordinator, and share one spend total.
+
+    Args:
+        n: worker processes.
+        cassettes: the run's cassettes (read once by the preflight; the coordinator writes
+            them).
+    """
+
+    def __init__(self, n: int, cassettes: Any = None) -> None:
+        self.n = n
+        self.cassettes = cassettes
+        self.description = f"{n} worker processes"
+
+    def play(self, spec: PlayerSpec, ledger, units: list[Unit], *,
+             chunks_in_flight: int) -> None:
+        from harness.openloop.loop import DRAIN_S, run_loop
+
+        refs = [u for u in units if u.condition is None]
+        llm = [u for u in units if u.condition is not None]
+        coordinator = None
+        wspec = WorkerSpec(spec)
+        if llm:
+            from harness.providers.shared import Coordinator
+
+            assert spec.llm is not None, "LLM units without the LLM options"
+            coordinator = Coordinator(spec.llm.registry, spec.llm.cassette_dir,
+                                      cassettes=self.cassettes)
+            store = coordinator.cassettes
+            models = sorted({u.condition.model for u in llm})
+            wspec = WorkerSpec(spec, {m: store.existed(m) for m in models},
+                               # the replay index, read once here (forked workers share it)
+                               {m: store.cassette(m).index for m in models})
+        pool = WorkerPool(self.n, wspec, coordinator, spend=bool(llm))
+        import torch  # noqa: F401 - imported once here: the forked workers inherit it
+
+        pool.start()  # forked before this process runs an event loop or a display thread
+
+        async def main() -> None:
+            ledger.stats.start_play()
+            drain = 0.0
+            try:
+                if refs:
+                    await pool.play(refs, ledger, per_worker=1)
+                if llm:
+                    pool.on_counters = ledger.counters
+                    per_worker = max(1, -(-chunks_in_flight * len(ledger.conditions) // self.n))
+                    await pool.play(llm, ledger, per_worker=per_worker, hand_on_idle=True)
+                drain = DRAIN_S
+            finally:
+                await pool.aclose(drain)
+
+        try:
+            run_loop(main())
+        finally:
+            pool.join()

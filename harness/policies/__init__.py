@@ -12,13 +12,17 @@ from harness.policies.registry import (
     REFERENCE_NAMES,
     PolicyContext,
     UnknownPolicy,
+    entries,
     known_names,
     register_kind,
+    register_policy,
     resolve,
     resolve_all,
+    validate_name,
 )
 
 __all__ = [
     "DECISION_INTERVAL", "HoldPolicy", "PolicyContext", "REFERENCE_NAMES", "ReplayPolicy",
-    "UnknownPolicy", "known_names", "register_kind", "resolve", "resolve_all",
+    "UnknownPolicy", "entries", "known_names", "register_kind", "register_policy", "resolve",
+    "resolve_all", "validate_name",
 ]

@@ -1,7 +1,7 @@
 """One registry: every agent is a :class:`~harness.types.Policy` resolved by name.
 
-The same selectors work everywhere (``harness run``, ``match``, ``tournament``, ``humanai``,
-``play``):
+The same names work everywhere (``harness run --references``, ``match``, ``tournament``,
+``humanai``, ``play``):
 
 | name | policy |
 |---|---|
@@ -13,13 +13,20 @@ The same selectors work everywhere (``harness run``, ``match``, ``tournament``, 
 | ``student:<name or dir>`` | a distilled student (Supp. Note 5) |
 | ``rl:<dir>`` | a PPO agent (Supp. Note 7) |
 
-Prefix kinds are registered with :func:`register_kind`, so a stage providing a new kind of
-policy plugs in without this module changing. Unknown names fail with the closest known names.
+The registry is open: :func:`register_policy` adds a name (``@register_policy("my-policy")``
+on a class or a factory), :func:`register_kind` a prefix (``prefix:<rest>``). Kinds are found
+without a list of them here: a module registers what it defines when it is imported; a prefix
+not registered yet is looked for as an installed plug-in (the entry points of group
+:data:`ENTRY_POINT_GROUP`, named by prefix) and as this stage's module of that name
+(``student:`` imports :mod:`harness.policies.student`). Unknown names fail with the closest
+known names. docs/policies.md shows a new policy in one class and one registration.
 """
 
 from __future__ import annotations
 
 import difflib
+import importlib
+import inspect
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -28,9 +35,14 @@ from harness.game import DEFAULT_CONFIG, GameConfig
 from harness.policies.reference import DECISION_INTERVAL
 from harness.types import Policy
 
+#: The open loop's built-in reference agents (``--references all``).
 REFERENCE_NAMES: tuple[str, ...] = (
     "human", "hold", "robot-aggressive", "robot-neutral", "robot-yielding",
 )
+#: Entry-point group of installed plug-ins: ``name = "package.module"`` (imported when a name
+#: of prefix ``name`` is first resolved; the module registers its kind) or
+#: ``name = "package.module:Factory"`` (registered as the bare name ``name``).
+ENTRY_POINT_GROUP = "harness.policies"
 
 
 class UnknownPolicy(KeyError, ValueError):
@@ -63,38 +75,115 @@ class PolicyContext:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-#: prefix -> (factory(rest, context) -> Policy, lister(context) -> example names)
-_KINDS: dict[str, tuple[Callable[[str, PolicyContext], Policy],
-                        Callable[[PolicyContext], list[str]]]] = {}
+Factory = Callable[[PolicyContext], Policy]
+KindFactory = Callable[[str, PolicyContext], Policy]
 
 
-def register_kind(prefix: str, factory: Callable[[str, PolicyContext], Policy],
-                  lister: Callable[[PolicyContext], list[str]] | None = None) -> None:
-    """Register ``prefix:<rest>`` names, e.g. ``student``."""
-    _KINDS[prefix] = (factory, lister or (lambda ctx: []))
+@dataclass(frozen=True)
+class Entry:
+    """A registered name or prefix: what builds it and where it comes from."""
+
+    name: str
+    kind: str  # "name" | "prefix"
+    source: str  # the module that registered it
+    description: str = ""
 
 
-def _builtin(name: str, ctx: PolicyContext) -> Policy | None:
-    if name == "hold":
-        from harness.policies.reference import HoldPolicy
-
-        return HoldPolicy(ctx.decision_interval)
-    if name == "human":
-        from harness.policies.reference import ReplayPolicy
-
-        if ctx.dataset is None:
-            raise ValueError("policy 'human' replays recorded games: it plays only in the "
-                             "open loop (harness run), where a data set is given")
-        return ReplayPolicy(ctx.dataset, ctx.config)
-    if name.startswith("robot-"):
-        from harness.population.robot import ROBOT_TYPES, RobotPolicy
-
-        kind = name.removeprefix("robot-")
-        if kind in ROBOT_TYPES:
-            return RobotPolicy(kind, ctx.config)
-    return None
+_NAMES: dict[str, Factory] = {}
+_KINDS: dict[str, tuple[KindFactory, Callable[[PolicyContext], list[str]]]] = {}
+_ENTRIES: dict[tuple[str, str], Entry] = {}
 
 
+def _as_factory(obj: Any) -> Factory:
+    """A class whose constructor takes the context (or nothing), or a factory function."""
+    try:
+        params = [p for p in inspect.signature(obj).parameters.values()
+                  if p.default is inspect.Parameter.empty
+                  and p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    except (TypeError, ValueError):
+        params = [None]
+    return obj if params else (lambda ctx: obj())
+
+
+def register_policy(name: str, factory: Any = None, *, description: str = ""):
+    """Register a bare policy name: ``register_policy("hold", factory)``, or as a decorator
+    on a :class:`~harness.types.Policy` class (constructed with the
+    :class:`PolicyContext`, or with no argument) or a ``factory(context) -> Policy``.
+
+    Raises:
+        ValueError: the name is empty, holds a ``:`` (a prefix: :func:`register_kind`), or is
+            registered already by another module.
+    """
+    key = name.strip().lower()
+    if not key or ":" in key:
+        raise ValueError(f"policy name {name!r}: expected a bare name such as 'my-policy' "
+                         "(prefix kinds register with register_kind)")
+
+    def add(obj: Any) -> Any:
+        source = getattr(obj, "__module__", "?")
+        prev = _ENTRIES.get((key, "name"))
+        if prev is not None and prev.source != source:
+            raise ValueError(f"policy {key!r} is registered already (by {prev.source})")
+        _NAMES[key] = _as_factory(obj)
+        doc = description or (inspect.getdoc(obj) or "").split("\n")[0]
+        _ENTRIES[(key, "name")] = Entry(key, "name", source, doc)
+        return obj
+
+    return add if factory is None else add(factory)
+
+
+def register_kind(prefix: str, factory: KindFactory | None = None,
+                  lister: Callable[[PolicyContext], list[str]] | None = None, *,
+                  description: str = ""):
+    """Register ``prefix:<rest>`` names (``register_kind("student", factory, lister)``, or as
+    a decorator on ``factory(rest, context) -> Policy``); ``lister`` gives example names."""
+    key = prefix.strip().lower()
+
+    def add(fn: KindFactory) -> KindFactory:
+        _KINDS[key] = (fn, lister or (lambda ctx: []))
+        doc = description or (inspect.getdoc(fn) or "").split("\n")[0]
+        _ENTRIES[(key, "prefix")] = Entry(key, "prefix", getattr(fn, "__module__", "?"), doc)
+        return fn
+
+    return add if factory is None else add(factory)
+
+
+# -- the built-in names ----------------------------------------------------------------------
+
+@register_policy("hold", description="keeps its current speed (decides on the LLMs' clock)")
+def _hold(ctx: PolicyContext) -> Policy:
+    from harness.policies.reference import HoldPolicy
+
+    return HoldPolicy(ctx.decision_interval)
+
+
+@register_policy("human", description="the recording, replayed (open loop only)")
+def _human(ctx: PolicyContext) -> Policy:
+    from harness.policies.reference import ReplayPolicy
+
+    if ctx.dataset is None:
+        raise ValueError("policy 'human' replays recorded games: it plays only in the "
+                         "open loop (harness run), where a data set is given")
+    return ReplayPolicy(ctx.dataset, ctx.config)
+
+
+def _robot(kind: str) -> Factory:
+    def make(ctx: PolicyContext) -> Policy:
+        from harness.population.robot import RobotPolicy
+
+        return RobotPolicy(kind, ctx.config)
+
+    make.__module__ = __name__
+    return make
+
+
+for _kind in ("aggressive", "neutral", "yielding"):  # Supp. Note 1.5 (population.robot)
+    register_policy(f"robot-{_kind}", _robot(_kind),
+                    description=f"the rule-based robot, {_kind} type (Supp. Note 1.5)")
+
+
+@register_kind("proxy", lister=lambda ctx: ["proxy:H01-1", "proxy:H02-3"],
+               description="a synthetic participant of the default population")
 def _proxy(rest: str, ctx: PolicyContext) -> Policy:
     from harness.population import ProxyPolicy
 
@@ -119,6 +208,8 @@ def _population(seed: int):
     return _POP_CACHE[seed]
 
 
+@register_kind("llm", lister=lambda ctx: ["llm:<model>/<strategy>"],
+               description="a registry model prompted with a strategy template")
 def _llm(rest: str, ctx: PolicyContext) -> Policy:
     model, sep, strategy = rest.partition("/")
     if not sep or not model or not strategy:
@@ -135,28 +226,111 @@ def _llm(rest: str, ctx: PolicyContext) -> Policy:
     return ctx.llm.llm_policy(model, strategy)
 
 
-register_kind("proxy", _proxy, lambda ctx: ["proxy:H01-1", "proxy:H02-3"])
-register_kind("llm", _llm, lambda ctx: ["llm:<model>/<strategy>"])
+# -- finding kinds ---------------------------------------------------------------------------
+
+_PLUGINS_LOADED = False
 
 
-def _load_plugins() -> None:
-    """Kinds provided by modules of this stage that need heavy imports (torch)."""
-    for mod in ("harness.policies.student", "harness.policies.rl"):
-        try:
-            __import__(mod)
-        except ModuleNotFoundError as exc:  # not built (yet) in this checkout
-            if exc.name != mod:
-                raise
+def _entry_points() -> list[Any]:
+    from importlib.metadata import entry_points
+
+    try:
+        return list(entry_points(group=ENTRY_POINT_GROUP))
+    except Exception:  # noqa: BLE001 - broken metadata of another package: no plug-ins
+        return []
+
+
+def load_plugins() -> None:
+    """Import every installed plug-in (entry points of :data:`ENTRY_POINT_GROUP`) and this
+    stage's modules that register kinds, once (for listings: :func:`entries`)."""
+    global _PLUGINS_LOADED
+    if _PLUGINS_LOADED:
+        return
+    _PLUGINS_LOADED = True
+    for ep in _entry_points():
+        _load_entry_point(ep)
+    import pkgutil
+
+    import harness.policies as pkg
+
+    for mod in pkgutil.iter_modules(pkg.__path__):
+        _import_kind_module(mod.name)
+
+
+def _load_entry_point(ep) -> None:
+    if ":" in ep.value:  # a factory or class for a bare name
+        register_policy(ep.name, ep.load())
+    else:  # a module that registers its kind on import
+        importlib.import_module(ep.value)
+
+
+def _import_kind_module(prefix: str) -> None:
+    """This stage's module named ``prefix`` (it registers its kind on import), if any."""
+    if not prefix.isidentifier():
+        return
+    name = f"{__package__}.{prefix}"
+    try:
+        importlib.import_module(name)
+    except ModuleNotFoundError as exc:
+        if exc.name != name:  # the module exists but lacks something it needs: say so
+            raise
+
+
+def _find_kind(prefix: str) -> None:
+    """Make prefix ``prefix`` known if a plug-in or a module of this stage provides it."""
+    for ep in _entry_points():
+        if ep.name.lower() == prefix:
+            _load_entry_point(ep)
+    if prefix not in _KINDS:
+        _import_kind_module(prefix)
+
+
+def entries() -> list[Entry]:
+    """Every registered name and prefix (plug-ins loaded), sorted by name."""
+    load_plugins()
+    return sorted(_ENTRIES.values(), key=lambda e: (e.name, e.kind))
 
 
 def known_names(ctx: PolicyContext | None = None) -> list[str]:
     """Names and name patterns the registry resolves (for help and suggestions)."""
     ctx = ctx or PolicyContext()
-    _load_plugins()
-    out = list(REFERENCE_NAMES)
+    load_plugins()
+    out = [*REFERENCE_NAMES, *(n for n in _NAMES if n not in REFERENCE_NAMES)]
     for _prefix, (_f, lister) in sorted(_KINDS.items()):
         out += lister(ctx)
     return out
+
+
+def _unknown(name: str, ctx: PolicyContext) -> UnknownPolicy:
+    names = known_names(ctx)
+    close = difflib.get_close_matches(name.lower(), [n.lower() for n in names], n=3,
+                                      cutoff=0.5)
+    hint = f"; did you mean {', '.join(close)}?" if close else ""
+    return UnknownPolicy(f"unknown policy {name!r}{hint} (known: {', '.join(names)})")
+
+
+def validate_name(name: str) -> str:
+    """``name`` as the registry writes it (bare names lower-case), checked to be a registered
+    name or of a registered prefix, without building the policy.
+
+    Raises:
+        UnknownPolicy: no kind resolves it (the closest names suggested).
+    """
+    name = name.strip()
+    if name.lower() in _NAMES:
+        return name.lower()
+    prefix, sep, rest = name.partition(":")
+    if sep and rest:
+        key = prefix.lower()
+        if key not in _KINDS:
+            _find_kind(key)
+        if key in _KINDS:
+            return f"{key}:{rest}"
+    elif not sep:
+        load_plugins()  # a plug-in may register bare names
+        if name.lower() in _NAMES:
+            return name.lower()
+    raise _unknown(name, PolicyContext())
 
 
 def resolve(name: str, ctx: PolicyContext | None = None) -> Policy:
@@ -167,22 +341,11 @@ def resolve(name: str, ctx: PolicyContext | None = None) -> Policy:
         ValueError: the name is known but cannot play here (e.g. ``human`` without data).
     """
     ctx = ctx or PolicyContext()
-    name = name.strip()
-    low = name.lower()
-    pol = _builtin(low, ctx)
-    if pol is not None:
-        return pol
-    prefix, sep, rest = name.partition(":")
-    if sep:
-        if prefix.lower() not in _KINDS:
-            _load_plugins()
-        kind = _KINDS.get(prefix.lower())
-        if kind is not None:
-            return kind[0](rest, ctx)
-    names = known_names(ctx)
-    close = difflib.get_close_matches(low, [n.lower() for n in names], n=3, cutoff=0.5)
-    hint = f"; did you mean {', '.join(close)}?" if close else ""
-    raise UnknownPolicy(f"unknown policy {name!r}{hint} (known: {', '.join(names)})")
+    canonical = validate_name(name)
+    if canonical in _NAMES:
+        return _NAMES[canonical](ctx)
+    prefix, _, rest = canonical.partition(":")
+    return _KINDS[prefix][0](rest, ctx)
 
 
 def resolve_all(names, ctx: PolicyContext | None = None) -> list[Policy]:

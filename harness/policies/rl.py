@@ -220,7 +220,11 @@ def load_rl_agent(path, config: GameConfig = DEFAULT_CONFIG, name: str | None = 
     if stored and stored != weights_hash(d / WEIGHTS_FILE):
         raise ValueError(f"rl agent {d}: {WEIGHTS_FILE} does not match metadata.json "
                          "weights_sha256")
-    return RLPolicy(name or f"rl:{d}", net, MinMaxScaler.load(d / SCALER_FILE), meta, config)
+    pol = RLPolicy(name or f"rl:{d}", net, MinMaxScaler.load(d / SCALER_FILE), meta, config)
+    # what determines its play besides the code (a run's condition identity, the reference
+    # cache): the weights and the scaler
+    pol.identity = weights_hash(d / WEIGHTS_FILE) + ":" + weights_hash(d / SCALER_FILE)
+    return pol
 
 
 def _factory(rest: str, ctx: PolicyContext) -> RLPolicy:

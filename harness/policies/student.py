@@ -308,6 +308,12 @@ class StudentPolicy:
                  config: GameConfig = DEFAULT_CONFIG) -> None:
         self.model, self.name, self.params, self.config = model, name, params, config
 
+    @property
+    def identity(self) -> str:
+        """What determines its play besides the code: the network's and scaler's hash and
+        the controller's parameters (a run's condition identity and the reference cache)."""
+        return f"{self.model.hash}:{self.params}"
+
     def start(self, seats: Seats) -> StudentPlayer:
         """A controller per slot; every slot's first target is its speed at the start."""
         return StudentPlayer(self, seats.role_is_veh)

@@ -32,17 +32,15 @@ def from_records(rec: RunRecords
                  ) -> tuple[list[KeyframeResult], list[DecisionRecord], RunInfo]:
     """:func:`load_run` of a run directory already read (or held in memory by the run that
     wrote it: :meth:`harness.openloop.rundir.RunDir.records`)."""
-    manifest = rec.manifest
-    data = manifest.get("data") or {}
-    kf = manifest.get("keyframes")
-    planned = kf.get("count") if isinstance(kf, dict) else kf
+    m = rec.manifest
+    planned = m.keyframes.get("count")
     info: RunInfo = {
-        "data_name": str(data.get("name", "unknown")),
-        "synthetic": bool(data.get("synthetic", False)),
-        "data_hash": str(data.get("hash", "")),
-        "run_id": str(manifest.get("run_id", rec.path.name)),
+        "data_name": str(m.data.name),
+        "synthetic": m.synthetic,
+        "data_hash": str(m.data.hash),
+        "run_id": str(m.run_id or rec.path.name),
         "n_keyframes": len({r.keyframe_id for r in rec.results}),
-        "skipped": dict(manifest.get("skipped") or {}),
+        "skipped": dict(m.skipped),
     }
     if isinstance(planned, int):
         info["n_planned"] = planned
@@ -109,3 +107,27 @@ def load_runs(
     if not run_dirs:
         raise ValueError("no run directory given")
     return merge_runs(load_run(d) for d in run_dirs)
+
+
+def write_leaderboards(rec: RunRecords, *, keyframe_ids: set[str], agents: Iterable[str],
+                       skipped: dict[str, str], seed: int, include_incomplete: bool = False):
+    """Build the leaderboard of a run's committed records (only the run's keyframes and
+    agents, the human baseline always) and write ``leaderboard.{md,csv,json}`` and
+    ``report.html`` into its directory; returns the leaderboard."""
+    from harness.report import build_leaderboard
+    from harness.report.formats import to_csv, to_json, to_markdown
+    from harness.report.html import to_html
+
+    results, decisions, info = from_records(rec)
+    wanted = set(agents) | {"human"}  # the human baseline is every comparison's anchor
+    results = [r for r in results if r.keyframe_id in keyframe_ids and r.agent in wanted]
+    decisions = [d for d in decisions if d.keyframe_id in keyframe_ids and d.agent in wanted]
+    info["n_planned"] = len(keyframe_ids)
+    info["skipped"] = skipped
+    lb = build_leaderboard(results, decisions, run_info=info, seed=seed,
+                           include_incomplete=include_incomplete)
+    (rec.path / "leaderboard.md").write_text(to_markdown(lb))
+    (rec.path / "leaderboard.csv").write_text(to_csv(lb))
+    (rec.path / "leaderboard.json").write_text(to_json(lb))
+    (rec.path / "report.html").write_text(to_html(lb))
+    return lb

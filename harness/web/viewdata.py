@@ -27,14 +27,16 @@ import numpy as np
 from harness.data.dataset import Dataset
 from harness.data.summary import game_table
 from harness.game.episode import Assignment, play_sync
+from harness.openloop.manifest import Condition, read_manifest
 from harness.openloop.replay import LoggedDecisions, keyframe_trajectories
 from harness.openloop.rollout import (
     WINDOW,
     KeyframeBatch,
     OpenLoopData,
+    keyframe_batch,
     keyframe_games,
 )
-from harness.openloop.runner import keyframe_batch
+from harness.openloop.work import policy_context
 from harness.policies.llm import observation_contexts
 from harness.policies.reference import ReplayPolicy
 from harness.policies.registry import REFERENCE_NAMES, PolicyContext, resolve
@@ -65,9 +67,9 @@ class RunView:
     def __init__(self, run_dir: str | Path, data: OpenLoopData, predict, templates) -> None:
         self.path = Path(run_dir)
         self.results, self.decisions, self.info = load_run(self.path)
-        self.manifest = json.loads((self.path / "manifest.json").read_text("utf-8"))
+        self.manifest = read_manifest(self.path)
         self.data, self.predict, self.templates = data, predict, templates
-        want = self.manifest.get("data_hash")
+        want = self.manifest.data_hash
         self.data_matches = want is None or want == data.dataset.content_hash()
         self.by_key: dict[tuple[str, str], KeyframeResult] = {
             (r.agent, r.keyframe_id): r for r in self.results}
@@ -150,8 +152,7 @@ class RunView:
 
     def _policy(self, agent: str, keyframe_id: str):
         if agent in REFERENCE_NAMES and agent != "human":
-            return resolve(agent, PolicyContext(config=self.data.config,
-                                                dataset=self.data.dataset))
+            return resolve(agent, policy_context(self.data))  # the run's cadence too
         return LoggedDecisions.from_records(self.dec_by_key.get((agent, keyframe_id), []),
                                             agent, self.data.cadence.decision_interval)
 
@@ -220,7 +221,7 @@ class RunView:
         strategy = r.strategy
         tmpl_note = None
         if strategy:
-            want = (self.manifest.get("templates") or {}).get(strategy, {}).get("hash")
+            want = (self.manifest.conditions.get(agent) or Condition()).spec.get("template_hash")
             try:
                 have = self.templates.template_hash(strategy)
             except Exception as exc:  # noqa: BLE001 - shown, not raised

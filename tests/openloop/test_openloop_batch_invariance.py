@@ -10,8 +10,7 @@ import pytest
 from openloop_helpers import make_data
 
 from harness.norms.outcome_model import INVARIANT_BATCH, load_outcome_model
-from harness.openloop.rollout import play_keyframes
-from harness.openloop.runner import keyframe_batch
+from harness.openloop.rollout import keyframe_batch, play_keyframes
 from harness.openloop.session import make_predictor
 from harness.policies import HoldPolicy, resolve
 

@@ -7,7 +7,7 @@ import gc
 
 import pytest
 
-from harness.openloop.execute import frozen_heap
+from harness.openloop.runtime import frozen_heap
 
 
 def test_frozen_while_playing_then_given_back():

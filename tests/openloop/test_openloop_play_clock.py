@@ -1,5 +1,5 @@
 """The play clock (RunStats.play_started): rates are calls over play time, which starts once
-everything a run plays with is loaded (harness/openloop/execute.py, docs/decisions.md)."""
+everything a run plays with is loaded (harness/openloop/executors.py, docs/decisions.md)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import time
 import pytest
 from openloop_helpers import DEMO, NEEDS_DEMO
 
-from harness.openloop import execute
-from harness.openloop.runner import RunStats
+from harness.openloop import executors
+from harness.openloop.counters import RunStats
 
 
 def test_rates_are_over_play_time():
@@ -34,8 +34,8 @@ def test_play_starts_after_torch_is_loaded(tmp_path, monkeypatch, workers):
 
     monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
     order = []
-    real_threads, real_start = execute.set_torch_threads, RunStats.start_play
-    monkeypatch.setattr(execute, "set_torch_threads",
+    real_threads, real_start = executors.set_torch_threads, RunStats.start_play
+    monkeypatch.setattr(executors, "set_torch_threads",
                         lambda n=1: (order.append("torch"), real_threads(n))[1])
     monkeypatch.setattr(RunStats, "start_play",
                         lambda self: (order.append("play"), real_start(self))[1])

@@ -40,16 +40,6 @@ def local_ray(tmp_path_factory):
 
 
 def test_ray_backend_gives_the_results_of_one_process(tmp_path, local_ray, monkeypatch):
-    from harness.openloop import raybackend
-
-    tasks: list[int] = []
-    play = raybackend.play_ray
-
-    def counted(*a, **k):
-        tasks.append(play(*a, **k))
-        return tasks[-1]
-
-    monkeypatch.setattr(raybackend, "play_ray", counted)
     common = dict(models="mock-assertive", strategies="hsn",
                   references="human,hold", offline=True, data=DEMO / "data",
                   keyframes_file=DEMO / "keyframes.csv", quiet=True)
@@ -59,7 +49,8 @@ def test_ray_backend_gives_the_results_of_one_process(tmp_path, local_ray, monke
     monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "ray-cache"))
     on_ray = run(run_dir=tmp_path / "ray", backend="ray", workers=3, **common)
     assert local.exit_code == on_ray.exit_code == 0, (local.messages, on_ray.messages)
-    assert tasks == [3]  # human, hold, mock-assertive/hsn: one chunk each, three tasks
+    # human, hold, mock-assertive/hsn: one chunk each, three tasks
+    assert (local.executor, on_ray.executor) == ("this process", "3 Ray task(s)")
     assert run_records(on_ray.run_dir) == run_records(local.run_dir)
     assert len(run_records(local.run_dir)[0]) == 3 * 48
     s_local = json.loads((local.run_dir / "summary.json").read_text())
@@ -69,7 +60,7 @@ def test_ray_backend_gives_the_results_of_one_process(tmp_path, local_ray, monke
     # the same command resumes: nothing left to play, the same records
     again = run(run_dir=tmp_path / "ray", backend="ray", **common)
     assert again.exit_code == 0 and run_records(again.run_dir) == run_records(local.run_dir)
-    assert tasks == [3, 0]
+    assert again.executor is None  # nothing was left to play
 
 
 def test_ray_live_calls_one_writer_and_the_concurrency_limit(tmp_path, local_ray):

@@ -7,8 +7,7 @@ import asyncio
 import pytest
 from openloop_helpers import make_data
 
-from harness.openloop.runner import BudgetExceeded
-from harness.openloop.session import LLMSetup
+from harness.openloop.accounting import BudgetExceeded, LLMSetup
 from harness.prompts import load_registry, sample_context
 from harness.types import Completion, Usage
 

@@ -12,7 +12,8 @@ from typer.testing import CliRunner
 from harness.api import run
 from harness.openloop import shards
 from harness.openloop.config import ConfigError, make_config
-from harness.openloop.rundir import RunDirError, merge_run_dirs, read_run
+from harness.openloop.merge import merge_run_dirs
+from harness.openloop.rundir import RunDirError, read_run
 from harness.openloop.shards import parse_shard, shard_keyframes
 
 REPO = Path(__file__).resolve().parents[2]
@@ -91,7 +92,7 @@ def test_shards_combine_into_the_unsharded_run(tmp_path, monkeypatch):
     whole = _run(tmp_path, "whole", workers=1)
     parts = [_run(tmp_path, f"s{k}", shard=f"{k}/3", workers=1 + k % 2) for k in (1, 2, 3)]
     recs = [read_run(p) for p in parts]
-    assert all(r.manifest["shard"] == f"{k}/3" for k, r in zip((1, 2, 3), recs, strict=True))
+    assert all(r.manifest.shard == f"{k}/3" for k, r in zip((1, 2, 3), recs, strict=True))
     sizes = [len(r.results) for r in recs]
     assert all(0 < s < len(read_run(whole).results) for s in sizes)  # each plays a part
     merged_results = sorted(x for r in recs for x in _results(r))
@@ -104,15 +105,22 @@ def test_shards_combine_into_the_unsharded_run(tmp_path, monkeypatch):
     assert notes == []
     assert _results(read_run(out)) == _results(read_run(whole))
     assert _board([out]) == _board([whole])
-    _, notes = merge_run_dirs(parts[:2], tmp_path / "partial")
+    # an incomplete shard set is refused unless asked for (issue 26), then noted
+    with pytest.raises(RunDirError, match=r"shards 3/3 missing.*--allow-incomplete"):
+        merge_run_dirs(parts[:2], tmp_path / "partial")
+    assert not (tmp_path / "partial").exists()
+    _, notes = merge_run_dirs(parts[:2], tmp_path / "partial", allow_incomplete=True)
     assert notes and "3/3" in notes[0]
     with pytest.raises(RunDirError, match="not empty"):
         merge_run_dirs(parts, tmp_path / "merged")
+    with pytest.raises(RunDirError, match="given twice"):  # never with --allow-incomplete
+        merge_run_dirs([parts[0], parts[0], parts[1]], tmp_path / "twice",
+                       allow_incomplete=True)
     # a shard's directory never resumes as another shard or as the whole run
-    out = run(models="mock-assertive", strategies="hsn", references="human,hold",
-              offline=True, data=DEMO / "data", keyframes_file=DEMO / "keyframes.csv",
-              run_dir=parts[0], quiet=True, shard="2/3")
-    assert out.exit_code == 2 and "shard" in out.messages[0]
+    with pytest.raises(RunDirError, match="shard differs"):
+        run(models="mock-assertive", strategies="hsn", references="human,hold",
+            offline=True, data=DEMO / "data", keyframes_file=DEMO / "keyframes.csv",
+            run_dir=parts[0], quiet=True, shard="2/3")
 
 
 def _cli(*args):
@@ -144,8 +152,11 @@ def test_cli_shards_merge_into_the_unsharded_leaderboard(tmp_path, monkeypatch):
     assert "merged 2 run directories" in out and "note:" not in out
     assert _results(read_run(tmp_path / "merged")) == _results(read_run(tmp_path / "whole"))
     assert _board([tmp_path / "merged"]) == _board([tmp_path / "whole"])
-    # a missing shard is named; an existing output directory is refused in one line
+    # a missing shard is refused in one line naming it, merged with --allow-incomplete;
+    # an existing output directory is refused in one line
     code, out = _cli("merge", tmp_path / "s1", "--out", tmp_path / "half")
+    assert code == 2 and "2/2 missing" in out and "--allow-incomplete" in out
+    code, out = _cli("merge", tmp_path / "s1", "--out", tmp_path / "half", "--allow-incomplete")
     assert code == 0 and "note:" in out and "2/2" in out
     code, out = _cli("merge", tmp_path / "s1", tmp_path / "s2", "--out", tmp_path / "merged")
     assert code == 2 and "not empty" in out and "Traceback" not in out

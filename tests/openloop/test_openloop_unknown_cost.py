@@ -12,6 +12,7 @@ import pytest
 from rich.console import Console
 
 from harness.api import run
+from harness.commands.display import RichDisplay
 from harness.providers.fake_server import FakeServer
 
 REPO = Path(__file__).resolve().parents[2]
@@ -40,7 +41,7 @@ def test_an_unknown_price_stays_unknown_and_the_budget_says_so(tmp_path, monkeyp
                   data=DEMO / "data", keyframes_file=DEMO / "keyframes.csv", keyframes=3,
                   registry=reg, cassettes=tmp_path / "cas", run_dir=tmp_path / "run",
                   use_cache=False, workers=1, max_cost=1.0,
-                  console=Console(file=buf, width=80))
+                  display=RichDisplay(Console(file=buf, width=80)))
         assert srv.stats.requests > 0
     assert out.exit_code == 0, out.messages  # not stopped: the spend never reaches the budget
     warning = [ln for ln in buf.getvalue().splitlines() if "warning:" in ln]

@@ -8,19 +8,22 @@ import json
 import pytest
 from openloop_helpers import heuristic_predict, make_data, synthetic_keyframes, toy_manifest
 
+from harness.openloop.executors import InProcessExecutor, execute
+from harness.openloop.ledger import Ledger
 from harness.openloop.refcache import ReferenceCache
 from harness.openloop.rundir import RunDir, _lines, read_run, row
-from harness.openloop.runner import Runner
-from harness.policies import HoldPolicy, ReplayPolicy
+from harness.openloop.work import PlayerSpec
 
 
 def _play(data, kfs, path, cache):
     """Play human and hold into a fresh run directory; (units played, records())."""
     rd = RunDir(path, toy_manifest(data))
-    r = Runner(data, kfs, heuristic_predict, rd,
-               references=[ReplayPolicy(data.dataset), HoldPolicy()], reference_cache=cache)
-    units = r.plan_references()
-    r.run_references(units)
+    refs = ["human", "hold"]
+    ledger = Ledger(rd, kfs, references=refs,
+                    reference_cache=None if cache is None else ReferenceCache(cache, "k"))
+    units = ledger.units()
+    execute(InProcessExecutor(), PlayerSpec(data, None, refs, predictor=heuristic_predict),
+            ledger, chunks_in_flight=1)
     rd.close()
     return units, rd.records()
 
@@ -102,8 +105,9 @@ def test_resumed_directory_records_are_read_back(tmp_path):
     kfs = synthetic_keyframes(data, 14)
     _play(data, kfs[:8], tmp_path / "run", None)
     rd = RunDir(tmp_path / "run", toy_manifest(data))  # resumed: the first part is on disk
-    r = Runner(data, kfs, heuristic_predict, rd, references=[HoldPolicy()])
-    r.run_references()
+    ledger = Ledger(rd, kfs, references=["hold"])
+    execute(InProcessExecutor(), PlayerSpec(data, None, ["hold"], predictor=heuristic_predict),
+            ledger, chunks_in_flight=1)
     rd.close()
     rec, again = rd.records(), read_run(tmp_path / "run")
     assert rec.results == again.results and rec.decisions == again.decisions

@@ -10,7 +10,7 @@ from web_helpers import read_jsonl
 
 from harness.data import load_dataset
 from harness.openloop.replay import LoggedDecisions, keyframe_trajectories
-from harness.openloop.runner import keyframe_batch
+from harness.openloop.rollout import keyframe_batch
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,5 @@
-"""Runner and run directory: resume, kill-safety, failures, budget."""
+"""The ledger and the in-process executor over a run directory: resume, kill-safety,
+failures, budget, commits in plan order."""
 
 from __future__ import annotations
 
@@ -15,9 +16,11 @@ from openloop_helpers import (
     toy_manifest,
 )
 
+from harness.openloop.accounting import BudgetExceeded
+from harness.openloop.executors import InProcessExecutor, execute
+from harness.openloop.ledger import Ledger
 from harness.openloop.rundir import RunDir, RunDirError, read_jsonl
-from harness.openloop.runner import BudgetExceeded, LLMCondition, Runner
-from harness.policies import HoldPolicy, ReplayPolicy
+from harness.openloop.work import LLMCondition, PlayerSpec, UnitOutcome
 from harness.types import Choice, Decision
 
 
@@ -65,13 +68,13 @@ class Counter:
         return _DecidePolicy(cond.agent, decide)
 
 
-def _refs(data, names=("human", "hold")):
-    return [ReplayPolicy(data.dataset) if n == "human" else HoldPolicy() for n in names]
-
-
-def _runner(data, kfs, rd, counter, conds, **kw):
-    return Runner(data, kfs, heuristic_predict, rd, references=_refs(data),
-                  conditions=conds, policy_for=counter.policy, chunk_size=6, **kw)
+def _play(data, kfs, rd, make, conds, refs=("human", "hold"), chunk_size=6,
+          chunks_in_flight=4):
+    """Plan the ledger's units and play them in this process with ``make(cond)`` policies."""
+    ledger = Ledger(rd, kfs, references=list(refs), conditions=conds, chunk_size=chunk_size)
+    spec = PlayerSpec(data, None, list(refs), predictor=heuristic_predict)
+    execute(InProcessExecutor(llm_policy=make), spec, ledger, chunks_in_flight=chunks_in_flight)
+    return ledger
 
 
 def test_resume_repeats_no_call(tmp_path):
@@ -80,9 +83,7 @@ def test_resume_repeats_no_call(tmp_path):
     cond = [LLMCondition("m", "base", "replay")]
     c1 = Counter(speed=1.0)
     rd = RunDir(tmp_path / "run", toy_manifest(data))
-    r = _runner(data, kfs, rd, c1, cond)
-    r.run_references()
-    asyncio.run(r.run_conditions())
+    _play(data, kfs, rd, c1.policy, cond)
     rd.close()
     assert c1.calls > 0
     res = read_jsonl(tmp_path / "run" / "results.jsonl")
@@ -91,9 +92,7 @@ def test_resume_repeats_no_call(tmp_path):
 
     c2 = Counter(speed=1.0)
     rd2 = RunDir(tmp_path / "run", toy_manifest(data))
-    r2 = _runner(data, kfs, rd2, c2, cond)
-    r2.run_references()
-    asyncio.run(r2.run_conditions())
+    _play(data, kfs, rd2, c2.policy, cond)
     rd2.close()
     assert c2.calls == 0
     assert len(read_jsonl(tmp_path / "run" / "results.jsonl")) == 3 * len(kfs)
@@ -105,9 +104,7 @@ def test_truncated_tail_is_redone(tmp_path):
     kfs = synthetic_keyframes(data)
     cond = [LLMCondition("m", "base", "replay")]
     rd = RunDir(tmp_path / "run", toy_manifest(data))
-    r = _runner(data, kfs, rd, Counter(), cond)
-    r.run_references()
-    asyncio.run(r.run_conditions())
+    _play(data, kfs, rd, Counter().policy, cond)
     rd.close()
     path = tmp_path / "run" / "results.jsonl"
     text = path.read_text()
@@ -115,9 +112,7 @@ def test_truncated_tail_is_redone(tmp_path):
     with pytest.warns(UserWarning):
         rd2 = RunDir(tmp_path / "run", toy_manifest(data))
     c = Counter()
-    r2 = _runner(data, kfs, rd2, c, cond)
-    r2.run_references()
-    asyncio.run(r2.run_conditions())
+    _play(data, kfs, rd2, c.policy, cond)
     rd2.close()
     res = read_jsonl(path)
     keys = [(x["agent"], x["keyframe_id"]) for x in res]
@@ -134,12 +129,9 @@ def test_failing_condition_does_not_stop_others(tmp_path):
         return (bad if cond.model == "bad" else good).policy(cond)
 
     rd = RunDir(tmp_path / "run", toy_manifest(data))
-    r = Runner(data, kfs, heuristic_predict, rd, references=_refs(data, ["human"]),
-               conditions=[LLMCondition("bad", "base", "live"),
-                           LLMCondition("good", "base", "live")],
-               policy_for=make, chunk_size=4)
-    r.run_references()
-    asyncio.run(r.run_conditions())
+    r = _play(data, kfs, rd, make, [LLMCondition("bad", "base", "live"),
+                                     LLMCondition("good", "base", "live")],
+              refs=["human"], chunk_size=4)
     rd.close()
     assert "bad/base" in r.stats.failed and "provider down" in r.stats.failed["bad/base"]
     agents = {x["agent"] for x in read_jsonl(tmp_path / "run" / "results.jsonl")}
@@ -162,14 +154,14 @@ def test_budget_stop_keeps_finished_chunks(tmp_path):
         return _DecidePolicy(cond.agent, decide)
 
     rd = RunDir(tmp_path / "run", toy_manifest(data))
-    r = Runner(data, kfs, heuristic_predict, rd, references=[],
-               conditions=[LLMCondition("m", "base", "live")], policy_for=make,
-               chunk_size=4, chunks_in_flight=1)
-    asyncio.run(r.run_conditions())
+    r = _play(data, kfs, rd, make, [LLMCondition("m", "base", "live")], refs=[],
+              chunk_size=4, chunks_in_flight=1)
     rd.close()
-    assert "__budget__" in r.stats.failed
+    assert "--max-cost" in r.stats.budget_stop and not r.stats.failed
     n = len(read_jsonl(tmp_path / "run" / "results.jsonl"))
     assert 0 < n < len(kfs)
+    events = [e["event"] for e in read_jsonl(tmp_path / "run" / "events.jsonl")]
+    assert events == ["budget_stop"]
 
 
 def test_manifest_mismatch_refuses_resume(tmp_path):
@@ -183,11 +175,48 @@ def test_manifest_mismatch_refuses_resume(tmp_path):
 def test_human_baseline_is_deterministic():
     data = make_data()
     kfs = synthetic_keyframes(data)
-    from harness.openloop.rollout import play_human
-    from harness.openloop.runner import keyframe_batch
+    from harness.openloop.rollout import keyframe_batch, play_human
 
     kb = keyframe_batch(kfs, data.dataset.index_of)
     a, _ = play_human(data, kb)
     b, _ = play_human(data, kb)
     assert [x.collision_probability for x in a] == [x.collision_probability for x in b]
     assert np.all(np.isfinite([x.first_passage_probability for x in a]))
+
+
+def test_units_are_committed_in_plan_order_whatever_order_they_finish(tmp_path):
+    """The ledger buffers a unit that finishes early until the units before it are in: the
+    run directory's lines do not depend on the executor or on finishing order."""
+    data = make_data()
+    kfs = synthetic_keyframes(data, 12)
+    played = []
+    for name, order in (("forward", None), ("reversed", -1)):
+        rd = RunDir(tmp_path / name, toy_manifest(data))
+        ledger = Ledger(rd, kfs, references=["hold"], chunk_size=4)
+        from harness.openloop.work import UnitPlayer
+
+        player = UnitPlayer(PlayerSpec(data, None, ["hold"], predictor=heuristic_predict))
+        units = ledger.units()
+        outs = [(u, asyncio.run(player.play(u))) for u in units]
+        for u, out in outs[::order] if order else outs:
+            ledger.finish(u, out)
+        rd.close()
+        played.append((tmp_path / name / "results.jsonl").read_bytes())
+        played.append((tmp_path / name / "decisions.jsonl").read_bytes())
+    assert played[0] == played[2] and played[1] == played[3] and played[0]
+
+
+def test_a_stopped_condition_starts_no_new_unit_and_skips_count(tmp_path):
+    data = make_data()
+    kfs = synthetic_keyframes(data, 12)
+    rd = RunDir(tmp_path / "run", toy_manifest(data))
+    cond = LLMCondition("m", "base", "live")
+    ledger = Ledger(rd, kfs, conditions=[cond], chunk_size=4)
+    first, second, third = ledger.units()
+    assert [u.seq for u in (first, second, third)] == [0, 1, 2]
+    ledger.finish(second, UnitOutcome("error", message="boom"))  # arrives before the first
+    assert ledger.stopped(third) and not ledger.stats.failed  # not committed yet: in order
+    ledger.finish(third, None)  # skipped
+    ledger.finish(first, UnitOutcome("done"))
+    assert ledger.stats.failed == {"m/base": "boom"}
+    rd.close()

@@ -1,0 +1,107 @@
+"""The terminal display of ``harness run``: a rich implementation of
+:class:`harness.openloop.display.Display` (the library itself prints nothing)."""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+from typing import Any
+
+from harness.ui import progress_task
+
+
+class RichDisplay:
+    """Notes, long steps, the preflight table and the progress bars on ``console`` (stderr),
+    the leaderboard on stdout.
+
+    Args:
+        console: a rich console (:func:`harness.ui.console`).
+        quiet: only the run directory and warnings (no tables, no progress).
+    """
+
+    def __init__(self, console: Any = None, quiet: bool = False) -> None:
+        from harness.ui import console as make_console
+
+        self.err = console if console is not None else make_console(stderr=True)
+        self.quiet = quiet
+
+    def note(self, text: str) -> None:
+        from rich.markup import escape
+
+        if not self.quiet or text.startswith("run directory:"):
+            self.err.print(escape(text), highlight=False, soft_wrap=True)
+
+    def warn(self, text: str) -> None:
+        from rich.markup import escape
+
+        if text.startswith("data:"):  # the synthetic-data note of every run on such data
+            if not self.quiet:
+                self.err.print(f"[yellow]{escape(text)}[/]", soft_wrap=True)
+            return
+        self.err.print(f"[yellow]warning:[/] {escape(text)}", highlight=False, soft_wrap=True)
+
+    @contextlib.contextmanager
+    def task(self, description: str, unit: str = "") -> Iterator[Any]:
+        with progress_task(None if self.quiet else self.err, description, unit=unit) as update:
+            yield update
+
+    def preflight(self, plan: Any) -> None:
+        if self.quiet or not plan.preflight:
+            return
+        from rich.table import Table
+
+        table = Table(title="preflight", title_justify="left")
+        for col in ("model", "credentials", "cassette", "mode", "planned calls", "est. cost",
+                    "note"):
+            table.add_column(col)
+        for r in plan.preflight:
+            cost = "?" if r.estimated_cost_usd is None else f"${r.estimated_cost_usd:,.2f}"
+            style = {"skip": "yellow", "replay": "cyan", "live": "green"}[r.mode]
+            table.add_row(r.model, r.credentials, str(r.coverage), f"[{style}]{r.mode}[/]",
+                          f"{r.planned_calls:,}", cost, r.reason)
+        self.err.print(table)
+
+    @contextlib.contextmanager
+    def playing(self, plan: Any, ledger: Any) -> Iterator[None]:
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+        )
+
+        progress = Progress(TextColumn("{task.description:<28}"), BarColumn(),
+                            MofNCompleteColumn(), TimeElapsedColumn(),
+                            TextColumn("{task.fields[info]}"), console=self.err,
+                            disable=self.quiet)
+        stats = ledger.stats
+        tasks = {a: progress.add_task(a, total=len(ledger.planned[a]),
+                                      completed=stats.keyframes_done.get(a, 0), info="")
+                 for a in plan.agents}
+
+        def on_progress(st) -> None:
+            rate = f"{st.calls_per_s():.1f} calls/s"
+            for a, task in tasks.items():
+                c = st.per_agent.get(a)
+                info = ""
+                if c is not None:
+                    info = (f"{rate}  calls {c.calls}  retries {c.retries}  violations "
+                            f"{c.violations}  failed {c.failed}  "
+                            + ("$?" if c.cost_unknown else f"${c.cost_usd:.4f}"))
+                progress.update(task, completed=st.keyframes_done.get(a, 0), info=info)
+
+        ledger.on_progress = on_progress
+        with progress:
+            yield
+
+    def leaderboard(self, leaderboard: Any) -> None:
+        if self.quiet:
+            return
+        from harness.report.formats import to_rich_table
+        from harness.ui import console
+
+        shown = console(stderr=False)
+        if leaderboard.disclaimer:
+            shown.print(f"[bold yellow]!! {leaderboard.disclaimer}[/]")
+        shown.print(to_rich_table(leaderboard))

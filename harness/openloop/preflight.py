@@ -1,0 +1,115 @@
+"""The preflight of a run: per model, its credentials, cassette coverage, mode (live, replay
+or skip), planned calls and estimated cost, before any keyframe is played."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from harness.openloop.rollout import PAPER_CADENCE, Cadence
+
+
+@dataclass
+class PreflightRow:
+    """One model's line in the preflight table."""
+
+    model: str
+    credentials: str  # "present", "not needed" or "missing VAR"
+    coverage: int  # cassette exchanges recorded for this model and the selected templates
+    mode: str  # live | replay | skip
+    planned_calls: int
+    estimated_cost_usd: float | None
+    reason: str = ""
+    prompt_tokens: int = 0  # estimated per call (rendered sample prompt, ~4 characters a token)
+
+
+def estimate_cost(n_calls: int, prompt_tokens: int, completion_tokens: int,
+                  price_in_per_mtok: float | None, price_out_per_mtok: float | None
+                  ) -> float | None:
+    """Estimated USD for ``n_calls`` calls of the given token sizes; None without prices."""
+    if price_in_per_mtok is None or price_out_per_mtok is None:
+        return None
+    return n_calls * (prompt_tokens * price_in_per_mtok + completion_tokens * price_out_per_mtok
+                      ) / 1e6
+
+
+def preflight(specs, strategies: list[str], templates, *, cassette_dir: Path, offline: bool,
+              n_keyframes: int, cadence: Cadence = PAPER_CADENCE, sample_context=None,
+              cassettes=None) -> list[PreflightRow]:
+    """The preflight table: credentials, cassette coverage, mode, planned calls and cost.
+
+    ``cassettes`` (a :class:`~harness.providers.limits.LocalCassettes`) counts the coverage
+    from the cassettes the run then plays with (each file is read once).
+
+    A model runs ``live`` when its key is present (or it needs none and its endpoint answers)
+    and the run is not offline, ``replay`` when only its cassette can answer, and is skipped
+    otherwise. Planned calls are the keyframes times the cadence's decisions per keyframe
+    (:attr:`Cadence.n_decisions`) per strategy: the calls made when no simulated game ends
+    inside a keyframe's window (each game that does makes the calls of its decision points
+    before its end only).
+    """
+    from harness.providers.cassette import cassette_coverage
+    from harness.providers.check import endpoint_up
+
+    hashes = {s: templates.template_hash(s) for s in strategies}
+    planned = n_keyframes * cadence.n_decisions * len(strategies)
+    prompt_tokens = 0
+    if sample_context is not None:
+        for s in strategies:
+            text = "".join(m["content"] for m in templates.render(s, sample_context).messages)
+            prompt_tokens = max(prompt_tokens, len(text) // 4)
+    rows = []
+    for spec in specs:
+        cov = (cassettes.cassette(spec.name).coverage() if cassettes is not None
+               else cassette_coverage(cassette_dir, spec.name))
+        coverage = sum(cov.get(h, 0) for h in hashes.values())
+        names = spec.env_names()
+        if spec.deployments:
+            cred_ok, cred = _deployments_ready(spec, endpoint_up)
+        elif not names:
+            cred_ok, cred = endpoint_up(spec.api_base), "not needed"
+            if not cred_ok:
+                cred = "not needed (endpoint down)"
+        else:
+            missing = [n for n in names if not os.environ.get(n)]
+            cred_ok = not missing
+            cred = "present" if cred_ok else f"missing {', '.join(missing)}"
+        if cred_ok and not offline:
+            mode, reason = "live", ""
+        elif coverage > 0:
+            mode = "replay"
+            reason = "offline" if offline else f"{cred}; cassette only"
+        else:
+            mode = "skip"
+            reason = ("offline and no cassette" if offline else f"{cred} and no cassette")
+        price_in = price_out = None
+        if spec.prices is not None:
+            price_in, price_out = spec.prices.input, spec.prices.output
+        calls = 0 if mode == "skip" else planned
+        live_calls = max(calls - coverage, 0) if mode == "live" else 0
+        cost = estimate_cost(live_calls, prompt_tokens, 8, price_in, price_out)
+        if cost is None and mode != "live":
+            cost = 0.0
+        rows.append(PreflightRow(spec.name, cred, coverage, mode, calls, cost, reason,
+                                prompt_tokens))
+    return rows
+
+
+def _deployments_ready(spec, endpoint_up) -> tuple[bool, str]:
+    """A model with deployments is live when one of them has its variables set (and, when
+    keyless, answers): ``(ok, credentials column)``."""
+    from harness.providers.errors import MissingAPIKeyError
+    from harness.providers.routing import deployment_list
+
+    try:
+        usable, skipped = deployment_list(spec)
+    except MissingAPIKeyError as exc:
+        return False, f"missing {exc.env_var}"
+    keyless = [d for d in usable if d["litellm_params"]["api_key"] == "no-key"]
+    up = [d for d in keyless if endpoint_up(d["litellm_params"].get("api_base"))]
+    n = len(spec.deployments)
+    if keyless and not up and len(keyless) == len(usable):
+        return False, f"not needed ({n} deployments down)"
+    ready = len(usable) - len(keyless) + len(up)
+    return True, f"{ready} of {n} deployments ready"
