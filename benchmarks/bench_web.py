@@ -48,6 +48,7 @@ def _play(pages, n_games: int, records, seed: int = 0) -> None:
 
     for k, p in enumerate(pages):
         p.fill("#name", names[k])
+        p.check("#agree-record")
     while not all(done(k) for k in range(len(pages))):
         for k, p in enumerate(pages):
             phase = p.get_attribute("body", "data-phase")

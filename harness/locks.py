@@ -92,7 +92,8 @@ class DirLock:
         self.release()
 
     def __del__(self) -> None:  # a lock dropped without release() is released by the OS too
-        self.release()
+        with contextlib.suppress(Exception):  # at interpreter shutdown imports fail
+            self.release()
 
 
 @contextlib.contextmanager

@@ -123,6 +123,7 @@ def summary(
     t.add_column("statistic")
     t.add_column("value", justify="right")
     t.add_row("games", str(pop.n_games))
+    t.add_row("abandoned (counted, not analysed)", str(pop.n_abandoned))
     t.add_row("synthetic", "yes" if pop.synthetic else "no")
     t.add_row("duration (s)", f"{_fmt(pop.duration_mean_s, 2)} ± {_fmt(pop.duration_sd_s, 2)}")
     t.add_row("mean ped score", _fmt(pop.ped_score_mean, 2))

@@ -1,10 +1,12 @@
 """``harness play`` (the game in the browser) and ``harness view RUN_DIR`` (the run viewer).
 
-Both serve on 127.0.0.1 only (docs/web.md). Heavy imports happen inside the commands.
+Both serve on 127.0.0.1 by default; ``--host`` serves a lab with an access token (docs/web.md).
+Heavy imports happen inside the commands.
 """
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import typer
@@ -44,7 +46,12 @@ def play(
     seed: int = typer.Option(0, "--seed", help="seeds schedules, conditions and roles."),
     session: str | None = typer.Option(None, "--session", help="label written into every game "
                                        "(default: the protocol and group, or the start time)."),
-    port: int = typer.Option(8765, "--port", help="port on 127.0.0.1 (0 = any free port)."),
+    port: int = typer.Option(8765, "--port", help="port (0 = any free port)."),
+    host: str = typer.Option("127.0.0.1", "--host", help="address to serve on (default "
+                             "loopback only). Any other address is lab mode: other computers "
+                             "connect with the access token in the printed URL (docs/web.md)."),
+    allow_host: list[str] = typer.Option([], "--allow-host", help="lab mode: another name "
+                                         "the server is reached by (a DNS name); repeatable."),
     speed: float = typer.Option(1.0, "--speed", help="clock rate: simulated frames per 50 ms "
                                 "(1 = real time; >1 only for demos and tests)."),
     countdown: float = typer.Option(5.0, "--countdown", help="countdown before a game, s "
@@ -57,18 +64,21 @@ def play(
 ) -> None:
     """Serve the game: people play in the browser, the server simulates and records."""
     from harness.game import load_game_config
+    from harness.locks import DirectoryLocked
     from harness.paths import data_dir
-    from harness.policies.registry import PolicyContext, UnknownPolicy
+    from harness.policies.registry import PolicyContext, UnknownPolicy, resolve
     from harness.web.live import Timing
     from harness.web.modes import PairMode, PlayContext, SoloMode
     from harness.web.protocol import DEFAULT_CONSENT, PAIRING_TEXT, ProtocolMode, parse_agents
     from harness.web.recorder import DataRecorder
-    from harness.web.server import play_app, serve
 
     mode = choice("--mode", mode, MODES)
     role = choice("--role", role, ("ped", "veh", "random"))
     if speed <= 0 or min(countdown, feedback, break_s) < 0:
         _fail("--speed must be > 0 and --countdown/--feedback/--break >= 0")
+    if not 0 <= port <= 65535:
+        _fail(f"--port {port}: expected 0..65535")
+    # every option is checked before anything is written into the data directory
     try:
         config = load_game_config(game_config)
         texts = {}
@@ -78,23 +88,33 @@ def play(
                     texts[name] = path.read_text(encoding="utf-8").strip()
                 except OSError as exc:
                     raise ValueError(f"{path}: {exc.strerror}") from None
-        out = data or (data_dir() / "played")
+        agent_map = parse_agents(agents) if mode == "human-ai" and agents else None
+        if mode == "human-ai" and agent_map is None:
+            raise ValueError("--mode human-ai needs --agents (the four distilled agents, "
+                             "e.g. base=student:hum,scot=student:h1-2,ra=student:h1-4,"
+                             "hsn=student:h1-6)")
+        policies = PolicyContext(config=config)
+        for name in ([opponent] if mode == "solo" else []) + list((agent_map or {}).values()):
+            resolve(name, policies)
+    except (ValueError, UnknownPolicy) as exc:
+        _fail(str(exc))
+    out = data or (data_dir() / "played")
+    try:
         recorder = DataRecorder(out)
+    except (ValueError, DirectoryLocked) as exc:
+        _fail(str(exc))
+    except OSError as exc:
+        _fail(f"{out}: {exc.strerror or exc}")
+    try:
         timing = Timing(speed, countdown, feedback, break_s)
         if session is None and mode in ("human-human", "human-ai"):
             session = f"{mode}-g{group:02d}"
-        ctx = PlayContext(recorder, timing, config, PolicyContext(config=config),
-                          session or "", seed)
+        ctx = PlayContext(recorder, timing, config, policies, session or "", seed)
         if mode == "solo":
             m = SoloMode(ctx, opponent, role)
         elif mode == "pair":
             m = PairMode(ctx)
         else:
-            agent_map = parse_agents(agents) if mode == "human-ai" and agents else None
-            if mode == "human-ai" and agent_map is None:
-                raise ValueError("--mode human-ai needs --agents (the four distilled agents, "
-                                 "e.g. base=student:base,scot=student:scot,ra=student:ra,"
-                                 "hsn=student:hsn)")
             if consent is None:
                 typer.echo("warning: no --consent FILE: participants see a placeholder text",
                            err=True)
@@ -103,15 +123,33 @@ def play(
                              pairing_text=texts.get("pairing", PAIRING_TEXT), practice=practice)
     except (ValueError, UnknownPolicy) as exc:
         _fail(str(exc))
+    _serve_play(m, recorder, mode, host, port, tuple(allow_host))
+
+
+def _serve_play(m, recorder, mode: str, host: str, port: int, allow_host: tuple[str, ...]):
+    from harness.web.guard import is_default_host, new_token
+    from harness.web.server import play_app, serve
+
+    token = None if is_default_host(host) else new_token()
 
     def ready(url: str) -> None:
         typer.echo(f"harness play ({mode}) on {url} — recording to {recorder.path} "
                    f"({len(recorder.records)} games so far); Ctrl-C stops", err=True)
+        if token:
+            typer.echo("lab mode: every computer opens the URL above (it carries the access "
+                       "token; keep it among the experimenters). No QR code: no QR library "
+                       "is installed; type or paste the URL.", err=True)
+
+    def event(line: str) -> None:
+        typer.echo(f"[{time.strftime('%H:%M:%S')}] {line}", err=True)
 
     try:
-        serve(play_app(m), port, ready)
+        serve(play_app(m, on_event=event), port, ready, host=host, token=token,
+              allow_hosts=allow_host)
     except OSError as exc:
         _fail(str(exc))
+    finally:
+        recorder.close()
 
 
 def view(
@@ -128,6 +166,9 @@ def view(
     port: int = typer.Option(8766, "--port", help="port on 127.0.0.1 (0 = any free port)."),
 ) -> None:
     """Serve a read-only viewer of a run: leaderboard, keyframes, prompts, answers, games."""
+    from harness.web.server import one_torch_thread
+
+    one_torch_thread()  # before the outcome model runs (keyframe pages: one thread is faster)
     try:
         app, note = build_view_app(run_dir, data=data, games=games,
                                    outcome_model=outcome_model, templates=templates)
@@ -181,7 +222,6 @@ def build_view_app(run_dir: Path, *, data: Path | None = None, games: Path | Non
     from harness.prompts import load_registry
     from harness.report import build_leaderboard
     from harness.report.html import to_html
-    from harness.report.rundir import load_run
 
     manifest = json.loads((run_dir / "manifest.json").read_text("utf-8"))
     if data is None:
@@ -204,9 +244,13 @@ def build_view_app(run_dir: Path, *, data: Path | None = None, games: Path | Non
             cadence=Cadence.from_manifest(manifest))
     run = RunView(run_dir, open_loop_data, session.make_predictor(model),
                   load_registry(templates))
-    results, decisions, info = load_run(run_dir)
-    lb = build_leaderboard(results, decisions, run_info=info, n_resamples=2000)
-    run.set_leaderboard(lb)
-    report = to_html(lb, viewer_url=viewer_url)
+    report = None
+    if run.board_source == "recomputed":  # no leaderboard.json: an interrupted run
+        lb = build_leaderboard(run.results, run.decisions, run_info=run.info)
+        run.set_leaderboard(lb)
+        report = to_html(lb, viewer_url=viewer_url)
+    elif (run_dir / "report.html").exists():
+        report = (run_dir / "report.html").read_text("utf-8")
     return (view_app(run, games_view, report),
-            f"{len(results)} results of {len(run.facets()['agent'])} agents on {dataset.name}")
+            f"{len(run.results)} results of {len(run.facets()['agent'])} agents on "
+            f"{dataset.name}; leaderboard {run.board_source}")

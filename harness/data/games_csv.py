@@ -16,6 +16,34 @@ from harness.data.errors import DataFormatError, check_header, parse_number, rea
 
 #: Characters a game_id may not contain (frames.csv is read without csv quoting rules).
 GAME_ID_FORBIDDEN = ',"\r\n'
+#: Optional games.csv column flagging a game a player left (docs/data-format.md): ``1`` /
+#: ``true`` abandoned, ``0`` / ``false`` / empty (or no column) a complete game.
+ABANDONED = "abandoned"
+_TRUE, _FALSE = {"1", "true", "yes"}, {"", "0", "false", "no"}
+
+
+def abandoned_mask(meta: dict, n: int) -> np.ndarray:
+    """(n,) bool: the games flagged ``abandoned`` in games.csv (all False without the column).
+
+    Args:
+        meta: a data set's text columns (``Dataset.meta``).
+        n: the number of games.
+
+    Raises:
+        ValueError: a value other than 1/0/true/false/yes/no/empty (names the row and value).
+    """
+    col = meta.get(ABANDONED)
+    if col is None:
+        return np.zeros(n, dtype=bool)
+    out = np.zeros(n, dtype=bool)
+    for i, raw in enumerate(col.tolist()):
+        v = str(raw).strip().lower()
+        if v in _TRUE:
+            out[i] = True
+        elif v not in _FALSE:
+            raise ValueError(f"games.csv row {i + 1}, column {ABANDONED}: {raw!r} is not "
+                             "1/0/true/false (empty = not abandoned)")
+    return out
 
 
 class GamesTable:

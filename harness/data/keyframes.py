@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from harness.data.dataset import Dataset
+from harness.data.games_csv import abandoned_mask
 from harness.game import ACC, DEC, HOLD
 from harness.types import ROLES, KeyframeKind, Role
 
@@ -121,8 +122,8 @@ def _role_candidates(ds: Dataset, actions: np.ndarray, rng: np.random.Generator,
     return rows, kind
 
 
-def extract_candidates(ds: Dataset, seed: int = 0, *,
-                       min_run: int = CON_MIN_RUN) -> KeyframeCandidates:
+def extract_candidates(ds: Dataset, seed: int = 0, *, min_run: int = CON_MIN_RUN,
+                       include_abandoned: bool = False) -> KeyframeCandidates:
     """Every acc / dec transition and one constant-speed frame per long hold run (Methods 4.2).
 
     Args:
@@ -130,6 +131,9 @@ def extract_candidates(ds: Dataset, seed: int = 0, *,
         seed: seeds the choice of the frame inside each hold run.
         min_run: a hold run must be longer than this (20 frames = 1 s); the chosen frame is at
             least ``min_run`` frames into the run.
+        include_abandoned: keep the games flagged ``abandoned`` in games.csv (a player left:
+            their inputs are not a person's decisions); excluded by default. The candidates
+            of the other games are the same either way (the draws are made over all games).
     """
     rng = np.random.default_rng([int(seed), 0x4B46])
     all_rows, all_kind, all_role = [], [], []
@@ -145,6 +149,9 @@ def extract_candidates(ds: Dataset, seed: int = 0, *,
     rows, kind, role = rows[order], kind[order], role[order]
     game = ds.game_of_row()[rows] if len(rows) else np.zeros(0, np.int64)
     frame = ds.frame_index()[rows] if len(rows) else np.zeros(0, np.int64)
+    if not include_abandoned:
+        keep = ~abandoned_mask(ds.meta, len(ds))[game]
+        game, frame, role, kind = game[keep], frame[keep], role[keep], kind[keep]
     return KeyframeCandidates(game_id=ds.game_id[game], game_index=game, frame=frame,
                               role=role, kind=kind)
 

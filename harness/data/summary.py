@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from harness.data.dataset import FRAME_OPTIONAL, Dataset
+from harness.data.games_csv import abandoned_mask
 from harness.game import (
     CATEGORY_NAMES,
     DEFAULT_CONFIG,
@@ -47,6 +48,7 @@ class GameTable:
         duration_s: terminal frame x dt, s (the last recorded frame).
         category: ``C1``..``C7`` (Results 2.3), ``none`` for timeout / unfinished games.
         terminal_frame: last recorded frame index.
+        abandoned: the games flagged ``abandoned`` in games.csv (a player left mid-game).
     """
 
     game_id: np.ndarray
@@ -56,16 +58,18 @@ class GameTable:
     duration_s: np.ndarray
     category: np.ndarray
     terminal_frame: np.ndarray
+    abandoned: np.ndarray | None = None
 
     def rows(self) -> list[dict[str, Any]]:
         """One JSON-ready dict per game."""
+        ab = self.abandoned if self.abandoned is not None else np.zeros(len(self.game_id), bool)
         return [
             {"game_id": str(g), "outcome": str(o), "ped_score": round(float(p), 6),
              "veh_score": round(float(v), 6), "duration_s": round(float(d), 6),
-             "category": str(c)}
-            for g, o, p, v, d, c in zip(self.game_id, self.outcome, self.ped_score,
-                                        self.veh_score, self.duration_s, self.category,
-                                        strict=True)
+             "category": str(c), "abandoned": bool(a)}
+            for g, o, p, v, d, c, a in zip(self.game_id, self.outcome, self.ped_score,
+                                           self.veh_score, self.duration_s, self.category, ab,
+                                           strict=True)
         ]
 
 
@@ -80,6 +84,7 @@ def game_table(ds: Dataset, config: GameConfig = DEFAULT_CONFIG) -> GameTable:
         game_id=ds.game_id, outcome=outcome_names(codes),
         ped_score=np.asarray(sim.ped_score, float), veh_score=np.asarray(sim.veh_score, float),
         duration_s=term * config.dt, category=cat_names, terminal_frame=term,
+        abandoned=abandoned_mask(ds.meta, len(ds)),
     )
 
 
@@ -187,7 +192,9 @@ class PopulationSummary:
 
     Attributes:
         name, synthetic: from the data set (synthetic data is flagged in every report).
-        n_games: games.
+        n_games: games, abandoned ones included.
+        n_abandoned: games flagged ``abandoned`` (a player left); every statistic below is
+            over the other, complete games.
         outcome_shares, category_shares: fraction of games per outcome / category.
         duration_mean_s, duration_sd_s: mean and sample s.d. (ddof 1) of the duration, s.
         ped_score_mean, veh_score_mean: mean scores.
@@ -205,6 +212,7 @@ class PopulationSummary:
     ped_score_mean: float
     veh_score_mean: float
     tests: dict[str, ChiSquareResult | None] = field(default_factory=dict)
+    n_abandoned: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
@@ -224,21 +232,24 @@ def population_summary(ds: Dataset, config: GameConfig = DEFAULT_CONFIG,
     """Outcome and category shares, duration, mean scores and the chi-square tests of
     Methods 4.1 (position and speed against outcome, chi2(4); orientation, chi2(2))."""
     t = table if table is not None else game_table(ds, config)
-    n = len(ds)
+    ab = t.abandoned if t.abandoned is not None else abandoned_mask(ds.meta, len(ds))
+    keep = ~ab  # abandoned games are counted, not analysed
+    n = int(keep.sum())
     tests: dict[str, ChiSquareResult | None] = {}
     for factor in ("position", "speed", "orientation"):
         lv = condition_levels(ds, factor)
-        tests[factor] = None if lv is None else contingency_test(lv, t.outcome, factor)
-    dur = t.duration_s
+        tests[factor] = None if lv is None else contingency_test(lv[keep], t.outcome[keep],
+                                                                 factor)
+    dur = t.duration_s[keep]
     return PopulationSummary(
-        name=ds.name, synthetic=bool(ds.synthetic), n_games=n,
-        outcome_shares=_shares(t.outcome, OUTCOME_CLASSES),
-        category_shares=_shares(t.category, CATEGORY_NAMES),
+        name=ds.name, synthetic=bool(ds.synthetic), n_games=len(ds),
+        outcome_shares=_shares(t.outcome[keep], OUTCOME_CLASSES),
+        category_shares=_shares(t.category[keep], CATEGORY_NAMES),
         duration_mean_s=float(dur.mean()) if n else float("nan"),
         duration_sd_s=float(dur.std(ddof=1)) if n > 1 else float("nan"),
-        ped_score_mean=float(t.ped_score.mean()) if n else float("nan"),
-        veh_score_mean=float(t.veh_score.mean()) if n else float("nan"),
-        tests=tests,
+        ped_score_mean=float(t.ped_score[keep].mean()) if n else float("nan"),
+        veh_score_mean=float(t.veh_score[keep].mean()) if n else float("nan"),
+        tests=tests, n_abandoned=int(ab.sum()),
     )
 
 

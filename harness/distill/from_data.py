@@ -25,6 +25,7 @@ import re
 import numpy as np
 
 from harness.data.dataset import Dataset
+from harness.data.games_csv import abandoned_mask
 from harness.data.keyframes import KINDS, extract_candidates, keyframe_id
 from harness.distill.dataset import DistillDataError, DistillDataset
 from harness.game import DEFAULT_CONFIG, GameConfig, category_codes, category_names
@@ -60,8 +61,8 @@ def parse_categories(spec: str) -> tuple[str, tuple[int, ...] | None]:
 
 
 def dataset_from_data(ds: Dataset, categories: str = "all", *, seed: int = 0,
-                      horizon: int = TARGET_HORIZON,
-                      config: GameConfig = DEFAULT_CONFIG) -> DistillDataset:
+                      horizon: int = TARGET_HORIZON, config: GameConfig = DEFAULT_CONFIG,
+                      include_abandoned: bool = False) -> DistillDataset:
     """The keyframe decisions of the games of ``categories``, with their targets.
 
     Args:
@@ -69,6 +70,8 @@ def dataset_from_data(ds: Dataset, categories: str = "all", *, seed: int = 0,
         categories: see :func:`parse_categories`.
         seed: keyframe seed (picks the frame inside each hold run; ``harness run``'s default 0).
         horizon: frames from a decision to the speed taken as its target.
+        include_abandoned: use games flagged ``abandoned`` in games.csv too (a player left:
+            their remaining inputs are no decisions); excluded by default.
 
     Raises:
         DistillDataError: no game of the data set falls in the selection.
@@ -77,10 +80,13 @@ def dataset_from_data(ds: Dataset, categories: str = "all", *, seed: int = 0,
     sim = ds.simulate(config)
     cat = category_codes(sim.outcome, sim.ped_score, sim.veh_score, config)
     chosen = np.ones(len(ds), bool) if codes is None else np.isin(cat, codes)
+    abandoned = abandoned_mask(ds.meta, len(ds))
+    if not include_abandoned:
+        chosen &= ~abandoned
     if not chosen.any():
         raise DistillDataError(f"data set {ds.name!r}: no game in {name} "
                                f"(categories present: {sorted(set(category_names(cat)))})")
-    cands = extract_candidates(ds, seed)
+    cands = extract_candidates(ds, seed, include_abandoned=include_abandoned)
     keep = chosen[cands.game_index]
     g = cands.game_index[keep]
     f = cands.frame[keep]
@@ -104,6 +110,7 @@ def dataset_from_data(ds: Dataset, categories: str = "all", *, seed: int = 0,
         "target": f"own recorded speed {horizon} frames ({horizon * config.dt:g} s) after the "
                   "decision (the terminal frame's if the game ends sooner)",
         "n_games_selected": int(chosen.sum()),
+        "n_abandoned_excluded": 0 if include_abandoned else int(abandoned.sum()),
         "kinds": {k: int(np.count_nonzero(cands.kind[keep] == i)) for i, k in enumerate(KINDS)},
     }
     return DistillDataset(windows, wf, veh, cur, tgt, gid, kid, np.zeros(g.size, np.int64),

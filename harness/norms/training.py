@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from harness.data.games_csv import abandoned_mask
 from harness.game import COLLISION, PED_FIRST, VEH_FIRST, category_codes
 from harness.norms.entropy import (
     DT,
@@ -106,11 +107,13 @@ def train_outcome_model(dataset, epochs: int = 25, thin: int = 1, seed: int = SE
                         val_frac: float = 0.2, batch_size: int = 256, lr: float = 1e-3,
                         threads: int | None = None,
                         on_step: Callable[[int, int, int, float], None] | None = None,
-                        states=None, deterministic: bool = True):
+                        states=None, deterministic: bool = True,
+                        include_abandoned: bool = False):
     """Train the outcome model on a :class:`harness.data.Dataset` (Supp. Note 6.3).
 
     Args:
-        dataset: the games (timeouts are excluded).
+        dataset: the games (timeouts are excluded, and games flagged ``abandoned`` in
+            games.csv unless ``include_abandoned``).
         epochs: passes over the training windows (paper: 25).
         thin: keep every k-th frame of each training game as a window end (1 = all).
         seed: seeds the split, shuffling, initialisation and dropout (paper: 42).
@@ -121,6 +124,7 @@ def train_outcome_model(dataset, epochs: int = 25, thin: int = 1, seed: int = SE
         deterministic: ``torch.use_deterministic_algorithms(True)`` during training (the
             previous setting is restored afterwards). On CPU it costs nothing measurable
             (benchmarks/bench_outcome.py).
+        include_abandoned: train on abandoned games too (docs/data-format.md).
 
     Returns:
         ``(OutcomeModel, TrainResult)``; the model's metadata holds split, metrics, v_mean and
@@ -140,7 +144,7 @@ def train_outcome_model(dataset, epochs: int = 25, thin: int = 1, seed: int = SE
     torch.use_deterministic_algorithms(bool(deterministic))
     try:
         net, res_parts = _fit(torch, nn, OutcomeNet, dataset, epochs, thin, seed, val_frac,
-                              batch_size, lr, on_step, states)
+                              batch_size, lr, on_step, states, include_abandoned)
     finally:
         deterministic_used = torch.are_deterministic_algorithms_enabled()
         torch.use_deterministic_algorithms(was_det)
@@ -159,10 +163,13 @@ def train_outcome_model(dataset, epochs: int = 25, thin: int = 1, seed: int = SE
 
 
 def _fit(torch, nn, OutcomeNet, dataset, epochs, thin, seed, val_frac, batch_size, lr, on_step,
-         states):
+         states, include_abandoned=False):
     sim = dataset.simulate()
     labels_game = outcome_labels(sim.outcome)
-    train_g, held_g = split_games(dataset.game_id, labels_game >= 0, seed, val_frac)
+    eligible = labels_game >= 0
+    if not include_abandoned:  # a player left: the rest of the game is not a person's play
+        eligible &= ~abandoned_mask(dataset.meta, len(dataset))
+    train_g, held_g = split_games(dataset.game_id, eligible, seed, val_frac)
     if train_g.size == 0:
         raise ValueError(f"data set {dataset.name!r}: no game with a ped_first / veh_first / "
                          f"collision outcome to train on")

@@ -123,7 +123,8 @@ def _layout(config: GameConfig) -> dict[str, Any]:
     return {"ped": {"v_max": p.v_max, "dest": p.destination, "w": p.hitbox_w, "h": p.hitbox_h},
             "veh": {"v_max": v.v_max, "dest": v.destination, "w": v.hitbox_w, "h": v.hitbox_h},
             "conflict": [config.collision_x, config.collision_y], "dt": config.dt,
-            "r_ini": config.r_ini, "r_first": config.r_first}
+            "r_ini": config.r_ini, "r_first": config.r_first, "k": config.k,
+            "c_max": config.c_max}
 
 
 def feedback(role: str, outcome: str, ped_score: float, veh_score: float, change_frames: int,
@@ -172,11 +173,15 @@ async def play_live(spec: GameSpec, timing: Timing, config: GameConfig = DEFAULT
     period = config.dt / timing.speed
     t0 = time.monotonic()
     deadline = loop.time()
+    away = 0  # frames in which a person's page was disconnected (their keys: released)
     while True:
         acks = []
+        gone = False
         for ext, (_e, person) in zip(exts, seats, strict=True):
             ext.values[:] = person.action()
             acks.append(person.seq)
+            gone = gone or not getattr(person, "is_connected", True)
+        away += gone
         if await ep.step():
             break
         g = ep.game
@@ -200,7 +205,8 @@ async def play_live(spec: GameSpec, timing: Timing, config: GameConfig = DEFAULT
     ps, vs = float(res.ped_score[0]), float(res.veh_score[0])
     meta = dict(spec.meta)
     meta.update({"outcome": outcome, "ped_score": f"{ps:.6f}", "veh_score": f"{vs:.6f}",
-                 "orientation": spec.orientation})
+                 "orientation": spec.orientation, "abandoned": "1" if away else "0",
+                 "disconnected_frames": str(away)})
     rec = GameRecord(spec.game_id, (x0, y0, pv0, vv0), res.ped_actions[0].astype(np.int8),
                      res.veh_actions[0].astype(np.int8), res.states[0], meta)
     chg = {"ped": int(res.ped_change_frames[0]), "veh": int(res.veh_change_frames[0])}

@@ -80,6 +80,34 @@ class PlayContext:
         return (c.ped_x0, c.veh_y0, c.ped_v0, c.veh_v0), pos, spd
 
 
+RECORDING_NOTICE = ("Your games (every key you press, frame by frame) and the name you type "
+                    "are recorded in a research data set.")
+
+
+def game_facts(config: GameConfig = DEFAULT_CONFIG) -> dict[str, Any]:
+    """What a first-time player is told, from the game's constants: the endowment and the
+    first-passage reward (Table S4: 50, 50), the speed-change cost rate and cap (eq. S2,
+    Table S4: 50/3 points per second of key holding, at most 50), the collision penalties
+    (Table S4: -150 pedestrian, -100 vehicle) and the time limit (the harness's
+    ``max_duration_s`` cap, docs/decisions.md); roles are drawn at random."""
+    return {"facts": {"r_ini": config.r_ini, "r_first": config.r_first,
+                      "cost_per_s": round(config.k, 2), "cost_max": config.c_max,
+                      "penalty": {"ped": config.ped.collision_penalty,
+                                  "veh": config.veh.collision_penalty},
+                      "time_limit_s": config.max_duration_s},
+            "recording": RECORDING_NOTICE}
+
+
+CONSENT_NEEDED = "Please tick the box to agree that your games are recorded."
+
+
+def consented(person: Person, msg: dict[str, Any]) -> bool:
+    """Free play records games too: the page's start must carry ``consent: true`` once."""
+    if msg.get("consent") is True:
+        person.info["consent"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    return bool(person.info.get("consent"))
+
+
 def clean_name(raw: Any, fallback: str) -> str:
     """A player label safe for the data set: letters, digits, ``-_.``; at most 32 chars."""
     s = re.sub(r"[^A-Za-z0-9_.-]+", "-", str(raw or "")).strip("-")[:32]
@@ -131,6 +159,11 @@ class Mode:
         """For ``/api/status``."""
         return {"mode": self.kind, "games_recorded": len(self.ctx.recorder.records)}
 
+    def holds(self, person: Person) -> bool:
+        """Whether the mode still needs this person after their page closed (a game in
+        progress, a registered participant); others are forgotten (:meth:`Hub.release`)."""
+        return False
+
 
 class SoloMode(Mode):
     """A person against one registered policy, game after game.
@@ -149,10 +182,16 @@ class SoloMode(Mode):
         self.opponent, self.role = opponent, role
         self.playing: set[str] = set()
 
-    def home(self, person: Person, last: dict[str, Any] | None = None) -> dict[str, Any]:
+    def home(self, person: Person, last: dict[str, Any] | None = None,
+             error: str = "") -> dict[str, Any]:
         return {"screen": "home", "mode": self.kind, "opponent": self.opponent,
-                "role": self.role, "name": person.pid, "last": last,
-                "button": "Start a game" if last is None else "Play again"}
+                "role": self.role, "name": person.pid, "last": last, "error": error,
+                "consented": bool(person.info.get("consent")),
+                "button": "Start a game" if last is None else "Play again",
+                **game_facts(self.ctx.config)}
+
+    def holds(self, person: Person) -> bool:
+        return person.token in self.playing
 
     def on_connect(self, person: Person, created: bool) -> None:
         if created:
@@ -161,6 +200,9 @@ class SoloMode(Mode):
     def on_message(self, person: Person, msg: dict[str, Any]) -> None:
         if msg.get("t") == "start" and person.token not in self.playing:
             person.pid = clean_name(msg.get("name"), person.pid or f"guest-{person.token[:4]}")
+            if not consented(person, msg):
+                person.show(self.home(person, person.screen.get("last"), CONSENT_NEEDED))
+                return
             self.playing.add(person.token)
             self.spawn(self._play(person))
 
@@ -178,7 +220,8 @@ class SoloMode(Mode):
                                   "ped_player": players["ped"], "veh_player": players["veh"],
                                   "mode": "solo", "session": ctx.session, "opponent": "policy",
                                   f"{other}_policy": self.opponent,
-                                  "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")},
+                                  "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                                  "consented_at": person.info.get("consent", "")},
                             title=f"You are the {ROLE_NAMES[role]}")
             out = await ctx.play(spec, seed=int(ctx.rng.integers(2**31)))
             fb = person.screen.get("feedback", {})
@@ -198,9 +241,14 @@ class PairMode(Mode):
         self.waiting: list[Person] = []
         self.busy: set[str] = set()
 
-    def lobby(self, person: Person, last: dict[str, Any] | None = None) -> dict[str, Any]:
+    def lobby(self, person: Person, last: dict[str, Any] | None = None,
+              error: str = "") -> dict[str, Any]:
         return {"screen": "home", "mode": self.kind, "name": person.pid, "last": last,
-                "button": "Find a partner"}
+                "error": error, "consented": bool(person.info.get("consent")),
+                "button": "Find a partner", **game_facts(self.ctx.config)}
+
+    def holds(self, person: Person) -> bool:
+        return person.token in self.busy
 
     def on_connect(self, person: Person, created: bool) -> None:
         if created:
@@ -210,6 +258,9 @@ class PairMode(Mode):
         if msg.get("t") != "start" or person.token in self.busy or person in self.waiting:
             return
         person.pid = clean_name(msg.get("name"), person.pid or f"guest-{person.token[:4]}")
+        if not consented(person, msg):
+            person.show(self.lobby(person, person.screen.get("last"), CONSENT_NEEDED))
+            return
         self.waiting = [p for p in self.waiting if p.is_connected]
         if self.waiting:
             other = self.waiting.pop(0)
@@ -242,4 +293,5 @@ class PairMode(Mode):
             self.busy -= {a.token, b.token}
 
 
-__all__ = ["Mode", "PairMode", "PlayContext", "ROLE_NAMES", "SoloMode", "clean_name"]
+__all__ = ["Mode", "PairMode", "PlayContext", "RECORDING_NOTICE", "ROLE_NAMES", "SoloMode",
+           "clean_name", "consented", "game_facts"]

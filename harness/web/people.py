@@ -17,6 +17,8 @@ from harness.web.live import key_action
 
 #: Frames queued to a slow page before older ones are dropped.
 QUEUE_LIMIT = 64
+#: Seconds a disconnected person the mode does not hold is kept for a reload.
+GRACE_S = 60.0
 
 
 class Person:
@@ -100,12 +102,45 @@ class Person:
         """Whether a page is attached."""
         return self._queue is not None
 
+    @property
+    def label(self) -> str:
+        """How the console names this person: the participant id or name, else a new page."""
+        return self.pid or f"new page {self.token[:4]}"
+
 
 class Hub:
-    """Every person the server knows, by token."""
+    """Every person the server knows, by token.
 
-    def __init__(self) -> None:
+    A person who leaves is forgotten ``grace_s`` after the page closed unless their page came
+    back or the mode still holds them (a registered participant, a game in progress), so
+    thousands of short connections leave nothing behind.
+    """
+
+    def __init__(self, grace_s: float = GRACE_S) -> None:
         self.people: dict[str, Person] = {}
+        self.grace_s = float(grace_s)
+
+    @property
+    def n_connected(self) -> int:
+        """Pages attached now."""
+        return sum(p.is_connected for p in self.people.values())
+
+    def release(self, person: Person, holds) -> None:
+        """A page closed: forget its person after the grace period unless ``holds(person)``
+        (re-checked then) or the page came back."""
+        def drop() -> None:
+            if person.is_connected or self.people.get(person.token) is not person:
+                return
+            if holds(person):
+                loop.call_later(self.grace_s, drop)
+                return
+            del self.people[person.token]
+
+        loop = asyncio.get_running_loop()
+        if self.grace_s <= 0:
+            drop()
+        else:
+            loop.call_later(self.grace_s, drop)
 
     def get_or_create(self, token: str | None) -> tuple[Person, bool]:
         """The person of ``token`` (``created`` False), or a new one with a new token."""
@@ -117,4 +152,4 @@ class Hub:
         return p, True
 
 
-__all__ = ["Hub", "Person", "QUEUE_LIMIT"]
+__all__ = ["GRACE_S", "Hub", "Person", "QUEUE_LIMIT"]

@@ -34,7 +34,7 @@ from harness.policies.registry import resolve
 from harness.population.protocol import build_schedule, participant_id
 from harness.population.robot import ROBOT_TYPES, robot_player_id
 from harness.web.live import GameSpec
-from harness.web.modes import ROLE_NAMES, Mode, PlayContext
+from harness.web.modes import ROLE_NAMES, Mode, PlayContext, game_facts
 from harness.web.people import Person
 
 PROTOCOLS = ("human-human", "human-ai")
@@ -214,7 +214,7 @@ class ProtocolMode(Mode):
         return {"screen": "register", "protocol": self.protocol, "group": self.group,
                 "members": [{"member": m, "id": self.participant_id(m)} for m in free],
                 "genders": list(GENDERS), "age_groups": list(AGE_GROUPS),
-                "consent": self.consent, "error": error}
+                "consent": self.consent, "error": error, **game_facts(self.ctx.config)}
 
     def _wait_screen(self, text: str) -> dict[str, Any]:
         return {"screen": "wait", "text": text}
@@ -222,6 +222,9 @@ class ProtocolMode(Mode):
     def on_connect(self, person: Person, created: bool) -> None:
         if created:
             person.show(self._register_screen())
+
+    def holds(self, person: Person) -> bool:
+        return any(p is person for p in self.members.values())
 
     def on_message(self, person: Person, msg: dict[str, Any]) -> None:
         kind = msg.get("t")
@@ -355,7 +358,7 @@ class ProtocolMode(Mode):
             p.show({"screen": "instructions", "pairing": self.pairing_text,
                     "trials": len(self.trials), "left": n_left, "blocks": self.n_blocks,
                     "break_s": ctx.timing.break_s, "roles": ROLE_NAMES,
-                    "id": p.pid})
+                    "id": p.pid, **game_facts(ctx.config)})
         await self._ready_event.wait()
         if not any(rec.has_game(g.game_id) for t in self.trials for g in t.games):
             await self._practice()
@@ -398,8 +401,18 @@ def parse_agents(spec: str) -> dict[str, str]:
     """``base=student:a,scot=student:b,...`` (or four names in the paper's strategy order)
     into strategy label -> policy name."""
     parts = [p.strip() for p in spec.split(",") if p.strip()]
-    if all("=" in p for p in parts):
-        return {k.strip(): v.strip() for k, v in (p.split("=", 1) for p in parts)}
+    if parts and all("=" in p for p in parts):
+        out = {k.strip(): v.strip() for k, v in (p.split("=", 1) for p in parts)}
+        wrong = sorted(set(out) - set(AGENT_STRATEGIES))
+        missing = [k for k in AGENT_STRATEGIES if k not in out]
+        if wrong or missing:
+            what = (f"unknown label(s) {', '.join(wrong)}" if wrong
+                    else f"missing {', '.join(missing)}")
+            raise ValueError(f"--agents {spec!r}: {what}; give the four agents "
+                             f"{', '.join(k + '=NAME' for k in AGENT_STRATEGIES)}")
+        if any(not v for v in out.values()):
+            raise ValueError(f"--agents {spec!r}: an agent without a policy name")
+        return {k: out[k] for k in AGENT_STRATEGIES}
     if any("=" in p for p in parts):
         raise ValueError(f"--agents {spec!r}: give every agent as label=name, or none")
     if len(parts) != len(AGENT_STRATEGIES):

@@ -34,6 +34,7 @@ from harness import __version__
 from harness.data.dataset import FRAME_COLUMNS, FRAME_OPTIONAL, GAME_COLUMNS
 from harness.data.io import FRAMES_FILE, GAMES_FILE, INFO_FILE, STATE_FORMAT
 from harness.game import ACTION_NAMES
+from harness.locks import DirLock
 
 JOURNAL_DIR = ".journal"
 PARTICIPANTS_FILE = "participants.csv"
@@ -42,7 +43,8 @@ PARTICIPANTS_FILE = "participants.csv"
 GAME_META: tuple[str, ...] = (
     "position_condition", "speed_condition", "orientation", "ped_player", "veh_player", "trial",
     "mode", "session", "group", "block", "opponent", "ped_policy", "veh_policy", "robot_type",
-    "agent_strategy", "outcome", "ped_score", "veh_score", "started_at",
+    "agent_strategy", "pairing", "outcome", "ped_score", "veh_score", "started_at",
+    "abandoned", "disconnected_frames", "consented_at",
 )
 PARTICIPANT_COLUMNS: tuple[str, ...] = (
     "participant_id", "protocol", "group", "member", "gender", "age_group", "age", "cohort",
@@ -147,6 +149,8 @@ class DataRecorder:
 
     Raises:
         ValueError: the directory holds a data set that ``harness play`` did not write.
+        harness.locks.DirectoryLocked: another process records into this directory (one
+            writer per data directory; the lock is released however that process ends).
     """
 
     def __init__(self, path: str | Path, *, name: str | None = None) -> None:
@@ -156,6 +160,16 @@ class DataRecorder:
         if has_data and not self.journal.is_dir():
             raise ValueError(f"{self.path}: holds a data set that harness play did not record "
                              "(no .journal/); choose a new or empty directory")
+        # one writer per data directory: a second server is refused before it writes anything
+        # (the OS releases the lock however this process ends, kill -9 included)
+        self._dirlock = DirLock(self.path, "data directory")
+        try:
+            self._open(name)
+        except BaseException:
+            self._dirlock.release()
+            raise
+
+    def _open(self, name: str | None) -> None:
         self.journal.mkdir(parents=True, exist_ok=True)
         self._lock = threading.Lock()
         self.records: list[GameRecord] = []
@@ -180,6 +194,16 @@ class DataRecorder:
                      "generator": f"harness play {__version__}"})
         _atomic_write(info_path, json.dumps(info, indent=2, sort_keys=True) + "\n")
         self.rebuild()
+
+    def close(self) -> None:
+        """Release the data directory (idempotent; process exit releases it too)."""
+        self._dirlock.release()
+
+    def __enter__(self) -> DataRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     # -- games ------------------------------------------------------------------------------
 
@@ -225,10 +249,15 @@ class DataRecorder:
             return {row["participant_id"]: dict(row) for row in csv.DictReader(fh)}
 
     def register(self, row: dict[str, Any]) -> None:
-        """Add or update a participant (participants.csv rewritten atomically)."""
+        """Add or update a participant (participants.csv rewritten atomically); the first
+        ``consented_at`` of a participant is kept."""
         with self._lock:
             pid = str(row["participant_id"])
-            self.participants[pid] = {c: str(row.get(c, "")) for c in PARTICIPANT_COLUMNS}
+            new = {c: str(row.get(c, "")) for c in PARTICIPANT_COLUMNS}
+            first = self.participants.get(pid, {}).get("consented_at")
+            if first:  # registering again (a new page) keeps the first consent's time
+                new["consented_at"] = first
+            self.participants[pid] = new
             lines = [",".join(PARTICIPANT_COLUMNS)]
             for p in self.participants.values():
                 lines.append(",".join(_csv_text(p.get(c, "")) for c in PARTICIPANT_COLUMNS))

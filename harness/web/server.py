@@ -1,5 +1,6 @@
 """The web servers: ``harness play`` (pages, one WebSocket per page) and ``harness view``
-(read-only JSON for the viewer page), Starlette on uvicorn, on 127.0.0.1 only.
+(read-only JSON for the viewer page), Starlette on uvicorn, on 127.0.0.1 by default; another
+``--host`` serves a lab, with an access token (:mod:`harness.web.guard`, docs/web.md).
 
 Messages of the play socket (JSON objects, ``t`` = type):
 
@@ -30,11 +31,13 @@ from starlette.routing import Mount, Route, WebSocketRoute
 from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
+from harness.web.guard import DEFAULT_HOST, TOKEN_PARAM, Guard, is_loopback
+from harness.web.messages import CLOSE_POLICY, MAX_MESSAGE, BadMessage, parse_message
 from harness.web.modes import Mode
 from harness.web.people import Hub
 
 STATIC = Path(__file__).resolve().parent / "static"
-HOST = "127.0.0.1"  # never another interface: the server has no authentication
+HOST = DEFAULT_HOST  # loopback by default; --host serves a lab (token, docs/web.md)
 log = logging.getLogger("harness.web")
 
 
@@ -43,9 +46,17 @@ def _no_cache(resp):
     return resp
 
 
-def play_app(mode: Mode) -> Starlette:
-    """The ``harness play`` application for one mode."""
-    hub = Hub()
+def play_app(mode: Mode, hub: Hub | None = None, on_event=None) -> Starlette:
+    """The ``harness play`` application for one mode.
+
+    Args:
+        mode: the play mode.
+        hub: the people (default: a new :class:`Hub`).
+        on_event: called with one line whenever a page connects or leaves (the console's
+            "who is connected"); default: logged.
+    """
+    hub = hub if hub is not None else Hub()
+    tell = on_event or (lambda line: log.info("%s", line))
 
     async def index(request: Request):
         return _no_cache(FileResponse(STATIC / "play.html"))
@@ -53,50 +64,34 @@ def play_app(mode: Mode) -> Starlette:
     async def status(request: Request):
         return JSONResponse(mode.status())
 
-    async def writer(ws: WebSocket, queue: asyncio.Queue[str]) -> None:
-        while True:
-            text = await queue.get()
-            await ws.send_text(text)
-
     async def play_socket(ws: WebSocket) -> None:
         await ws.accept()
+        peer = "%s:%s" % (ws.client or ("?", 0))
         try:
-            hello = json.loads(await asyncio.wait_for(ws.receive_text(), 30))
-        except (TimeoutError, json.JSONDecodeError, WebSocketDisconnect, KeyError):
+            hello = parse_message(await asyncio.wait_for(ws.receive(), 30))
+            if hello["t"] != "hello":
+                raise BadMessage(f"expected hello first, got {hello['t']!r}")
+        except (TimeoutError, BadMessage) as exc:
+            code = getattr(exc, "code", CLOSE_POLICY)
+            log.warning("closing %s: %s", peer, str(exc) or "no hello within 30 s")
             with contextlib.suppress(Exception):
-                await ws.close()
+                await ws.close(code)
             return
-        token = hello.get("token") if isinstance(hello, dict) else None
-        person, created = hub.get_or_create(token if isinstance(token, str) else None)
+        except (WebSocketDisconnect, RuntimeError):
+            return
+        person, created = hub.get_or_create(hello.get("token"))
         await ws.send_text(json.dumps({"t": "hello", "token": person.token, "mode": mode.kind}))
         queue = person.attach()
         mode.on_connect(person, created)
-        out = asyncio.get_running_loop().create_task(writer(ws, queue))
+        tell(f"connected: {peer} ({person.label}) - {hub.n_connected} page(s) connected")
+        out = asyncio.get_running_loop().create_task(_writer(ws, queue, peer))
         try:
-            while True:
-                raw = await ws.receive_text()
-                try:
-                    msg = json.loads(raw)
-                except json.JSONDecodeError:
-                    continue
-                if not isinstance(msg, dict):
-                    continue
-                kind = msg.get("t")
-                if kind == "keys":
-                    try:
-                        person.keys(bool(msg.get("acc")), bool(msg.get("dec")),
-                                    int(msg.get("seq", 0)))
-                    except (TypeError, ValueError):
-                        continue
-                elif kind == "ping":
-                    person.send({"t": "pong", "ts": msg.get("ts")})
-                else:
-                    mode.on_message(person, msg)
-        except (WebSocketDisconnect, RuntimeError):
-            pass
+            await _receive_loop(ws, person, mode, peer)
         finally:
             person.detach(queue)
             out.cancel()
+            hub.release(person, mode.holds)
+            tell(f"left: {peer} ({person.label}) - {hub.n_connected} page(s) connected")
 
     @contextlib.asynccontextmanager
     async def lifespan(app):
@@ -110,6 +105,43 @@ def play_app(mode: Mode) -> Starlette:
         Route("/", index), Route("/api/status", status), WebSocketRoute("/ws", play_socket),
         Mount("/static", StaticFiles(directory=STATIC), name="static"),
     ], lifespan=lifespan)
+
+
+async def _writer(ws: WebSocket, queue: asyncio.Queue[str], peer: str) -> None:
+    """Send the person's queued messages; the first failure is logged once and ends it."""
+    while True:
+        text = await queue.get()
+        try:
+            await ws.send_text(text)
+        except Exception as exc:  # noqa: BLE001 - the connection is gone; the reader ends it
+            log.info("sending to %s failed (%s); the connection is closed",
+                     peer, type(exc).__name__)
+            return
+
+
+async def _receive_loop(ws: WebSocket, person, mode: Mode, peer: str) -> None:
+    """Read and dispatch messages until the page leaves or sends a bad message."""
+    while True:
+        try:
+            frame = await ws.receive()
+        except (WebSocketDisconnect, RuntimeError):
+            return
+        if frame["type"] == "websocket.disconnect":
+            return
+        try:
+            msg = parse_message(frame)
+        except BadMessage as exc:
+            log.warning("closing %s (%s): %s", peer, person.label, exc)
+            with contextlib.suppress(Exception):
+                await ws.close(exc.code)
+            return
+        kind = msg["t"]
+        if kind == "keys":
+            person.keys(msg.get("acc", False), msg.get("dec", False), msg.get("seq", 0))
+        elif kind == "ping":
+            person.send({"t": "pong", "ts": msg.get("ts")})
+        elif kind != "hello":
+            mode.on_message(person, msg)
 
 
 def view_app(run=None, games=None, report_html: str | None = None) -> Starlette:
@@ -136,13 +168,16 @@ def view_app(run=None, games=None, report_html: str | None = None) -> Starlette:
                         "synthetic": bool(run.data.dataset.synthetic)}
         if games is not None:
             d["games"] = {"name": games.name, "total": len(games),
-                          "synthetic": bool(games.synthetic)}
+                          "synthetic": bool(games.synthetic), "note": games.synthetic_note}
         return JSONResponse(d)
 
     async def leaderboard(request: Request):
         if run is None:
             return _err(404, "no run directory")
-        return JSONResponse(await asyncio.to_thread(run.leaderboard))
+        try:
+            return JSONResponse(run.leaderboard())
+        except KeyError as exc:
+            return _err(404, str(exc.args[0]))
 
     def _int(request: Request, key: str, default: int) -> int:
         try:
@@ -179,7 +214,8 @@ def view_app(run=None, games=None, report_html: str | None = None) -> Starlette:
         if games is None:
             return _err(404, "no games directory")
         try:
-            return JSONResponse(games.game(request.query_params.get("game_id", "")))
+            return JSONResponse(await asyncio.to_thread(
+                games.game, request.query_params.get("game_id", "")))
         except KeyError as exc:
             return _err(404, str(exc.args[0]))
 
@@ -196,20 +232,21 @@ def view_app(run=None, games=None, report_html: str | None = None) -> Starlette:
     ])
 
 
-def bind(port: int = 0) -> socket.socket:
-    """A listening socket on 127.0.0.1 (port 0 = a free one), TCP_NODELAY set.
+def bind(port: int = 0, host: str = HOST) -> socket.socket:
+    """A listening socket on ``host`` (port 0 = a free one), TCP_NODELAY set.
 
     Raises:
-        OSError: the port is taken (the message names it).
+        OSError: the address cannot be bound (the message names it).
     """
-    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     try:
-        sock.bind((HOST, port))
+        sock.bind((host, port))
     except OSError as exc:
         sock.close()
-        raise OSError(f"cannot listen on {HOST}:{port}: {exc.strerror}") from None
+        raise OSError(f"cannot listen on {host}:{port}: {exc.strerror}") from None
     sock.listen(64)
     sock.set_inheritable(True)
     return sock
@@ -219,34 +256,108 @@ def _config(app):
     import uvicorn
 
     return uvicorn.Config(app, log_level="warning", lifespan="on", ws="websockets-sansio",
-                          ws_ping_interval=20.0, ws_ping_timeout=20.0)
+                          ws_ping_interval=20.0, ws_ping_timeout=20.0,
+                          ws_max_size=MAX_MESSAGE * 4)
 
 
-def serve(app, port: int = 0, on_ready=None) -> None:
-    """Serve ``app`` on 127.0.0.1 in this thread until interrupted."""
+def one_torch_thread() -> None:
+    """torch at one thread in the servers: a policy's forward pass per 50-ms frame is tiny,
+    and intra-op threads only contend with the event loop on a loaded machine (issue 25:
+    an ``rl:base`` frame 11.6 ms CPU with two threads, 1.2 ms with one)."""
+    try:
+        import torch
+    except ImportError:  # pragma: no cover - torch is a dependency
+        return
+    torch.set_num_threads(1)
+
+
+class _Once(logging.Filter):
+    """Let asyncio's "socket.send() raised exception." through once per server."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.seen = False
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if "socket.send() raised exception" not in record.getMessage():
+            return True
+        if self.seen:
+            return False
+        self.seen = True
+        return True
+
+
+def guarded(app, host: str, port: int, token: str | None = None,
+            allow_hosts: tuple[str, ...] = ()) -> Guard:
+    """``app`` behind the Host / Origin / token checks (:mod:`harness.web.guard`)."""
+    return Guard(app, served_names(host, allow_hosts), port, token)
+
+
+def served_names(host: str, allow_hosts: tuple[str, ...] = ()) -> set[str]:
+    """The Host names the server answers to: the bound address (and ``localhost`` on
+    loopback); for a wildcard address, also this machine's name and addresses."""
+    names = {host, *allow_hosts}
+    if is_loopback(host):
+        names |= {"localhost"} if host != "::1" else {"localhost", "::1"}
+    if host in ("0.0.0.0", "::"):
+        names |= {"127.0.0.1", "localhost", socket.gethostname(), socket.getfqdn()}
+        names.add(primary_address())
+    return {n for n in names if n}
+
+
+def primary_address() -> str:
+    """This machine's address on its default route (no packet is sent), or 127.0.0.1."""
+    with contextlib.suppress(OSError), socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.connect(("192.0.2.1", 9))  # TEST-NET-1: routing only
+        return s.getsockname()[0]
+    return "127.0.0.1"
+
+
+def public_url(host: str, port: int, token: str | None) -> str:
+    """The address people open (with ``?k=TOKEN`` in lab mode)."""
+    shown = primary_address() if host in ("0.0.0.0", "::") else host
+    shown = f"[{shown}]" if ":" in shown else shown
+    return f"http://{shown}:{port}/" + (f"?{TOKEN_PARAM}={token}" if token else "")
+
+
+def serve(app, port: int = 0, on_ready=None, *, host: str = HOST, token: str | None = None,
+          allow_hosts: tuple[str, ...] = ()) -> None:
+    """Serve ``app`` on ``host`` in this thread until interrupted (torch at one thread)."""
     import uvicorn
 
-    sock = bind(port)
-    server = uvicorn.Server(_config(app))
+    one_torch_thread()
+    logging.getLogger("asyncio").addFilter(_Once())
+    sock = bind(port, host)
+    real = sock.getsockname()[1]
+    server = uvicorn.Server(_config(guarded(app, host, real, token, allow_hosts)))
     if on_ready is not None:
-        on_ready(f"http://{HOST}:{sock.getsockname()[1]}/")
+        on_ready(public_url(host, real, token))
     server.run(sockets=[sock])
 
 
 class ServerThread:
     """A server running in a background thread (tests, benchmarks); :meth:`stop` ends it.
 
+    Args:
+        app: the application (served behind :class:`~harness.web.guard.Guard`).
+        port: 0 = a free one.
+        host: the address (default 127.0.0.1).
+        token: lab mode's access token (``None``: none).
+
     Attributes:
-        url: ``http://127.0.0.1:PORT/``.
+        url: ``http://HOST:PORT/`` (with ``?k=TOKEN`` when there is a token).
     """
 
-    def __init__(self, app, port: int = 0, timeout_s: float = 20.0) -> None:
+    def __init__(self, app, port: int = 0, timeout_s: float = 20.0, *, host: str = HOST,
+                 token: str | None = None) -> None:
         import uvicorn
 
-        self._sock = bind(port)
+        self._sock = bind(port, host)
         self.port = self._sock.getsockname()[1]
-        self.url = f"http://{HOST}:{self.port}/"
-        self._server = uvicorn.Server(_config(app))
+        self.host = host
+        self.url = public_url(host, self.port, token)
+        self.base = f"http://{host}:{self.port}/"
+        self._server = uvicorn.Server(_config(guarded(app, host, self.port, token)))
         self._thread = threading.Thread(target=self._server.run,
                                          kwargs={"sockets": [self._sock]}, daemon=True)
         self._thread.start()
@@ -272,4 +383,5 @@ class ServerThread:
         self.stop()
 
 
-__all__ = ["HOST", "STATIC", "ServerThread", "bind", "play_app", "serve", "view_app"]
+__all__ = ["HOST", "STATIC", "ServerThread", "bind", "guarded", "one_torch_thread", "play_app",
+           "public_url", "serve", "served_names", "view_app"]

@@ -8,8 +8,8 @@
   continuation, the per-frame outcome probabilities of both, and per decision the snapshot,
   the prompt (re-rendered with :mod:`harness.prompts` from the context the agent saw), the raw
   answer, the parsed target and its violation, with p̄C / p̄F of the agent and the human;
-* recorded games (a closed-loop tournament's, or people's from ``harness play``) replayed the
-  same way from a data-set directory.
+* recorded games of a data-set directory (people's from ``harness play``, synthetic ones)
+  replayed from their recorded inputs (a tournament's: :mod:`harness.web.tournament_view`).
 
 Nothing here writes to the run directory.
 """
@@ -25,7 +25,9 @@ from typing import Any
 import numpy as np
 
 from harness.data.dataset import Dataset
+from harness.data.games_csv import abandoned_mask
 from harness.data.summary import game_table
+from harness.game import ACTION_NAMES
 from harness.game.episode import Assignment, play_sync
 from harness.openloop.replay import LoggedDecisions, keyframe_trajectories
 from harness.openloop.rollout import (
@@ -77,24 +79,34 @@ class RunView:
         for v in self.dec_by_key.values():
             v.sort(key=lambda d: d.decision_index)
         self._board: dict[str, Any] | None = None
+        self.board_source = "recomputed"
+        board = self.path / "leaderboard.json"
+        if board.exists():  # the run's own leaderboard, as the run wrote it (not recomputed)
+            try:
+                self._board = json.loads(board.read_text("utf-8"))
+                self.board_source = "read from leaderboard.json"
+            except json.JSONDecodeError as exc:
+                raise ValueError(f"{board}: not valid JSON ({exc})") from None
+            self._board["source"] = self.board_source
 
     # -- leaderboard ------------------------------------------------------------------------
 
     def set_leaderboard(self, lb) -> None:
-        """Use an already built :class:`~harness.report.Leaderboard`."""
+        """Use an already built :class:`~harness.report.Leaderboard` (a run that wrote none:
+        built with the run's defaults, 10,000 resamples, and labelled recomputed)."""
         from harness.report.formats import to_json
 
         self._board = json.loads(to_json(lb))
+        self._board["source"] = self.board_source = "recomputed (the run wrote no leaderboard)"
 
-    def leaderboard(self, n_resamples: int = 2000) -> dict[str, Any]:
-        """The leaderboard as the report's JSON (cached)."""
+    def leaderboard(self) -> dict[str, Any]:
+        """The leaderboard as the report's JSON: the run's own ``leaderboard.json``.
+
+        Raises:
+            KeyError: the run wrote none and none was set.
+        """
         if self._board is None:
-            from harness.report import build_leaderboard
-            from harness.report.formats import to_json
-
-            lb = build_leaderboard(self.results, self.decisions, run_info=self.info,
-                                   n_resamples=n_resamples)
-            self._board = json.loads(to_json(lb))
+            raise KeyError("the run wrote no leaderboard.json")
         return self._board
 
     # -- keyframe list ----------------------------------------------------------------------
@@ -273,111 +285,66 @@ class GamesView:
         self.ds, self.config = dataset, config or DEFAULT_CONFIG
         self.table = game_table(dataset, self.config)
         self.name, self.synthetic = dataset.name, bool(dataset.synthetic)
+        self.abandoned = abandoned_mask(dataset.meta, len(dataset))
 
     def __len__(self) -> int:
         return len(self.ds)
 
+    @property
+    def synthetic_note(self) -> str | None:
+        """The page's label for a synthetic data set (``None`` for people's games)."""
+        if not self.synthetic:
+            return None
+        return (f"SYNTHETIC: {self.name} is a synthetic data set (simulated participants); "
+                "these games describe the simulation, not people.")
+
     def games(self, offset: int = 0, limit: int = PAGE_LIMIT) -> dict[str, Any]:
-        """A page of the games with outcome, scores, players."""
+        """A page of the games with outcome, scores, players, the abandoned flag."""
         ds, t = self.ds, self.table
+        offset = max(0, int(offset))
         rows = []
-        for i in range(max(0, offset), min(len(ds), max(0, offset) + max(1, min(limit, 1000)))):
+        for i in range(offset, min(len(ds), offset + max(1, min(int(limit), 1000)))):
             rows.append({"game_id": str(ds.game_id[i]), "outcome": str(t.outcome[i]),
                          "ped_score": _f(t.ped_score[i], 2), "veh_score": _f(t.veh_score[i], 2),
                          "duration_s": _f(t.duration_s[i], 2), "category": str(t.category[i]),
+                         "abandoned": bool(self.abandoned[i]), "synthetic": self.synthetic,
                          **{k: str(ds.meta[k][i]) for k in ("ped_player", "veh_player", "mode")
                             if k in ds.meta}})
-        return {"name": ds.name, "synthetic": bool(ds.synthetic), "total": len(ds),
-                "offset": offset, "rows": rows}
+        return {"name": ds.name, "synthetic": self.synthetic, "note": self.synthetic_note,
+                "total": len(ds), "offset": offset, "rows": rows}
 
     def game(self, game_id: str) -> dict[str, Any]:
-        """One game's states frame by frame, as re-simulated from its inputs."""
+        """One game replayed from its recorded inputs: the states the simulator computes from
+        them, frame by frame, with the inputs; ``identical`` says whether they equal the
+        recorded states (``frames.csv``'s ``%.6f``) where the data set records them."""
         ds = self.ds
         i = ds.index_of(game_id)
-        st = ds.states(self.config)[ds.frames_of(i)]
+        rows = ds.frames_of(i)
+        st = ds.states(self.config)[rows]
+        rec = {k: v[rows] for k, v in ds.recorded.items()}
+        identical, note = None, None
+        if set(rec) >= {"ped_x", "ped_v", "veh_y", "veh_v"}:
+            recorded = np.stack([rec["ped_x"], rec["ped_v"], rec["veh_y"], rec["veh_v"]], 1)
+            diff = float(np.abs(recorded - st).max()) if len(st) else 0.0
+            identical = diff <= 1e-4  # the recorded %.6f states (verify's tolerance)
+            if not identical:
+                note = (f"the replay of the recorded inputs differs from the recorded states "
+                        f"by up to {diff:.4g}: harness data verify reports this game")
         t = self.table
+        names = ACTION_NAMES
+        pa = [names[int(a)] for a in ds.ped_action[rows]]
+        va = [names[int(a)] for a in ds.veh_action[rows]]
         return {"game_id": game_id, "initial": [float(ds.ped_x0[i]), float(ds.veh_y0[i]),
                                                float(ds.ped_v0[i]), float(ds.veh_v0[i])],
                 "orientation": str(ds.meta["orientation"][i]) if "orientation" in ds.meta
                 and ds.meta["orientation"][i] else "horizontal",
-                "states": np.round(st, 6).tolist(), "outcome": str(t.outcome[i]),
+                "states": np.round(st, 6).tolist(), "ped_action": pa, "veh_action": va,
+                "identical": identical, "note": note, "synthetic": self.synthetic,
+                "abandoned": bool(self.abandoned[i]), "outcome": str(t.outcome[i]),
                 "ped_score": _f(t.ped_score[i], 2), "veh_score": _f(t.veh_score[i], 2),
                 "meta": {k: str(v[i]) for k, v in ds.meta.items()}}
 
 
-
-
-class TournamentView:
-    """A closed-loop tournament's ``games.csv`` (one row per game: ``ped, veh, game, ped_x0,
-    veh_y0, ped_v0, veh_v0, outcome, ped_score, veh_score, terminal_frame``) replayed by playing
-    the two named policies again from the game's initial state.
-
-    Deterministic policies (robots, ``hold``, students) reproduce the game exactly; the page
-    says when a replay's outcome or scores differ from the recorded ones (a stochastic policy,
-    or one that cannot be resolved here, e.g. an LLM without its provider set-up).
-    """
-
-    def __init__(self, path: str | Path, config=None) -> None:
-        import csv
-
-        from harness.game import DEFAULT_CONFIG
-
-        self.path, self.config = Path(path), config or DEFAULT_CONFIG
-        with (self.path / "games.csv").open(newline="", encoding="utf-8") as fh:
-            self.rows = [r for r in csv.DictReader(fh) if r.get("terminal_frame")]
-        for r in self.rows:
-            r["game_id"] = f"{r['ped']}|{r['veh']}|{r['game']}"
-        self.index = {r["game_id"]: r for r in self.rows}
-        self.name = f"tournament {self.path.name}"
-        self.synthetic = False
-
-    def __len__(self) -> int:
-        return len(self.rows)
-
-    def games(self, offset: int = 0, limit: int = PAGE_LIMIT) -> dict[str, Any]:
-        """A page of the games."""
-        page = self.rows[max(0, offset):max(0, offset) + max(1, min(limit, 1000))]
-        cfg = self.config
-        rows = [{"game_id": r["game_id"], "outcome": r["outcome"],
-                 "ped_score": _f(r["ped_score"], 2), "veh_score": _f(r["veh_score"], 2),
-                 "duration_s": _f(int(r["terminal_frame"]) * cfg.dt, 2), "category": "",
-                 "ped_player": r["ped"], "veh_player": r["veh"]} for r in page]
-        return {"name": self.name, "synthetic": False, "total": len(self.rows),
-                "offset": offset, "rows": rows}
-
-    def game(self, game_id: str) -> dict[str, Any]:
-        """One game replayed frame by frame (``note`` says whether it matches the record)."""
-        from harness.game import BatchGame
-        from harness.game.episode import GameBatch, pairing
-        from harness.game.scoring import OUTCOME_NAMES, RUNNING
-
-        r = self.index.get(game_id)
-        if r is None:
-            raise KeyError(f"unknown game {game_id!r}")
-        init = [float(r[k]) for k in ("ped_x0", "veh_y0", "ped_v0", "veh_v0")]
-        note = None
-        try:
-            ctx = PolicyContext(config=self.config)
-            ped, veh = resolve(r["ped"], ctx), resolve(r["veh"], ctx)
-            batch = GameBatch.from_initial(*[[v] for v in init], game_id=[game_id])
-            ep = play_sync(batch, pairing(ped, veh, 1), config=self.config, record=True)
-            states = ep.states[0]
-            code = int(ep.outcome[0])
-            out = OUTCOME_NAMES[code] if code != RUNNING else "timeout"
-            ps, vs = float(ep.ped_score[0]), float(ep.veh_score[0])
-            if out != r["outcome"] or abs(ps - float(r["ped_score"])) > 1e-3 \
-                    or abs(vs - float(r["veh_score"])) > 1e-3:
-                note = (f"the replay ends {out} ({ps:.2f} / {vs:.2f}), the tournament recorded "
-                        f"{r['outcome']} ({float(r['ped_score']):.2f} / "
-                        f"{float(r['veh_score']):.2f}): a policy is stochastic")
-        except Exception as exc:  # noqa: BLE001 - shown on the page
-            g = BatchGame([init[0]], [init[1]], [init[2]], [init[3]], self.config, record=True)
-            states = g.trajectory()[:, 0]
-            note = f"cannot replay: {exc}"
-        return {"game_id": game_id, "initial": init, "orientation": "horizontal",
-                "states": np.round(states, 6).tolist(), "outcome": r["outcome"],
-                "ped_score": _f(r["ped_score"], 2), "veh_score": _f(r["veh_score"], 2),
-                "meta": {"ped_player": r["ped"], "veh_player": r["veh"]}, "note": note}
-
-
 __all__ = ["GamesView", "PAGE_LIMIT", "RunView", "TournamentView"]
+
+from harness.web.tournament_view import TournamentView  # noqa: E402 - re-exported

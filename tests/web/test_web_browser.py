@@ -41,6 +41,10 @@ def test_a_whole_game_with_key_presses_re_simulates_and_scores_as_shown(tmp_path
     page = pages.new()
     page.goto(srv.url)
     page.fill("#name", "tester")
+    page.click("#start")  # without agreeing to the recording: refused
+    page.wait_for_selector("#error:has-text('recorded')")
+    assert len(ctx.recorder.records) == 0
+    page.check("#agree-record")
     page.click("#start")
     page.wait_for_selector("body[data-phase=play]")
     _press(page, "+", 0.5)
@@ -71,6 +75,7 @@ def test_two_people_on_two_browsers_play_one_game(tmp_path, serve, pages):
     for page, name in ((a, "alice"), (b, "bob")):
         page.goto(srv.url)
         page.fill("#name", name)
+        page.check("#agree-record")
         page.click("#start")
     a.wait_for_selector("body[data-phase=play]")
     b.wait_for_selector("body[data-phase=play]")
@@ -136,6 +141,7 @@ def test_a_protocol_session_survives_a_page_reload(tmp_path, serve, pages):
     assert set(ds.meta["block"]) == {"1", "2"}
     players = set(ds.meta["ped_player"]) | set(ds.meta["veh_player"])
     assert {"H01-1", "H01-2", "H01-3"} <= players
+    ctx.recorder.close()  # one writer per data directory: the session's server has stopped
     rec = DataRecorder(tmp_path / "data")
     assert sorted(rec.participants) == ["H01-1", "H01-2", "H01-3"]
     assert rec.participants["H01-3"]["cohort"] == "F>=30"

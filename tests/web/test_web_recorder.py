@@ -67,7 +67,8 @@ def test_a_crash_mid_append_loses_nothing_that_reached_the_journal(tmp_path):
     (d / "games.csv").write_text("".join(games[:-1]))
     with pytest.raises(ValueError):
         load_dataset(d)
-    DataRecorder(d)  # the next start repairs from the journal
+    rec.close()  # the crashed server is gone (the OS would release its lock)
+    DataRecorder(d).close()  # the next start repairs from the journal
     ds = load_dataset(d)
     assert list(ds.game_id) == ["a", "b"]
     assert verify_dataset(ds).mismatches == []
@@ -89,6 +90,7 @@ def test_participants_are_kept_across_restarts(tmp_path):
     rec = DataRecorder(tmp_path / "d")
     rec.register({"participant_id": "H01-1", "gender": "F", "age_group": "<30", "group": 1})
     rec.register({"participant_id": "H01-2", "gender": "M", "age_group": ">=30", "group": 1})
+    rec.close()
     again = DataRecorder(tmp_path / "d")
     assert again.participants["H01-2"]["age_group"] == ">=30"
     assert set(again.participants) == {"H01-1", "H01-2"}

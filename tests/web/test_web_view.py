@@ -6,7 +6,7 @@ import csv
 
 import numpy as np
 import pytest
-from web_helpers import read_jsonl
+from web_helpers import read_jsonl, run_async
 
 from harness.data import load_dataset
 from harness.openloop.replay import LoggedDecisions, keyframe_trajectories
@@ -71,31 +71,47 @@ def test_keyframe_filters(view):
         rv.keyframe("nobody", "x")
 
 
-def test_tournament_games_are_replayed(tmp_path):
-    from harness.game.episode import GameBatch, pairing, play_sync
-    from harness.game.scoring import OUTCOME_NAMES
+def test_tournament_games_are_the_recording_and_marked_synthetic(tmp_path):
+    """A real tournament with a synthetic participant (stochastic): every game the viewer
+    shows is the tournament's own (terminal frame, outcome, both scores), not a fresh draw; an
+    edited record is reported as not the recording."""
+    from harness.closedloop.tournament import TournamentConfig, run_tournament
     from harness.policies import resolve
     from harness.web.viewdata import TournamentView
 
-    b = GameBatch.from_initial([-15.0, -14.0], [-30.0, -32.0], [1.5, 1.8], [3.0, 2.4])
-    ep = play_sync(b, pairing(resolve("robot-aggressive"), resolve("robot-yielding"), 2),
-                   record=True)
-    fields = ["ped", "veh", "game", "ped_x0", "veh_y0", "ped_v0", "veh_v0", "outcome",
-              "ped_score", "veh_score", "terminal_frame"]
-    with (tmp_path / "games.csv").open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(fields)
-        for i in range(2):
-            score = ep.ped_score[i] + (5 if i == 1 else 0)  # game 1's record is edited
-            w.writerow(["robot-aggressive", "robot-yielding", i, *b.initial[i],
-                        OUTCOME_NAMES[int(ep.outcome[i])], score, ep.veh_score[i],
-                        ep.terminal_frame[i]])
-    tv = TournamentView(tmp_path)
-    g0 = tv.game(tv.rows[0]["game_id"])
-    assert g0["note"] is None
-    assert np.allclose(g0["states"], ep.states[0][:len(g0["states"])], atol=1e-6)
-    assert "differ" not in str(g0["note"])
-    assert "stochastic" in tv.game(tv.rows[1]["game_id"])["note"]
+    names = ("robot-aggressive", "proxy:H03-2")
+    cfg = TournamentConfig(policies=names, games=5, seed=3)
+    run_async(run_tournament(cfg, [resolve(n) for n in names], tmp_path / "t"))
+    tv = TournamentView(tmp_path / "t")
+    assert tv.synthetic and tv.synthetic_policies == ["proxy:H03-2"]
+    assert "SYNTHETIC" in tv.synthetic_note and tv.games()["note"] == tv.synthetic_note
+    with (tmp_path / "t" / "games.csv").open(newline="") as fh:
+        written = list(csv.DictReader(fh))
+    assert len(tv) == len(written) == 20
+    for row in written:
+        g = tv.game(f"{row['ped']}|{row['veh']}|{row['game']}")
+        assert g["identical"] is True and g["note"] is None, g["note"]
+        assert len(g["states"]) == int(row["terminal_frame"]) + 1
+        assert len(g["ped_action"]) == len(g["states"])
+        # the states are the inputs re-simulated: an independent BatchGame run agrees
+        from harness.game import ACTION_CODES, simulate_actions
+
+        pa = np.array([[ACTION_CODES[a] for a in g["ped_action"][:-1]]])
+        va = np.array([[ACTION_CODES[a] for a in g["veh_action"][:-1]]])
+        i = [float(row[k]) for k in ("ped_x0", "veh_y0", "ped_v0", "veh_v0")]
+        sim = simulate_actions([i[0]], [i[1]], [i[2]], [i[3]], pa, va)
+        assert int(sim.terminal_frame[0]) == int(row["terminal_frame"])
+        assert sim.ped_score[0] == pytest.approx(float(row["ped_score"]), abs=1e-9)
+        assert g["synthetic"] == ("proxy:H03-2" in (row["ped"], row["veh"]))
+    # a record that is not what the policies played is never shown as the recording
+    lines = (tmp_path / "t" / "games.csv").read_text().splitlines()
+    head, first = lines[0].split(","), lines[1].split(",")
+    first[head.index("ped_score")] = str(float(first[head.index("ped_score")]) + 5)
+    lines[1] = ",".join(first)
+    (tmp_path / "t" / "games.csv").write_text("\n".join(lines) + "\n")
+    tv2 = TournamentView(tmp_path / "t")
+    g0 = tv2.game(tv2.rows[0]["game_id"])
+    assert g0["identical"] is False and "not the recording" in g0["note"]
 
 
 def test_report_links_every_agent_to_the_viewer(view):

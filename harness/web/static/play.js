@@ -22,12 +22,24 @@ const esc = s => String(s ?? "").replace(/[&<>"']/g, c => ({ "&": "&amp;", "<": 
 
 function send(obj) { if (ws && ws.readyState === 1) ws.send(JSON.stringify(obj)); }
 
+// One score format everywhere: two decimals ("50.00", "79.17", "-1.00").
+const fmtScore = v => (v === null || v === undefined || v === "") ? "–" : Number(v).toFixed(2);
+
+let lostTimer = null;
+function connectionLost(lost) {
+  // a "connection lost" state: shown when the server cannot be reached for more than 1 s
+  clearTimeout(lostTimer);
+  const el = document.getElementById("conn");
+  if (!lost) { el.hidden = true; document.body.dataset.conn = "ok"; return; }
+  lostTimer = setTimeout(() => { el.hidden = false; document.body.dataset.conn = "lost"; }, 1000);
+}
+
 function connect() {
   const proto = location.protocol === "https:" ? "wss:" : "ws:";
   ws = new WebSocket(`${proto}//${location.host}/ws`);
-  ws.onopen = () => send({ t: "hello", token });
+  ws.onopen = () => { connectionLost(false); send({ t: "hello", token }); };
   ws.onmessage = ev => onMessage(JSON.parse(ev.data));
-  ws.onclose = () => { ws = null; setTimeout(connect, 400); };
+  ws.onclose = () => { ws = null; connectionLost(true); setTimeout(connect, 1000); };
 }
 
 function onMessage(m) {
@@ -35,7 +47,7 @@ function onMessage(m) {
   if (m.t === "frame") { latest = m; window.__frames++; scheduleDraw(); return; }
   if (m.t === "pong") return;
   if (m.t === "game") { showGame(m); return; }
-  if (m.t === "screen") { game = null; show(m); }
+  if (m.t === "screen") { game = null; who.textContent = ""; show(m); }
 }
 
 // ---- keys ----------------------------------------------------------------------------------
@@ -88,25 +100,50 @@ function show(m) {
 function lastLine(last) {
   if (!last) return "";
   return `<p id="last">Last game: ${esc(OUTCOME[last.outcome] || last.outcome)}, your score
-    <b id="last-score">${esc(last.score)}</b>.</p>`;
+    <b id="last-score">${fmtScore(last.score)}</b>.</p>`;
+}
+
+function recordingNotice(m, withBox) {
+  // every mode that records says so; free play asks for agreement before the first game
+  if (!m.recording) return "";
+  return `<div class="notice" id="recording"><b>Recording.</b> ${esc(m.recording)}
+    ${withBox ? `<p><label><input type="checkbox" id="agree-record" ${m.consented ? "checked" : ""}>
+    I agree that my games and my name are recorded.</label></p>` : ""}</div>`;
 }
 
 function home(m) {
-  const opp = m.mode === "solo" ? `<p>You will play against <b>${esc(m.opponent)}</b>${m.role === "random" ? "" :
-    `, as the <b>${esc(ROLE[m.role])}</b>`}.</p>` : `<p>You will be paired with the next person who joins.</p>`;
-  app.innerHTML = `<div class="card"><h1>Pedestrian–vehicle game</h1>${opp}${controlsHelp()}
+  const role = m.mode === "solo" && m.role !== "random" ? `, always as the <b>${esc(ROLE[m.role])}</b>`
+    : `; your role (pedestrian or vehicle) is drawn at random before each game`;
+  const opp = m.mode === "solo" ? `<p>You will play against <b>${esc(m.opponent)}</b>${role}.</p>`
+    : `<p>You will be paired with the next person who joins${role}.</p>`;
+  app.innerHTML = `<div class="card"><h1>Pedestrian–vehicle game</h1>${opp}${rules(m.facts)}
+    ${recordingNotice(m, true)}
     <p><label>Your name (optional) <input id="name" maxlength="32" value="${esc(m.name && !m.name.startsWith("guest-") ? m.name : "")}"></label></p>
-    ${lastLine(m.last)}<button id="start">${esc(m.button)}</button></div>`;
+    ${lastLine(m.last)}<p class="error" id="error">${esc(m.error || "")}</p>
+    <button id="start">${esc(m.button)}</button></div>`;
   document.getElementById("start").onclick = () => {
-    send({ t: "start", name: document.getElementById("name").value });
+    const box = document.getElementById("agree-record");
+    send({ t: "start", name: document.getElementById("name").value, consent: !!(box && box.checked) });
     document.getElementById("start").disabled = true;
   };
 }
 
+function rules(f) {
+  // the goal, the time limit, the role assignment and the costs, from the server's constants
+  if (!f) return controlsHelp();
+  return `<div id="rules"><p><b>Goal.</b> A pedestrian and a vehicle approach the same crossing.
+    Reach your finish line without a collision, and with as many points as you can keep.</p>
+    <p><b>Points.</b> You start with ${f.r_ini} points. Changing speed costs points: every second
+    you hold a key costs <b id="cost-rate">${Number(f.cost_per_s).toFixed(1)}</b> points (at most
+    ${f.cost_max} in a game). Crossing first earns ${f.r_first} more. A collision replaces your score
+    with ${f.penalty.ped} (pedestrian) or ${f.penalty.veh} (vehicle).</p>
+    <p><b>Time.</b> A game ends when both have crossed or collided, at the latest after
+    <span id="time-limit">${f.time_limit_s}</span> s.</p>${controlsHelp()}</div>`;
+}
+
 function controlsHelp() {
   return `<p class="keys">Hold <kbd>+</kbd> to speed up and <kbd>−</kbd> to slow down; with no key
-    pressed your speed stays the same. Each player starts with 50 points; changing speed costs
-    points, crossing first earns 50, a collision costs 100 (vehicle) or 150 (pedestrian).</p>`;
+    pressed (or both) your speed stays the same.</p>`;
 }
 
 function register(m) {
@@ -119,7 +156,7 @@ function register(m) {
     <p>Gender: ${radios("gender", m.genders, ["male", "female"])}</p>
     <p>Age: ${radios("age_group", m.age_groups, ["under 30", "30 or older"])}
        <label>years (optional) <input id="age" type="number" min="18" max="120" style="width:6em"></label></p>
-    <h3>Consent</h3><div class="consent" id="consent">${esc(m.consent)}</div>
+    <h3>Consent</h3><div class="consent" id="consent">${esc(m.consent)}</div>${recordingNotice(m, false)}
     <p><label><input type="checkbox" id="agree"> I have read the text above and agree to take part.</label></p>
     <p class="error" id="error">${esc(m.error)}</p><button id="register">Continue</button></div>`;
   document.getElementById("register").onclick = () => {
@@ -132,8 +169,9 @@ function register(m) {
 
 function instructions(m) {
   app.innerHTML = `<div class="card"><h1>Instructions</h1><p>You are <b>${esc(m.id)}</b>.</p>
-    <p>${esc(m.pairing)}</p>${controlsHelp()}
-    <p>Before each trial you see your role (pedestrian or vehicle) and your starting speed.
+    <p>${esc(m.pairing)}</p>${rules(m.facts)}
+    <p>Your role (pedestrian or vehicle) is assigned by the session's schedule and changes from
+      trial to trial; before each trial you see your role and your starting speed.
       The session has ${m.trials} trials${m.left < m.trials ? ` (${m.left} left)` : ""} in
       ${m.blocks} blocks, with a break of ${Math.round(m.break_s)} s between blocks. After each trial
       you see its outcome and your score.</p>
@@ -156,8 +194,8 @@ function breakScreen(m) {
 
 function done(m) {
   app.innerHTML = `<div class="card"><h1>Thank you!</h1><p>The session is over, ${esc(m.id)}.</p>
-    ${m.games ? `<p>You played ${m.games} games; your mean score was <b id="mean-score">${m.mean_score}</b>
-    (total ${m.total_score}).</p>` : ""}<p>Please tell the experimenter that you have finished.</p></div>`;
+    ${m.games ? `<p>You played ${m.games} games; your mean score was <b id="mean-score">${fmtScore(m.mean_score)}</b>
+    (total ${fmtScore(m.total_score)}).</p>` : ""}<p>Please tell the experimenter that you have finished.</p></div>`;
 }
 
 // ---- the game ------------------------------------------------------------------------------
@@ -197,19 +235,19 @@ function hud() {
   if (m.phase === "feedback") {
     const fb = m.feedback, cls = fb.score < 0 ? "neg" : "pos";
     const detail = fb.collision ? `Collision penalty` :
-      `${fb.remaining.toFixed(2)} remaining points + ${fb.bonus.toFixed(0)} priority reward`;
+      `${fmtScore(fb.remaining)} remaining points + ${fmtScore(fb.bonus)} priority reward`;
     el.innerHTML = `<div class="overlay"><p id="fb-headline"><b>${esc(fb.headline)}</b></p>
-      <p>Your score</p><p class="score ${cls}" id="fb-score" data-score="${fb.score}">${fb.score.toFixed(2)}</p>
+      <p>Your score</p><p class="score ${cls}" id="fb-score" data-score="${fb.score}">${fmtScore(fb.score)}</p>
       <p class="muted" id="fb-detail">${detail}</p></div>`;
     return;
   }
   const chg = latest ? latest.chg[role === "ped" ? 0 : 1] : 0;
-  const points = Math.max(0, L.r_ini - Math.min(L.r_ini, chg * L.dt * 50 / 3));
+  const points = Math.max(0, L.r_ini - Math.min(L.c_max, chg * L.dt * L.k));
   el.innerHTML = `<table><tr><td>Time</td><td class="big" id="time">${(f * L.dt).toFixed(1)} s</td></tr>
     <tr><td>Your speed</td><td class="big" id="my-speed">${v.toFixed(2)} m/s</td></tr>
     <tr><td></td><td><div class="bar"><div style="width:${(100 * v / vmax).toFixed(1)}%"></div></div></td></tr>
     <tr><td>Other (${ROLE[other]})</td><td id="other-speed">${speedOf(s, other).toFixed(2)} m/s</td></tr>
-    <tr><td>Points left</td><td id="points">${points.toFixed(1)}</td></tr></table>
+    <tr><td>Points left</td><td id="points">${fmtScore(points)}</td></tr></table>
     <p class="keys"><kbd id="k-acc" class="${acc ? "on" : ""}">+</kbd> faster
       <kbd id="k-dec" class="${dec ? "on" : ""}">−</kbd> slower</p>`;
 }

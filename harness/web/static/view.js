@@ -18,6 +18,8 @@ async function api(path) {
 }
 
 function setView(name) { document.body.dataset.view = name; }
+// the run's data set is synthetic: every page of the run says so
+function runSynth() { return INFO.run && INFO.run.synthetic ? ' <span class="synthetic" title="synthetic data set">SYNTHETIC data</span>' : ""; }
 
 function parseHash() {
   const p = new URLSearchParams(location.hash.slice(1));
@@ -45,15 +47,18 @@ async function route() {
 async function leaderboard() {
   const d = await api("/api/leaderboard");
   const rows = d.rows.map(r => `<tr data-agent="${esc(r.agent)}"><td class="num">${r.rank}</td>
-    <td>${esc(r.agent)}</td><td class="num">${r.n_keyframes}</td>
+    <td class="num">${r.tier}</td><td>${esc(r.agent)}</td><td class="num">${r.n_keyframes}</td>
     <td class="num">${num(r.p_c)}</td><td class="num">${r.p_c_diff === null ? "(baseline)" : num(r.p_c_diff) + " " + esc(r.p_c_mark)}</td>
     <td class="num">${num(r.p_f)}</td><td class="num">${r.p_f_diff === null ? "(baseline)" : num(r.p_f_diff) + " " + esc(r.p_f_mark)}</td>
     <td class="num">${r.violation_rate === null ? "–" : (100 * r.violation_rate).toFixed(1) + "%"}</td></tr>`).join("");
-  app.innerHTML = `<div class="card"><h1>Leaderboard</h1>
+  app.innerHTML = `<div class="card"><h1>Leaderboard${runSynth()}</h1>
     ${d.disclaimer ? `<p class="warn">${esc(d.disclaimer)}</p>` : ""}
     <p class="muted">Lower p̄C is safer, higher p̄F more assertive; Δ against the human baseline
-      (paired permutation tests). Click an agent to see its keyframes.</p>
-    <table class="data" id="board"><thead><tr><th>rank</th><th>agent</th><th>keyframes</th><th>p̄C</th>
+      (${esc(d.test || "paired")} permutation tests, <span id="resamples">${d.n_resamples}</span> resamples).
+      The run's own leaderboard: <span id="board-source">${esc(d.source || "")}</span>.
+      Click an agent to see its keyframes.</p>
+    ${d.ranking_rule ? `<p class="muted" id="ranking-rule">${esc(d.ranking_rule)}</p>` : ""}
+    <table class="data" id="board"><thead><tr><th>rank</th><th>tier</th><th>agent</th><th>keyframes</th><th>p̄C</th>
     <th>Δ p̄C</th><th>p̄F</th><th>Δ p̄F</th><th>violations</th></tr></thead><tbody>${rows}</tbody></table></div>`;
   app.querySelectorAll("#board tbody tr").forEach(tr => tr.onclick = () => go({ agent: tr.dataset.agent }));
   setView("leaderboard");
@@ -75,7 +80,7 @@ async function keyframeList(h) {
     <td class="num">${num(r.p_c)}</td><td class="num">${num(r.human_p_c)}</td>
     <td class="num">${num(r.p_f)}</td><td class="num">${num(r.human_p_f)}</td>
     <td>${esc(r.outcome || "")}</td><td>${esc(r.violations.join(", "))}</td></tr>`).join("");
-  app.innerHTML = `<div class="card"><h1>Keyframes</h1><div class="filters">${FILTERS.map(sel).join("")}</div>
+  app.innerHTML = `<div class="card"><h1>Keyframes${runSynth()}</h1><div class="filters">${FILTERS.map(sel).join("")}</div>
     <p class="muted">${d.total} rows${d.total > 100 ? `, showing ${offset + 1}–${Math.min(offset + 100, d.total)}` : ""}.
       p̄C / p̄F of the agent beside the human's at the same keyframe.
       ${offset > 0 ? `<button class="secondary" id="prev">previous</button>` : ""}
@@ -123,7 +128,7 @@ async function keyframeDetail(agent, kf, h) {
   const decs = d.decisions.map((x, i) => `<button data-d="${i}" class="${i === 0 ? "active" : ""}">decision ${x.decision_index + 1} (frame ${x.frame})</button>`).join("");
   const back = { ...h, view: "keyframes" }; delete back.kf;
   app.innerHTML = `<div class="card"><p><a href="#${new URLSearchParams(back)}">← keyframes</a></p>
-    <h1>${esc(d.agent)} at ${esc(d.keyframe_id)}</h1>
+    <h1>${esc(d.agent)} at ${esc(d.keyframe_id)}${runSynth()}</h1>
     <div class="kv"><span>game / frame / role / kind</span><span>${esc(d.game_id)} / ${d.frame} / ${d.role === "ped" ? "pedestrian" : "vehicle"} / ${esc(d.kind)}</span>
       <span>p̄C agent / human</span><span id="pc">${num(d.p_c)} / ${num(d.human_p_c)}</span>
       <span>p̄F agent / human</span><span id="pf">${num(d.p_f)} / ${num(d.human_p_f)}</span>
@@ -188,40 +193,78 @@ async function keyframeDetail(agent, kf, h) {
 }
 
 // ---- games ---------------------------------------------------------------------------------
+const GAMES_PAGE = 100;
+function synthLabel(note) { return note ? `<p class="warn" id="synthetic-note">${esc(note)}</p>` : ""; }
+
 async function gamesList(h) {
   if (!INFO.games) { app.innerHTML = `<div class="card">No games (harness view --games DIR).</div>`; setView("games"); return; }
-  const offset = Number(h.offset || 0);
-  const d = await api(`/api/games?offset=${offset}&limit=200`);
-  const rows = d.rows.map(r => `<tr data-g="${esc(r.game_id)}"><td>${esc(r.game_id)}</td><td>${esc(r.ped_player || "")}</td>
-    <td>${esc(r.veh_player || "")}</td><td>${esc(r.outcome)}</td><td class="num">${num(r.ped_score, 2)}</td>
-    <td class="num">${num(r.veh_score, 2)}</td><td class="num">${num(r.duration_s, 2)}</td><td>${esc(r.category)}</td></tr>`).join("");
-  app.innerHTML = `<div class="card"><h1>Games: ${esc(d.name)}${d.synthetic ? " [SYNTHETIC]" : ""}</h1>
-    <p class="muted">${d.total} games. Click one to replay it.</p>
+  const offset = Math.max(0, Number(h.offset || 0));
+  const d = await api(`/api/games?offset=${offset}&limit=${GAMES_PAGE}`);
+  const rows = d.rows.map(r => `<tr data-g="${esc(r.game_id)}"><td>${esc(r.game_id)}${r.synthetic ? ' <span class="synthetic">SYNTHETIC</span>' : ""}</td>
+    <td>${esc(r.ped_player || "")}</td><td>${esc(r.veh_player || "")}</td><td>${esc(r.outcome)}</td><td class="num">${num(r.ped_score, 2)}</td>
+    <td class="num">${num(r.veh_score, 2)}</td><td class="num">${num(r.duration_s, 2)}</td><td>${esc(r.category)}</td>
+    <td>${r.abandoned ? '<b class="abandoned">abandoned</b>' : ""}</td></tr>`).join("");
+  const last = Math.min(offset + GAMES_PAGE, d.total);
+  app.innerHTML = `<div class="card"><h1>Games: ${esc(d.name)}${d.synthetic ? ' <span class="synthetic">SYNTHETIC</span>' : ""}</h1>
+    ${synthLabel(d.note)}
+    <p class="muted"><span id="games-range">${d.total ? offset + 1 : 0}–${last} of ${d.total}</span> games. Click one to replay it.
+      ${offset > 0 ? `<button class="secondary" id="gprev">previous</button>` : ""}
+      ${last < d.total ? `<button class="secondary" id="gnext">next</button>` : ""}</p>
     <div class="scroll" style="max-height:640px"><table class="data" id="games"><thead><tr><th>game</th><th>pedestrian</th><th>vehicle</th><th>outcome</th>
-    <th>ped score</th><th>veh score</th><th>duration (s)</th><th>category</th></tr></thead><tbody>${rows}</tbody></table></div></div>`;
-  app.querySelectorAll("#games tbody tr").forEach(tr => tr.onclick = () => go({ game: tr.dataset.g }));
+    <th>ped score</th><th>veh score</th><th>duration (s)</th><th>category</th><th>flag</th></tr></thead><tbody>${rows}</tbody></table></div></div>`;
+  const nav = o => () => go({ view: "games", offset: o });
+  if (document.getElementById("gprev")) document.getElementById("gprev").onclick = nav(Math.max(0, offset - GAMES_PAGE));
+  if (document.getElementById("gnext")) document.getElementById("gnext").onclick = nav(offset + GAMES_PAGE);
+  app.querySelectorAll("#games tbody tr").forEach(tr => tr.onclick = () => go({ game: tr.dataset.g, offset }));
   setView("games");
 }
 
+const ACT = { acc: "+", dec: "−", hold: "·" };
 async function gameDetail(id) {
   const d = await api(`/api/game?game_id=${encodeURIComponent(id)}`);
-  const n = d.states.length;
-  app.innerHTML = `<div class="card"><p><a href="#view=games">← games</a></p><h1>${esc(id)}</h1>
-    <div class="kv"><span>outcome</span><span>${esc(d.outcome)}</span><span>scores (ped / veh)</span>
+  const n = d.states.length, back = parseHash().offset || 0;
+  const same = d.identical === true ? `<span id="identical">identical to the recording</span>` :
+    d.identical === false ? `<span id="identical" class="bad">not the recording</span>` : `<span id="identical">no recorded states to compare</span>`;
+  app.innerHTML = `<div class="card"><p><a href="#view=games&offset=${back}">← games</a></p><h1>${esc(id)}${d.synthetic ? ' <span class="synthetic">SYNTHETIC</span>' : ""}</h1>
+    ${synthLabel(INFO.games && INFO.games.note)}
+    <div class="kv"><span>outcome</span><span>${esc(d.outcome)}${d.abandoned ? ' — <b class="abandoned">abandoned</b> (a player left)' : ""}</span><span>scores (ped / veh)</span>
     <span>${num(d.ped_score, 2)} / ${num(d.veh_score, 2)}</span><span>players</span>
-    <span>${esc(d.meta.ped_player || "?")} / ${esc(d.meta.veh_player || "?")}</span></div>
+    <span>${esc(d.meta.ped_player || "?")} / ${esc(d.meta.veh_player || "?")}</span>
+    <span>replay</span><span>the recorded inputs re-simulated: ${same}</span></div>
     ${d.note ? `<p class="warn" id="game-note">${esc(d.note)}</p>` : ""}
     <div class="pair" style="margin-top:12px"><canvas id="anim-game" class="scene" width="460" height="560"></canvas>
-    <div><p><input id="scrub" type="range" min="0" max="${n - 1}" value="0" style="width:300px"></p><p id="frame-label" class="muted"></p></div></div></div>`;
+    <div><p><button id="playpause">Pause</button>
+      <label>speed <select id="speed"><option value="0.25">0.25×</option><option value="0.5">0.5×</option>
+      <option value="1" selected>1×</option><option value="2">2×</option><option value="4">4×</option></select></label></p>
+      <p><input id="scrub" type="range" min="0" max="${n - 1}" value="0" style="width:300px"></p>
+      <p id="frame-label" class="muted"></p>
+      <table class="data inputs"><tr><th></th><th>input</th><th>x / y (m)</th><th>speed (m/s)</th></tr>
+        <tr><td>pedestrian</td><td id="in-ped"></td><td id="pos-ped"></td><td id="v-ped"></td></tr>
+        <tr><td>vehicle</td><td id="in-veh"></td><td id="pos-veh"></td><td id="v-veh"></td></tr></table></div></div></div>`;
   const c = document.getElementById("anim-game"), scrub = document.getElementById("scrub"), label = document.getElementById("frame-label");
+  const cell = (k, v) => { document.getElementById(k).textContent = v; };
   const drawAt = i => {
-    Scene.draw(c, { layout: L, state: d.states[i], initial: d.initial, orientation: d.orientation, trail: d.states, upto: i });
-    c.dataset.frame = i; scrub.value = i; label.textContent = `frame ${i} of ${n - 1} (t = ${(i * L.dt).toFixed(2)} s)`;
+    const s = d.states[i];
+    Scene.draw(c, { layout: L, state: s, initial: d.initial, orientation: d.orientation, trail: d.states, upto: i });
+    c.dataset.frame = i; c.dataset.state = JSON.stringify(s); scrub.value = i;
+    label.textContent = `frame ${i} of ${n - 1} (t = ${(i * L.dt).toFixed(2)} s)`;
+    const pa = (d.ped_action || [])[i], va = (d.veh_action || [])[i];
+    cell("in-ped", pa ? `${ACT[pa] || ""} ${pa}` : "–"); cell("in-veh", va ? `${ACT[va] || ""} ${va}` : "–");
+    cell("pos-ped", s[0].toFixed(3)); cell("v-ped", s[1].toFixed(3)); cell("pos-veh", s[2].toFixed(3)); cell("v-veh", s[3].toFixed(3));
   };
-  anim = { i: 0, timer: null };
-  anim.timer = setInterval(() => { drawAt(anim.i); anim.i = (anim.i + 1) % n; }, 50);
-  scrub.oninput = () => { clearInterval(anim.timer); anim.i = Number(scrub.value); drawAt(anim.i); };
-  drawAt(0);
+  // the clock: 20 frames per second of recording at 1x (dt = 50 ms), scaled by the speed
+  anim = { i: 0, timer: null, playing: true, speed: 1 };
+  const step = () => { drawAt(anim.i); if (anim.i + 1 >= n) { pause(); return; } anim.i += 1; };
+  const start = () => { clearInterval(anim.timer); anim.timer = setInterval(step, 1000 * L.dt / anim.speed); };
+  const pause = () => { anim.playing = false; clearInterval(anim.timer); document.getElementById("playpause").textContent = "Play"; };
+  document.getElementById("playpause").onclick = () => {
+    if (anim.playing) { pause(); return; }
+    if (anim.i + 1 >= n) anim.i = 0;
+    anim.playing = true; document.getElementById("playpause").textContent = "Pause"; start();
+  };
+  document.getElementById("speed").onchange = e => { anim.speed = Number(e.target.value); if (anim.playing) start(); };
+  scrub.oninput = () => { pause(); anim.i = Number(scrub.value); drawAt(anim.i); };
+  drawAt(0); start();
   setView("game");
 }
 
@@ -229,7 +272,7 @@ async function main() {
   INFO = await api("/api/info");
   const r = INFO.run;
   document.getElementById("runinfo").textContent = r ? `— ${r.path} · ${r.data_name}${r.synthetic ? " [SYNTHETIC]" : ""}` :
-    (INFO.games ? `— ${INFO.games.name}` : "");
+    (INFO.games ? `— ${INFO.games.name}${INFO.games.synthetic ? " [SYNTHETIC]" : ""}` : "");
   document.getElementById("tab-board").onclick = () => go({});
   document.getElementById("tab-kf").onclick = () => go({ view: "keyframes" });
   document.getElementById("tab-games").onclick = () => go({ view: "games" });
