@@ -32,3 +32,19 @@ def test_view_rejects_what_is_not_a_run(tmp_path):
     (tmp_path / "empty").mkdir()
     code, out = _run(["view", str(tmp_path / "empty")])
     assert code == 2 and "neither a run directory" in out
+
+
+def test_play_validates_every_option_before_writing_anything(tmp_path):
+    d = tmp_path / "d"
+    code, out = _run(["play", "--mode", "human-ai", "--agents", "base=student:base",
+                      "--data", str(d)])
+    assert code == 2 and "missing scot, ra, hsn" in out and "Traceback" not in out
+    code, out = _run(["play", "--mode", "human-ai", "--data", str(d), "--agents",
+                      "base=student:nope,scot=hold,ra=hold,hsn=hold"])
+    assert code == 2 and "nope" in out
+    code, out = _run(["play", "--mode", "human-ai", "--data", str(d), "--agents",
+                      "base=hold,scot=hold,ra=hold,hsn=hold,extra=hold"])
+    assert code == 2 and "unknown label(s) extra" in out
+    code, out = _run(["play", "--port", "70000", "--data", str(d)])
+    assert code == 2 and "--port" in out
+    assert not d.exists()  # nothing was written by any refusal

@@ -1,0 +1,34 @@
+"""One writer per data directory, across processes: a second ``harness play`` on the same
+``--data`` is refused before it writes anything, and the lock goes with a kill -9 of the first
+(issue 25, item 2). The browser version is in test_web_lab_browser.py."""
+
+from __future__ import annotations
+
+import json
+
+from lab_helpers import FAST, PlayProcess, request
+
+from harness.data import load_dataset
+
+
+def test_a_second_server_on_the_same_data_is_refused_and_the_lock_survives_kill_9(tmp_path):
+    d = tmp_path / "d"
+    first = PlayProcess(["--data", str(d), "--port", "0", "--session", "labA", *FAST], tmp_path)
+    try:
+        assert "0 games so far" in first.output
+        second = PlayProcess(["--data", str(d), "--port", "0", "--session", "labB", *FAST],
+                             tmp_path)
+        assert second.wait() == 2
+        assert "another harness process is writing this data directory" in second.output
+        assert f"pid {first.proc.pid}" in second.output and "Traceback" not in second.output
+        host, port = first.url.split("//")[1].rstrip("/").split(":")
+        assert request(host, int(port), "/api/status", {"Host": f"{host}:{port}"})[0] == 200
+    finally:
+        first.kill()  # SIGKILL: no clean-up runs in the first server
+    third = PlayProcess(["--data", str(d), "--port", "0", "--session", "labB", *FAST], tmp_path)
+    try:
+        assert third.url is not None and "0 games so far" in third.output
+    finally:
+        third.kill()
+    assert len(load_dataset(d)) == 0
+    assert json.loads((d / "dataset.json").read_text())["synthetic"] is False
