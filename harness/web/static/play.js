@@ -169,7 +169,7 @@ function register(m) {
 
 function instructions(m) {
   app.innerHTML = `<div class="card"><h1>Instructions</h1><p>You are <b>${esc(m.id)}</b>.</p>
-    <p>${esc(m.pairing)}</p>${rules(m.facts)}
+    <p>${esc(m.pairing)}</p>${rules(m.facts)}${recordingNotice(m, false)}
     <p>Your role (pedestrian or vehicle) is assigned by the session's schedule and changes from
       trial to trial; before each trial you see your role and your starting speed.
       The session has ${m.trials} trials${m.left < m.trials ? ` (${m.left} left)` : ""} in
