@@ -1,7 +1,18 @@
 """Input-to-screen latency of ``harness play`` on loopback (issue 12: target < 100 ms at the
-95th percentile), printed, not asserted.
+95th percentile), and the servers' frame budget (issue 25: frame time p99 <= 50 ms with
+student and RL opponents on the loaded 2-core machine; keyframe open time in the viewer),
+printed, not asserted.
 
     python benchmarks/bench_web.py [--games 6] [--pages 1] [--opponent hold]
+    python benchmarks/bench_web.py --frames [--games 2] [--at-once 3] [--load 2]
+
+``--frames`` (no browser): live games at the real clock against ``student:hum`` and
+``rl:base``, ``--at-once`` games in one server at a time (a human-AI session plays three),
+while ``--load`` processes spin on the CPU; torch at 2 threads (the default on 2 cores, before
+issue 25) and at 1 (what ``harness play`` / ``harness view`` now set). Frame time = the wall
+time of one 50-ms step, from reading the person's keys to sending the new state. Then the
+viewer's keyframe page (``RunView.keyframe``: re-simulation plus the outcome model over the
+40 frames) is opened for the keyframes of a 6-keyframe offline run, at 2 and at 1 thread.
 
 A real server (real-time clock, 20 Hz) and Debian's chromium, headless, driven by Playwright:
 during each game the page's + and - keys are pressed and released at random intervals
@@ -65,13 +76,146 @@ def _play(pages, n_games: int, records, seed: int = 0) -> None:
         time.sleep(rng.uniform(0.08, 0.4) / len(pages))
 
 
+class _Person:
+    """A scripted player for the frame benchmark: random key changes every 80-400 ms; times
+    each step from reading the keys to receiving the frame."""
+
+    def __init__(self, seed: int) -> None:
+        self.pid, self.seq = f"bench{seed}", 0
+        self.rng = random.Random(seed)
+        self.state, self.until = (False, False), 0.0
+        self.t_read: float | None = None
+        self.times: list[float] = []
+
+    def action(self) -> int:
+        from harness.web.live import key_action
+
+        now = time.perf_counter()
+        if now >= self.until:
+            self.state = self.rng.choice([(True, False), (False, True), (False, False)])
+            self.until = now + self.rng.uniform(0.08, 0.4)
+            self.seq += 1
+        self.t_read = now
+        return key_action(*self.state)
+
+    def send(self, msg) -> None:
+        if msg.get("t") == "frame" and self.t_read is not None:
+            self.times.append(1000 * (time.perf_counter() - self.t_read))
+            self.t_read = None
+
+    def show(self, screen) -> None:
+        pass
+
+
+def _spin(stop) -> None:  # a CPU hog: the machine under load
+    while not stop.is_set():
+        pass
+
+
+def _frames(opponent: str, threads: int, games: int, at_once: int) -> np.ndarray:
+    import asyncio
+
+    import torch
+
+    from harness.game import factorial_condition
+    from harness.policies import resolve
+    from harness.web.live import GameSpec, Timing, play_live
+
+    torch.set_num_threads(threads)
+    timing = Timing(1.0, 0.0, 0.0, 0.0)
+    times: list[float] = []
+
+    async def one(k: int) -> None:
+        person = _Person(k)
+        c = factorial_condition(("balanced", "pedestrian-advantaged", "vehicle-advantaged")[k % 3],
+                                "balanced")
+        spec = GameSpec(f"b{k}", (c.ped_x0, c.veh_y0, c.ped_v0, c.veh_v0), {"ped": person},
+                        resolve(opponent), opponent, record=False)
+        await play_live(spec, timing, seed=k)
+        times.extend(person.times[1:])  # the first step also builds the opponent's state
+
+    async def session() -> None:
+        for g in range(games):
+            await asyncio.gather(*(one(g * at_once + j) for j in range(at_once)))
+
+    asyncio.run(session())
+    return np.array(times)
+
+
+def _keyframe_open(threads_list) -> dict[int, np.ndarray]:
+    import torch
+
+    import harness
+    from harness.commands.web import build_view_app  # noqa: F401 - the viewer's own path
+    from harness.data import load_dataset
+    from harness.norms.outcome_model import load_outcome_model
+    from harness.openloop import session as S
+    from harness.prompts import load_registry
+    from harness.web.viewdata import RunView
+
+    demo = REPO / "cassettes" / "demo"
+    tmp = Path(tempfile.mkdtemp(prefix="bench-view-"))
+    out = harness.run(harness.RunConfig(models="mock-*", strategies="hsn", offline=True,
+                                        data=str(demo / "data"), keyframes=6, quiet=True,
+                                        keyframes_file=str(demo / "keyframes.csv"),
+                                        run_dir=tmp / "run", workers=1))
+    model = load_outcome_model()
+    data = S.prepare_data(load_dataset(demo / "data"), model)
+    rv = RunView(out.run_dir, data, S.make_predictor(model), load_registry())
+    keys = [(r.agent, r.keyframe_id) for r in rv.results if r.agent not in ("human",)][:12]
+    res = {}
+    for th in threads_list:
+        torch.set_num_threads(th)
+        ts = []
+        for agent, kf in keys:
+            t0 = time.perf_counter()
+            rv.keyframe(agent, kf)
+            ts.append(time.perf_counter() - t0)
+        res[th] = np.array(ts)
+    return res
+
+
+def frames_main(args) -> None:
+    import multiprocessing as mp
+    import os
+
+    stop = mp.Event()
+    hogs = [mp.Process(target=_spin, args=(stop,), daemon=True) for _ in range(args.load)]
+    for h in hogs:
+        h.start()
+    try:
+        print(f"frame time of live games (real clock), {args.at_once} game(s) at once x "
+              f"{args.games}, {args.load} CPU-spinning processes, {os.cpu_count()} cores")
+        for opponent in ("student:hum", "rl:base"):
+            for th in (2, 1):
+                a = _frames(opponent, th, args.games, args.at_once)
+                p50, p95, p99 = np.percentile(a, [50, 95, 99])
+                print(f"  {opponent:12s} torch {th} thread(s): n={a.size:5d}  p50 {p50:6.1f}  "
+                      f"p95 {p95:6.1f}  p99 {p99:6.1f}  max {a.max():6.1f} ms  "
+                      f"(> 50 ms: {int((a > 50).sum())})")
+        print("  target: p99 <= 50 ms (one frame)")
+        for th, ts in _keyframe_open((2, 1)).items():
+            print(f"keyframe open (viewer), torch {th} thread(s): n={ts.size}  mean "
+                  f"{ts.mean():.3f}  max {ts.max():.3f} s")
+    finally:
+        stop.set()
+        for h in hogs:
+            h.join(5)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--games", type=int, default=6, help="games per page")
     ap.add_argument("--pages", type=int, default=1, help="pages (games) played at once")
     ap.add_argument("--opponent", default="hold")
     ap.add_argument("--chromium", default="/usr/bin/chromium")
+    ap.add_argument("--frames", action="store_true", help="the frame budget (no browser)")
+    ap.add_argument("--at-once", type=int, default=3, help="--frames: games at once")
+    ap.add_argument("--load", type=int, default=2, help="--frames: CPU-spinning processes")
     args = ap.parse_args()
+    if args.frames:
+        frames_main(args)
+        return
 
     from playwright.sync_api import sync_playwright
 
