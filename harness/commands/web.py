@@ -163,7 +163,9 @@ def view(
                                               "directory (default: the shipped one)."),
     templates: Path | None = typer.Option(None, "--templates", help="extra template "
                                           "directory."),
-    port: int = typer.Option(8766, "--port", help="port on 127.0.0.1 (0 = any free port)."),
+    port: int = typer.Option(8766, "--port", help="port (0 = any free port)."),
+    host: str = typer.Option("127.0.0.1", "--host", help="address to serve on (default "
+                             "loopback only; any other: lab mode with an access token)."),
 ) -> None:
     """Serve a read-only viewer of a run: leaderboard, keyframes, prompts, answers, games."""
     from harness.web.server import one_torch_thread
@@ -174,13 +176,14 @@ def view(
                                    outcome_model=outcome_model, templates=templates)
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
+    from harness.web.guard import is_default_host, new_token
     from harness.web.server import serve
 
     def ready(url: str) -> None:
         typer.echo(f"harness view on {url} — {note}; Ctrl-C stops", err=True)
 
     try:
-        serve(app, port, ready)
+        serve(app, port, ready, host=host, token=None if is_default_host(host) else new_token())
     except OSError as exc:
         _fail(str(exc))
 
