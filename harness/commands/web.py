@@ -63,14 +63,10 @@ def play(
     game_config: Path | None = typer.Option(None, "--game-config", help="game constants YAML."),
 ) -> None:
     """Serve the game: people play in the browser, the server simulates and records."""
-    from harness.game import load_game_config
-    from harness.locks import DirectoryLocked
-    from harness.paths import data_dir
-    from harness.policies.registry import PolicyContext, UnknownPolicy, resolve
+    from harness.policies.registry import UnknownPolicy
     from harness.web.live import Timing
     from harness.web.modes import PairMode, PlayContext, SoloMode
-    from harness.web.protocol import DEFAULT_CONSENT, PAIRING_TEXT, ProtocolMode, parse_agents
-    from harness.web.recorder import DataRecorder
+    from harness.web.protocol import DEFAULT_CONSENT, PAIRING_TEXT, ProtocolMode
 
     mode = choice("--mode", mode, MODES)
     role = choice("--role", role, ("ped", "veh", "random"))
@@ -78,7 +74,37 @@ def play(
         _fail("--speed must be > 0 and --countdown/--feedback/--break >= 0")
     if not 0 <= port <= 65535:
         _fail(f"--port {port}: expected 0..65535")
-    # every option is checked before anything is written into the data directory
+    config, texts, agent_map, policies = _check_play_options(
+        mode, opponent, agents, consent, pairing_text, game_config)
+    recorder = _open_recorder(data)
+    try:
+        timing = Timing(speed, countdown, feedback, break_s)
+        if session is None and mode in ("human-human", "human-ai"):
+            session = f"{mode}-g{group:02d}"
+        ctx = PlayContext(recorder, timing, config, policies, session or "", seed)
+        if mode == "solo":
+            m = SoloMode(ctx, opponent, role)
+        elif mode == "pair":
+            m = PairMode(ctx)
+        else:
+            if consent is None:
+                typer.echo("warning: no --consent FILE: participants see a placeholder text",
+                           err=True)
+            m = ProtocolMode(ctx, mode, group, agents=agent_map,
+                             consent=texts.get("consent", DEFAULT_CONSENT),
+                             pairing_text=texts.get("pairing", PAIRING_TEXT), practice=practice)
+    except (ValueError, UnknownPolicy) as exc:
+        recorder.close()
+        _fail(str(exc))
+    _serve_play(m, recorder, mode, host, port, tuple(allow_host))
+
+
+def _check_play_options(mode, opponent, agents, consent, pairing_text, game_config):
+    """Every option checked before anything is written: (config, texts, agents, policies)."""
+    from harness.game import load_game_config
+    from harness.policies.registry import PolicyContext, UnknownPolicy, resolve
+    from harness.web.protocol import parse_agents
+
     try:
         config = load_game_config(game_config)
         texts = {}
@@ -98,32 +124,22 @@ def play(
             resolve(name, policies)
     except (ValueError, UnknownPolicy) as exc:
         _fail(str(exc))
+    return config, texts, agent_map, policies
+
+
+def _open_recorder(data: Path | None):
+    """The data directory, locked (one writer), or a one-line refusal."""
+    from harness.locks import DirectoryLocked
+    from harness.paths import data_dir
+    from harness.web.recorder import DataRecorder
+
     out = data or (data_dir() / "played")
     try:
-        recorder = DataRecorder(out)
+        return DataRecorder(out)
     except (ValueError, DirectoryLocked) as exc:
         _fail(str(exc))
     except OSError as exc:
         _fail(f"{out}: {exc.strerror or exc}")
-    try:
-        timing = Timing(speed, countdown, feedback, break_s)
-        if session is None and mode in ("human-human", "human-ai"):
-            session = f"{mode}-g{group:02d}"
-        ctx = PlayContext(recorder, timing, config, policies, session or "", seed)
-        if mode == "solo":
-            m = SoloMode(ctx, opponent, role)
-        elif mode == "pair":
-            m = PairMode(ctx)
-        else:
-            if consent is None:
-                typer.echo("warning: no --consent FILE: participants see a placeholder text",
-                           err=True)
-            m = ProtocolMode(ctx, mode, group, agents=agent_map,
-                             consent=texts.get("consent", DEFAULT_CONSENT),
-                             pairing_text=texts.get("pairing", PAIRING_TEXT), practice=practice)
-    except (ValueError, UnknownPolicy) as exc:
-        _fail(str(exc))
-    _serve_play(m, recorder, mode, host, port, tuple(allow_host))
 
 
 def _serve_play(m, recorder, mode: str, host: str, port: int, allow_host: tuple[str, ...]):

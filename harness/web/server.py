@@ -144,6 +144,17 @@ async def _receive_loop(ws: WebSocket, person, mode: Mode, peer: str) -> None:
             mode.on_message(person, msg)
 
 
+def _err(status: int, msg: str):
+    return JSONResponse({"error": msg}, status_code=status)
+
+
+def _int(request: Request, key: str, default: int) -> int:
+    try:
+        return int(request.query_params.get(key, default))
+    except ValueError:
+        return default
+
+
 def view_app(run=None, games=None, report_html: str | None = None) -> Starlette:
     """The read-only ``harness view`` application.
 
@@ -152,9 +163,6 @@ def view_app(run=None, games=None, report_html: str | None = None) -> Starlette:
         games: a :class:`harness.web.viewdata.GamesView` (or ``None``).
         report_html: the static HTML report with links into this viewer.
     """
-
-    def _err(status: int, msg: str):
-        return JSONResponse({"error": msg}, status_code=status)
 
     async def index(request: Request):
         return _no_cache(FileResponse(STATIC / "view.html"))
@@ -178,12 +186,6 @@ def view_app(run=None, games=None, report_html: str | None = None) -> Starlette:
             return JSONResponse(run.leaderboard())
         except KeyError as exc:
             return _err(404, str(exc.args[0]))
-
-    def _int(request: Request, key: str, default: int) -> int:
-        try:
-            return int(request.query_params.get(key, default))
-        except ValueError:
-            return default
 
     async def keyframes(request: Request):
         if run is None:

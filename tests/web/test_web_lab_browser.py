@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import shutil
 import time
 
@@ -121,6 +122,8 @@ def _play_one(page, url, name):
     page.keyboard.up("+")
     page.wait_for_selector("body[data-phase=feedback]", timeout=40_000)
     page.wait_for_selector("body[data-screen=home] #last", timeout=20_000)  # recorded
+    assert re.fullmatch(r"-?\d+\.\d\d", page.text_content("#last-score"))  # one format
+    assert page.text_content("#who") == ""  # the header does not keep the last role
 
 
 def test_two_servers_on_one_data_directory_lose_no_game(tmp_path, pages):
@@ -276,3 +279,20 @@ def test_the_viewers_marks_are_the_runs_own_leaderboard(small_run, tmp_path, ser
                 assert cells[col] == f"{r[f'{key}_diff']:.4f} {r[f'{key}_mark']}".strip()
     row = page.locator("#board tbody tr[data-agent='robot-neutral'] td").all_text_contents()
     assert row[7].endswith("PLANTED")
+
+
+def test_the_page_says_when_the_connection_is_lost(tmp_path, pages):
+    from harness.web.server import ServerThread
+
+    ctx = PlayContext(DataRecorder(tmp_path / "data"), FAST, session="t")
+    srv = ServerThread(play_app(SoloMode(ctx, "hold")))
+    page = pages.new()
+    page.goto(srv.url)
+    page.wait_for_selector("body[data-screen=home]")
+    assert page.locator("#conn").is_hidden()
+    assert "16.7" in page.text_content("#rules") and "60" in page.text_content("#time-limit")
+    assert "recorded" in page.text_content("#recording")
+    srv.stop()  # the server dies
+    page.wait_for_selector("body[data-conn=lost]", timeout=15_000)
+    assert page.locator("#conn").is_visible() and "Connection lost" in page.text_content("#conn")
+    ctx.recorder.close()
