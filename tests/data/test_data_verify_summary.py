@@ -201,9 +201,10 @@ def test_summary_cli(data_dir):
     lines = [json.loads(x) for x in r.output.strip().splitlines()]
     assert len(lines) == 31
     assert set(lines[0]) == {"game_id", "outcome", "ped_score", "veh_score", "duration_s",
-                             "category"}
+                             "category", "abandoned"}
+    assert lines[0]["abandoned"] is False
     summ = lines[-1]["summary"]
-    assert summ["n_games"] == 30 and summ["synthetic"] is True
+    assert summ["n_games"] == 30 and summ["synthetic"] is True and summ["n_abandoned"] == 0
     assert summ["tests"]["position"]["dof"] == 4
     assert summ["tests"]["orientation"]["dof"] == 2
     r = runner.invoke(app, ["summary", str(data_dir)])
