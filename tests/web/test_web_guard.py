@@ -137,3 +137,37 @@ def test_a_bad_message_closes_only_its_connection_with_one_logged_line(solo, cap
     while time.monotonic() < deadline and hub.people:
         time.sleep(0.05)
     assert hub.people == {}
+
+
+def test_a_page_that_vanishes_mid_game_is_logged_once(solo, caplog):
+    """The TCP connection drops without a close frame while frames are being sent: the
+    server's writer stops at the first failure (one line), nothing spams the log."""
+    import socket
+
+    from websockets.sync.client import connect
+
+    srv, ctx, _ = solo
+    here = f"127.0.0.1:{srv.port}"
+    caplog.set_level(logging.INFO)
+    with connect(f"ws://{here}/ws", additional_headers={"Origin": f"http://{here}"}) as ws:
+        ws.send('{"t": "hello", "token": null}')
+        ws.send('{"t": "start", "name": "gone", "consent": true}')
+        while json_type(ws.recv(timeout=10)) != "frame":
+            pass
+        ws.socket.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, b"\x01\x00\x00\x00\x00\x00\x00\x00")
+        ws.socket.close()  # RST: no close frame
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and len(ctx.recorder.records) < 1:
+        time.sleep(0.05)
+    assert len(ctx.recorder.records) == 1  # the game went on and was recorded
+    assert ctx.recorder.records[0].meta["abandoned"] == "1"
+    spam = [r for r in caplog.records if "socket.send() raised" in r.getMessage()]
+    failed = [r for r in caplog.records if "sending to" in r.getMessage()]
+    assert len(spam) <= 1 and len(failed) <= 1
+    assert not any(r.exc_info for r in caplog.records)
+
+
+def json_type(text):
+    import json
+
+    return json.loads(text).get("t")

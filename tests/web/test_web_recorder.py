@@ -94,3 +94,26 @@ def test_participants_are_kept_across_restarts(tmp_path):
     again = DataRecorder(tmp_path / "d")
     assert again.participants["H01-2"]["age_group"] == ">=30"
     assert set(again.participants) == {"H01-1", "H01-2"}
+
+
+def test_registering_again_keeps_the_first_consent_time(tmp_path):
+    rec = DataRecorder(tmp_path / "d")
+    rec.register({"participant_id": "H01-1", "gender": "F", "age_group": "<30",
+                  "consented_at": "2026-12-18T09:00:00+0000"})
+    rec.register({"participant_id": "H01-1", "gender": "F", "age_group": "<30",
+                  "consented_at": "2026-12-18T09:30:00+0000"})  # a new page, same person
+    assert rec.participants["H01-1"]["consented_at"] == "2026-12-18T09:00:00+0000"
+    rec.close()
+    again = DataRecorder(tmp_path / "d")
+    assert again.participants["H01-1"]["consented_at"] == "2026-12-18T09:00:00+0000"
+    again.close()
+
+
+def test_the_pairing_and_the_abandoned_flag_reach_games_csv(tmp_path):
+    g = _game("hh", 5)
+    g.meta.update({"pairing": "2", "abandoned": "1", "disconnected_frames": "17"})
+    with DataRecorder(tmp_path / "d") as rec:
+        rec.append(g)
+    ds = load_dataset(tmp_path / "d")
+    assert ds.meta["pairing"][0] == "2" and ds.meta["abandoned"][0] == "1"
+    assert ds.meta["disconnected_frames"][0] == "17"
