@@ -32,3 +32,30 @@ def test_a_second_server_on_the_same_data_is_refused_and_the_lock_survives_kill_
         third.kill()
     assert len(load_dataset(d)) == 0
     assert json.loads((d / "dataset.json").read_text())["synthetic"] is False
+
+
+def test_harness_play_on_another_address_prints_the_token_url_and_who_connects(tmp_path):
+    from lab_helpers import ws_session
+
+    p = PlayProcess(["--data", str(tmp_path / "d"), "--port", "0", "--host", "127.0.0.2",
+                     *FAST], tmp_path)
+    try:
+        assert p.url.startswith("http://127.0.0.2:") and "/?k=" in p.url
+        assert "lab mode" in p.output and "No QR code" in p.output
+        base, token = p.url.split("/?k=")
+        here = base.split("//")[1]
+        host, port = here.split(":")
+        assert request(host, int(port), "/", {"Host": here})[0] == 403
+        assert request(host, int(port), f"/?k={token}", {"Host": here})[0] == 200
+        got, _, refused = ws_session(f"ws://{here}/ws?k={token}", [{"t": "hello", "token": None}],
+                                     f"http://{here}", wait_s=0.5)
+        assert not refused and got[0]["t"] == "hello"
+        import time
+
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and "left: " not in p.output:
+            time.sleep(0.05)
+        assert "connected: 127.0." in p.output and "1 page(s) connected" in p.output
+        assert "left: " in p.output
+    finally:
+        p.kill()
