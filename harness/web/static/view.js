@@ -138,7 +138,9 @@ async function keyframeDetail(agent, kf, h) {
       <figure><figcaption>Agent: ${esc(d.agent)} (re-simulated)</figcaption><canvas id="anim-agent" class="scene" width="420" height="520"></canvas></figure>
       <figure><figcaption>Human: the recorded continuation</figcaption><canvas id="anim-human" class="scene" width="420" height="520"></canvas></figure>
       <figure><figcaption>p_C (red) and p_F (blue): agent solid, human dashed</figcaption><canvas id="probs" width="440" height="260" style="border:1px solid #c9d1da"></canvas>
-        <p><button id="playpause">Pause</button> <input id="scrub" type="range" min="0" max="${n - 1}" value="0" style="width:260px"></p>
+        <p><button id="playpause">Pause</button> <label>speed <select id="speed"><option value="0.25">0.25×</option>
+          <option value="0.5" selected>0.5×</option><option value="1">1×</option><option value="2">2×</option></select></label>
+          <input id="scrub" type="range" min="0" max="${n - 1}" value="0" style="width:260px"></p>
         <p id="frame-label" class="muted"></p></figure></div>
     <h2 style="margin-top:16px">Decisions</h2><div class="tabs" id="dtabs">${decs || "<span class='muted'>no decisions logged</span>"}</div>
     <div id="decision"></div></div>`;
@@ -156,14 +158,17 @@ async function keyframeDetail(agent, kf, h) {
     scrub.value = i;
     label.textContent = `frame ${frameNo} (t = ${(frameNo * L.dt).toFixed(2)} s)`;
   };
-  anim = { i: take, timer: null, playing: true };
+  // 1x = the game's clock (20 frames per second); the default 0.5x as before
+  anim = { i: take, timer: null, playing: true, speed: 0.5 };
   const tick = () => { drawAt(anim.i); anim.i = anim.i + 1 >= n ? take : anim.i + 1; };
-  anim.timer = setInterval(tick, 100);
+  const run = () => { clearInterval(anim.timer); anim.timer = setInterval(tick, 1000 * L.dt / anim.speed); };
+  run();
   tick();
   document.getElementById("playpause").onclick = e => {
     anim.playing = !anim.playing; e.target.textContent = anim.playing ? "Pause" : "Play";
-    if (anim.playing) anim.timer = setInterval(tick, 100); else clearInterval(anim.timer);
+    if (anim.playing) run(); else clearInterval(anim.timer);
   };
+  document.getElementById("speed").onchange = e => { anim.speed = Number(e.target.value); if (anim.playing) run(); };
   scrub.oninput = () => { anim.playing = false; clearInterval(anim.timer);
     document.getElementById("playpause").textContent = "Play"; anim.i = Number(scrub.value); drawAt(anim.i); };
   const showDecision = i => {
