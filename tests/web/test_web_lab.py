@@ -41,6 +41,11 @@ def test_harness_play_on_another_address_prints_the_token_url_and_who_connects(t
                      *FAST], tmp_path)
     try:
         assert p.url.startswith("http://127.0.0.2:") and "/?k=" in p.url
+        import time
+
+        deadline = time.monotonic() + 10  # the next line of the console may still be coming
+        while time.monotonic() < deadline and "No QR code" not in p.output:
+            time.sleep(0.05)
         assert "lab mode" in p.output and "No QR code" in p.output
         base, token = p.url.split("/?k=")
         here = base.split("//")[1]
@@ -50,8 +55,6 @@ def test_harness_play_on_another_address_prints_the_token_url_and_who_connects(t
         got, _, refused = ws_session(f"ws://{here}/ws?k={token}", [{"t": "hello", "token": None}],
                                      f"http://{here}", wait_s=0.5)
         assert not refused and got[0]["t"] == "hello"
-        import time
-
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline and "left: " not in p.output:
             time.sleep(0.05)
