@@ -29,7 +29,8 @@ class PlayProcess:
         self.lines: list[str] = []
         self._ready = threading.Event()
         self.url: str | None = None
-        threading.Thread(target=self._read, daemon=True).start()
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
         end = time.monotonic() + timeout_s
         while time.monotonic() < end and not self._ready.is_set() and self.proc.poll() is None:
             self._ready.wait(0.05)
@@ -48,7 +49,7 @@ class PlayProcess:
 
     def wait(self, timeout_s: float = 60.0) -> int:
         rc = self.proc.wait(timeout_s)
-        time.sleep(0.1)  # the reader thread drains stderr
+        self._reader.join(timeout_s)  # stderr read to its end
         return rc
 
     @property
