@@ -89,7 +89,7 @@ class DirLock:
         self.release()
 
     def __del__(self) -> None:  # a lock dropped without release() is released by the OS too
-        with contextlib.suppress(Exception):
+        with contextlib.suppress(Exception):  # at interpreter shutdown
             self.release()
 
 

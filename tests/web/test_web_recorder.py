@@ -67,7 +67,8 @@ def test_a_crash_mid_append_loses_nothing_that_reached_the_journal(tmp_path):
     (d / "games.csv").write_text("".join(games[:-1]))
     with pytest.raises(ValueError):
         load_dataset(d)
-    DataRecorder(d)  # the next start repairs from the journal
+    rec.close()  # the crashed server is gone (the OS would release its lock)
+    DataRecorder(d).close()  # the next start repairs from the journal
     ds = load_dataset(d)
     assert list(ds.game_id) == ["a", "b"]
     assert verify_dataset(ds).mismatches == []
@@ -89,6 +90,30 @@ def test_participants_are_kept_across_restarts(tmp_path):
     rec = DataRecorder(tmp_path / "d")
     rec.register({"participant_id": "H01-1", "gender": "F", "age_group": "<30", "group": 1})
     rec.register({"participant_id": "H01-2", "gender": "M", "age_group": ">=30", "group": 1})
+    rec.close()
     again = DataRecorder(tmp_path / "d")
     assert again.participants["H01-2"]["age_group"] == ">=30"
     assert set(again.participants) == {"H01-1", "H01-2"}
+
+
+def test_registering_again_keeps_the_first_consent_time(tmp_path):
+    rec = DataRecorder(tmp_path / "d")
+    rec.register({"participant_id": "H01-1", "gender": "F", "age_group": "<30",
+                  "consented_at": "2026-12-18T09:00:00+0000"})
+    rec.register({"participant_id": "H01-1", "gender": "F", "age_group": "<30",
+                  "consented_at": "2026-12-18T09:30:00+0000"})  # a new page, same person
+    assert rec.participants["H01-1"]["consented_at"] == "2026-12-18T09:00:00+0000"
+    rec.close()
+    again = DataRecorder(tmp_path / "d")
+    assert again.participants["H01-1"]["consented_at"] == "2026-12-18T09:00:00+0000"
+    again.close()
+
+
+def test_the_pairing_and_the_abandoned_flag_reach_games_csv(tmp_path):
+    g = _game("hh", 5)
+    g.meta.update({"pairing": "2", "abandoned": "1", "disconnected_frames": "17"})
+    with DataRecorder(tmp_path / "d") as rec:
+        rec.append(g)
+    ds = load_dataset(tmp_path / "d")
+    assert ds.meta["pairing"][0] == "2" and ds.meta["abandoned"][0] == "1"
+    assert ds.meta["disconnected_frames"][0] == "17"
