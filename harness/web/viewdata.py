@@ -41,7 +41,7 @@ from harness.openloop.rollout import (
 from harness.openloop.work import policy_context
 from harness.policies.llm import observation_contexts
 from harness.policies.reference import ReplayPolicy
-from harness.policies.registry import REFERENCE_NAMES, PolicyContext, resolve
+from harness.policies.registry import REFERENCE_NAMES, resolve
 from harness.report.rundir import load_run
 from harness.types import DecisionRecord, KeyframeResult, Seats
 

@@ -119,8 +119,7 @@ def test_train_evaluate_info_and_play(distilled, tmp_path):
     from harness.game import random_conditions
     from harness.game.episode import GameBatch, pairing, play_sync
     from harness.norms.outcome_model import load_outcome_model
-    from harness.openloop.rollout import play_keyframes
-    from harness.openloop.rollout import keyframe_batch
+    from harness.openloop.rollout import keyframe_batch, play_keyframes
     from harness.openloop.session import make_predictor, prepare_data, select_keyframes
     from harness.policies import resolve
 

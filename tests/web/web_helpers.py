@@ -69,9 +69,8 @@ def make_run(run_dir: Path, n_keyframes: int = 6, data_dir: Path = DEMO_DATA,
     from harness.data.io import load_dataset
     from harness.norms.outcome_model import load_outcome_model
     from harness.openloop import session as S
-    from harness.openloop.rollout import play_human, play_keyframes
+    from harness.openloop.rollout import keyframe_batch, play_human, play_keyframes
     from harness.openloop.rundir import RunDir
-    from harness.openloop.rollout import keyframe_batch
     from harness.policies import PolicyContext, resolve
     from harness.prompts import load_registry
 
