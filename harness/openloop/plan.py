@@ -331,8 +331,14 @@ def _entries(conditions, sel, used, parser, data: OpenLoopData) -> dict[str, dic
     from harness.prompts import TemplateError
 
     ctx = policy_context(data)
-    weights = {r: w for r in sel["references"]
-               if (w := getattr(resolve(r, ctx), "identity", None))}
+    weights = {}
+    for r in sel["references"]:
+        try:
+            policy = resolve(r, ctx)
+        except (ValueError, FileNotFoundError, OSError) as exc:  # a known name that cannot play
+            raise ConfigError(f"--references: {r}: {exc}") from None
+        if (w := getattr(policy, "identity", None)) is not None:
+            weights[r] = w
     try:
         return condition_entries(conditions, sel["references"], templates=sel["templates"],
                                  specs=used, parser=parser, policy_identity=weights)

@@ -223,7 +223,8 @@ def load_rl_agent(path, config: GameConfig = DEFAULT_CONFIG, name: str | None = 
     pol = RLPolicy(name or f"rl:{d}", net, MinMaxScaler.load(d / SCALER_FILE), meta, config)
     # what determines its play besides the code (a run's condition identity, the reference
     # cache): the weights and the scaler
-    pol.identity = weights_hash(d / WEIGHTS_FILE) + ":" + weights_hash(d / SCALER_FILE)
+    pol.identity = (weights_hash(d / WEIGHTS_FILE) + ":"
+                    + hashlib.sha256((d / SCALER_FILE).read_bytes()).hexdigest()[:16])
     return pol
 
 

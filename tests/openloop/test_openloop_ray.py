@@ -95,3 +95,26 @@ def test_ray_live_calls_one_writer_and_the_concurrency_limit(tmp_path, local_ray
 
     assert answers(replay_decisions) == answers(live_decisions)
     assert sum(d["source"] == "live" for d in live_decisions) == requests
+
+
+def test_ray_writes_the_bytes_of_one_process_at_another_cadence(tmp_path, local_ray,
+                                                                 monkeypatch):
+    """Ray tasks resolve the references with the run's cadence too (issue 22): at
+    --decision-interval 5 --horizon 30 the run directory's files are those of one process."""
+    common = dict(models="mock-assertive", strategies="base",
+                  references="human,hold,student:hum", data=DEMO / "data",
+                  keyframes_file=DEMO / "keyframes.csv", keyframes=16, use_cache=False,
+                  quiet=True, decision_interval=5, horizon=30, cassettes=tmp_path / "cas")
+    with FakeServer() as srv:
+        reg = live_registry(tmp_path, srv.base_url, concurrency=4)
+        recorded = run(run_dir=tmp_path / "recorded", registry=reg, workers=1, **common)
+    assert recorded.exit_code == 0, recorded.messages
+    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "local-cache"))
+    local = run(run_dir=tmp_path / "local", registry=reg, workers=1, offline=True, **common)
+    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "ray-cache"))
+    on_ray = run(run_dir=tmp_path / "ray", registry=reg, backend="ray", workers=3,
+                 offline=True, **common)
+    assert local.exit_code == on_ray.exit_code == 0, (local.messages, on_ray.messages)
+    assert on_ray.executor == "3 Ray task(s)"
+    for f in ("results.jsonl", "decisions.jsonl"):
+        assert (on_ray.run_dir / f).read_bytes() == (local.run_dir / f).read_bytes()
