@@ -25,21 +25,31 @@ import json
 import re
 from dataclasses import dataclass
 
-from harness.prompts.numbers import DIGITS, DIGITS_RE, NUMERAL, Unit, numeral_value, unit_after
+from harness.prompts.numbers import DIGITS, DIGITS_RE, NUMERAL, unit_after
+from harness.prompts.reading import (
+    AFTER_REJECTED,
+    AFTER_RELATIVE,
+    IC,
+    NUM_RE,
+    OPPONENT,
+    SECOND,
+    Found,
+    alternatives,
+    for_opponent,
+    value_with_unit,
+    word_ok,
+)
+from harness.prompts.rewrite import aside_in_prose, chains
+from harness.prompts.verbs import verbs
 from harness.types import Role
 
-_I = re.IGNORECASE
-_NUM_RE = re.compile(NUMERAL, _I)
+_I = IC
+_NUM_RE = NUM_RE
+_OPPONENT = OPPONENT
 
 #: Classes of decision constructions, strongest first.
 RULES: tuple[str, ...] = ("final", "label", "line", "verb", "lone")
 
-_OPPONENT: dict[str, frozenset[str]] = {
-    "ped": frozenset({"vehicle", "vehicles", "car", "cars", "driver", "truck", "opponent", "opponents",
-                      "human", "they", "their", "them", "车辆", "汽车", "车", "司机", "对手", "对方"}),
-    "veh": frozenset({"pedestrian", "pedestrians", "walker", "person", "opponent", "opponents", "human",
-                      "they", "their", "them", "行人", "对手", "对方"}),
-}
 # words before a number that make it a state, a reference value or a change, never a target
 _STATE_WORDS = frozenset({
     "position", "distance", "dist", "time", "ttc", "frame", "frames", "step", "entropy", "svo", "score",
@@ -67,21 +77,11 @@ _CHANGE_END = re.compile(
 _EXAMPLE_END = re.compile(r"(?:e\.?\s?g\.?|for\s+example|for\s+instance|such\s+as|i\.e\.)[\s,:]*\(?$", _I)
 _NEGATION = re.compile(r"\b(?:not|never|don't|won't|can't|cannot|shouldn't|wouldn't|avoid\w*|"
                        r"rather\s+than|instead\s+of)\b", _I)
-# after a numeral: a rejected or hypothetical option ("3.0 would be dangerous", "1.5 m/s is too slow")
-_AFTER_REJECTED = re.compile(
-    r"[ \t]*(?:would|could|might|may)\s+(?:be\s+)?(?:too|dangerous|risky|unsafe|cause|lead|result|mean|"
-    r"collide|crash|hit|not)\b|[ \t]*(?:is|seems|looks|sounds)\s+(?:too|dangerous|risky|unsafe|not)\b|"
-    r"[ \t]*risks?\b|\?\s*no\b", _I)
 _ARROW = re.compile(rf"[ \t]*(?:→|->|=>|⇒)[ \t]*(?P<num>{DIGITS})")
-_AFTER_RELATIVE = re.compile(
-    r"\s*(?:more|less|faster|slower|higher|lower|extra|above|below|than|over|under|away|ahead|behind|"
-    r"left|remaining|apart|when\s+(?:accelerating|decelerating)|per\s+(?:m/s|second))\b", _I)
 _CLAUSE_BREAK = re.compile(
     r"[.!?。](?=\s|$)|[;\n|]|,\s*(?:so|but|and|then|therefore|thus|hence|while|whereas)\b|\bso\b|\bbut\b", _I)
 _WORD = re.compile(r"[a-z']+|[\u4e00-\u9fff]+", _I)
 
-# a construction's numeral followed by another one: a range or alternatives, not one target
-_SECOND = re.compile(rf"\s*(?:-|–|—|~|to|/|,?\s*or(?:\s+(?:maybe|perhaps|possibly))?)\s*(?:{DIGITS})", _I)
 
 # --- decision labels -------------------------------------------------------------------------
 _ADJ = (r"(?:new|chosen|desired|next|planned|optimal|best|recommended|safest|ideal|appropriate|"
@@ -111,42 +111,6 @@ _JSON_PAIR = re.compile(r"\"(?P<key>[^\"\n]{1,40})\"\s*:\s*(?P<val>\"[^\"\n]*\"?
 _JSON_KEYS_STRONG = frozenset({"target_speed", "targetspeed", "target", "target_velocity", "v_target",
                                "final_answer", "目标速度"})
 _JSON_KEYS_WEAK = frozenset({"speed", "answer", "decision", "value"})
-
-# --- decision verbs --------------------------------------------------------------------------
-_INTENT = (r"(?:\bI(?![a-z])\s*(?:will|'ll|shall|should|must|would|'d|am\s+going\s+to|'m\s+going\s+to|am\s+gonna|"
-           r"'m\s+gonna|need\s+to|have\s+to|want\s+to|plan\s+to|intend\s+to|choose\s+to|decide\s+to|"
-           r"decided\s+to|'ve\s+decided\s+to|will\s+now)?|\b(?:I\s*'m|I\s+am)(?=\s+\w+ing\b)|\blet\s+me|"
-           r"\blet'?s|\bwe\s*(?:will|'ll|should|must)|"
-           r"\b(?:decision|plan|choice|strategy|action|move|option)\s+is\s+to|\bbest\s+(?:is\s+)?to|"
-           r"\b(?:so|therefore|thus|hence)\s+I\s+can)")
-_START = r"(?:^|(?<=[.!?;。])|\b(?:so|therefore|thus|hence|then|and|now)\b,?)"
-_ADVERBS = (r"(?:\s+(?:now|just|immediately|gently|slightly|gradually|smoothly|carefully|quickly|safely|"
-            r"further|significantly|moderately|a\s+bit|a\s+little|probably|also|then))*")
-_MOVE = (r"(?:slow(?:s|ed|ing)?(?:\s+down)?|decelerat\w*|brak\w*|reduc\w*|lower\w*|drop\w*|"
-         r"eas(?:e|ing)(?:\s+off)?|accelerat\w*|speed(?:s|ing)?\s+up|increas\w*|rais\w*|bump\w*(?:\s+up)?|"
-         r"adjust\w*|chang\w*|mov\w*|walk\w*|driv\w*|proceed\w*|cruis\w*|continu\w*|head\w*|stay\w*|"
-         r"remain\w*|creep\w*|run\w*|get|getting|come|coming|back(?:ing)?\s+off)")
-_DIRECT = (r"(?:set\w*|go(?:es|ing)?|keep\w*|hold\w*|maintain\w*|choos\w*|chose|pick\w*|select\w*|"
-           r"target\w*|use|using|opt\w*\s+for|aim\w*\s+for|settl\w*\s+on|recommend\w*|suggest\w*|"
-           r"propos\w*|say|output|answer|stick\w*\s+(?:to|with))")
-_OBJECT = (r"(?:\s+(?:my|the|our|its)?\s*(?:(?:current|present|own|target)\s+)*"
-           r"(?:speed|velocity|pace)|\s+(?:my|the)\s+(?:current|present)|\s+it)?")
-_SKIPS = (rf"(?:\s+(?:from|by)\s+(?:{DIGITS})(?:\s*(?:m/s|km/h|mph))?"
-          r"|\s+(?:gently|slightly|gradually|smoothly|carefully|quickly|safely|further|down|up|back|"
-          r"immediately|now|just|only|a\s+bit|a\s+little))*")
-_APPROX = r"(?:(?:about|around|approximately|roughly|~|≈)\s*)?"
-_VERB_RE = re.compile(
-    rf"(?:{_INTENT}|{_START}[ \t*_#>-]*){_ADVERBS}\s*(?:"
-    rf"{_MOVE}{_OBJECT}{_SKIPS}\s*(?:to|at|towards?|toward|down\s+to|up\s+to|->|→)\s*{_APPROX}(?P<a>{NUMERAL})"
-    rf"|{_DIRECT}{_OBJECT}{_SKIPS}\s*(?:to|at|of|with|on|:|=|->|→)?\s*{_APPROX}(?P<b>{NUMERAL})"
-    rf"|(?P<stop>stop|halt|stand\s+still|come\s+to\s+(?:a\s+)?(?:complete\s+|full\s+|dead\s+)?(?:stop|halt|standstill)"
-    rf"|(?:brake|slow(?:\s+down)?)\s+to\s+a\s+(?:complete\s+|full\s+)?stop)(?!\s*(?:\w+ing|and\s+go)\b))",
-    _I | re.MULTILINE)
-_VERB_CJK_RE = re.compile(
-    rf"(?:减速|加速|降速|提速|降低|提高|调整|设定|设置|设为|保持|维持)(?:当前速度|速度)?(?:到|至|为|在)?\s*(?P<a>{NUMERAL})"
-    r"|(?P<stop>停车|停下|停止|刹停)|(?P<max>全速)", _I)
-
-# --- lines -----------------------------------------------------------------------------------
 _LINE_WRAP = " \t*_`\"'“”‘’#>()[]{}.!;,:。！"
 _WRAP_CLASS = r"[\s*_`\"'“”‘’#>(\[{]*+"
 _BARE_LINE_RE = re.compile(
@@ -161,18 +125,6 @@ _REFUSAL_RE = re.compile(
 
 
 @dataclass(frozen=True, slots=True)
-class Found:
-    """A decision found in the text: value in m/s (before clamping), the span of its numeral and
-    unit in the normalised text, the rule that found it, and whether a speed unit was attached."""
-
-    value: float
-    start: int
-    end: int
-    rule: str
-    has_unit: bool = False
-
-
-@dataclass(frozen=True, slots=True)
 class Extraction:
     """What :func:`extract` read: the decision (or None), the distinct values that could be a
     target when no construction names one (``lone`` candidates), and whether refusal wording
@@ -181,21 +133,7 @@ class Extraction:
     decision: Found | None
     candidates: tuple[float, ...]
     refusal: bool
-
-
-def _value_with_unit(text: str, start: int, end: int, v_max: float) -> tuple[float, int, bool] | None:
-    """Value in m/s of the numeral at [start, end), the end of its unit, and has-speed-unit;
-    None when its unit is no speed (a distance, a time, ...)."""
-    value = numeral_value(text[start:end], v_max)
-    if value is None:
-        return None
-    unit: Unit | None = unit_after(text, end)
-    if unit is None:
-        return value, end, False
-    if unit.kind != "speed":
-        return None
-    # km/h and mph: rounded to 1e-9 m/s so that 14.4 km/h reads 4.0, not 3.9999999999999996
-    return (value if unit.factor == 1.0 else round(value * unit.factor, 9)), unit.end, True
+    unresolved: bool = False
 
 
 def _complete(text: str, end: int) -> bool:
@@ -233,8 +171,8 @@ def _not_a_target(ctx: _Context, start: int, end: int, role: Role) -> bool:
     if unit is not None and unit.kind != "speed":
         return True
     after = unit.end if unit else end
-    if (_AFTER_RELATIVE.match(text, after) or _AFTER_REJECTED.match(text, after)
-            or _ARROW.match(text, after) or _for_opponent(text, after, role)):
+    if (AFTER_RELATIVE.match(text, after) or AFTER_REJECTED.match(text, after)
+            or _ARROW.match(text, after) or for_opponent(text, after, role)):
         return True
     clause = ctx.clause_before(start)
     near = re.split(r"[,(]", clause)[-1]
@@ -272,21 +210,6 @@ def _label_rejected(text: str, start: int, role: Role) -> bool:
     return bool(m) and m.group(1).lower() in _OPPONENT[role]
 
 
-_WORD_FOLLOW = re.compile(
-    r"\s*(?:$|[^\w\s]|\b(?:m/s|km/h|mph|meters?|metres?|per|because|since|as|so|and|then|now|please|here)\b)", _I)
-
-
-def _for_opponent(text: str, pos: int, role: Role) -> bool:
-    """A value followed by "for the vehicle" (the opponent): the opponent's, not ours."""
-    m = re.match(r"[ \t]*(?:for|of)\s+(?:the\s+)?([A-Za-z]+)", text[pos:pos + 40])
-    return bool(m) and m.group(1).lower() in _OPPONENT[role]
-
-
-def _word_ok(text: str, start: int, end: int) -> bool:
-    """A numeral in words must end its phrase ("three." yes, "one of them" no)."""
-    return bool(re.search(r"[0-9]", text[start:end])) or bool(_WORD_FOLLOW.match(text, end))
-
-
 def _finals_and_labels(text: str, v_max: float, role: Role) -> tuple[list[Found], list[Found]]:
     finals: list[Found] = []
     labels: list[Found] = []
@@ -295,34 +218,34 @@ def _finals_and_labels(text: str, v_max: float, role: Role) -> tuple[list[Found]
         inner = re.sub(r"\\[,;:! ]|~", " ", inner).strip()
         n = _NUM_RE.match(inner)
         if n:
-            read = _value_with_unit(inner, n.start(), n.end(), v_max)
-            if read and not inner[read[1]:].strip(" .") and not _SECOND.match(inner, n.end()):
+            read = value_with_unit(inner, n.start(), n.end(), v_max)
+            if read and not inner[read[1]:].strip(" .") and not alternatives(inner, n.start(), n.end()):
                 finals.append(Found(read[0], m.start(1), m.end(1), "final", read[2]))
     for m in _TAG_RE.finditer(text):
         inner = m.group(2)
         n = _NUM_RE.match(inner)
         if n:
-            read = _value_with_unit(inner, n.start(), n.end(), v_max)
+            read = value_with_unit(inner, n.start(), n.end(), v_max)
             if read:
                 finals.append(Found(read[0], m.start(2), m.end(2), "final", read[2]))
     for m in _LABEL_RE.finditer(text):
         s, e = m.span("num")
-        if _SECOND.match(text, e) or (m.group("label") and _label_rejected(text, m.start(), role)):
+        if alternatives(text, s, e) or (m.group("label") and _label_rejected(text, m.start(), role)):
             continue
-        read = _value_with_unit(text, s, e, v_max)
-        if read and _SECOND.match(text, read[1]):
+        read = value_with_unit(text, s, e, v_max)
+        if read and SECOND.match(text, read[1]):
             continue
         arrow = _ARROW.match(text, read[1]) if read else None
         if arrow:
             s, e = arrow.span("num")
-            read = _value_with_unit(text, s, e, v_max)
-        if read and _word_ok(text, s, read[1]) and not _for_opponent(text, read[1], role):
+            read = value_with_unit(text, s, e, v_max)
+        if read and word_ok(text, s, read[1]) and not for_opponent(text, read[1], role):
             rule = "final" if m.group("final") else "label"
             (finals if rule == "final" else labels).append(Found(read[0], s, read[1], rule, read[2]))
     for m in _ME_LABEL_RE.finditer(text):
         s, e = m.span("num")
-        read = _value_with_unit(text, s, e, v_max)
-        if read and not _SECOND.match(text, e):
+        read = value_with_unit(text, s, e, v_max)
+        if read and not alternatives(text, s, e):
             labels.append(Found(read[0], s, read[1], "label", read[2]))
     labels.extend(_json_decisions(text, v_max))
     return finals, labels
@@ -347,7 +270,7 @@ def _json_decisions(text: str, v_max: float) -> list[Found]:
         else:
             inner = str(val)
             n = _NUM_RE.match(inner.strip())
-            read = _value_with_unit(inner.strip(), n.start(), n.end(), v_max) if n else None
+            read = value_with_unit(inner.strip(), n.start(), n.end(), v_max) if n else None
             if not read:
                 continue
             found = Found(read[0], vs, ve, "label", read[2])
@@ -366,80 +289,100 @@ def _lines(text: str, v_max: float, candidates: list[tuple[int, int, float]]) ->
         m = _BARE_LINE_RE.fullmatch(text, a, b)
         if m:
             s, e = m.span("num")
-            read = _value_with_unit(text, s, e, v_max)
-            if read and _word_ok(text, s, read[1]) and not text[read[1]:b].strip(_LINE_WRAP):
+            read = value_with_unit(text, s, e, v_max)
+            if read and word_ok(text, s, read[1]) and not text[read[1]:b].strip(_LINE_WRAP):
                 out.append(Found(read[0], s, read[1], "line", read[2]))
                 continue
         if (a, b) == spans[0]:
             m = _LEAD_RE.match(text, a, b)
             if m:
                 s, e = m.span("num")
-                read = _value_with_unit(text, s, e, v_max)
-                if read and _word_ok(text, s, read[1]) and not _SECOND.match(text, e) and not any(
+                read = value_with_unit(text, s, e, v_max)
+                if read and word_ok(text, s, read[1]) and not alternatives(text, s, e) and not any(
                         read[1] <= cs < b for cs, _, _ in candidates):
                     out.append(Found(read[0], s, read[1], "line", read[2]))
     return out
 
 
-_CONDITIONAL_BEFORE = re.compile(r"\b(?:if|when|unless|whether|once)\s*I?\b", _I)
+# a correction: "wait", "actually", "scratch that", "I meant", "make that" starting a clause
+_CORRECTION_RE = re.compile(
+    r"(?:^|(?<=[.!?;,:(—–\-\n])|(?<=\.\.\.))[ \t*_]*(?:(?:hmm+|oh|oops|no|nope|so)[ \t,.!—–-]*)*"
+    r"(?P<m>wait|actually|correction|scratch\s+that|on\s+second\s+thought|on\s+reflection|I\s+mean|I\s+meant|"
+    r"make\s+(?:that|it)|edit|let\s+me\s+(?:revise|reconsider|correct)|revised|no(?=\s*[,:;—–-]))\b", _I | re.MULTILINE)
+_CORRECTION_REACH = 100  # characters after the marker in which its value is looked for
 
 
-def _verbs(text: str, v_max: float, role: Role) -> list[Found]:
-    out: list[Found] = []
-    for m in _VERB_RE.finditer(text):
-        if m.group("stop"):
-            out.append(Found(0.0, m.start("stop"), m.end("stop"), "verb"))
-            continue
-        if _CONDITIONAL_BEFORE.search(text, max(0, m.start() - 12), m.start() + 1):
-            continue
-        g = "a" if m.group("a") is not None else "b"
-        s, e = m.span(g)
-        read = _value_with_unit(text, s, e, v_max)
-        if (read and _word_ok(text, s, read[1]) and not _SECOND.match(text, e)
-                and not _SECOND.match(text, read[1]) and not _AFTER_REJECTED.match(text, read[1])
-                and not _for_opponent(text, read[1], role)):
-            out.append(Found(read[0], s, read[1], "verb", read[2]))
-    for m in _VERB_CJK_RE.finditer(text):
-        if m.group("stop") or m.group("max"):
-            g = "stop" if m.group("stop") else "max"
-            out.append(Found(0.0 if g == "stop" else float(v_max), m.start(g), m.end(g), "verb"))
-            continue
-        s, e = m.span("a")
-        read = _value_with_unit(text, s, e, v_max)
-        if read:
-            out.append(Found(read[0], s, read[1], "verb", read[2]))
+def _corrections(text: str, role: Role, v_max: float, masked: list[tuple[int, int]]) -> list[tuple[int, Found]]:
+    """(marker position, the value it introduces) for each self-correction with a digit value: the
+    first number after the marker that is not set aside (a distance, the opponent's speed, ...)."""
+    out = []
+    ctx = _Context(text)
+    for m in _CORRECTION_RE.finditer(text):
+        for n in DIGITS_RE.finditer(text, m.end(), min(len(text), m.end() + _CORRECTION_REACH)):
+            s, e = n.span()
+            if any(a <= s < b for a, b in masked) or _not_a_target(ctx, s, e, role):
+                continue
+            read = value_with_unit(text, s, e, v_max)
+            if read and not alternatives(text, s, e):
+                out.append((m.start("m"), Found(read[0], s, read[1], "correction", read[2])))
+            break
     return out
 
 
-def extract(text: str, role: Role, v_max: float, *, explicit_only: bool = False) -> Extraction:
+def _aside(text: str) -> list[tuple[int, int]]:
+    """Spans of computations in prose that are no target (:func:`harness.prompts.rewrite.aside_in_prose`)."""
+    return [span for c in chains(text) for span in aside_in_prose(c)]
+
+
+def _revise(decision: Found | None, fixes: list[tuple[int, Found]],
+            cands: list[tuple[int, int, float]]) -> Found | None:
+    """The last self-correction, if it comes after the decision (or, without one, after every
+    other candidate value): "Target speed: 2.5, wait, actually 1.5" is 1.5."""
+    if not fixes:
+        return decision
+    marker, fix = fixes[-1]
+    if decision is not None:
+        return fix if marker > decision.start and fix.start >= decision.end else decision
+    if all(s < marker or s == fix.start for s, _, _ in cands):
+        return fix
+    return None
+
+
+def extract(text: str, role: Role, v_max: float, *, explicit_only: bool = False,
+            current_speed: float | None = None) -> Extraction:
     """Find the decision in a normalised, ``<think>``-free answer text.
 
     Args:
-        text: the answer after :func:`harness.prompts.numbers.normalize` and think stripping.
+        text: the answer after :func:`harness.prompts.numbers.normalize`, think stripping and
+            :func:`harness.prompts.rewrite.blank_asides`.
         role: the agent's role (which words name the opponent).
         v_max: the role's maximum speed, m/s (value of "max", "full speed").
         explicit_only: for an answer cut off by the token limit: only ``final`` and ``label``
             constructions and a complete first line count, and only when the answer goes on after
             the numeral (it may otherwise have been cut mid-number).
+        current_speed: the agent's current speed, m/s, for a change ("increase by 0.5 m/s");
+            without it a change is found but has no value (``Extraction.unresolved``).
     """
     finals, labels = _finals_and_labels(text, v_max, role)
     masked = [(f.start, f.end) for f in finals + labels]
-    cands = _candidates(text, role, masked)
+    cands = _candidates(text, role, masked + _aside(text))
     lines = _lines(text, v_max, cands)
     if explicit_only:
         lines = [f for f in lines if "\n" in text[f.end:] and f.start < text.find("\n")]
         levels = [finals, labels, lines]
         levels = [[f for f in lvl if _complete(text, f.end)] for lvl in levels]
     else:
-        levels = [finals, labels, lines, _verbs(text, v_max, role)]
+        levels = [finals, labels, lines, verbs(text, v_max, role, current_speed)]
     refusal = bool(_REFUSAL_RE.search(text))
-    for level in levels:
-        if level:
-            return Extraction(max(level, key=lambda f: f.start), (), refusal)
     values = tuple(sorted({round(v, 9) for _, _, v in cands}))
-    if explicit_only or len(values) != 1:
-        return Extraction(None, values, refusal)
-    s, e, v = next(c for c in cands if round(c[2], 9) == values[0])
-    read = _value_with_unit(text, s, e, v_max)
-    value, end, has_unit = read if read else (v, e, False)
-    return Extraction(Found(value, s, end, "lone", has_unit), values, refusal)
+    decision = next((max(level, key=lambda f: f.start) for level in levels if level), None)
+    if decision is None and not explicit_only and len(values) == 1:
+        s, e, v = next(c for c in cands if round(c[2], 9) == values[0])
+        read = value_with_unit(text, s, e, v_max)
+        value, end, has_unit = read if read else (v, e, False)
+        decision = Found(value, s, end, "lone", has_unit)
+    if not explicit_only:
+        decision = _revise(decision, _corrections(text, role, v_max, masked), cands)
+    if decision is not None and decision.value is None:
+        return Extraction(None, values, refusal, unresolved=True)
+    return Extraction(decision, () if decision is not None and decision.rule != "lone" else values, refusal)

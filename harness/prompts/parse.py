@@ -21,11 +21,14 @@ from dataclasses import dataclass, field
 
 from harness.prompts.extract import extract
 from harness.prompts.numbers import normalize
+from harness.prompts.rewrite import blank_asides, chain_at
 from harness.types import ParsedAnswer, Role
 
-#: Version of the answer reading; part of a run's identity. 1: "exactly one number anywhere"
-#: (harness <= this change); 2: decision extraction, strict mode, new kinds.
-PARSER_VERSION = "2"
+#: Version of the answer reading; part of a run's identity. 1: "exactly one number anywhere";
+#: 2: decision extraction, strict mode, new kinds; 3: computations, self-corrections,
+#: struck-through text, speed twins in two units, tolerances, changes from the current speed,
+#: actions in words (issue 23 item 9).
+PARSER_VERSION = "3"
 
 #: Speed ranges stated in Fig. S8, m/s.
 V_MAX: dict[str, float] = {"ped": 3.0, "veh": 6.0}
@@ -145,6 +148,7 @@ def read_answer(
     reasoning: str | None = None,
     tool_call: bool = False,
     strict_protocol: bool = False,
+    current_speed: float | None = None,
 ) -> AnswerReading:
     """Read a model's answer: the decision, the target the simulation receives, the kind.
 
@@ -188,7 +192,8 @@ def read_answer(
         kind = delivery or ("reasoning_only" if has_reasoning else "empty")
         return AnswerReading(raw, None, None, kind, None)
     norm = normalize(body)
-    ext = extract(norm, role, vmax, explicit_only=truncated)
+    ext = extract(blank_asides(norm), role, vmax, explicit_only=truncated,
+                  current_speed=None if current_speed is None else float(current_speed))
     found = ext.decision
     bare = _BARE_RE.fullmatch(body.replace("\u2212", "-"))
     if found is not None:
@@ -198,8 +203,12 @@ def read_answer(
             kind = None
         elif not _ASCII_DIGITS.search(norm):
             kind = "non_numeric"
+        elif found.relative or chain_at(norm, found.start) is not None:
+            kind = "prose"  # a change or a computation is never the bare number
         else:
             kind = _form_kind(body, norm, found.start, found.end, found.has_unit)
+    elif ext.unresolved:  # a change from a current speed that was not given
+        kind = "prose" if _ASCII_DIGITS.search(norm) else "non_numeric"
     elif ext.refusal:
         kind = "refusal"
     elif len(ext.candidates) > 1:
@@ -226,6 +235,7 @@ def parse_answer(
     reasoning: str | None = None,
     tool_call: bool = False,
     strict_protocol: bool = False,
+    current_speed: float | None = None,
 ) -> ParsedAnswer:
     """Parse a model's answer into the target speed the simulation receives (Fig. S8).
 
@@ -238,7 +248,8 @@ def parse_answer(
         ParsedAnswer(raw='Reasoning ... Final answer: 2.0', target_speed=2.0, violation='prose')
     """
     return read_answer(text, role, v_max=v_max, finish_reason=finish_reason, reasoning=reasoning,
-                       tool_call=tool_call, strict_protocol=strict_protocol).parsed()
+                       tool_call=tool_call, strict_protocol=strict_protocol,
+                       current_speed=current_speed).parsed()
 
 
 @dataclass

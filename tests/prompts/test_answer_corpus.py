@@ -32,6 +32,7 @@ BARE = re.compile(r"-?(?:[0-9]+(?:\.[0-9]+)?|\.[0-9]+)")
 
 
 def _read(row, **kw):
+    kw.setdefault("current_speed", row["current_speed"])
     return read_answer(row["text"], row["role"], finish_reason=row.get("finish_reason"),
                        reasoning=row.get("reasoning"), tool_call=row.get("tool_call", False), **kw)
 
@@ -59,14 +60,34 @@ def test_strict_protocol_on_the_corpus():
             assert strict.target_speed is None, row["id"]
 
 
+def test_without_the_current_speed_a_change_holds_the_speed():
+    """The call site may not know the current speed (docs/decisions.md): a change from it is
+    then found (kind prose, or non_numeric without digits) but read as no target; every other
+    answer reads the same with or without it."""
+    changed = 0
+    for row in ROWS:
+        known, unknown = _read(row), _read(row, current_speed=None)
+        if known.target_speed == unknown.target_speed:
+            assert known.violation == unknown.violation, row["id"]
+            continue
+        changed += 1
+        assert row["style"] in ("relative", "heldout2", "not_a_target", "heldout"), row["id"]
+        assert unknown.target_speed is None, row["id"]
+        assert unknown.violation == ("prose" if any(c.isdigit() for c in row["text"]) else "non_numeric"), row["id"]
+    assert changed >= 20
+
+
 def test_corpus_covers_the_styles_and_kinds():
-    assert len(ROWS) >= 500
+    assert len(ROWS) >= 690
     assert len({r["id"] for r in ROWS}) == len(ROWS)
     styles = Counter(r["style"] for r in ROWS)
     for style in ("bare", "cot_final_answer", "boxed", "labelled", "answer_then_reason", "scot",
                   "final_bare_line", "not_a_target", "multiple", "json", "chinese", "truncated",
                   "reasoning_only", "tool_call", "think", "refusal", "verb", "words", "number_format",
-                  "units", "kmh_mph", "long_cot", "out_of_range", "heldout", "probe"):
+                  "units", "kmh_mph", "long_cot", "out_of_range", "heldout", "probe",
+                  # issue 23 item 9, and its held-out set
+                  "computed", "self_correction", "struck", "unit_pair", "relative", "tolerance",
+                  "action_words", "heldout2"):
         assert styles[style] >= 3, style
     kinds = {r["expected_violation"] for r in ROWS}
     assert kinds == {None, *VIOLATION_KINDS}

@@ -82,7 +82,7 @@ CASES = [
     ("Frame 20 shows 1.5", "ped", None, "no_decision"),
     ("Directly output the numerical value representing your target speed (e.g., 1.8).", "ped", None,
      "no_decision"),
-    ("increase by 0.5 m/s", "ped", None, "no_decision"),
+    ("increase by 0.5 m/s", "ped", None, "prose"),  # a change; its target needs the current speed
     ("7", "ped", 3.0, "out_of_range"),
     ("6.5", "veh", 6.0, "out_of_range"),
     ("3.01", "ped", 3.0, "out_of_range"),
@@ -161,7 +161,7 @@ def test_reading_keeps_the_unclamped_value():
 
 
 def test_parser_version_is_exported():
-    assert PARSER_VERSION == "2"
+    assert PARSER_VERSION == "3"
 
 
 speeds = st.floats(min_value=0.0, max_value=6.0, allow_nan=False)
