@@ -61,8 +61,8 @@ _STATE_WORDS = frozenset({
     "had", "has", "acceleration", "deceleration",
 })
 # index words count only right before the number ("option 2", "frame 20", "error code 42")
-_INDEX_END = re.compile(r"\b(?:frame|frames|step|option|case|scenario|stage|phase|code|error|version|id|"
-                        r"no|number|round)\s*[#.:]?\s*$", _I)
+_INDEX_END = re.compile(r"\b(?:(?:frame|frames|step|option|case|scenario|stage|phase|code|error|version|id|"
+                        r"number|round)\s*[#.:]?|no\s*[#.])\s*$", _I)
 _RELATIVE_WORDS = frozenset({"from", "by", "change", "delta", "difference", "increase", "decrease",
                              "reduction", "increment"})
 _STATE_CJK = ("当前", "目前", "现在", "距离", "位置", "时间", "帧", "限速", "范围", "最大", "从")
@@ -306,7 +306,7 @@ def _lines(text: str, v_max: float, candidates: list[tuple[int, int, float]]) ->
 
 # a correction: "wait", "actually", "scratch that", "I meant", "make that" starting a clause
 _CORRECTION_RE = re.compile(
-    r"(?:^|(?<=[.!?;,:(—–\-\n])|(?<=\.\.\.))[ \t*_]*(?:(?:hmm+|oh|oops|no|nope|so)[ \t,.!—–-]*)*"
+    r"(?:^|(?<=[.!?;,:(—–\-\n→>])|(?<=\.\.\.))[ \t*_]*(?:(?:hmm+|oh|oops|no|nope|so)[ \t,.!—–-]*)*"
     r"(?P<m>wait|actually|correction|scratch\s+that|on\s+second\s+thought|on\s+reflection|I\s+mean|I\s+meant|"
     r"make\s+(?:that|it)|edit|let\s+me\s+(?:revise|reconsider|correct)|revised|no(?=\s*[,:;—–-]))\b", _I | re.MULTILINE)
 _CORRECTION_REACH = 100  # characters after the marker in which its value is looked for

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import re
 
-from harness.prompts.numbers import DIGITS, NUMERAL, unit_after
+from harness.prompts.numbers import DIGITS, DIGITS_RE, NUMERAL, unit_after
 from harness.prompts.reading import (
     AFTER_REJECTED,
     AFTER_RELATIVE,
@@ -72,6 +72,8 @@ _REL_THAN_RE = re.compile(
     rf"(?<![\w.])(?P<sign>[+-])?(?P<num>{_PLAIN})(?![0-9]|\.[0-9])[ \t]*(?:m/s)?[ \t]+"
     r"(?:(?P<up>faster|more|higher|quicker)|(?P<down>slower|less|lower))\s+than\s+"
     r"(?:now|before|currently|(?:my|the)\s+(?:current|present)(?:\s+(?:speed|velocity|one))?)\b"
+    rf"|(?:{_INTENT}|{_START_REL})[ \t]*(?:go|walk|drive|move|run|be)\s+(?P<num3>{_PLAIN})(?![0-9]|\.[0-9])[ \t]*"
+    r"(?P<pct3>%)?[ \t]*(?:m/s)?[ \t]+(?:(?P<up3>faster|quicker)|(?P<down3>slower))\b"
     rf"|(?<![\w.])(?P<sign2>[+-])(?P<num2>{_PLAIN})(?![0-9]|\.[0-9])[ \t]*(?:m/s)?[ \t]+"
     r"(?:relative\s+to|from|over|on\s+top\s+of)\s+(?:my|the)\s+(?:current|present)\b", IC)
 _REL_CURRENT_RE = re.compile(
@@ -80,17 +82,19 @@ _REL_CURRENT_RE = re.compile(
 _REL_FACTOR_RE = re.compile(
     rf"(?:{_INTENT}|{_START_REL}[ \t*_#>-]*){_ADVERBS}\s*(?:(?P<double>doubl(?:e|ing))|(?P<half>halv(?:e|ing)))"
     r"\s+(?:my|the|our)\s+(?:current\s+)?(?:speed|velocity|pace)\b"
-    rf"|(?:{_INTENT}|{_START_REL}[ \t*_#>-]*){_ADVERBS}\s*(?P<cut>cut(?:ting)?)\s+(?:my|the|our)\s+(?:speed|velocity|pace)"
-    r"\s+in\s+half\b", IC | re.MULTILINE)
+    rf"|(?:{_INTENT}|{_START_REL}[ \t*_#>-]*){_ADVERBS}\s*(?P<cut>{_DOWN})\s+(?:my|the|our)\s+(?:speed|velocity|pace)"
+    r"\s+(?:in\s+half|by\s+half|by\s+50\s*%)", IC | re.MULTILINE)
 # after a change: the reference it states ("1.5 m/s below the current 4.5 m/s")
 _REL_REFERENCE = re.compile(
     rf"\s+(?:below|under|above|over|from|less\s+than|more\s+than)\s+(?:the|my)\s+(?:current|present)"
     rf"(?:\s+(?:speed|velocity))?(?:\s+of)?\s+(?P<ref>{_PLAIN})(?![0-9]|\.[0-9])(?:\s*m/s)?", IC)
 # after a change: a stated target ("by 1.0 to 2.6") or a stated result ("... = 2.0") is read instead
-_REL_ABSOLUTE_AFTER = re.compile(rf"[ \t]*(?:m/s|%)?[ \t,]*(?:(?:down\s+|up\s+)?to\s+{_APPROX}(?:{DIGITS})|=|≈)", IC)
+_REL_ABSOLUTE_AFTER = re.compile(
+    rf"[ \t]*(?:m/s|%)?[ \t,]*(?:(?:down\s+|up\s+)?to\s+(?:(?:reach|get\s+to|hit|make\s+it)\s+)?{_APPROX}"
+    rf"(?P<num>{DIGITS})|=|≈)", IC)
 
 
-def _relative(text: str, role: Role, current: float | None) -> list[Found]:
+def _relative(text: str, v_max: float, role: Role, current: float | None) -> list[Found]:
     """Changes from the current speed; ``value`` = the target, None when ``current`` is unknown."""
     out: list[Found] = []
 
@@ -103,7 +107,13 @@ def _relative(text: str, role: Role, current: float | None) -> list[Found]:
 
     for m in _REL_VERB_RE.finditer(text):
         s, e = m.span("num")
-        if CONDITIONAL_BEFORE.search(text, max(0, m.start() - 12), m.start() + 1) or _REL_ABSOLUTE_AFTER.match(text, e):
+        if CONDITIONAL_BEFORE.search(text, max(0, m.start() - 12), m.start() + 1):
+            continue
+        stated = _REL_ABSOLUTE_AFTER.match(text, e)
+        if stated:  # "by 1.0 to 2.6", "by 0.5 m/s to reach 2.5 m/s": the stated target
+            read = value_with_unit(text, *stated.span("num"), v_max) if stated.group("num") else None
+            if read is not None:
+                out.append(Found(read[0], stated.start("num"), read[1], "verb", read[2]))
             continue
         unit = unit_after(text, e)
         if unit is not None and unit.kind not in ("speed", "percent"):
@@ -121,11 +131,14 @@ def _relative(text: str, role: Role, current: float | None) -> list[Found]:
         else:
             add(sign * amount * (unit.factor if unit else 1.0), None, s, unit.end if unit else e)
     for m in _REL_THAN_RE.finditer(text):
-        g = "num" if m.group("num") else "num2"
-        s, e = m.span(g)
+        g = next(g for g in ("num", "num2", "num3") if m.group(g))
         amount = float(m.group(g))
-        sign = -1.0 if (m.group("down") or (m.group("sign2") or m.group("sign") or "+") == "-") else 1.0
-        add(sign * amount, None, m.start(), m.end())
+        down = m.group("down") or m.group("down3") or (m.group("sign2") or m.group("sign") or "+") == "-"
+        sign = -1.0 if down else 1.0
+        if m.group("pct3") or re.match(r"[ \t]*%", text[m.end(g):]):
+            add(None, 1.0 + sign * amount / 100.0, m.start(), m.end())
+        else:
+            add(sign * amount, None, m.start(), m.end())
     for m in _REL_CURRENT_RE.finditer(text):
         s, e = m.span("num")
         if _REL_ABSOLUTE_AFTER.match(text, e) or _opponent_before(text, m.start(), role):
@@ -142,13 +155,14 @@ _ACTION_MAX = (r"full\s+speed\s+ahead|full\s+throttle|flat\s+out|floor\s+it|peda
                r"sprint(?:ing)?|as\s+(?:fast|quickly)\s+as\s+(?:possible|I\s+can|allowed|permitted)|"
                r"(?:accelerat\w*|speed\s+up)\s+as\s+much\s+as\s+(?:possible|I\s+can)|"
                r"(?:at|to)\s+(?:full|top|maximum|max)\s+speed")
-_ACTION_STOP = (r"slam\s+on\s+the\s+brakes|stay\s+put|(?:don't|do\s+not)\s+move|"
-                r"hold\s+(?:my|our|the)?\s*(?:position|ground)|remain\s+(?:stationary|still|stopped)|"
+_ACTION_STOP = (r"slam\s+on\s+the\s+brakes|(?:stay|remain|hold)\s+(?:put|still|stationary|stopped)|"
+                r"(?:don't|do\s+not)\s+move|hold\s+(?:my|our|the)?\s*(?:position|ground)|"
                 r"wait\s+(?:for\s+(?:the\s+)?(?:car|vehicle|pedestrian|driver|opponent|it|them)\s+to\s+"
                 r"(?:pass|cross|go|clear)|at\s+the\s+(?:curb|kerb|crosswalk|crossing|line|edge)|here)|"
                 r"(?:slow\w*(?:\s+down)?|decelerat\w*|brak\w*)\s+as\s+(?:much|hard|fast)\s+as\s+(?:possible|I\s+can)")
 _ACTION_RE = re.compile(rf"\b(?:(?P<stop>{_ACTION_STOP})|(?P<max>{_ACTION_MAX}))\b", IC)
 _SENTENCE_START = re.compile(r"[.!?;:\n。]")
+_SENTENCE_END = re.compile(r"[.!?;\n。](?![0-9])|$")
 _NEGATED_BEFORE = re.compile(r"\b(?:not|never|don't|won't|can't|cannot|shouldn't|wouldn't|avoid\w*|no\s+need\s+to)\s+"
                              r"(?:\w+\s+){0,2}$", IC)
 
@@ -169,9 +183,20 @@ def _actions(text: str, v_max: float, role: Role) -> list[Found]:
                 or AFTER_REJECTED.match(text, m.end()) or _opponent_before(text, m.start(), role)
                 or (not m.group().lower().startswith(("don't", "do not")) and _NEGATED_BEFORE.search(before))):
             continue
+        if _speed_follows(text, m.end()):
+            continue  # "sprint across at 2.8 m/s": the number says how fast
         g = "stop" if m.group("stop") else "max"
         out.append(Found(0.0 if g == "stop" else float(v_max), m.start(), m.end(), "verb"))
     return out
+
+
+def _speed_follows(text: str, pos: int) -> bool:
+    """A digit numeral that may be a speed (no other unit) later in the same sentence."""
+    for n in DIGITS_RE.finditer(text, pos, _SENTENCE_END.search(text, pos).start()):
+        unit = unit_after(text, n.end())
+        if unit is None or unit.kind == "speed":
+            return True
+    return False
 
 
 # --- all verb decisions -----------------------------------------------------------------------
@@ -200,4 +225,4 @@ def verbs(text: str, v_max: float, role: Role, current_speed: float | None = Non
         read = value_with_unit(text, s, e, v_max)
         if read:
             out.append(Found(read[0], s, read[1], "verb", read[2]))
-    return out + _relative(text, role, current_speed) + _actions(text, v_max, role)
+    return out + _relative(text, v_max, role, current_speed) + _actions(text, v_max, role)

@@ -27,6 +27,8 @@ CORPUS = Path(__file__).with_name("answer_corpus.jsonl")
 LAST_STYLES = ("computed", "self_correction", "struck", "unit_pair", "relative", "tolerance",
                "action_words")
 HELDOUT = ("heldout2",)
+#: written and graded after reading version 3, then run once (docs/decisions.md)
+AFTER = ("heldout3", "probe2")
 
 
 def load(path: Path = CORPUS) -> list[dict]:
@@ -90,8 +92,9 @@ def main(argv: list[str] | None = None) -> int:
         groups = {s: (s,) for s in args.styles.split(",")}
     else:
         groups = {"last styles (item 9)": LAST_STYLES, "held-out (item 9)": HELDOUT,
+                  "held-out after v3": AFTER[:1], "probes after v3": AFTER[1:],
                   "earlier styles": tuple(sorted({r["style"] for r in rows} - set(LAST_STYLES)
-                                                 - set(HELDOUT)))}
+                                                 - set(HELDOUT) - set(AFTER)))}
         groups |= {s: (s,) for s in LAST_STYLES}
     all_misses = []
     for name, styles in groups.items():

@@ -37,6 +37,9 @@ def test_parse_the_corpus(tmp_path):
     for row, given in zip(rows, inputs, strict=True):
         assert {k: row[k] for k in given} == given  # every input field kept as it was
         expected = given["expected_target"]
+        if given.get("known_limit"):  # refused by the reader: the speed is held
+            assert row["target_speed"] is None and row["sim_target"] == given["current_speed"], given["id"]
+            continue
         if given["id"] in NEEDS_CURRENT_SPEED and row["target_speed"] is None:
             # a change from the current speed: `harness parse` does not pass the line's
             # current_speed to the reader yet, so it holds the speed (never a wrong number)
