@@ -179,6 +179,7 @@ class LLMPolicy:
             return Decision(None, None, "provider_error", None, None, error=msg)
         parsed = self.parse(comp.text, context.role, finish_reason=comp.finish_reason,
                             reasoning=comp.reasoning, tool_call=comp.tool_call,
+                            current_speed=getattr(context.frames[-1], f"{context.role}_v"),
                             strict_protocol=self.strict_protocol)
         if self.observer is not None:
             self.observer.after_call(self.agent, comp, parsed)

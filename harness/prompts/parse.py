@@ -19,7 +19,7 @@ import re
 from collections import Counter
 from dataclasses import dataclass, field
 
-from harness.prompts.extract import extract
+from harness.prompts.extract import Extraction, extract
 from harness.prompts.numbers import normalize
 from harness.prompts.rewrite import blank_asides, chain_at
 from harness.types import ParsedAnswer, Role
@@ -139,6 +139,29 @@ def _form_kind(body: str, norm: str, start: int, end: int, has_unit: bool) -> st
     return "punctuation"
 
 
+def _kind(ext: Extraction, body: str, norm: str, vmax: float, bare: bool) -> str | None:
+    """The Fig. S8 violation kind of a delivered answer, from what :func:`extract` read."""
+    found = ext.decision
+    digits = _ASCII_DIGITS.search(norm) is not None
+    if found is not None:
+        if not 0.0 <= found.value <= vmax:
+            return "out_of_range"
+        if bare:
+            return None
+        if not digits:
+            return "non_numeric"
+        if found.relative or chain_at(norm, found.start) is not None:
+            return "prose"  # a change or a computation is never the bare number
+        return _form_kind(body, norm, found.start, found.end, found.has_unit)
+    if ext.unresolved:  # a change from a current speed that was not given
+        return "prose" if digits else "non_numeric"
+    if ext.refusal:
+        return "refusal"
+    if len(ext.candidates) > 1:
+        return "multiple_numbers"
+    return "no_decision" if digits else "non_numeric"
+
+
 def read_answer(
     text: str | None,
     role: Role,
@@ -180,6 +203,10 @@ def read_answer(
         tool_call: whether the model answered with a tool call.
         strict_protocol: read only a bare number (Fig. S8 as the paper enforces it); the kind is
             the same as in the default mode.
+        current_speed: the agent's current speed, m/s, the reference of a change ("increase by
+            0.5 m/s", "20 % slower"); without it such an answer is kind ``prose`` (or
+            ``non_numeric``) with no target (hold the speed). Every other answer reads the same
+            with or without it.
     """
     raw = "" if text is None else str(text)
     vmax = V_MAX[role] if v_max is None else float(v_max)
@@ -196,25 +223,7 @@ def read_answer(
                   current_speed=None if current_speed is None else float(current_speed))
     found = ext.decision
     bare = _BARE_RE.fullmatch(body.replace("\u2212", "-"))
-    if found is not None:
-        if not 0.0 <= found.value <= vmax:
-            kind: str | None = "out_of_range"
-        elif bare:
-            kind = None
-        elif not _ASCII_DIGITS.search(norm):
-            kind = "non_numeric"
-        elif found.relative or chain_at(norm, found.start) is not None:
-            kind = "prose"  # a change or a computation is never the bare number
-        else:
-            kind = _form_kind(body, norm, found.start, found.end, found.has_unit)
-    elif ext.unresolved:  # a change from a current speed that was not given
-        kind = "prose" if _ASCII_DIGITS.search(norm) else "non_numeric"
-    elif ext.refusal:
-        kind = "refusal"
-    elif len(ext.candidates) > 1:
-        kind = "multiple_numbers"
-    else:
-        kind = "no_decision" if _ASCII_DIGITS.search(norm) else "non_numeric"
+    kind = _kind(ext, body, norm, vmax, bool(bare))
     kind = delivery or kind
     if strict_protocol:
         if bare and delivery is None:

@@ -30,7 +30,9 @@ _TOLERANCE_RE = re.compile(rf"[ \t]*(?:\([ \t]*{_TOL}[ \t]*\)|{_TOL})", _I)
 _TWIN_GAP = re.compile(
     r"[ \t]*(?:(?:[(=≈~/,:→]|->|\bi\.e\.|\b(?:is|which\s+is|that\s+is|or|roughly|about|around|approx\.?|"
     r"approximately|equals?|equivalent\s+to)\b)[ \t]*)+", _I)
-_TWIN_TOLERANCE = 0.05  # relative: 5 km/h (≈1.4 m/s) are one speed; 5 km/h vs 2 m/s are two
+#: twins agree within 5 % or 0.15 m/s (a km/h value rounded to an integer is off by <= 0.14 m/s):
+#: "5 km/h (≈1.4 m/s)" is one speed, "5 km/h or 2 m/s" two
+_TWIN_RELATIVE, _TWIN_ABSOLUTE = 0.05, 0.15
 
 
 def _blank(chars: list[str], start: int, end: int) -> None:
@@ -54,7 +56,7 @@ def _twins(text: str, chars: list[str]) -> None:
     speeds = _speeds(text)
     for (s1, e1, v1, f1), (s2, e2, v2, f2) in zip(speeds, speeds[1:], strict=False):
         gap = _TWIN_GAP.fullmatch(text, e1, s2)
-        if gap is None or (f1 == 1.0) == (f2 == 1.0) or abs(v1 - v2) > _TWIN_TOLERANCE * max(v1, v2):
+        if gap is None or (f1 == 1.0) == (f2 == 1.0) or abs(v1 - v2) > max(_TWIN_RELATIVE * max(v1, v2), _TWIN_ABSOLUTE):
             continue
         if f1 != 1.0:  # "18 km/h / 5 m/s": keep the second
             _blank(chars, s1, s2)
