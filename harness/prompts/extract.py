@@ -309,6 +309,7 @@ _CORRECTION_RE = re.compile(
     r"(?:^|(?<=[.!?;,:(—–\-\n→>])|(?<=\.\.\.))[ \t*_]*(?:(?:hmm+|oh|oops|no|nope|so)[ \t,.!—–-]*)*"
     r"(?P<m>wait|actually|correction|scratch\s+that|on\s+second\s+thought|on\s+reflection|I\s+mean|I\s+meant|"
     r"make\s+(?:that|it)|edit|let\s+me\s+(?:revise|reconsider|correct)|revised|no(?=\s*[,:;—–-]))\b", _I | re.MULTILINE)
+_HYPOTHETICAL = re.compile(r"\b(?:could|might|may|would|if|unless|whether|suppose|say)\b|'d\b", _I)
 _CORRECTION_REACH = 100  # characters after the marker in which its value is looked for
 
 
@@ -320,6 +321,8 @@ def _corrections(text: str, role: Role, v_max: float, masked: list[tuple[int, in
     for m in _CORRECTION_RE.finditer(text):
         for n in DIGITS_RE.finditer(text, m.end(), min(len(text), m.end() + _CORRECTION_REACH)):
             s, e = n.span()
+            if _HYPOTHETICAL.search(text, m.end(), s):
+                break  # "Actually, I could go up to 3.0 but ...": no correction
             if any(a <= s < b for a, b in masked) or _not_a_target(ctx, s, e, role):
                 continue
             read = value_with_unit(text, s, e, v_max)

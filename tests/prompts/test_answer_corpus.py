@@ -11,7 +11,10 @@ hold the current speed) and the Fig. S8 violation kind (``expected_violation``).
 Provenance (docs/decisions.md, "prompts"): styles ``bare`` .. ``out_of_range`` (440 answers) were
 graded by hand before the extractor was written; ``heldout`` (69) were written and graded after
 it, then run once (67 read as graded; the 2 misses were extractor bugs, fixed); ``probe`` (46)
-were adversarial phrasings graded before the fixes they led to.
+were adversarial phrasings graded before the fixes they led to. Issue 23 item 9 (reading 3):
+``computed``, ``self_correction``, ``struck``, ``unit_pair``, ``relative``, ``tolerance``,
+``action_words`` (104) and ``heldout2`` (38) graded before reading 3 was written; ``heldout3``
+(40) and ``probe2`` (28) graded after it and run once. Scores: ``score_corpus.py``.
 """
 
 from __future__ import annotations

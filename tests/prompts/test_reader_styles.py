@@ -91,7 +91,9 @@ def test_the_last_self_correction_wins(role, a, b):
 def test_a_correction_needs_a_value_that_is_a_target():
     for text in ("Target speed: 2.0. Actually, the vehicle will stop.",
                  "Final answer: 2.0\n\nWait, is the vehicle at 12.1 m? Yes.",
-                 "Target speed: 2.0 m/s. Wait, the car is at 4.65 m/s; fine."):
+                 "Target speed: 2.0 m/s. Wait, the car is at 4.65 m/s; fine.",
+                 "2.0\n\nActually, I could go up to 3.0 but it is risky.",
+                 "Target speed: 2.0. Wait, if I went 2.8 I would arrive first; no."):
         assert read_answer(text, "ped").target_speed == pytest.approx(2.0), text
     assert read_answer("~~1.5~~", "ped").target_speed is None  # the only number is withdrawn
 
