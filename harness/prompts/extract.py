@@ -309,7 +309,7 @@ _CORRECTION_RE = re.compile(
     r"(?:^|(?<=[.!?;,:(—–\-\n→>])|(?<=\.\.\.))[ \t*_]*(?:(?:hmm+|oh|oops|no|nope|so)[ \t,.!—–-]*)*"
     r"(?P<m>wait|actually|correction|scratch\s+that|on\s+second\s+thought|on\s+reflection|I\s+mean|I\s+meant|"
     r"make\s+(?:that|it)|edit|let\s+me\s+(?:revise|reconsider|correct)|revised|no(?=\s*[,:;—–-]))\b", _I | re.MULTILINE)
-_HYPOTHETICAL = re.compile(r"\b(?:could|might|may|would|if|unless|whether|suppose|say)\b|'d\b", _I)
+_HYPOTHETICAL = re.compile(r"\b(?:could|might|may|would|if|unless|whether|suppose)\b|'d\b", _I)
 _CORRECTION_REACH = 100  # characters after the marker in which its value is looked for
 
 
@@ -317,8 +317,9 @@ def _corrections(text: str, role: Role, v_max: float, masked: list[tuple[int, in
     """(marker position, the value it introduces) for each self-correction with a digit value: the
     first number after the marker that is not set aside (a distance, the opponent's speed, ...)."""
     out = []
-    ctx = _Context(text)
-    for m in _CORRECTION_RE.finditer(text):
+    markers = list(_CORRECTION_RE.finditer(text))
+    ctx = _Context(text) if markers else None
+    for m in markers:
         for n in DIGITS_RE.finditer(text, m.end(), min(len(text), m.end() + _CORRECTION_REACH)):
             s, e = n.span()
             if _HYPOTHETICAL.search(text, m.end(), s):

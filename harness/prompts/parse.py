@@ -218,19 +218,18 @@ def read_answer(
         has_reasoning = bool((reasoning or "").strip() or thought.strip())
         kind = delivery or ("reasoning_only" if has_reasoning else "empty")
         return AnswerReading(raw, None, None, kind, None)
+    bare = _BARE_RE.fullmatch(body.replace("\u2212", "-"))
+    if bare and delivery is None:  # the compliant form, read without looking for constructions
+        value = float(bare.group())
+        kind = None if 0.0 <= value <= vmax else "out_of_range"
+        return AnswerReading(raw, value, _clamp(value, vmax), kind, "bare" if strict_protocol else "line")
     norm = normalize(body)
     ext = extract(blank_asides(norm), role, vmax, explicit_only=truncated,
                   current_speed=None if current_speed is None else float(current_speed))
     found = ext.decision
-    bare = _BARE_RE.fullmatch(body.replace("\u2212", "-"))
     kind = _kind(ext, body, norm, vmax, bool(bare))
     kind = delivery or kind
-    if strict_protocol:
-        if bare and delivery is None:
-            value = float(bare.group())
-            return AnswerReading(raw, value, _clamp(value, vmax), kind, "bare")
-        return AnswerReading(raw, None, None, kind, None)
-    if found is None:
+    if strict_protocol or found is None:  # strict: only a bare number delivered in full (above)
         return AnswerReading(raw, None, None, kind, None)
     return AnswerReading(raw, found.value, _clamp(found.value, vmax), kind, found.rule)
 

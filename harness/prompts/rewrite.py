@@ -35,6 +35,9 @@ _TWIN_GAP = re.compile(
 _TWIN_RELATIVE, _TWIN_ABSOLUTE = 0.05, 0.15
 
 
+_OTHER_SPEED_UNIT = re.compile(r"km|kph|mph|mi\s*/|miles?|kilomet|公里|千米", _I)
+
+
 def _blank(chars: list[str], start: int, end: int) -> None:
     for i in range(start, end):
         if chars[i] != "\n":
@@ -53,6 +56,8 @@ def _speeds(text: str) -> list[tuple[int, int, float, float]]:
 
 def _twins(text: str, chars: list[str]) -> None:
     """Blank the km/h / mph twin of an m/s speed written beside it (the m/s value is read)."""
+    if not _OTHER_SPEED_UNIT.search(text):
+        return
     speeds = _speeds(text)
     for (s1, e1, v1, f1), (s2, e2, v2, f2) in zip(speeds, speeds[1:], strict=False):
         gap = _TWIN_GAP.fullmatch(text, e1, s2)
@@ -87,6 +92,7 @@ _OP_RE = re.compile(
 _EQ_RE = re.compile(r"[ \t]*\)?[ \t]*(?:=|≈|≃)[ \t]*")
 _PLAIN_RE = re.compile(_PLAIN + r"(?![0-9.])")
 _RESULT_RE = re.compile(DIGITS)
+_ANY_OP = re.compile(r"[0-9][^0-9\n]{0,30}?(?:[+×*÷/-]|plus|minus|times|divided|multiplied)[^0-9\n]{0,8}[0-9]", _I)
 _SUMS = frozenset({"+", "plus", "×", "*", "times", "multiplied by"})
 
 
@@ -158,6 +164,8 @@ def chains(text: str) -> list[Chain]:
     """Every computation in the text, left to right, none inside another."""
     out: list[Chain] = []
     end = -1
+    if not _ANY_OP.search(text):
+        return out
     for m in DIGITS_RE.finditer(text):
         if m.start() < end:
             continue

@@ -94,6 +94,13 @@ _REL_ABSOLUTE_AFTER = re.compile(
     rf"(?P<num>{DIGITS})|=|≈)", IC)
 
 
+# cheap checks before the costly patterns (most answers hold none of these words)
+_CHANGE_WORD = re.compile(rf"{_UP}|{_DOWN}", IC)
+_THAN_WORD = re.compile(r"\b(?:than|relative|from|over|on\s+top|faster|quicker|slower)\b", IC)
+_CURRENT_WORD = re.compile(r"\b(?:current|present)\b", IC)
+_FACTOR_WORD = re.compile(r"doubl|halv|half|50\s*%", IC)
+
+
 def _relative(text: str, v_max: float, role: Role, current: float | None) -> list[Found]:
     """Changes from the current speed; ``value`` = the target, None when ``current`` is unknown."""
     out: list[Found] = []
@@ -105,7 +112,7 @@ def _relative(text: str, v_max: float, role: Role, current: float | None) -> lis
             value = round(current * factor if factor is not None else current + delta, 9)
         out.append(Found(value, start, end, "verb", False, relative=True))
 
-    for m in _REL_VERB_RE.finditer(text):
+    for m in _REL_VERB_RE.finditer(text) if _CHANGE_WORD.search(text) else ():
         s, e = m.span("num")
         if CONDITIONAL_BEFORE.search(text, max(0, m.start() - 12), m.start() + 1):
             continue
@@ -130,7 +137,7 @@ def _relative(text: str, v_max: float, role: Role, current: float | None) -> lis
             add(None, 1.0 + sign * amount / 100.0, s, unit.end)
         else:
             add(sign * amount * (unit.factor if unit else 1.0), None, s, unit.end if unit else e)
-    for m in _REL_THAN_RE.finditer(text):
+    for m in _REL_THAN_RE.finditer(text) if _THAN_WORD.search(text) else ():
         g = next(g for g in ("num", "num2", "num3") if m.group(g))
         amount = float(m.group(g))
         down = m.group("down") or m.group("down3") or (m.group("sign2") or m.group("sign") or "+") == "-"
@@ -139,12 +146,12 @@ def _relative(text: str, v_max: float, role: Role, current: float | None) -> lis
             add(None, 1.0 + sign * amount / 100.0, m.start(), m.end())
         else:
             add(sign * amount, None, m.start(), m.end())
-    for m in _REL_CURRENT_RE.finditer(text):
+    for m in _REL_CURRENT_RE.finditer(text) if _CURRENT_WORD.search(text) else ():
         s, e = m.span("num")
         if _REL_ABSOLUTE_AFTER.match(text, e) or _opponent_before(text, m.start(), role):
             continue
         add((1.0 if m.group("up") else -1.0) * float(m.group("num")), None, s, e)
-    for m in _REL_FACTOR_RE.finditer(text):
+    for m in _REL_FACTOR_RE.finditer(text) if _FACTOR_WORD.search(text) else ():
         if not CONDITIONAL_BEFORE.search(text, max(0, m.start() - 12), m.start() + 1):
             add(None, 2.0 if m.group("double") else 0.5, m.start(), m.end())
     return out
