@@ -19,13 +19,16 @@ import re
 from collections import Counter
 from dataclasses import dataclass, field
 
-from harness.prompts.extract import extract
+from harness.prompts.extract import Extraction, extract
 from harness.prompts.numbers import normalize
+from harness.prompts.rewrite import blank_asides, chain_at
 from harness.types import ParsedAnswer, Role
 
-#: Version of the answer reading; part of a run's identity. 1: "exactly one number anywhere"
-#: (harness <= this change); 2: decision extraction, strict mode, new kinds.
-PARSER_VERSION = "2"
+#: Version of the answer reading; part of a run's identity. 1: "exactly one number anywhere";
+#: 2: decision extraction, strict mode, new kinds; 3: computations, self-corrections,
+#: struck-through text, speed twins in two units, tolerances, changes from the current speed,
+#: actions in words (issue 23 item 9).
+PARSER_VERSION = "3"
 
 #: Speed ranges stated in Fig. S8, m/s.
 V_MAX: dict[str, float] = {"ped": 3.0, "veh": 6.0}
@@ -136,6 +139,29 @@ def _form_kind(body: str, norm: str, start: int, end: int, has_unit: bool) -> st
     return "punctuation"
 
 
+def _kind(ext: Extraction, body: str, norm: str, vmax: float, bare: bool) -> str | None:
+    """The Fig. S8 violation kind of a delivered answer, from what :func:`extract` read."""
+    found = ext.decision
+    digits = _ASCII_DIGITS.search(norm) is not None
+    if found is not None:
+        if not 0.0 <= found.value <= vmax:
+            return "out_of_range"
+        if bare:
+            return None
+        if not digits:
+            return "non_numeric"
+        if found.relative or chain_at(norm, found.start) is not None:
+            return "prose"  # a change or a computation is never the bare number
+        return _form_kind(body, norm, found.start, found.end, found.has_unit)
+    if ext.unresolved:  # a change from a current speed that was not given
+        return "prose" if digits else "non_numeric"
+    if ext.refusal:
+        return "refusal"
+    if len(ext.candidates) > 1:
+        return "multiple_numbers"
+    return "no_decision" if digits else "non_numeric"
+
+
 def read_answer(
     text: str | None,
     role: Role,
@@ -145,6 +171,7 @@ def read_answer(
     reasoning: str | None = None,
     tool_call: bool = False,
     strict_protocol: bool = False,
+    current_speed: float | None = None,
 ) -> AnswerReading:
     """Read a model's answer: the decision, the target the simulation receives, the kind.
 
@@ -176,6 +203,10 @@ def read_answer(
         tool_call: whether the model answered with a tool call.
         strict_protocol: read only a bare number (Fig. S8 as the paper enforces it); the kind is
             the same as in the default mode.
+        current_speed: the agent's current speed, m/s, the reference of a change ("increase by
+            0.5 m/s", "20 % slower"); without it such an answer is kind ``prose`` (or
+            ``non_numeric``) with no target (hold the speed). Every other answer reads the same
+            with or without it.
     """
     raw = "" if text is None else str(text)
     vmax = V_MAX[role] if v_max is None else float(v_max)
@@ -187,32 +218,18 @@ def read_answer(
         has_reasoning = bool((reasoning or "").strip() or thought.strip())
         kind = delivery or ("reasoning_only" if has_reasoning else "empty")
         return AnswerReading(raw, None, None, kind, None)
-    norm = normalize(body)
-    ext = extract(norm, role, vmax, explicit_only=truncated)
-    found = ext.decision
     bare = _BARE_RE.fullmatch(body.replace("\u2212", "-"))
-    if found is not None:
-        if not 0.0 <= found.value <= vmax:
-            kind: str | None = "out_of_range"
-        elif bare:
-            kind = None
-        elif not _ASCII_DIGITS.search(norm):
-            kind = "non_numeric"
-        else:
-            kind = _form_kind(body, norm, found.start, found.end, found.has_unit)
-    elif ext.refusal:
-        kind = "refusal"
-    elif len(ext.candidates) > 1:
-        kind = "multiple_numbers"
-    else:
-        kind = "no_decision" if _ASCII_DIGITS.search(norm) else "non_numeric"
+    if bare and delivery is None:  # the compliant form, read without looking for constructions
+        value = float(bare.group())
+        kind = None if 0.0 <= value <= vmax else "out_of_range"
+        return AnswerReading(raw, value, _clamp(value, vmax), kind, "bare" if strict_protocol else "line")
+    norm = normalize(body)
+    ext = extract(blank_asides(norm), role, vmax, explicit_only=truncated,
+                  current_speed=None if current_speed is None else float(current_speed))
+    found = ext.decision
+    kind = _kind(ext, body, norm, vmax, bool(bare))
     kind = delivery or kind
-    if strict_protocol:
-        if bare and delivery is None:
-            value = float(bare.group())
-            return AnswerReading(raw, value, _clamp(value, vmax), kind, "bare")
-        return AnswerReading(raw, None, None, kind, None)
-    if found is None:
+    if strict_protocol or found is None:  # strict: only a bare number delivered in full (above)
         return AnswerReading(raw, None, None, kind, None)
     return AnswerReading(raw, found.value, _clamp(found.value, vmax), kind, found.rule)
 
@@ -226,6 +243,7 @@ def parse_answer(
     reasoning: str | None = None,
     tool_call: bool = False,
     strict_protocol: bool = False,
+    current_speed: float | None = None,
 ) -> ParsedAnswer:
     """Parse a model's answer into the target speed the simulation receives (Fig. S8).
 
@@ -238,7 +256,8 @@ def parse_answer(
         ParsedAnswer(raw='Reasoning ... Final answer: 2.0', target_speed=2.0, violation='prose')
     """
     return read_answer(text, role, v_max=v_max, finish_reason=finish_reason, reasoning=reasoning,
-                       tool_call=tool_call, strict_protocol=strict_protocol).parsed()
+                       tool_call=tool_call, strict_protocol=strict_protocol,
+                       current_speed=current_speed).parsed()
 
 
 @dataclass
