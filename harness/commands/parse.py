@@ -89,7 +89,8 @@ def parse(
             continue
         r = read_answer(obj["text"], obj["role"], finish_reason=obj.get("finish_reason"),
                         reasoning=obj.get("reasoning"), tool_call=obj.get("tool_call", False),
-                        strict_protocol=strict_protocol)
+                        strict_protocol=strict_protocol,
+                        current_speed=float(obj["current_speed"]))  # a change reads from it
         obj["target_speed"] = r.value
         obj["sim_target"] = r.target_speed if r.target_speed is not None else float(obj["current_speed"])
         obj["violation"] = r.violation

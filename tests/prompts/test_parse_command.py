@@ -40,12 +40,6 @@ def test_parse_the_corpus(tmp_path):
         if given.get("known_limit"):  # refused by the reader: the speed is held
             assert row["target_speed"] is None and row["sim_target"] == given["current_speed"], given["id"]
             continue
-        if given["id"] in NEEDS_CURRENT_SPEED and row["target_speed"] is None:
-            # a change from the current speed: `harness parse` does not pass the line's
-            # current_speed to the reader yet, so it holds the speed (never a wrong number)
-            kind = "prose" if any(c.isdigit() for c in given["text"]) else "non_numeric"
-            assert row["sim_target"] == given["current_speed"] and row["violation"] == kind, given["id"]
-            continue
         assert row["violation"] == given["expected_violation"], given["id"]
         if expected is None:
             assert row["target_speed"] is None and row["sim_target"] == given["current_speed"], given["id"]
