@@ -9,18 +9,9 @@ import pytest
 from typer.testing import CliRunner
 
 from harness.cli import app
-from harness.prompts import read_answer
 
 CORPUS = Path(__file__).with_name("answer_corpus.jsonl")
 runner = CliRunner()
-#: corpus rows whose target is a change from the current speed (the reader needs current_speed)
-NEEDS_CURRENT_SPEED = {
-    r["id"] for r in map(json.loads, CORPUS.read_text(encoding="utf-8").splitlines())
-    if read_answer(r["text"], r["role"], finish_reason=r.get("finish_reason"), tool_call=r.get("tool_call", False),
-                   current_speed=r["current_speed"]).target_speed
-    != read_answer(r["text"], r["role"], finish_reason=r.get("finish_reason"),
-                   tool_call=r.get("tool_call", False)).target_speed
-}
 
 
 def _lines(path: Path) -> list[dict]:
