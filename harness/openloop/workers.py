@@ -277,14 +277,13 @@ class WorkerPool:
 
     async def play(self, units: Sequence[Unit], ledger, *, per_worker: int,
                    hand_on_idle: bool = False) -> None:
-        """Play ``units`` on the workers, at most ``per_worker`` units in flight on each, and
-        give every outcome to ``ledger`` (:class:`~harness.openloop.ledger.Ledger`).
+        """Play ``units`` on the workers, at most ``per_worker`` in flight on each; every
+        outcome goes to ``ledger`` (:class:`~harness.openloop.ledger.Ledger`).
 
         Args:
-            hand_on_idle: once nothing is left to send, a worker with no unit in flight
-                hands its leased slots to the worker with the most units in flight
-                (:meth:`~harness.providers.shared.Coordinator.retire`): the run's tail is
-                played with the whole concurrency, not with each worker's share.
+            hand_on_idle: once nothing is left to send, an idle worker hands its leased slots
+                to the busiest (:meth:`~harness.providers.shared.Coordinator.retire`): the
+                run's tail is played with the whole concurrency.
 
         Raises:
             WorkerError: every worker died.

@@ -320,13 +320,13 @@ def validate_name(name: str) -> str:
     if name.lower() in _NAMES:
         return name.lower()
     prefix, sep, rest = name.partition(":")
-    if sep and rest:
+    if sep:  # an empty rest is the kind's to explain ("expected rl:<agent directory>")
         key = prefix.lower()
         if key not in _KINDS:
             _find_kind(key)
         if key in _KINDS:
             return f"{key}:{rest}"
-    elif not sep:
+    else:
         load_plugins()  # a plug-in may register bare names
         if name.lower() in _NAMES:
             return name.lower()
