@@ -75,3 +75,46 @@ def test_command_line_options_override_the_config_file(tmp_path, monkeypatch):
                                    "--no-cache"])
     assert res.exit_code == 0, res.output
     assert (seen[1].strategies, seen[1].seed, seen[1].use_cache) == ("hsn", 5, False)
+
+
+def test_an_interrupt_keeps_finished_units_and_the_cli_exits_130(tmp_path, monkeypatch):
+    """Ctrl-C mid-play: the library re-raises after committing what finished and writing the
+    summary; the same call resumes; the command exits 130 (README "Exit codes")."""
+    import json
+
+    from typer.testing import CliRunner
+
+    import harness.api as api
+    from harness.cli import app
+    from harness.openloop.work import UnitPlayer
+
+    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
+    real = UnitPlayer.play
+    calls = {"n": 0}
+
+    async def interrupted(self, unit):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return await real(self, unit)
+
+    monkeypatch.setattr(UnitPlayer, "play", interrupted)
+    kw = dict(models="none", references="human,hold,robot-neutral,robot-yielding",
+              data=DEMO / "data", keyframes_file=DEMO / "keyframes.csv", keyframes=8,
+              workers=1, run_dir=tmp_path / "run")
+    with pytest.raises(KeyboardInterrupt):
+        harness.run(**kw)
+    done = {json.loads(x)["agent"] for x in (tmp_path / "run" / "results.jsonl").read_text()
+            .splitlines()}
+    assert done == {"human", "hold"}  # the two units played before the interrupt
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["keyframes_done"]
+    monkeypatch.setattr(UnitPlayer, "play", real)
+    again = harness.run(**kw)  # resumes: the two others only
+    assert again.exit_code == 0 and again.stats.keyframes_done["robot-yielding"] == 8
+
+    def stopped(cfg, **_):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(api, "run", stopped)
+    res = CliRunner().invoke(app, ["run", "--models", "none"])
+    assert res.exit_code == 130 and "interrupted" in res.output
