@@ -34,39 +34,25 @@ from __future__ import annotations
 import inspect
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from functools import cached_property
 from typing import Any
 
 import numpy as np
 
 from harness.game.config import DEFAULT_CONFIG, GameConfig
-from harness.game.scoring import COLLISION, PED_FIRST, RUNNING, VEH_FIRST
-from harness.game.sim import ACC, DEC, HOLD, BatchGame
+from harness.game.scoring import RUNNING
+from harness.game.sim import ACC, DEC, HOLD
+from harness.game.window import (  # noqa: F401 - WINDOW, Predictor: the loop's vocabulary
+    WINDOW,
+    LoopState,
+    Predictor,
+    SlotObservation,
+    one_hot_outcome,
+)
 from harness.types import Choice, Policy, Seats
 
-#: Frames of a window: the snapshot (Supp. Note 3.2), the student's and the outcome model's
-#: input (Supp. Notes 5.1, 6.1).
-WINDOW = 20
 #: Frames between outcome-model blocks (one decision interval, 0.5 s).
 SCORE_EVERY = 10
 
-#: Predictor: (n, 20, 4) state windows -> (n, 3) probabilities (P, V, C), temperature applied.
-Predictor = Callable[[np.ndarray], np.ndarray]
-
-
-def _entropy_bits(p: np.ndarray) -> np.ndarray:
-    """Shannon entropy in bits of (..., 3) distributions (eq. 1; 0 log 0 = 0)."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        terms = np.where(p > 0, -p * np.log2(np.where(p > 0, p, 1.0)), 0.0)
-    return terms.sum(axis=-1)
-
-
-def one_hot_outcome(outcome: np.ndarray) -> np.ndarray:
-    """(n, 3) one-hot (P, V, C) of outcome codes; a timeout or a running game is all zero."""
-    out = np.zeros((outcome.shape[0], 3))
-    for code, col in ((PED_FIRST, 0), (VEH_FIRST, 1), (COLLISION, 2)):
-        out[outcome == code, col] = 1.0
-    return out
 
 
 @dataclass(frozen=True)
@@ -179,135 +165,6 @@ class EpisodeResult:
     cum_entropy: np.ndarray | None = None
 
 
-class _Ring:
-    """The last ``length`` steps of states, probabilities and cumulative entropy per game."""
-
-    def __init__(self, history: np.ndarray, probs: np.ndarray, cum: np.ndarray, length: int):
-        b = history.shape[0]
-        self.length = length
-        self.states = np.zeros((b, length, 4))
-        self.probs = np.zeros((b, length, 3))
-        self.cum = np.zeros((b, length))
-        steps = np.arange(-WINDOW + 1, 1)
-        idx = self.index(steps)
-        self.states[:, idx] = history
-        self.probs[:, idx] = probs
-        self.cum[:, idx] = cum
-
-    def index(self, steps) -> np.ndarray:
-        return (np.asarray(steps) + WINDOW - 1) % self.length
-
-    def window_index(self, step: int) -> np.ndarray:
-        return self.index(np.arange(step - WINDOW + 1, step + 1))
-
-
-class _Obs:
-    """An :class:`~harness.types.Observation` of one player's slots, built lazily."""
-
-    def __init__(self, loop: _Loop, rows: np.ndarray, role_is_veh: np.ndarray, step: int,
-                 state: np.ndarray) -> None:
-        self._loop, self._rows, self.step = loop, rows, step
-        self._role_is_veh = role_is_veh
-        self.frame = loop.start_frame[rows] + step
-        self.running = loop.game.outcome[rows] == RUNNING
-        self.state = state[rows]
-
-    @cached_property
-    def current_speed(self) -> np.ndarray:
-        return np.where(self._role_is_veh, self.state[:, 3], self.state[:, 1])
-
-    @cached_property
-    def window(self) -> np.ndarray:
-        return self._loop.ring.states[self._rows[:, None],
-                                      self._loop.ring.window_index(self.step)[None, :]]
-
-    @cached_property
-    def n_frames(self) -> np.ndarray:
-        return np.minimum(self.frame + 1, WINDOW)
-
-    @cached_property
-    def probs(self) -> np.ndarray | None:
-        if not self._loop.scored:
-            return None
-        return self._loop.ring.probs[self._rows[:, None],
-                                     self._loop.ring.window_index(self.step)[None, :]]
-
-    @cached_property
-    def cum_entropy(self) -> np.ndarray | None:
-        if not self._loop.scored:
-            return None
-        return self._loop.ring.cum[self._rows[:, None],
-                                   self._loop.ring.window_index(self.step)[None, :]]
-
-
-class _Loop:
-    """State of one :func:`play` call."""
-
-    def __init__(self, batch: GameBatch, config: GameConfig, predictor: Predictor | None,
-                 score_every: int) -> None:
-        self.batch, self.config, self.predictor = batch, config, predictor
-        self.score_every = score_every
-        self.scored = predictor is not None or (batch.history_probs is not None
-                                                and batch.history_cum_entropy is not None)
-        b = len(batch)
-        self.start_frame = np.asarray(batch.start_frame, np.int64).reshape(-1)
-        s0 = batch.start_state()
-        self.game = BatchGame(s0[:, 0], s0[:, 2], s0[:, 1], s0[:, 3], config,
-                              frame0=self.start_frame)
-        hist = batch.history if batch.history is not None else np.repeat(s0[:, None], WINDOW, 1)
-        self.end_step = np.full(b, -1, dtype=np.int64)
-        self.h_sum = np.zeros(b)
-        self.cum_before = (np.zeros(b) if batch.cum_entropy_before is None
-                           else np.asarray(batch.cum_entropy_before, float))
-        probs = np.zeros((b, WINDOW, 3))
-        cum = np.zeros((b, WINDOW))
-        if self.scored:
-            if batch.history_probs is not None:
-                probs = np.asarray(batch.history_probs, float)
-            else:
-                probs = np.repeat(np.asarray(predictor(hist), float)[:, None], WINDOW, 1)
-            self.h_sum = _entropy_bits(probs[:, -1])
-            cum = (np.asarray(batch.history_cum_entropy, float)
-                   if batch.history_cum_entropy is not None else np.zeros((b, WINDOW)))
-            cum = cum.copy()
-            cum[:, -1] = self.h_sum * config.dt + self.cum_before
-        self.ring = _Ring(hist, probs, cum, WINDOW + score_every)
-        self.scored_to = 0  # last step whose probabilities are known
-
-    def push(self, step: int, state: np.ndarray) -> None:
-        self.ring.states[:, self.ring.index(step)] = state
-
-    def score(self, upto: int, keep: np.ndarray | None) -> None:
-        """Outcome-model probabilities of steps scored_to+1 .. upto (one batched call)."""
-        if not self.scored or upto <= self.scored_to:
-            return
-        if self.predictor is None:
-            raise ValueError("an outcome model is needed to score simulated frames")
-        steps = np.arange(self.scored_to + 1, upto + 1)
-        ended = self.end_step
-        need = (ended[:, None] < 0) | (steps[None, :] < ended[:, None])
-        bi, si = np.nonzero(need)
-        r = self.ring
-        probs = np.empty((len(self.batch), steps.size, 3))
-        if bi.size:
-            sn = steps[si]
-            win_idx = r.index(sn[:, None] + np.arange(-WINDOW + 1, 1)[None, :])
-            probs[bi, si] = self.predictor(r.states[bi[:, None], win_idx])
-        eb, es = np.nonzero(~need)
-        if eb.size:
-            probs[eb, es] = one_hot_outcome(self.game.outcome.astype(int))[eb]
-        h = _entropy_bits(probs)
-        dt = self.config.dt
-        for j, s in enumerate(steps):
-            self.h_sum = self.h_sum + h[:, j]
-            idx = r.index(s)
-            r.probs[:, idx] = probs[:, j]
-            r.cum[:, idx] = self.h_sum * dt + self.cum_before
-        if keep is not None:
-            keep[:, steps] = probs
-        self.scored_to = upto
-
-
 def _target_action(v: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.where(target > v, ACC, np.where(target < v, DEC, HOLD)).astype(np.int8)
 
@@ -372,7 +229,7 @@ class Episode:
         self.batch, self.assignments, self.config = batch, list(assignments), config
         self.horizon, self.record = horizon, record
         self.on_choice, self.on_step = on_choice, on_step
-        loop = _Loop(batch, config, predictor, score_every)
+        loop = LoopState(batch, config, predictor, score_every)
         loop.scored = predictor is not None
         self._loop = loop
         self.game = loop.game
@@ -407,7 +264,7 @@ class Episode:
         if loop.scored:
             loop.score(self.step_no, self._keep)
         rows, veh = self.seat_rows[i]
-        return _Obs(loop, rows, veh, self.step_no, self.game.state())
+        return SlotObservation(loop, rows, veh, self.step_no, self.game.state())
 
     async def _decide(self, state: np.ndarray) -> None:
         step, loop = self.step_no, self._loop
@@ -417,7 +274,7 @@ class Episode:
         obs_of, pending = {}, {}
         for i in due:
             rows, veh = self.seat_rows[i]
-            obs_of[i] = _Obs(loop, rows, veh, step, state)
+            obs_of[i] = SlotObservation(loop, rows, veh, step, state)
             pending[i] = self.players[i].act(obs_of[i])
         awaitables = {i: r for i, r in pending.items() if inspect.isawaitable(r)}
         if awaitables:
@@ -581,9 +438,9 @@ def first_observation(batch: GameBatch, rows, role_is_veh,
     """The :class:`~harness.types.Observation` of slots ``(rows, role_is_veh)`` at the start
     frame, without playing (e.g. to render the prompt an agent taking over would see). With
     the batch's history probabilities and cumulative entropy, its outcome fields are set."""
-    loop = _Loop(batch, config, None, SCORE_EVERY)
+    loop = LoopState(batch, config, None, SCORE_EVERY)
     rows = np.asarray(rows, np.int64)
-    return _Obs(loop, rows, np.asarray(role_is_veh, bool), 0, loop.game.state())
+    return SlotObservation(loop, rows, np.asarray(role_is_veh, bool), 0, loop.game.state())
 
 
 def play_sync(batch: GameBatch, assignments: Sequence[Assignment], **kw) -> EpisodeResult:
