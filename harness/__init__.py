@@ -5,17 +5,18 @@ The library entry points (:mod:`harness.api`, imported on first use so that ``im
 stays cheap):
 
 * ``harness.run(config)`` — the open-loop evaluation (``harness run``);
+* ``harness.plan(config)`` — the same run planned, not played (``harness run --dry-run``);
 * ``harness.tournament(config)`` — the round robin of Methods 4.4 (``harness tournament``);
 * ``harness.load_run(dir)`` — a run directory as pandas DataFrames (results, decisions).
 """
 
 __version__ = "0.1.0"
 
-_API = ("run", "tournament", "load_run", "RunConfig", "TournamentConfig")
+_API = ("run", "plan", "tournament", "load_run", "RunConfig", "TournamentConfig")
 
 
 def __getattr__(name: str):
-    if name in ("run", "tournament", "load_run"):
+    if name in ("run", "plan", "tournament", "load_run"):
         from harness import api
 
         return getattr(api, name)

@@ -99,6 +99,23 @@ def run(config: RunConfig | None = None, *, display=None, command: str | None = 
         restore_torch_threads()
 
 
+def plan(config: RunConfig | None = None, *, display=None, **options: Any):
+    """Plan the open-loop run of ``config`` without playing it: the
+    :class:`~harness.openloop.plan.RunPlan` (preflight, conditions, run directory) and, with
+    ``plan.estimate()``, what it will take (calls, tokens, USD, time). No provider is called.
+
+    Raises:
+        ConfigError: invalid input (as :func:`run`).
+    """
+    from harness.openloop.plan import plan as make_plan
+
+    cfg = config if config is not None else make_config(options, "harness.plan")
+    os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
+    p = make_plan(cfg, display)
+    p.close()  # the cassettes were read; nothing will be played
+    return p
+
+
 def _run(cfg: RunConfig, display, command: str) -> RunOutcome:
     from harness.openloop.display import SilentDisplay
     from harness.openloop.execute import execute_plan

@@ -61,6 +61,38 @@ class RichDisplay:
                           f"{r.planned_calls:,}", cost, r.reason)
         self.err.print(table)
 
+    def estimates(self, plan: Any) -> None:
+        """The dry run's table (``plan.estimate()``) on stdout, then its totals."""
+        from rich.table import Table
+
+        from harness.ui import console
+
+        table = Table(title=f"dry run: {len(plan.keyframes):,} keyframes x "
+                            f"{plan.cadence.n_decisions} decisions, run directory "
+                            f"{plan.run_dir}", title_justify="left")
+        for col in ("condition", "mode", "calls", "done", "from cassette", "live calls",
+                    "prompt tok/call", "completion tok/call", "est. USD", "est. time"):
+            table.add_column(col, justify="left" if col in ("condition", "mode") else "right")
+        total_lo = total_hi = 0.0
+        unknown = False
+        for e in plan.estimate():
+            lo, hi = e.completion_tokens
+            if e.cost_usd is None:
+                usd, unknown = "?", True
+            else:
+                usd = (f"${e.cost_usd[0]:,.2f}" if e.cost_usd[0] == e.cost_usd[1]
+                       else f"${e.cost_usd[0]:,.2f}-{e.cost_usd[1]:,.2f}")
+                total_lo, total_hi = total_lo + e.cost_usd[0], total_hi + e.cost_usd[1]
+            table.add_row(e.agent, e.mode, f"{e.calls:,}", f"{e.done:,}", f"{e.replayed:,}",
+                          f"{e.live_calls:,}", f"{e.prompt_tokens:,} ({e.prompt_source})",
+                          f"{lo:,}" if lo == hi else f"{lo:,}-{hi:,}", usd,
+                          _duration(e.time_s))
+        out = console(stderr=False)
+        out.print(table)
+        cost = f"${total_lo:,.2f}-{total_hi:,.2f}" + (" + unknown prices" if unknown else "")
+        out.print(f"{plan.planned_calls():,} calls planned; est. {cost}; nothing was played "
+                  f"(run the same command without --dry-run)", soft_wrap=True)
+
     @contextlib.contextmanager
     def playing(self, plan: Any, ledger: Any) -> Iterator[None]:
         from rich.progress import (
@@ -105,3 +137,12 @@ class RichDisplay:
         if leaderboard.disclaimer:
             shown.print(f"[bold yellow]!! {leaderboard.disclaimer}[/]")
         shown.print(to_rich_table(leaderboard))
+
+
+def _duration(seconds: float) -> str:
+    """``45 s``, ``12 min``, ``3.4 h``."""
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"

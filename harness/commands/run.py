@@ -85,6 +85,9 @@ def run(
                                           "the agent's decisions (Methods 4.2: 10 = 0.5 s)."),
     horizon: int = typer.Option(40, "--horizon", help="Frames played and scored after each "
                                 "keyframe (Methods 4.2: 40 = 2 s)."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Plan only: per model x strategy "
+                                 "the calls, what is done and what replays, tokens, USD and "
+                                 "time; no provider call, nothing played."),
 ) -> None:
     """Evaluate models x strategies and the reference agents on keyframes of recorded games."""
     from harness.openloop.config import ConfigError, load_config_file, make_config
@@ -113,7 +116,27 @@ def run(
         from harness.commands.common import fail
 
         fail(exc, exitcodes.USAGE)
-    raise typer.Exit(_play(cfg, err))
+    raise typer.Exit(_dry_run(cfg, err) if dry_run else _play(cfg, err))
+
+
+def _dry_run(cfg, err) -> int:
+    """Print the plan's estimates (``--dry-run``)."""
+    from harness.api import plan
+    from harness.commands.common import print_error
+    from harness.commands.display import RichDisplay
+    from harness.openloop.config import ConfigError
+
+    display = RichDisplay(err, quiet=cfg.quiet)
+    try:
+        p = plan(cfg, display=display)
+    except ConfigError as exc:
+        print_error(exc)
+        return exitcodes.USAGE
+    display.preflight(p)
+    for w in p.warnings:
+        display.warn(w)
+    display.estimates(p)
+    return exitcodes.OK
 
 
 def _play(cfg, err) -> int:

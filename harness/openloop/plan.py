@@ -5,7 +5,8 @@ cassettes) and decides everything that determines the run's answers: the referen
 the conditions and their modes (the preflight), the cadence, the identity, the manifest, the
 run directory and the estimates (calls from the cadence, tokens, cost). It prints nothing (a
 :class:`~harness.openloop.display.Display` is told of long steps) and plays nothing; every
-executor receives the :class:`RunPlan` (:func:`harness.openloop.execute.execute_plan`).
+executor receives the :class:`RunPlan` (:func:`harness.openloop.execute.execute_plan`); :meth:`RunPlan.estimate` says what it
+will take (``harness run --dry-run``).
 
 Invalid input raises :class:`~harness.openloop.config.ConfigError` naming the option, file or
 name (nothing was run).
@@ -26,27 +27,6 @@ from harness.openloop.manifest import RunManifest
 from harness.openloop.preflight import PreflightRow
 from harness.openloop.rollout import Cadence, OpenLoopData
 from harness.openloop.work import LLMCondition, LLMSpec, PlayerSpec
-
-
-@dataclass
-class Estimate:
-    """What one condition (model x strategy) is expected to take.
-
-    Attributes:
-        calls: decisions planned (keyframes x the cadence's decisions per keyframe: the calls
-            made when no simulated game ends inside a keyframe's window).
-        live_calls: of those, the calls not answered by the cassette (paid, when live).
-        prompt_tokens: estimated prompt tokens per call (rendered prompt of a sample
-            keyframe, about 4 characters a token).
-        cost_usd: estimated USD of the live calls (``None``: the price is unknown).
-    """
-
-    agent: str
-    mode: str
-    calls: int
-    live_calls: int
-    prompt_tokens: int
-    cost_usd: float | None
 
 
 @dataclass
@@ -87,8 +67,8 @@ class RunPlan:
     run_dir: Path
     cassette_dir: Path
     cassettes: Any  # LocalCassettes: each cassette read once, by the preflight and the play
-    estimates: list[Estimate] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    _estimates: list[Any] | None = field(default=None, repr=False)
 
     @property
     def agents(self) -> list[str]:
@@ -128,9 +108,27 @@ class RunPlan:
                           cfg.strict_protocol, cfg.templates)
         return PlayerSpec(self.data, self.outcome_model, list(self.references), llm)
 
+    def close(self) -> None:
+        """Release the cassettes the plan read (a plan that is not executed)."""
+        self.cassettes.close()
+
+    def estimate(self) -> list[Any]:
+        """What each condition will take (:func:`harness.openloop.estimate.estimates`:
+        calls, done, replayed, tokens, USD, time); computed once, on first use."""
+        if self._estimates is None:
+            from harness.openloop.estimate import estimates
+
+            self._estimates = estimates(self)
+        return self._estimates
+
     def planned_calls(self) -> int:
-        """Decisions planned over every condition (:attr:`Estimate.calls`)."""
-        return sum(e.calls for e in self.estimates)
+        """Decisions planned over every condition: its keyframes (of this shard) x the
+        cadence's decisions per keyframe."""
+        from harness.openloop.shards import shard_keyframes
+
+        shard = self.config.shard_spec()
+        return sum(len(shard_keyframes(c.agent, self.keyframes, shard))
+                   for c in self.conditions) * self.cadence.n_decisions
 
 
 def reference_names(spec: str) -> list[str]:
@@ -209,7 +207,6 @@ def plan(cfg: RunConfig, display: Display | None = None, *, command: str | None 
                 sel["references"], registry, sel["templates"], sel["strategies"], sel["specs"],
                 rows, conditions, skipped, ident, entries, manifest, run_dir, cassette_dir,
                 store)
-    p.estimates = _estimates(p)
     p.warnings = _warnings(p)
     return p
 
@@ -369,29 +366,6 @@ def _manifest(cfg, command, dataset, model, kfs, ident, entries, skipped, data_p
         "offline": cfg.offline,
         "shard": cfg.shard,
     })
-
-
-def _estimates(p: RunPlan) -> list[Estimate]:
-    from harness.openloop.preflight import estimate_cost
-    from harness.openloop.shards import shard_keyframes
-
-    rows = {r.model: r for r in p.preflight}
-    by_name = {s.name: s for s in p.specs}
-    out = []
-    for c in p.conditions:
-        n = len(shard_keyframes(c.agent, p.keyframes, p.config.shard_spec()))
-        calls = n * p.cadence.n_decisions
-        row = rows[c.model]
-        per_strategy_cov = row.coverage // max(1, len(p.strategies))
-        live = max(calls - per_strategy_cov, 0) if c.mode == "live" else 0
-        spec = by_name[c.model]
-        prices = spec.prices
-        cost = estimate_cost(live, row.prompt_tokens, 8, prices and prices.input,
-                             prices and prices.output)
-        if cost is None and c.mode != "live":
-            cost = 0.0
-        out.append(Estimate(c.agent, c.mode, calls, live, row.prompt_tokens, cost))
-    return out
 
 
 def _warnings(p: RunPlan) -> list[str]:

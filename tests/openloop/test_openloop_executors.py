@@ -72,8 +72,9 @@ def test_the_plans_calls_are_the_calls_made(tmp_path, monkeypatch, cadence):
     assert out.exit_code == 0, out.messages
     interval, horizon = cadence
     n_decisions = -(-horizon // interval)
-    (est,) = out.plan.estimates
+    (est,) = out.plan.estimate()
     assert est.calls == 20 * n_decisions == out.plan.preflight[0].planned_calls
+    assert out.plan.planned_calls() == est.calls
     llm = "mock-assertive/base"
     decisions = [json.loads(x) for x in (out.run_dir / "decisions.jsonl").read_text()
                  .splitlines()]

@@ -1,0 +1,199 @@
+"""What a planned run will take, per condition, before any call: ``harness run --dry-run``.
+
+For each model x strategy:
+
+* **calls**: keyframes x the cadence's decisions per keyframe (Methods 4.2: 4), the calls
+  made when no simulated game ends inside a keyframe's window (an early end makes fewer);
+* **done**: the calls of keyframes the run directory already holds (a resume plays the rest);
+* **from the cassette**: at most the exchanges recorded for the model and template (a replay
+  pays nothing);
+* **prompt tokens** per call: the recorded usage of the model and template where the cassette
+  has answers, else counted on the rendered prompts of a sample of keyframes with the model's
+  tokenizer (litellm's ``token_counter``), else about four characters a token;
+* **completion tokens** per call: the recorded mean where there are answers, else from one
+  token (a bare number) to ``max_tokens`` (a model configured with reasoning may use all of it);
+* **USD** as a range over those completion tokens, at the registry's prices or litellm's price
+  map (``None``: the price is unknown);
+* **time**: the live calls at the model's concurrency (recorded latency, else
+  :data:`DEFAULT_LATENCY_S`), and its ``rpm`` / ``tpm`` limits.
+
+No provider is called: the estimate reads the plan, the cassettes and the run directory.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+#: Seconds per call assumed when the cassette has no recorded latency for the model.
+DEFAULT_LATENCY_S = 2.0
+#: Completion tokens assumed as the upper bound when the registry sets no ``max_tokens``.
+DEFAULT_MAX_TOKENS = 1024
+#: Keyframes whose first prompt is rendered to count prompt tokens.
+SAMPLE_KEYFRAMES = 8
+
+
+@dataclass
+class Estimate:
+    """What one condition (model x strategy) is expected to take.
+
+    Attributes:
+        calls: decisions planned (keyframes x the cadence's decisions per keyframe).
+        done: of those, the calls of keyframes already in the run directory.
+        replayed: of the rest, at most the exchanges the cassette holds (no cost).
+        live_calls: the calls left to make live (``0`` for a replayed condition).
+        prompt_tokens: per call; ``prompt_source``: ``recorded``, ``tokenizer`` or
+            ``characters``.
+        completion_tokens: per call, ``(low, high)``.
+        cost_usd: ``(low, high)`` USD of the live calls, ``None`` when the price is unknown.
+        time_s: seconds the live calls take at the model's limits.
+    """
+
+    agent: str
+    model: str
+    strategy: str
+    mode: str
+    calls: int
+    done: int = 0
+    replayed: int = 0
+    live_calls: int = 0
+    prompt_tokens: int = 0
+    prompt_source: str = "characters"
+    completion_tokens: tuple[int, int] = (1, DEFAULT_MAX_TOKENS)
+    cost_usd: tuple[float, float] | None = (0.0, 0.0)
+    time_s: float = 0.0
+
+
+def estimates(plan: Any) -> list[Estimate]:
+    """The :class:`Estimate` of every condition of ``plan``
+    (:class:`~harness.openloop.plan.RunPlan`)."""
+    from harness.openloop.shards import shard_keyframes
+
+    done = _done_keyframes(plan)
+    by_name = {s.name: s for s in plan.specs}
+    prompts: dict[str, list] = {}  # strategy -> the sample's rendered prompts (every model's)
+    recorded = {m: _recorded(plan, m) for m in {c.model for c in plan.conditions}}
+    out = []
+    for c in plan.conditions:
+        spec = by_name[c.model]
+        mine = shard_keyframes(c.agent, plan.keyframes, plan.config.shard_spec())
+        n = plan.cadence.n_decisions
+        e = Estimate(c.agent, c.model, c.strategy, c.mode, calls=len(mine) * n)
+        have = done.get(c.agent, set())
+        e.done = sum(n for k in mine if k["keyframe_id"] in have)
+        rec = recorded[c.model].get(plan.templates.template_hash(c.strategy))
+        left = e.calls - e.done
+        e.replayed = min(left, rec["n"]) if rec else 0
+        e.live_calls = left - e.replayed if c.mode == "live" else 0
+        if rec and rec["prompt_tokens"]:
+            e.prompt_tokens, e.prompt_source = rec["prompt_tokens"], "recorded"
+        else:
+            if c.strategy not in prompts:
+                prompts[c.strategy] = _sample_prompts(plan, c.strategy)
+            e.prompt_tokens, e.prompt_source = _prompt_tokens(spec, prompts[c.strategy])
+        max_tokens = int(spec.params.get("max_tokens") or DEFAULT_MAX_TOKENS)
+        e.completion_tokens = ((rec["completion_tokens"],) * 2 if rec and rec["n"] >= 10
+                               else (1, max_tokens))
+        e.cost_usd = _cost(spec, e.live_calls, e.prompt_tokens, e.completion_tokens)
+        latency = rec["latency_s"] if rec and rec["latency_s"] else DEFAULT_LATENCY_S
+        e.time_s = _time(spec, e.live_calls, latency, e.prompt_tokens + e.completion_tokens[1])
+        out.append(e)
+    return out
+
+
+def _done_keyframes(plan: Any) -> dict[str, set[str]]:
+    """agent -> keyframe ids the run directory already holds without failed decisions."""
+    from harness.openloop.rundir import read_run
+
+    if not (plan.run_dir / "results.jsonl").exists():
+        return {}
+    try:
+        rec = read_run(plan.run_dir)
+    except (OSError, ValueError):  # another run, or damaged: the run itself will say so
+        return {}
+    out: dict[str, set[str]] = {}
+    for r in rec.results:
+        if not r.failed_decisions:
+            out.setdefault(r.agent, set()).add(r.keyframe_id)
+    return out
+
+
+def _recorded(plan: Any, model: str) -> dict[str, dict[str, float]]:
+    """template hash -> recorded answers of ``model``: their count and mean prompt tokens,
+    completion tokens and latency."""
+    index = plan.cassettes.cassette(model).index
+    sums: dict[str, list[float]] = {}
+    for rec in index.values():
+        u = rec.get("usage") or {}
+        s = sums.setdefault(rec.get("template_hash") or "", [0, 0.0, 0.0, 0.0])
+        s[0] += 1
+        s[1] += u.get("prompt_tokens") or 0
+        s[2] += u.get("completion_tokens") or 0
+        s[3] += rec.get("latency_s") or 0.0
+    return {h: {"n": int(n), "prompt_tokens": round(p / n), "completion_tokens": round(c / n),
+                "latency_s": lat / n} for h, (n, p, c, lat) in sums.items() if n}
+
+
+def _sample_prompts(plan: Any, strategy: str) -> list[list[dict[str, str]]]:
+    """The rendered first prompts (messages) of a sample of the plan's keyframes."""
+    from harness.openloop.rollout import keyframe_batch, keyframe_context
+
+    sample = plan.keyframes[:SAMPLE_KEYFRAMES]
+    if not sample:
+        return []
+    batch = keyframe_batch(sample, plan.dataset.index_of)
+    return [plan.templates.render(strategy, keyframe_context(plan.data, batch, i)).messages
+            for i in range(len(sample))]
+
+
+def _prompt_tokens(spec: Any, prompts: list[list[dict[str, str]]]) -> tuple[int, str]:
+    """Mean prompt tokens of ``prompts`` with the model's tokenizer (else ~4 characters a
+    token)."""
+    if not prompts:
+        return 0, "characters"
+    try:
+        from harness.providers.lite import litellm_module
+
+        counter = litellm_module().token_counter
+        counts = [counter(model=spec.litellm_model, messages=m) for m in prompts]
+        return round(sum(counts) / len(counts)), "tokenizer"
+    except Exception:  # noqa: BLE001 - no tokenizer for this model here: characters
+        chars = [sum(len(x["content"]) for x in m) for m in prompts]
+        return round(sum(chars) / len(chars) / 4), "characters"
+
+
+def _cost(spec: Any, calls: int, prompt_tokens: int, completion: tuple[int, int]
+          ) -> tuple[float, float] | None:
+    """USD of ``calls`` calls at the low and high completion tokens (``None``: no price)."""
+    if calls == 0:
+        return 0.0, 0.0
+    prices = _prices(spec)
+    if prices is None:
+        return None
+    p_in, p_out = prices
+    return tuple(calls * (prompt_tokens * p_in + ct * p_out) / 1e6 for ct in completion)
+
+
+def _prices(spec: Any) -> tuple[float, float] | None:
+    """USD per 1M input and output tokens: the registry's, else litellm's price map."""
+    if spec.prices is not None:
+        return spec.prices.input, spec.prices.output
+    try:
+        from harness.providers.lite import litellm_module
+
+        info = litellm_module().get_model_info(spec.litellm_model)
+        return info["input_cost_per_token"] * 1e6, info["output_cost_per_token"] * 1e6
+    except Exception:  # noqa: BLE001 - not in litellm's price map
+        return None
+
+
+def _time(spec: Any, calls: int, latency_s: float, tokens_per_call: int) -> float:
+    """Seconds for ``calls`` at the model's concurrency, rpm and tpm."""
+    if calls == 0:
+        return 0.0
+    t = calls * latency_s / spec.concurrency
+    if spec.rpm:
+        t = max(t, calls / spec.rpm * 60.0)
+    if spec.tpm:
+        t = max(t, calls * tokens_per_call / spec.tpm * 60.0)
+    return t
