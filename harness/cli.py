@@ -32,6 +32,7 @@ from harness.commands import models as models_cmds  # noqa: E402
 from harness.commands import norms as norms_cmds  # noqa: E402
 from harness.commands import outcome as outcome_cmds  # noqa: E402
 from harness.commands import parse as parse_cmds  # noqa: E402
+from harness.commands import policies as policies_cmds  # noqa: E402
 from harness.commands import rl as rl_cmds  # noqa: E402
 from harness.commands import run as run_cmds  # noqa: E402
 from harness.commands import templates as templates_cmds  # noqa: E402
@@ -137,6 +138,7 @@ app.add_typer(leaderboard_cmds.app, name="leaderboard")
 app.command("merge")(leaderboard_cmds.merge)
 app.command("play")(web_cmds.play)
 app.command("view")(web_cmds.view)
+app.add_typer(policies_cmds.app, name="policies", help="The policy registry: list every agent name.")
 app.add_typer(rl_cmds.app, name="rl", help="RL-Base / RL-HSN (Supp. Note 7): train, figure, info.")
 
 

@@ -142,6 +142,7 @@ def train(
 def _student(name: str):
     from harness.policies.student import load_student
 
+    name = name.removeprefix("student:")  # the registry's name takes too (harness policies list)
     try:
         return load_student(name)
     except (FileNotFoundError, ValueError) as exc:
@@ -231,7 +232,8 @@ def evaluate(
 
 
 @app.command()
-def info(student: str = typer.Argument(..., help="student directory or shipped name")) -> None:
+def info(student: str = typer.Argument(..., help="student directory, shipped name or policy "
+                                     "name (student:hum)")) -> None:
     """Print the student's metadata (JSON): source run or data hash, agent, categories,
     scaler, epochs, hashes, held-out metrics."""
     model = _student(student)

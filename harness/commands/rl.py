@@ -227,13 +227,14 @@ def figure(
 
 
 @app.command()
-def info(agent: str = typer.Argument(..., help="agent directory or shipped name")) -> None:
+def info(agent: str = typer.Argument(..., help="agent directory, shipped name or policy "
+                                   "name (rl:hsn)")) -> None:
     """Print an agent's metadata (JSON)."""
     from harness.policies.registry import UnknownPolicy
     from harness.policies.rl import agent_dir, load_rl_agent
 
     try:
-        pol = load_rl_agent(agent_dir(agent))
+        pol = load_rl_agent(agent_dir(agent.removeprefix("rl:")))
     except (FileNotFoundError, ValueError, UnknownPolicy) as exc:
         _fail(str(exc))
     typer.echo(json.dumps(pol.metadata, indent=2, sort_keys=True))

@@ -239,7 +239,7 @@ def _lister(ctx: PolicyContext) -> list[str]:
     return [f"rl:{n}" for n in shipped] or ["rl:<dir>"]
 
 
-register_kind("rl", _factory, _lister)
+register_kind("rl", _factory, _lister, description="a PPO agent (Supp. Note 7; docs/rl.md)")
 
 __all__ = ["MODE_CODES", "RLPolicy", "agent_dir", "load_rl_agent", "make_rl_net",
            "read_student", "student_dir", "weights_hash"]

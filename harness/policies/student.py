@@ -390,7 +390,7 @@ def _list(ctx: PolicyContext) -> list[str]:
     return [f"student:{s}" for s in SHIPPED if (SHIPPED_DIR / s).is_dir()] + ["student:<dir>"]
 
 
-register_kind("student", _student, _list)
+register_kind("student", _student, _list, description="a distilled student (Supp. Note 5; docs/distill.md)")
 
 __all__ = [
     "ControllerParams", "DEFAULT_CONTROLLER", "SHIPPED", "SHIPPED_DIR", "StudentModel",

@@ -113,3 +113,23 @@ def test_the_robot_names_are_the_robots_types():
 
     assert {n for n in known_names() if n.startswith("robot-")} == {
         f"robot-{t}" for t in ROBOT_TYPES}
+
+
+def test_policies_list_names_every_kind_and_the_info_commands_take_registry_names():
+    import json
+
+    from typer.testing import CliRunner
+
+    from harness.cli import app
+
+    res = CliRunner().invoke(app, ["policies", "list", "--json"])
+    assert res.exit_code == 0, res.output
+    rows = [json.loads(x) for x in res.output.splitlines()]
+    by = {r["name"]: r for r in rows}
+    assert {"hold", "human", "robot-neutral", "proxy:<...>", "llm:<...>", "student:<...>",
+            "rl:<...>"} <= set(by)
+    assert "student:hum" in by["student:<...>"]["names"] and "rl:hsn" in by["rl:<...>"]["names"]
+    assert by["rl:<...>"]["source"] == "harness.policies.rl" and by["rl:<...>"]["description"]
+    for cmd in (["distill", "info", "student:hum"], ["rl", "info", "rl:hsn"]):
+        res = CliRunner().invoke(app, cmd)
+        assert res.exit_code == 0 and json.loads(res.output), (cmd, res.output)
