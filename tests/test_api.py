@@ -118,3 +118,20 @@ def test_an_interrupt_keeps_finished_units_and_the_cli_exits_130(tmp_path, monke
     monkeypatch.setattr(api, "run", stopped)
     res = CliRunner().invoke(app, ["run", "--models", "none"])
     assert res.exit_code == 130 and "interrupted" in res.output
+
+
+def test_paths_in_a_config_file_are_relative_to_the_file(tmp_path, monkeypatch):
+    """A run configuration kept beside its data works from any working directory."""
+    from harness.openloop.config import load_config_file
+
+    conf_dir = tmp_path / "study"
+    conf_dir.mkdir()
+    conf = conf_dir / "run.yaml"
+    conf.write_text("run:\n  data: data/human-human\n  keyframes_file: kf.csv\n"
+                    f"  registry: {tmp_path / 'abs' / 'models.yaml'}\n")
+    monkeypatch.chdir(tmp_path)  # not the file's directory
+    cfg = load_config_file(conf, {"run_dir": Path("out")})
+    assert cfg.data == conf_dir / "data" / "human-human"
+    assert cfg.keyframes_file == conf_dir / "kf.csv"
+    assert cfg.registry == tmp_path / "abs" / "models.yaml"  # absolute: as written
+    assert cfg.run_dir == Path("out")  # the command line's: relative to the working directory

@@ -252,4 +252,17 @@ def load_config_file(path: Path, overrides: dict[str, Any] | None = None) -> Run
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: expected a mapping of options, got {type(raw).__name__}")
     raw = raw.get("run", raw)
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: expected a mapping of options under 'run'")
+    base = Path(path).resolve().parent  # a path in the file is relative to the file
+    for name in PATH_FIELDS:
+        v = raw.get(name)
+        if isinstance(v, str) and v and not Path(v).expanduser().is_absolute():
+            raw = {**raw, name: str(base / v)}
     return make_config({**raw, **(overrides or {})}, str(path))
+
+
+#: The options that name files or directories (relative ones in a ``--config`` file resolve
+#: against the file's directory; on the command line, against the working directory).
+PATH_FIELDS: tuple[str, ...] = ("keyframes_file", "data", "run_dir", "templates", "cassettes",
+                                "registry", "outcome_model", "game")
