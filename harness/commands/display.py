@@ -54,12 +54,24 @@ class RichDisplay:
         for col in ("model", "credentials", "cassette", "mode", "planned calls", "est. cost",
                     "note"):
             table.add_column(col)
+        skipped = [r for r in plan.preflight if r.mode == "skip"]
         for r in plan.preflight:
+            if r.mode == "skip" and len(skipped) > 1:
+                continue  # folded into one line below
             cost = "?" if r.estimated_cost_usd is None else f"${r.estimated_cost_usd:,.2f}"
             style = {"skip": "yellow", "replay": "cyan", "live": "green"}[r.mode]
             table.add_row(r.model, r.credentials, str(r.coverage), f"[{style}]{r.mode}[/]",
                           f"{r.planned_calls:,}", cost, r.reason)
-        self.err.print(table)
+        if len(table.rows):
+            self.err.print(table)
+        if len(skipped) > 1:
+            from rich.markup import escape
+
+            why = "; ".join(f"{r.model} ({r.reason})" for r in skipped)
+            self.err.print(f"[yellow]skipped {len(skipped)} models:[/] {escape(why)}. To "
+                           "enable one, set its key in the environment or in a .env file "
+                           "(`harness models list` names the variables; `harness models "
+                           "check` tests them)", soft_wrap=True, highlight=False)
 
     def estimates(self, plan: Any) -> None:
         """The dry run's table (``plan.estimate()``) on stdout, then its totals."""
@@ -126,6 +138,18 @@ class RichDisplay:
         ledger.on_progress = on_progress
         with progress:
             yield
+
+    def next_steps(self, run_dir: Any, skipped: bool) -> None:
+        """What to do after a run: look at it, enable skipped models, plan a paid run."""
+        if self.quiet:
+            return
+        steps = [f"harness view {run_dir}   (the keyframes, decisions and the leaderboard)"]
+        if skipped:
+            steps.append("set a model's key (environment or .env), then `harness models "
+                         "check`")
+        steps.append("harness run ... --dry-run   (calls, tokens, USD and time before "
+                     "paying)")
+        self.err.print("next: " + "\n      ".join(steps), highlight=False, soft_wrap=True)
 
     def leaderboard(self, leaderboard: Any) -> None:
         if self.quiet:

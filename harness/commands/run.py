@@ -154,8 +154,9 @@ def _play(cfg, err) -> int:
     from harness.openloop.rundir import RunDirError
     from harness.openloop.workers import WorkerError
 
+    display = RichDisplay(err, quiet=cfg.quiet)
     try:
-        outcome = run_api(cfg, display=RichDisplay(err, quiet=cfg.quiet), command=command_line())
+        outcome = run_api(cfg, display=display, command=command_line())
     except (ConfigError, RunDirError, DirectoryLocked, ManifestError) as exc:
         print_error(exc)
         return exitcodes.USAGE
@@ -174,6 +175,7 @@ def _play(cfg, err) -> int:
                   soft_wrap=True)
     if outcome.report_failed:
         err.print(f"[red]{escape(outcome.messages[-1])}[/]", soft_wrap=True)
+    display.next_steps(outcome.run_dir, bool(outcome.plan.skipped))
     return outcome.exit_code
 
 

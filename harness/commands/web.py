@@ -243,11 +243,15 @@ def build_view_app(run_dir: Path, *, data: Path | None = None, games: Path | Non
     from harness.report.html import to_html
 
     manifest = read_manifest(run_dir)
+    if data is None and manifest.data.path and (Path(manifest.data.path) / "games.csv").exists():
+        data = Path(manifest.data.path)  # where the run read its data (its manifest says)
     if data is None:
         data = session.default_data_path()
         if not (data / "games.csv").exists():
             raise FileNotFoundError(f"{run_dir}: give the run's data with --data DIR (the "
-                                    "default synthetic population is not generated)")
+                                    f"manifest's {manifest.data.path or 'data path'} is not "
+                                    "there, and the default synthetic population is not "
+                                    "generated)")
     dataset = load_dataset(data)
     want = manifest.data_hash
     if want and want != dataset.content_hash():
