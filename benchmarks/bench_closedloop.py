@@ -51,7 +51,7 @@ def llm_match(n_games: int, latency: float, tmp: Path) -> None:
     from harness.policies import PolicyContext, resolve
     from harness.prompts import load_registry as load_templates
     from harness.providers.client import ProviderClient
-    from harness.providers.fake_server import FakeServer
+    from harness.testing.fake_server import FakeServer
     from harness.providers.registry import load_registry
 
     concurrency = 32

@@ -45,7 +45,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from harness.providers.cassette import cassette_path  # noqa: E402
-from harness.providers.fake_server import ServerProcess  # noqa: E402
+from harness.testing.fake_server import ServerProcess  # noqa: E402
 
 PORT = 18765  # the mock models' api_base in scenarios/models.yaml
 

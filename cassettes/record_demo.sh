@@ -13,7 +13,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 work=$(mktemp -d)
 export HARNESS_RUNS_DIR="$work/runs" HARNESS_CACHE_DIR="$work/cache" HARNESS_DATA_DIR="$work/data"
-python -m harness.providers.fake_server --port 18765 --latency 0 & server=$!
+python -m harness.testing.fake_server --port 18765 --latency 0 & server=$!
 trap 'kill $server 2>/dev/null || true; rm -rf "$work"' EXIT
 for _ in $(seq 50); do python - <<'PY' && break || sleep 0.2
 import httpx; httpx.get("http://127.0.0.1:18765/v1/models", timeout=0.5)

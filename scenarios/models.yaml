@@ -49,8 +49,8 @@ models:
     params: {max_tokens: 2048, reasoning_effort: low}
     concurrency: 32
 
-  # Mock models, answered by harness.providers.fake_server (policy picked by the model name).
-  # Start it with `python -m harness.providers.fake_server --port 18765`.
+  # Mock models, answered by harness.testing.fake_server (policy picked by the model name).
+  # Start it with `python -m harness.testing.fake_server --port 18765`.
   - name: mock-assertive
     litellm_model: openai/mock-assertive
     api_base: http://127.0.0.1:18765/v1

@@ -10,7 +10,7 @@ import pytest
 PKG = Path(__file__).resolve().parents[1] / "harness"
 #: Stages in order; a module may import its own stage and those before it.
 ORDER = ["game", "data", "norms", "population", "prompts", "providers", "policies", "openloop",
-         "closedloop", "distill", "rl", "stats", "report", "web"]
+         "closedloop", "distill", "rl", "stats", "report", "web", "testing"]
 SHARED = {"types", "paths", "exitcodes", "locks", "__init__"}  # importable by every stage, import no stage
 
 
@@ -43,3 +43,11 @@ def test_stage_imports_only_lower_stages(stage):
 def test_shared_modules_import_no_stage():
     for name in ("types", "paths", "exitcodes", "locks"):
         assert not (_imports(PKG / f"{name}.py") & set(ORDER)), name
+
+
+def test_nothing_in_the_product_imports_the_test_instruments():
+    """``harness.testing`` (the fake server and its policies) is for tests and benchmarks only:
+    no stage, shared module, ``cli.py`` or command imports it."""
+    bad = sorted(str(p.relative_to(PKG)) for p in PKG.rglob("*.py")
+                 if p.relative_to(PKG).parts[0] != "testing" and "testing" in _imports(p))
+    assert not bad, f"product modules importing harness.testing: {bad}"

@@ -12,7 +12,7 @@ from openloop_helpers import DEMO, NEEDS_DEMO, live_registry, run_records
 
 from harness.api import run
 from harness.providers.cassette import cassette_path, read_cassette
-from harness.providers.fake_server import FakeServer
+from harness.testing.fake_server import FakeServer
 from harness.providers.gzlog import read_members
 
 ray = pytest.importorskip("ray", reason="Ray is not installed (pip install 'harness[ray]'): "

@@ -12,7 +12,7 @@ import pytest
 from rich.console import Console
 
 from harness.api import run
-from harness.providers.fake_server import FakeServer
+from harness.testing.fake_server import FakeServer
 
 REPO = Path(__file__).resolve().parents[2]
 DEMO = REPO / "cassettes" / "demo"

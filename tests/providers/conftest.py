@@ -10,7 +10,7 @@ import pytest
 from provider_helpers import FAST_RETRY
 
 from harness.providers.client import ProviderClient
-from harness.providers.fake_server import FakeServer
+from harness.testing.fake_server import FakeServer
 
 
 @pytest.fixture

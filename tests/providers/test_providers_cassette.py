@@ -14,7 +14,7 @@ from provider_helpers import cassette_file, make_prompt, make_registry
 from harness.providers.cassette import Cassette, cassette_coverage, read_cassette
 from harness.providers.client import ProviderClient
 from harness.providers.errors import CassetteMiss, ProviderAuthError
-from harness.providers.fake_server import FakeServer, Fault, Reply
+from harness.testing.fake_server import FakeServer, Fault, Reply
 
 M = "mock-assertive"
 META = {"strategy": "hsn", "keyframe_id": "g0042-f117", "decision_index": 2}

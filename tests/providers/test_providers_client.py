@@ -15,7 +15,7 @@ from harness.providers.errors import (
     ProviderBadRequestError,
     ProviderCallError,
 )
-from harness.providers.fake_server import FakeServer, Fault, Reply
+from harness.testing.fake_server import FakeServer, Fault, Reply
 from harness.providers.retry import retry_after_s
 
 M = "mock-assertive"

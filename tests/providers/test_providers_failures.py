@@ -22,7 +22,7 @@ from harness.providers.errors import (
     ProviderFatalError,
     ProviderResponseError,
 )
-from harness.providers.fake_server import FakeServer, Fault, Reply
+from harness.testing.fake_server import FakeServer, Fault, Reply
 from harness.providers.retry import RetryBudget, RetryPolicy
 
 M = "mock-assertive"

@@ -5,7 +5,7 @@ import collections
 import httpx
 import pytest
 
-from harness.providers.fake_server import (
+from harness.testing.fake_server import (
     V_MAX,
     VIOLATIONS,
     FakeServer,
@@ -93,7 +93,7 @@ def test_policies_read_the_real_templates():
 def test_server_process_serves_on_a_free_port_and_stops():
     """ServerProcess (the benchmarks' server in its own process): ready when constructed, on
     the port it names, gone after the with block."""
-    from harness.providers.fake_server import ServerProcess
+    from harness.testing.fake_server import ServerProcess
 
     with ServerProcess(0, 0.0) as srv:
         r = httpx.get(f"{srv.url}/models", timeout=5)
@@ -108,7 +108,7 @@ def test_latency_counts_from_the_arrival_and_includes_the_servers_own_work():
     inside a 0.3 s latency does not make the answer come 0.45 s after the request."""
     import time
 
-    from harness.providers.fake_server import Reply
+    from harness.testing.fake_server import Reply
 
     def slow(messages):
         time.sleep(0.15)

@@ -7,7 +7,7 @@ from typer.testing import CliRunner
 
 from harness.commands.models import app
 from harness.providers.cassette import read_cassette
-from harness.providers.fake_server import FakeServer
+from harness.testing.fake_server import FakeServer
 
 
 def _registry(tmp_path, base_url):

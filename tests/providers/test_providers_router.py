@@ -12,7 +12,7 @@ from provider_helpers import make_prompt
 
 from harness.providers.cassette import read_cassette
 from harness.providers.errors import MissingAPIKeyError, RegistryError
-from harness.providers.fake_server import FakeServer, Fault
+from harness.testing.fake_server import FakeServer, Fault
 from harness.providers.registry import registry_from_dict
 
 REPO = Path(__file__).resolve().parents[2]

@@ -12,7 +12,7 @@ import pytest
 from provider_helpers import make_prompt, make_registry
 
 from harness.providers.errors import MissingAPIKeyError, ProviderAuthError, RegistryError
-from harness.providers.fake_server import FakeServer, Fault, Reply
+from harness.testing.fake_server import FakeServer, Fault, Reply
 from harness.providers.registry import registry_from_dict
 from harness.providers.secrets import MIN_PARTIAL, Scrubber
 

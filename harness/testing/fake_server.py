@@ -7,7 +7,7 @@ asyncio HTTP/1.1 implementation (keep-alive), so that faults can be injected at 
 byte at a time, a 400 "context length exceeded" and a 401 that echoes part of the key.
 
 Answers come from a FIFO script of :class:`Reply` / :class:`Fault` items when one is queued,
-else from a policy picked by the model name (:mod:`harness.providers.fake_policies`).
+else from a policy picked by the model name (:mod:`harness.testing.fake_policies`).
 
 Usage from sync code::
 
@@ -15,7 +15,7 @@ Usage from sync code::
         srv.base_url            # "http://127.0.0.1:<port>/v1"
         srv.enqueue(Fault("rate_limit", retry_after=0.1), Reply("1.5"))
 
-Command line: ``python -m harness.providers.fake_server --port 18765``.
+Command line: ``python -m harness.testing.fake_server --port 18765``.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from harness.providers.fake_policies import (
+from harness.testing.fake_policies import (
     POLICIES,
     V_MAX,
     VIOLATIONS,
@@ -381,7 +381,7 @@ class FakeServer:
 
 
 class ServerProcess:
-    """``python -m harness.providers.fake_server`` in a process of its own (benchmarks: the
+    """``python -m harness.testing.fake_server`` in a process of its own (benchmarks: the
     server must not share the measured client's GIL), ready once constructed; a context
     manager that stops it.
 
@@ -397,7 +397,7 @@ class ServerProcess:
         import sys
 
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "harness.providers.fake_server", "--port", str(port),
+            [sys.executable, "-m", "harness.testing.fake_server", "--port", str(port),
              "--latency", str(latency_s)], env=env, cwd=cwd, stdout=subprocess.PIPE, text=True)
         assert self.proc.stdout is not None
         line = self.proc.stdout.readline()  # "fake LLM server on <url> (Ctrl-C to stop)"
