@@ -51,8 +51,8 @@ def llm_match(n_games: int, latency: float, tmp: Path) -> None:
     from harness.policies import PolicyContext, resolve
     from harness.prompts import load_registry as load_templates
     from harness.providers.client import ProviderClient
-    from harness.testing.fake_server import FakeServer
     from harness.providers.registry import load_registry
+    from harness.testing.fake_server import FakeServer
 
     concurrency = 32
     with FakeServer(latency_s=latency) as srv:

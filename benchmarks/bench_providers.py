@@ -39,10 +39,10 @@ sys.path.insert(0, str(REPO))
 from harness.providers.cache import request_key  # noqa: E402
 from harness.providers.cassette import Cassette, cassette_path  # noqa: E402
 from harness.providers.client import ProviderClient  # noqa: E402
-from harness.testing.fake_server import ServerProcess  # noqa: E402
 from harness.providers.lite import disable_lean_mode, enable_lean_mode, litellm_module  # noqa: E402
 from harness.providers.registry import registry_from_dict  # noqa: E402
 from harness.providers.retry import RetryPolicy  # noqa: E402
+from harness.testing.fake_server import ServerProcess  # noqa: E402
 from harness.types import RenderedPrompt  # noqa: E402
 
 PROMPT = (

@@ -346,10 +346,9 @@ def _deployments_ready(spec, endpoint_up) -> tuple[bool, str]:
 
 def model_description(spec) -> dict[str, Any]:
     """A model's answer-determining fields, with no secret (for condition identities):
-    the litellm model, the endpoint and the request parameters (``ModelSpec.describe``)."""
-    d = spec.describe()
-    return {"litellm_model": d["litellm_model"], "api_base": d["api_base"],
-            "params": d["params"]}
+    :meth:`harness.providers.ModelSpec.identity` (the litellm model, the endpoint, the request
+    parameters and, when it sends headers, their names and value hashes)."""
+    return spec.identity()
 
 
 def condition_entries(conditions: list[LLMCondition], references: list[str], *, templates,

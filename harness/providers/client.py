@@ -1,24 +1,29 @@
-"""The provider client: cassette -> cache -> litellm, with limits, retries and write-ahead.
+"""The provider client's replay layer: cassette -> cache -> in-flight sharing -> live call.
+
+The provider layer is three layers (docs/providers.md, "Layers"): this replay layer (cassettes,
+the response cache, identical requests in flight sharing one call, secrets scrubbing,
+write-ahead), in front of the live layer (:mod:`.attempts`: limits and retries through
+tenacity), in front of a backend (:mod:`.backend`: one attempt; litellm by default).
 
 Lookup order per request: cassette (unless mode ``all``) -> cache (unless mode ``all``) ->
 live call (unless replay-only). A live answer is written to the cassette (fsync'd) and the
 cache the moment it arrives, before the caller sees it, so a kill -9 repeats at most the calls
 truly in flight. Failed calls raise (:mod:`.errors`) and are never stored as answers. Every
-record and message is scrubbed of secrets (:mod:`.secrets`). Retry rules: :mod:`.retry`;
-rate limits: :mod:`.ratelimit`; cost: :mod:`.accounting`; reading answers: :mod:`.response`.
+record and message is scrubbed of secrets (:mod:`.secrets`).
 """
 
 from __future__ import annotations
 
 import asyncio
 import os
-import time
 from collections.abc import Mapping
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from harness.providers.accounting import PriceBook, cost_usd
+from harness.providers.attempts import LiveCaller
+from harness.providers.backend import Backend, LiteLLMBackend
+from harness.providers.backend import api_key as _api_key
 from harness.providers.cache import ResponseCache, request_key
 from harness.providers.cassette import (
     CASSETTE_VERSION,
@@ -27,39 +32,14 @@ from harness.providers.cassette import (
     default_cassette_dir,
     normalize_mode,
 )
-from harness.providers.errors import (
-    CassetteMiss,
-    ContextLengthError,
-    MissingAPIKeyError,
-    ModelNotFoundError,
-    ProviderAuthError,
-    ProviderBadRequestError,
-    ProviderCallError,
-    ProviderConfigError,
-    ProviderError,
-    ProviderResponseError,
-)
+from harness.providers.errors import CassetteMiss
 from harness.providers.limits import CassetteStore, Limits, LocalCassettes, LocalLimits
-from harness.providers.lite import litellm_module
 from harness.providers.registry import ModelRegistry, ModelSpec
-from harness.providers.response import litellm_failure_reason, read_answer
-from harness.providers.retry import RetryBudget, RetryPolicy, classify, retry_after_s, status_of
-from harness.providers.secrets import Scrubber, install_log_scrubber, register_secret, scrub
+from harness.providers.retry import RetryBudget, RetryPolicy
+from harness.providers.secrets import Scrubber, install_log_scrubber
 from harness.types import Completion, RenderedPrompt, Usage
 
 __all__ = ["ProviderClient", "RetryBudget", "RetryPolicy"]
-
-#: Longest provider message kept in an error (characters).
-DETAIL_CHARS = 600
-
-
-class _Gated(Exception):
-    """What the client's gate raised, carried past the retry rules."""
-
-    def __init__(self, error: Exception) -> None:
-        super().__init__(str(error))
-        self.error = error
-
 
 class ProviderClient:
     """Answers rendered prompts with the models of a registry.
@@ -89,6 +69,8 @@ class ProviderClient:
             whose one writer is the coordinating process).
         router: serve models that list several ``deployments`` through litellm's Router
             (:mod:`harness.providers.routing`); ``False`` calls the first deployment only.
+        backend: what sends one attempt (default :class:`~harness.providers.backend.
+            LiteLLMBackend`); ``router`` configures the default one only.
 
     Attributes:
         gate: ``gate(model)`` is called when an attempt holds its slot, right before it
@@ -103,7 +85,7 @@ class ProviderClient:
                  use_cache: bool = True, offline: bool = False, retry: RetryPolicy | None = None,
                  retry_budget: RetryBudget | None = None, fsync: bool = True,
                  limits: Limits | None = None, cassettes: CassetteStore | None = None,
-                 router: bool = True) -> None:
+                 router: bool = True, backend: Backend | None = None) -> None:
         self.registry = registry
         self.cassette_dir = Path(cassette_dir) if cassette_dir is not None else default_cassette_dir()
         self.record_mode = "none" if offline else normalize_mode(record_mode)
@@ -118,11 +100,11 @@ class ProviderClient:
                                          else LocalCassettes(self.cassette_dir, fsync=fsync))
         self.limits: Limits = limits if limits is not None else LocalLimits()
         self.use_router = router
+        self.backend: Backend = backend if backend is not None else LiteLLMBackend(router=router)
+        self.live = LiveCaller(self.backend, self.limits, self.retry, self.retry_budget)
         self.gate: Any = None
         self.meter: Any = None
-        self._routers: dict[str, Any] = {}
         self._scrubbers: dict[str, Scrubber] = {}
-        self._prices = PriceBook()
         self._inflight: dict[str, asyncio.Future[dict[str, Any]]] = {}
         install_log_scrubber()
 
@@ -151,25 +133,15 @@ class ProviderClient:
     @staticmethod
     def api_key(spec: ModelSpec) -> str | None:
         """The model's key from the environment; raises MissingAPIKeyError if unset."""
-        if spec.api_key_env is None:
-            return None
-        key = os.environ.get(spec.api_key_env)
-        if not key:
-            raise MissingAPIKeyError(spec.name, spec.api_key_env)
-        register_secret(key)
-        return key
+        return _api_key(spec)
 
     def check_credentials(self, model_names: list[str]) -> None:
-        """Raise MissingAPIKeyError for the first model whose key or header variable is unset."""
+        """Raise MissingAPIKeyError for the first model whose key or header variable is unset
+        (a backend without ``check_credentials`` needs none)."""
+        check = getattr(self.backend, "check_credentials", None)
         for n in model_names:
-            spec = self.registry.get(n)
-            if spec.deployments and self.use_router:
-                from harness.providers.routing import deployment_list
-
-                deployment_list(spec)  # raises when no deployment has its variables set
-                continue
-            self.api_key(spec)
-            spec.resolve_headers()
+            if check is not None:
+                check(self.registry.get(n))
 
     def _scrubber(self, spec: ModelSpec) -> Scrubber:
         """The secrets one model's records could hold: its key and header values (a record of
@@ -313,137 +285,11 @@ class ProviderClient:
 
     async def _live(self, spec: ModelSpec, messages: list[dict[str, Any]],
                     params: dict[str, Any]) -> dict[str, Any]:
-        litellm = litellm_module()
-        routed = bool(spec.deployments) and self.use_router
-        kwargs: dict[str, Any] = dict(params)
-        timeout = spec.timeout_s
-        if routed:  # one attempt may try every deployment once
-            call = self._router(spec).acompletion
-            kwargs.update(model=spec.name, messages=messages)
-            timeout = spec.timeout_s * len(spec.deployments)
-        else:
-            key = self.api_key(spec)  # raises before any call
-            headers = spec.resolve_headers()
-            self._prices.register(spec)
-            call = litellm.acompletion
-            kwargs.update(model=spec.litellm_model, messages=messages, timeout=spec.timeout_s,
-                          max_retries=0, num_retries=0,
-                          api_key=key if key is not None else "no-key")
-            if spec.api_base:
-                kwargs["api_base"] = spec.api_base
-            if headers:
-                kwargs["extra_headers"] = headers
-        limiter = self.limits.for_model(spec)
-        policy, budget = self.retry, self.retry_budget
-        budget.started()
-        attempts, waited = 0, 0.0
-        t0 = time.perf_counter()
-        while True:
-            attempts += 1
-            try:
-                async with limiter.slot():
-                    if self.gate is not None:
-                        try:
-                            self.gate(spec.name)
-                        except Exception as exc:  # noqa: BLE001 - not a provider failure
-                            raise _Gated(exc) from None
-                    async with asyncio.timeout(timeout):  # the whole attempt, not per read
-                        resp = await call(**kwargs)
-                    answer = read_answer(resp)
-                    u = answer["usage"]
-                    cost, known = cost_usd(spec, resp, u["prompt_tokens"], u["completion_tokens"])
-                    if self.meter is not None:
-                        self.meter(spec.name, cost)
-                break
-            except (asyncio.CancelledError, KeyboardInterrupt):
-                raise
-            except _Gated as g:
-                raise g.error from None
-            except Exception as exc:  # noqa: BLE001 - every failure is classified
-                kind = classify(exc)
-                if kind != "transient":
-                    raise self._error(spec, kind, exc, attempts) from None
-                ra = retry_after_s(exc)
-                if ra is not None and status_of(exc) == 429:
-                    limiter.cool_down(min(ra, policy.max_retry_after_s))
-                wait = policy.backoff_s(attempts, exc)
-                why = None
-                if attempts >= policy.max_attempts:
-                    why = f"{attempts} attempt(s), the per-call maximum"
-                elif waited + wait > policy.max_wait_s:
-                    why = f"{attempts} attempt(s) and {waited:.0f} s of backoff, the per-call cap"
-                elif not budget.try_spend():
-                    why = (f"{attempts} attempt(s); the run's retry budget is spent "
-                           f"({budget.retries} retries for {budget.calls} calls)")
-                if why is not None:
-                    raise self._error(spec, "transient", exc, attempts, why=why) from None
-                waited += wait
-                await asyncio.sleep(wait)
-        latency = time.perf_counter() - t0
-        limiter.add_tokens(u["prompt_tokens"] + u["completion_tokens"])
-        answer.update(cost_usd=cost, cost_known=known, latency_s=latency, retries=attempts - 1,
-                      failed_cost_usd=0.0)
-        if routed:
-            from harness.providers.routing import answered_by
-
-            answer["deployment"] = answered_by(resp)
-        # the caller, the cassette and the cache all see the same, scrubbed answer (an echoed
-        # key part never reaches decisions.jsonl either), so a replay equals the live run
+        """One live answer through the live layer (limits, retries, the backend), scrubbed:
+        the caller, the cassette and the cache all see the same answer (an echoed key part
+        never reaches decisions.jsonl either), so a replay equals the live run."""
+        answer = await self.live.call(spec, messages, params, gate=self.gate, meter=self.meter)
         return self._scrubber(spec).scrub_obj(answer)
-
-    @staticmethod
-    def _error(spec: ModelSpec, kind: str, exc: BaseException, attempts: int, *,
-               why: str | None = None) -> ProviderError:
-        """The harness error for a failed call (names the model; the provider's message scrubbed)."""
-        raw = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-        if isinstance(exc, TimeoutError):
-            raw = f"no complete answer within timeout_s = {spec.timeout_s:g} s"
-        detail = " ".join(scrub(raw).split())[:DETAIL_CHARS]
-        var = spec.api_key_env or "(none: keyless endpoint)"
-        where = f"model {spec.name!r} ({spec.litellm_model}"
-        where += f" at {scrub(spec.api_base)})" if spec.api_base else ")"
-        status = status_of(exc)
-        m = spec.name
-        if kind == "auth":
-            return ProviderAuthError(
-                f"{where}: authentication failed (HTTP {status or 401}); check the API key in the "
-                f"environment variable {var} and the registry's headers. Not retried. Provider: "
-                f"{detail}", model=m, status=status)
-        if kind == "not_found":
-            return ModelNotFoundError(
-                f"{where}: model or route not found (HTTP {status or 404}); check litellm_model "
-                f"and api_base in the registry. Not retried. Provider: {detail}", model=m, status=status)
-        if kind == "config":
-            return ProviderConfigError(
-                f"{where}: invalid configuration, refused before sending; check litellm_model, "
-                f"api_base and params in the registry. {detail}", model=m)
-        if kind == "context_length":
-            return ContextLengthError(
-                f"{where}: the prompt does not fit the model's context window (HTTP {status or 400}); "
-                f"shorten the template or lower max_tokens. Not retried. Provider: {detail}",
-                model=m, attempts=attempts, status=status)
-        if kind == "bad_request":
-            return ProviderBadRequestError(
-                f"{where}: request rejected (HTTP {status or 400}). Not retried. Provider: {detail}",
-                model=m, attempts=attempts, status=status)
-        if kind == "bad_response":
-            reason = str(exc) if isinstance(exc, ProviderResponseError) else litellm_failure_reason(str(exc))
-            return ProviderResponseError(f"{where}: unusable answer: {scrub(reason)}. Not retried.",
-                                         model=m, attempts=attempts, status=status)
-        if kind == "transient":
-            return ProviderCallError(f"{where}: failed after {why or f'{attempts} attempt(s)'}: {detail}",
-                                     model=m, attempts=attempts, status=status)
-        return ProviderCallError(f"{where}: unexpected error (not retried): {detail}",
-                                 model=m, attempts=attempts, status=status)
-
-    def _router(self, spec: ModelSpec) -> Any:
-        """The litellm Router of a model with deployments (built once per model)."""
-        r = self._routers.get(spec.name)
-        if r is None:
-            from harness.providers.routing import build_router
-
-            r = self._routers[spec.name] = build_router(spec)
-        return r
 
     # -- lifecycle --
     def close(self) -> None:

@@ -2,7 +2,8 @@
 
 - :class:`ProviderFatalError`: retrying or going on cannot help; **stop every condition of the
   model** (authentication / permission 401, 402, 403; model or route not found 404; API key
-  variable unset; invalid configuration, the registry included).
+  variable unset; invalid configuration, the registry included; an endpoint that refuses
+  every connection of a short bounded retry).
 - :class:`ProviderCallError`: **this one call failed** (its retry budget spent, or an answer
   that cannot be used); record a failed decision and go on. Never cached, never written to a
   cassette as an answer, so a resumed run asks again.
@@ -71,6 +72,16 @@ class MissingAPIKeyError(ProviderFatalError):
 
 class ProviderConfigError(ProviderFatalError):
     """The model's configuration is invalid (litellm refuses it before sending, bad params...)."""
+
+
+class EndpointUnreachableError(ProviderFatalError):
+    """The model's endpoint refused the connection (or its host name does not resolve) on
+    every attempt of a short bounded retry: nothing is listening there (docs/providers.md,
+    "Retries"). Stops the model at once instead of failing each decision after minutes."""
+
+    def __init__(self, message: str, *, model: str | None = None, attempts: int = 0) -> None:
+        super().__init__(message, model=model)
+        self.attempts = attempts
 
 
 class RegistryError(ProviderConfigError, ValueError):

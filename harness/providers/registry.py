@@ -10,16 +10,22 @@ from __future__ import annotations
 
 import difflib
 import fnmatch
-import math
 import os
-import urllib.parse
 from pathlib import Path
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from harness.paths import repo_root
-from harness.providers.errors import MissingAPIKeyError, RegistryError
+from harness.providers.errors import MissingAPIKeyError, ProviderConfigError, RegistryError
+from harness.providers.registry_checks import (
+    check_header_names,
+    check_json,
+    check_url,
+    header_fingerprint,
+    header_value_problem,
+    provider_model,
+)
 from harness.providers.secrets import MASK, register_env_secrets, register_secret, scrub, scrub_obj
 
 #: Environment variable overriding the registry path.
@@ -99,17 +105,17 @@ class Deployment(BaseModel):
     @field_validator("litellm_model")
     @classmethod
     def _has_provider(cls, v: str | None) -> str | None:
-        return v if v is None else _provider_model(v)
+        return v if v is None else provider_model(v)
 
     @field_validator("api_base")
     @classmethod
     def _url(cls, v: str | None) -> str | None:
-        return _check_url(v)
+        return check_url(v)
 
     @field_validator("headers")
     @classmethod
     def _header_names(cls, v: dict[str, Any] | None) -> dict[str, Any] | None:
-        return v if v is None else _check_header_names(v)
+        return v if v is None else check_header_names(v)
 
 
 class ModelSpec(BaseModel):
@@ -158,17 +164,17 @@ class ModelSpec(BaseModel):
     @field_validator("litellm_model")
     @classmethod
     def _has_provider(cls, v: str) -> str:
-        return _provider_model(v)
+        return provider_model(v)
 
     @field_validator("api_base")
     @classmethod
     def _url(cls, v: str | None) -> str | None:
-        return _check_url(v)
+        return check_url(v)
 
     @field_validator("headers")
     @classmethod
     def _header_names(cls, v: dict[str, Any]) -> dict[str, Any]:
-        return _check_header_names(v)
+        return check_header_names(v)
 
     @field_validator("routing")
     @classmethod
@@ -202,7 +208,7 @@ class ModelSpec(BaseModel):
         if bad:
             where = ", ".join(f"{b} -> {RESERVED_PARAMS[b]}" for b in bad)
             raise ValueError(f"params may not contain {bad} (use: {where})")
-        _check_json(v, "params")
+        check_json(v, "params")
         return v
 
     @property
@@ -239,6 +245,8 @@ class ModelSpec(BaseModel):
 
         Raises:
             MissingAPIKeyError: a non-optional header variable is unset or empty.
+            ProviderConfigError: a variable's value cannot be sent (a control character such
+                as a newline: litellm would refuse it as "header injection" on every attempt).
         """
         out: dict[str, str] = {}
         for k, h in (self.headers if headers is None else headers).items():
@@ -251,8 +259,30 @@ class ModelSpec(BaseModel):
                         continue
                     raise MissingAPIKeyError(self.name, h.env, what=f"header {k}")
                 register_secret(env)  # the secret part, not the prefix ("Bearer ")
+                problem = header_value_problem(env)
+                if problem is not None:
+                    raise ProviderConfigError(
+                        f"model {self.name!r}: header {k}: the value of the environment "
+                        f"variable {h.env} {problem}; it cannot be sent (fix the variable)",
+                        model=self.name)
                 value = h.prefix + env + h.suffix
             out[k] = value
+        return out
+
+    def identity(self) -> dict[str, Any]:
+        """What determines this model's answers, with no secret: the litellm model, the
+        endpoint, the request parameters and, when the model sends headers, each header's
+        name with a hash of its value (read from the environment now; unset optional ones
+        as ``None``), never the value. Condition identities are built from it, so a changed
+        or added header is a different condition, not a silent resume.
+
+        Deployments are left out (they serve one model: docs/providers.md).
+        """
+        d = self.describe()
+        out: dict[str, Any] = {"litellm_model": d["litellm_model"], "api_base": d["api_base"],
+                               "params": d["params"]}
+        if self.headers:
+            out["headers"] = {k: header_fingerprint(h) for k, h in sorted(self.headers.items())}
         return out
 
     def describe(self) -> dict[str, Any]:
@@ -294,54 +324,6 @@ class ModelSpec(BaseModel):
                  "max_parallel": d.max_parallel}
                 for d in self.deployments]
         return out
-
-
-def _provider_model(v: str) -> str:
-    if "/" not in v or v.startswith("/") or any(c.isspace() for c in v):
-        raise ValueError("must be '<provider>/<model>' (e.g. 'openai/gpt-5.4-mini')")
-    return v
-
-
-def _check_url(v: str | None) -> str | None:
-    if v is None:
-        return v
-    u = urllib.parse.urlsplit(v)
-    try:
-        port = u.port
-    except ValueError:
-        port = -1
-    if (u.scheme not in ("http", "https") or not u.hostname or any(c.isspace() for c in v)
-            or port == -1):
-        raise ValueError(f"must be an http(s) URL such as 'http://127.0.0.1:8000/v1', not {v!r}")
-    if u.username or u.password:
-        raise ValueError("must not hold credentials; use api_key_env or headers")
-    return v
-
-
-def _check_header_names(v: dict[str, Any]) -> dict[str, Any]:
-    for k in v:
-        if not k or any(c.isspace() or c == ":" for c in k) or not k.isascii():
-            raise ValueError(f"invalid header name {k!r}")
-    return v
-
-
-def _check_json(v: Any, where: str, depth: int = 0) -> None:
-    """Params must be plain JSON with finite numbers (they are hashed into the request key)."""
-    if depth > 20:
-        raise ValueError(f"{where}: nested too deeply")
-    if isinstance(v, dict):
-        for k, x in v.items():
-            if not isinstance(k, str):
-                raise ValueError(f"{where}: key {k!r} is not a string")
-            _check_json(x, f"{where}.{k}", depth + 1)
-    elif isinstance(v, list):
-        for i, x in enumerate(v):
-            _check_json(x, f"{where}[{i}]", depth + 1)
-    elif isinstance(v, float):
-        if not math.isfinite(v):
-            raise ValueError(f"{where}: {v} is not a finite number")
-    elif v is not None and not isinstance(v, str | int | bool):
-        raise ValueError(f"{where}: {type(v).__name__} is not a JSON value")
 
 
 class ModelRegistry(BaseModel):

@@ -1,9 +1,13 @@
 """Retry rules: which failures are retried, how long to wait, and how many retries a call and a
-run may spend (docs/providers.md, "Retries").
+run may spend (docs/providers.md, "Retries"). :mod:`.attempts` applies them through tenacity.
 
 - :func:`classify` sorts an exception from litellm / httpx / the client into a :data:`Kind`.
-  Only ``transient`` kinds are retried (429, 408, 5xx, timeouts, dropped connections, bodies
-  that are not JSON); the others fail at once.
+  ``transient`` kinds are retried (429, 408, 5xx, timeouts, dropped connections, bodies that
+  are not JSON); ``unreachable`` (a refused connection, a host name that does not resolve) is
+  retried briefly (:attr:`RetryPolicy.max_refused_attempts`), then stops the model; the others
+  fail at once. Configuration errors that litellm reports as a "connection error" or an HTTP
+  500 (a header with a control character, a port out of range, an invalid IPv6 URL) are found
+  in the exception's chain of causes and are ``config``: fatal for the model, never retried.
 - :class:`RetryPolicy` is the per-call rule: exponential backoff with jitter, the server's
   ``Retry-After`` honoured (capped), at most ``max_attempts`` attempts and ``max_wait_s`` of
   waiting per call.
@@ -20,16 +24,21 @@ import email.utils
 import json
 import random
 import re
+import socket
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any, Literal
 
 #: What a failure is. ``auth``, ``not_found`` and ``config`` are fatal for the model;
-#: ``context_length``, ``bad_request`` and ``bad_response`` fail the call at once;
-#: ``transient`` is retried; ``unexpected`` (anything else) fails the call at once.
-Kind = Literal["auth", "not_found", "config", "context_length", "bad_request", "bad_response",
-               "transient", "unexpected"]
-FATAL_KINDS: frozenset[str] = frozenset({"auth", "not_found", "config"})
+#: ``unreachable`` is retried briefly, then fatal; ``context_length``, ``bad_request`` and
+#: ``bad_response`` fail the call at once; ``transient`` is retried; ``unexpected`` (anything
+#: else) fails the call at once.
+Kind = Literal["auth", "not_found", "config", "unreachable", "context_length", "bad_request",
+               "bad_response", "transient", "unexpected"]
+FATAL_KINDS: frozenset[str] = frozenset({"auth", "not_found", "config", "unreachable"})
+#: The kinds the live layer retries.
+RETRIED_KINDS: frozenset[str] = frozenset({"transient", "unreachable"})
 
 _CONTEXT_RE = re.compile(r"context[ _-]?(length|window)|maximum context|too many tokens|"
                          r"prompt is too long|input is too long|reduce the length", re.IGNORECASE)
@@ -38,6 +47,38 @@ _BAD_RESPONSE_RE = re.compile(r"Invalid response object|'choices' that is not a 
                               r"response with no 'choices'|Empty or invalid response from LLM endpoint")
 _CONFIG_RE = re.compile(r"LLM Provider NOT provided|Unsupported parameter|UnsupportedParamsError|"
                         r"missing an 'http://' or 'https://' protocol|Unknown provider", re.IGNORECASE)
+#: What the HTTP clients raise (as a ValueError deep in the chain) for a request that cannot be
+#: built: litellm reports them as "Connection error" / HTTP 500, but no request left.
+_CONFIG_CAUSE_RE = re.compile(r"control character|header injection|Invalid header|"
+                              r"Port out of range|Invalid IPv6 URL|Invalid URL|"
+                              r"non-printable ASCII|Invalid non-printable", re.IGNORECASE)
+_REFUSED_RE = re.compile(r"Connection refused|Connect call failed|Name or service not known|"
+                         r"nodename nor servname|No address associated with hostname",
+                         re.IGNORECASE)
+
+
+def causes(exc: BaseException) -> Iterator[BaseException]:
+    """``exc`` and its chain of causes (``__cause__``, else ``__context__``), at most 16 deep."""
+    seen: set[int] = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen and len(seen) < 16:
+        seen.add(id(e))
+        yield e
+        e = e.__cause__ or e.__context__
+
+
+def _config_cause(exc: BaseException) -> bool:
+    """A ValueError in the chain saying the request could not be built (no byte was sent)."""
+    return any(isinstance(e, ValueError) and not isinstance(e, json.JSONDecodeError | UnicodeError)
+               and _CONFIG_CAUSE_RE.search(str(e)) for e in causes(exc))
+
+
+def _refused(exc: BaseException) -> bool:
+    """Nothing listens at the endpoint: a refused connection or an unknown host name."""
+    for e in causes(exc):
+        if isinstance(e, ConnectionRefusedError | socket.gaierror):
+            return True
+    return bool(_REFUSED_RE.search(" ".join(str(e) for e in causes(exc))))
 
 
 def status_of(exc: BaseException) -> int | None:
@@ -55,6 +96,8 @@ def classify(exc: BaseException) -> Kind:
 
     if isinstance(exc, ProviderResponseError):
         return "bad_response"
+    if _config_cause(exc):
+        return "config"
     if isinstance(exc, asyncio.TimeoutError | TimeoutError | openai.APITimeoutError):
         return "transient"
     text = str(exc)
@@ -80,7 +123,7 @@ def classify(exc: BaseException) -> Kind:
         return "context_length" if _CONTEXT_RE.search(text) else "bad_request"
     if isinstance(exc, openai.RateLimitError | openai.APIConnectionError | openai.InternalServerError
                   | ConnectionError | httpx.TransportError | json.JSONDecodeError):
-        return "transient"
+        return "unreachable" if status in (None, 500) and _refused(exc) else "transient"
     if status is not None:
         return "transient" if status in (408, 409, 425, 429) or status >= 500 else "bad_request"
     return "unexpected"
@@ -128,6 +171,10 @@ class RetryPolicy:
         jitter_s: extra uniform jitter (s).
         max_retry_after_s: cap on a server's Retry-After (s).
         max_wait_s: cap on the total waiting of one call (s); past it the call fails.
+        max_refused_attempts: attempts of a call whose connection is refused (or whose host
+            does not resolve) before the model is stopped (3: a server restarting within a
+            second is waited for; a dead port costs about a second, not 10 attempts).
+        refused_initial_s: first backoff after a refused connection (s); then doubled.
     """
 
     max_attempts: int = 10
@@ -136,6 +183,8 @@ class RetryPolicy:
     jitter_s: float = 1.0
     max_retry_after_s: float = 300.0
     max_wait_s: float = 900.0
+    max_refused_attempts: int = 3
+    refused_initial_s: float = 0.5
 
     def backoff_s(self, retry: int, exc: BaseException | None = None,
                   rng: random.Random | None = None) -> float:
@@ -146,6 +195,13 @@ class RetryPolicy:
         r = rng or random
         cap = min(self.max_s, self.initial_s * 2.0 ** (retry - 1))
         return r.uniform(0.5 * cap, cap) + self.jitter_s * r.random()
+
+    def refused_backoff_s(self, retry: int, rng: random.Random | None = None) -> float:
+        """Seconds to wait before retry ``retry`` after a refused connection: U(c/2, c) with
+        c = ``refused_initial_s`` * 2**(retry-1) (0.25-0.5 s, then 0.5-1 s)."""
+        r = rng or random
+        cap = min(self.max_s, self.refused_initial_s * 2.0 ** (retry - 1))
+        return r.uniform(0.5 * cap, cap)
 
 
 @dataclass

@@ -93,6 +93,9 @@ class ServerStats:
     models_requests: int = 0
     by_model: collections.Counter = field(default_factory=collections.Counter)
     arrivals: list[float] = field(default_factory=list)  # time.monotonic() of each request
+    answered: list[float] = field(default_factory=list)  # time.monotonic() of each 200 answer sent
+    waits: list[float] = field(default_factory=list)  # the latency sleep chosen for each answer
+    trickles_cut: int = 0  # trickled answers the client hung up on before their last byte
     bodies: list[dict[str, Any]] = field(default_factory=list)
     auth_headers: list[str | None] = field(default_factory=list)
 
@@ -290,8 +293,13 @@ class FakeServer:
             body_out = json.dumps(self._answer(item, req)).encode()
             if self.latency_s:  # the answer latency_s after the request came in, however long
                 # the server itself took to make it (its CPU is not the provider's latency)
-                await asyncio.sleep(max(0.0, self.latency_s - (time.monotonic() - arrived)))
+                wait = max(0.0, self.latency_s - (time.monotonic() - arrived))
+                if self.keep_requests:
+                    st.waits.append(wait)
+                await asyncio.sleep(wait)
             await self._send(writer, 200, body_out)
+            if self.keep_requests:
+                st.answered.append(time.monotonic())
             return True
         finally:
             st.in_flight -= 1
@@ -345,10 +353,14 @@ class FakeServer:
             writer.write((f"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\n"
                           f"Content-Length: {len(payload)}\r\nConnection: close\r\n\r\n").encode())
             await writer.drain()
-            for i in range(len(payload)):
-                await asyncio.sleep(f.delay_s)
-                writer.write(payload[i:i + 1])
-                await writer.drain()
+            try:
+                for i in range(len(payload)):
+                    await asyncio.sleep(f.delay_s)
+                    writer.write(payload[i:i + 1])
+                    await writer.drain()
+            except ConnectionError:
+                self.stats.trickles_cut += 1
+                raise
             return False
         raise ValueError(f"unknown fault kind {f.kind!r}")
 

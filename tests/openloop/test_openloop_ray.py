@@ -12,8 +12,8 @@ from openloop_helpers import DEMO, NEEDS_DEMO, live_registry, run_records
 
 from harness.api import run
 from harness.providers.cassette import cassette_path, read_cassette
-from harness.testing.fake_server import FakeServer
 from harness.providers.gzlog import read_members
+from harness.testing.fake_server import FakeServer
 
 ray = pytest.importorskip("ray", reason="Ray is not installed (pip install 'harness[ray]'): "
                           "the --backend ray test needs it")

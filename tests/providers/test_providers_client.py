@@ -15,8 +15,8 @@ from harness.providers.errors import (
     ProviderBadRequestError,
     ProviderCallError,
 )
-from harness.testing.fake_server import FakeServer, Fault, Reply
 from harness.providers.retry import retry_after_s
+from harness.testing.fake_server import FakeServer, Fault, Reply
 
 M = "mock-assertive"
 

@@ -22,8 +22,8 @@ from harness.providers.errors import (
     ProviderFatalError,
     ProviderResponseError,
 )
-from harness.testing.fake_server import FakeServer, Fault, Reply
 from harness.providers.retry import RetryBudget, RetryPolicy
+from harness.testing.fake_server import FakeServer, Fault, Reply
 
 M = "mock-assertive"
 
@@ -133,11 +133,14 @@ def test_timeout_bounds_the_whole_attempt(make_client):
     with FakeServer() as srv:
         srv.enqueue(Fault("trickle", delay_s=0.05), Reply("1.5"))
         c = make_client(make_registry(srv.base_url, timeout_s=0.4))
-        t0 = time.perf_counter()
         out = run(c.complete(M, make_prompt(), meta={}))
-        took = time.perf_counter() - t0
         assert out.text == "1.5" and out.usage.retries == 1
-        assert took < 3.0, took  # 0.4 s attempt + backoff + a fast attempt, never 15 s
+        # the client hung up on the trickle (~15 s to send whole) after its 0.4 s attempt: the
+        # server's next byte found the connection gone (a hang is bounded by the deadline)
+        deadline = time.monotonic() + 30
+        while srv.stats.trickles_cut < 1 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert srv.stats.trickles_cut == 1 and srv.stats.requests == 2
         srv.enqueue(*[Fault("trickle", delay_s=0.05)] * 2)
         c2 = make_client(make_registry(srv.base_url, timeout_s=0.3),
                          retry=RetryPolicy(max_attempts=2, initial_s=0.001, max_s=0.01, jitter_s=0.0))

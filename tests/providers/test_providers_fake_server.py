@@ -105,7 +105,8 @@ def test_server_process_serves_on_a_free_port_and_stops():
 
 def test_latency_counts_from_the_arrival_and_includes_the_servers_own_work():
     """latency_s is request-in to answer-out: a policy that takes 0.15 s (blocking the server)
-    inside a 0.3 s latency does not make the answer come 0.45 s after the request."""
+    inside a 0.3 s latency does not make the answer come 0.45 s after the request: the server
+    sleeps only what is left of the 0.3 s (its own timestamps, not the test's clock)."""
     import time
 
     from harness.testing.fake_server import Reply
@@ -117,12 +118,12 @@ def test_latency_counts_from_the_arrival_and_includes_the_servers_own_work():
     with FakeServer(latency_s=0.3, policy=slow) as srv:
         body = {"model": "mock-cautious", "messages": [{"role": "user", "content": "hi"}]}
         with httpx.Client(timeout=5) as c:
-            c.get(srv.base_url + "/models")  # the connection is open before timing
-            t = time.monotonic()
             r = c.post(srv.base_url + "/chat/completions", json=body)
-            took = time.monotonic() - t
+        st = srv.stats
     assert r.json()["choices"][0]["message"]["content"] == "1.0"
-    assert 0.3 <= took < 0.42, took
+    assert len(st.waits) == len(st.answered) == len(st.arrivals) == 1
+    assert st.waits[0] <= 0.3 - 0.15  # the policy's 0.15 s counted in the latency, not added
+    assert st.answered[0] - st.arrivals[0] >= 0.3  # and never answered before the latency
 
 
 def test_keep_requests_off_keeps_counts_only():

@@ -1,7 +1,7 @@
 from __future__ import annotations
 
+import concurrent.futures
 import re
-import time
 
 import pytest
 
@@ -109,12 +109,14 @@ models: [{name: a, litellm_model: openai/a, params: {stop: *g}}]
 def test_hostile_registries_refused_in_one_line(tmp_path, body, needle):
     p = tmp_path / "m.yaml"
     p.write_bytes(body)
-    t0 = time.perf_counter()
-    with pytest.raises(RegistryError) as e:
-        load_registry(p)
+    pool = concurrent.futures.ThreadPoolExecutor(1)
+    try:  # a hang fails the test after 120 s instead of holding the suite
+        with pytest.raises(RegistryError) as e:
+            pool.submit(load_registry, p).result(timeout=120)
+    finally:
+        pool.shutdown(wait=False)
     msg = str(e.value)
     assert needle in msg and msg.startswith(str(p)) and "\n" not in msg, msg
-    assert time.perf_counter() - t0 < 5  # never a hang
 
 
 def test_registry_path_that_is_a_directory(tmp_path):

@@ -12,8 +12,8 @@ from provider_helpers import make_prompt
 
 from harness.providers.cassette import read_cassette
 from harness.providers.errors import MissingAPIKeyError, RegistryError
-from harness.testing.fake_server import FakeServer, Fault
 from harness.providers.registry import registry_from_dict
+from harness.testing.fake_server import FakeServer, Fault
 
 REPO = Path(__file__).resolve().parents[2]
 DEMO = REPO / "cassettes" / "demo"
@@ -56,13 +56,11 @@ def test_requests_spread_over_deployments_and_fail_over(make_client):
     assert {r["api_base"] for r in recs} == {None}
 
 
-def test_a_run_finishes_on_the_working_deployment(tmp_path, monkeypatch):
+def test_a_run_finishes_on_the_working_deployment(tmp_path):
     from harness.api import run
 
     if not (DEMO / "keyframes.csv").exists():
         pytest.skip("no demo data")
-    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
-    monkeypatch.setenv("HARNESS_RUNS_DIR", str(tmp_path / "runs"))
     with FakeServer() as good, FakeServer() as bad:
         _broken(bad, 10_000)
         reg = tmp_path / "models.yaml"

@@ -12,9 +12,9 @@ import pytest
 from provider_helpers import make_prompt, make_registry
 
 from harness.providers.errors import MissingAPIKeyError, ProviderAuthError, RegistryError
-from harness.testing.fake_server import FakeServer, Fault, Reply
 from harness.providers.registry import registry_from_dict
 from harness.providers.secrets import MIN_PARTIAL, Scrubber
+from harness.testing.fake_server import FakeServer, Fault, Reply
 
 M = "mock-assertive"
 KEY = "sk-PLANTED-4f2a9c1e7b3d0a5e"

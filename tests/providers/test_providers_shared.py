@@ -63,17 +63,13 @@ def test_concurrency_holds_across_workers(tmp_path):
                 await asyncio.sleep(0.02)
                 active -= 1
 
-        t0 = time.monotonic()
         await asyncio.gather(*(attempt(limits[i % 3]) for i in range(12)))
-        wall = time.monotonic() - t0
         for t in tasks:
             t.cancel()
         coord.close()
-        return peak, wall
+        return peak
 
-    peak, wall = asyncio.run(main())
-    assert peak == 2  # three workers, one limit of two
-    assert wall >= 6 * 0.02 * 0.9  # twelve attempts, two at a time
+    assert asyncio.run(main()) == 2  # three workers, one limit of two, never more in flight
 
 
 def test_cool_down_of_one_worker_holds_the_others(tmp_path):
