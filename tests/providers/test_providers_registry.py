@@ -149,3 +149,41 @@ def test_with_overrides_validates():
     assert {m.concurrency for m in reg.with_overrides(concurrency=3).models} == {3}
     with pytest.raises(RegistryError, match="concurrency"):
         reg.with_overrides(concurrency=-1)
+
+
+def test_identity_holds_header_names_and_value_hashes_never_values(monkeypatch):
+    """Issue 26: adding or changing a header changes the model's identity (hence every
+    condition's), with the header's name and a hash of its value, never the value; a model
+    without headers keeps the identity it always had."""
+    import hashlib
+
+    from harness.providers.registry import registry_from_dict
+
+    base = {"name": "m", "litellm_model": "openai/m", "api_base": "http://127.0.0.1:1/v1",
+            "params": {"temperature": 0.0}}
+    plain = registry_from_dict({"models": [base]}).get("m").identity()
+    assert plain == {"litellm_model": "openai/m", "api_base": "http://127.0.0.1:1/v1",
+                     "params": {"temperature": 0.0}}
+    token = "tok-" + "x" * 24
+    monkeypatch.setenv("ORG_TOKEN", token)
+    with_h = registry_from_dict({"models": [{**base, "headers": {
+        "X-Org": {"env": "ORG_TOKEN", "prefix": "Bearer "}, "X-Team": "blue"}}]}).get("m")
+    ident = with_h.identity()
+    assert ident["headers"] == {
+        "X-Org": hashlib.sha256(f"Bearer {token}".encode()).hexdigest()[:16],
+        "X-Team": hashlib.sha256(b"blue").hexdigest()[:16]}
+    assert token not in repr(ident) and "blue" not in repr(ident)
+    monkeypatch.setenv("ORG_TOKEN", token + "2")
+    assert with_h.identity() != ident  # another value: another identity
+    monkeypatch.delenv("ORG_TOKEN")
+    assert with_h.identity()["headers"]["X-Org"] is None
+
+
+def test_condition_identities_use_the_model_identity(monkeypatch):
+    from harness.openloop.session import model_description
+    from harness.providers.registry import registry_from_dict
+
+    monkeypatch.setenv("ORG_TOKEN", "t" * 20)
+    spec = registry_from_dict({"models": [{"name": "m", "litellm_model": "openai/m",
+                                           "headers": {"X-Org": {"env": "ORG_TOKEN"}}}]}).get("m")
+    assert model_description(spec) == spec.identity() and "headers" in spec.identity()
