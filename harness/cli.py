@@ -24,6 +24,7 @@ _ABORT = tuple({typer.Abort, getattr(cx, "Abort", typer.Abort)})
 os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
 
 from harness import exitcodes  # noqa: E402
+from harness.commands import cassettes as cassettes_cmds  # noqa: E402
 from harness.commands import closedloop as closedloop_cmds  # noqa: E402
 from harness.commands import data as data_cmds  # noqa: E402
 from harness.commands import distill as distill_cmds  # noqa: E402
@@ -127,6 +128,7 @@ app.add_typer(outcome_cmds.app, name="outcome", help="The outcome LSTM (Supp. No
 app.add_typer(norms_cmds.app, name="norms", help="Norm metrics per frame and the Fig. 3 analysis.")
 app.add_typer(templates_cmds.app, name="templates", help="Prompt templates: list, show, render, validate.")
 app.add_typer(models_cmds.app, name="models", help="The model registry: list, check.")
+app.add_typer(cassettes_cmds.app, name="cassettes", help="Cassettes: check, repair damaged ones.")
 app.command("run")(run_cmds.run)
 app.command("match")(closedloop_cmds.match)
 app.command("tournament")(closedloop_cmds.tournament)

@@ -20,7 +20,8 @@ from pathlib import Path
 from typing import Any, Literal
 
 from harness.paths import repo_root
-from harness.providers.gzlog import GzipLogWriter, read_lines, write_lines
+from harness.providers.errors import CassetteDamagedError
+from harness.providers.gzlog import GzipLogDamaged, GzipLogWriter, read_lines, write_lines
 
 log = logging.getLogger(__name__)
 
@@ -88,7 +89,17 @@ def _plain_lines(path: Path) -> list[bytes]:
     return lines
 
 
+def is_record(line: bytes) -> bool:
+    """Whether a line (without checksum) is a cassette record: a JSON object with a ``key``."""
+    try:
+        rec = json.loads(line)
+    except ValueError:
+        return False
+    return isinstance(rec, dict) and "key" in rec
+
+
 def _parse(lines: list[bytes], where: Path) -> list[dict[str, Any]]:
+    """The records of sound lines (a plain file's unreadable line in the middle refuses it)."""
     records: list[dict[str, Any]] = []
     for i, raw in enumerate(lines):
         if not raw.strip():
@@ -98,22 +109,56 @@ def _parse(lines: list[bytes], where: Path) -> list[dict[str, Any]]:
             if not isinstance(rec, dict) or "key" not in rec:
                 raise ValueError("not a cassette record")
         except ValueError:
-            log.warning("%s:%d: ignoring unreadable line", where, i + 1)
-            continue
+            raise CassetteDamagedError(
+                f"{where}:{i + 1}: damaged cassette: line {i + 1} is not a cassette record; "
+                f"refused before any call (it would be paid again): run 'harness cassettes "
+                f"repair {where}'", path=where) from None
         rec.setdefault("finish_reason", None)
         rec.setdefault("tool_call", False)
         records.append(rec)
     return records
 
 
-def read_cassette(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
-    """All valid records of a cassette (its plain file, then its compressed file), in order.
+def gz_lines(path: Path) -> list[bytes]:
+    """The sound records' lines of a compressed cassette (checksums verified).
 
-    ``path`` may name either file (``m.jsonl`` or ``m.jsonl.gz``): both are read. Bad lines are
-    skipped with a warning naming the file and line.
+    Raises:
+        CassetteDamagedError: records in the middle are damaged, or the file is no cassette.
+    """
+    try:
+        return read_lines(path, check=is_record)
+    except GzipLogDamaged as exc:
+        raise damaged_error(path, exc) from None
+
+
+def damaged_error(path: Path, exc: GzipLogDamaged) -> CassetteDamagedError:
+    """The one-line refusal of a damaged or foreign cassette."""
+    found = exc.scan
+    first = found.corrupt[0]
+    if not found.lines and first.offset == 0:
+        what = f"not a cassette (no readable gzip JSON Lines record: {first.reason})"
+    else:
+        lost = sum(d.lost for d in found.corrupt)
+        what = (f"damaged cassette: record {first.record} at offset {first.offset} "
+                f"({first.reason})" + (f" and {len(found.corrupt) - 1} more place(s)"
+                                       if len(found.corrupt) > 1 else "")
+                + f"; {lost} record(s) unreadable, {len(found.lines)} sound")
+    return CassetteDamagedError(
+        f"{path}: {what}; refused before any call (going on would pay again for what it "
+        f"lost): run 'harness cassettes repair {path}'", path=path, damage=found.corrupt)
+
+
+def read_cassette(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    """All records of a cassette (its plain file, then its compressed file), in order.
+
+    ``path`` may name either file (``m.jsonl`` or ``m.jsonl.gz``): both are read. A torn tail
+    (an interrupted write) is skipped with a warning.
+
+    Raises:
+        CassetteDamagedError: a record in the middle is damaged, or the file is no cassette.
     """
     plain, gz = cassette_files(path)
-    return _parse(_plain_lines(plain), plain) + _parse(read_lines(gz), gz)
+    return _parse(_plain_lines(plain), plain) + _parse(gz_lines(gz), gz)
 
 
 class Cassette:
@@ -218,9 +263,9 @@ def compress_cassettes(directory: str | os.PathLike[str]) -> list[tuple[str, int
     for plain in sorted(Path(directory).glob(f"*{PLAIN_SUFFIX}")):
         _, gz = cassette_files(plain)
         before = plain.stat().st_size + (gz.stat().st_size if gz.exists() else 0)
-        lines = [ln for ln in _plain_lines(plain) if ln.strip()] + read_lines(gz)
+        lines = [ln for ln in _plain_lines(plain) if ln.strip()] + gz_lines(gz)
         after = write_lines(gz, lines)
-        if read_lines(gz) != lines:  # pragma: no cover - a broken zlib
+        if gz_lines(gz) != lines:  # pragma: no cover - a broken zlib
             raise OSError(f"{gz}: verification after compression failed; {plain} kept")
         plain.unlink()
         out.append((plain.name[: -len(PLAIN_SUFFIX)], before, after))

@@ -84,6 +84,24 @@ class EndpointUnreachableError(ProviderFatalError):
         self.attempts = attempts
 
 
+class CassetteDamagedError(ProviderFatalError):
+    """A cassette file is damaged in its middle or is not a cassette: refused before any live
+    call (going on would pay again for every record it lost, or append to a foreign file).
+    ``harness cassettes repair FILE`` keeps its sound records and names the others.
+
+    Attributes:
+        path: the file.
+        damage: the :class:`~harness.providers.gzscan.Damage` entries found (may be empty for
+            a plain file).
+    """
+
+    def __init__(self, message: str, *, model: str | None = None, path: object = None,
+                 damage: list | None = None) -> None:
+        super().__init__(message, model=model)
+        self.path = path
+        self.damage = list(damage or [])
+
+
 class RegistryError(ProviderConfigError, ValueError):
     """The model registry file is invalid, or a selector names an unknown model."""
 

@@ -1,19 +1,29 @@
-"""An append-only gzip JSON Lines file that a kill -9 cannot corrupt (the cassettes' storage).
+"""An append-only gzip JSON Lines file that a kill -9 cannot corrupt and whose damage is found,
+named and bounded (the cassettes' storage).
 
 Layout: a sequence of gzip members (RFC 1952; ``gzip -dc`` and :mod:`gzip` read it). Each
 writer session appends to its own member; every record is one ``Z_SYNC_FLUSH``-ed deflate
 block, so it can be decoded as soon as it is written and consecutive records share the
-compressor's 32 KB window (the demo cassettes shrink 13x, against 3.4x for one member per
-record). After every append the member ends with a 13-byte *termination*: an empty final
-stored block and the CRC-32 / size trailer, so the file is a valid gzip file between appends.
-The next append of the same writer overwrites that termination with its block and a new one.
+compressor's 32 KB window (the demo cassettes shrink 13x, against 3.5x for independent
+records); every :data:`~harness.providers.gzscan.RESTART_EVERY`-th record is
+``Z_FULL_FLUSH``-ed instead (a restart point), and every JSON line carries its CRC-32 as a last
+field (:func:`~harness.providers.gzscan.frame`). After every append the member ends with a
+13-byte *termination*: an empty final stored block and the CRC-32 / size trailer, so the file
+is a valid gzip file between appends. The next append of the same writer overwrites that
+termination with its block and a new one.
+
+Reading (:mod:`.gzscan`): a record whose checksum fails or whose bytes do not decode is named
+(file, record, offset); decoding resumes at the next readable restart point, so one bad byte
+costs at most :data:`~harness.providers.gzscan.RESTART_EVERY` records. :func:`read_lines`
+refuses a file with damage in the middle (:class:`GzipLogDamaged`); damage at the very end is
+a torn tail.
 
 Crash safety: bytes before the termination are never rewritten, so a write torn by a kill
-leaves every earlier record readable (a reader decodes up to the last complete line). The next
-writer repairs a torn last member under the lock: it finds the member's last sync point whose
-prefix, once terminated, passes gzip's CRC check, cuts the torn bytes there and terminates it.
-Writers of several processes take an exclusive ``flock`` around each append and start a new
-member whenever the file's end is not where their own member ended.
+leaves every earlier record readable. The next writer repairs a torn last member under the
+lock: it finds the member's last sync point whose prefix, once terminated, passes gzip's CRC
+check, cuts the torn bytes there and terminates it. Writers of several processes take an
+exclusive ``flock`` around each append and start a new member whenever the file's end is not
+where their own member ended.
 """
 
 from __future__ import annotations
@@ -23,9 +33,21 @@ import os
 import struct
 import threading
 import zlib
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from harness.providers.gzscan import (
+    FRAMED_HEADER,
+    MAGIC,
+    RESTART_EVERY,
+    SYNC_MARKER,
+    Check,
+    Member,
+    Scan,
+    frame,
+    scan,
+    unframe,
+)
 
 try:  # POSIX
     import fcntl
@@ -34,15 +56,13 @@ except ImportError:  # pragma: no cover - Windows: single writer only
 
 log = logging.getLogger(__name__)
 
-MAGIC = b"\x1f\x8b\x08"
 #: gzip header: deflate, no flags, mtime 0, no extra flags, OS unknown (reproducible bytes).
-HEADER = MAGIC + b"\x00" + b"\x00\x00\x00\x00" + b"\x00\xff"
-#: What a Z_SYNC_FLUSH ends with.
-SYNC_MARKER = b"\x00\x00\xff\xff"
+#: gzip header: deflate, FEXTRA with the subfield "HL" (every line of the member carries its
+#: checksum), mtime 0, no extra flags, OS unknown (reproducible bytes).
+HEADER = FRAMED_HEADER
 #: An empty final stored block (after a sync flush the stream is byte aligned).
 FINAL_EMPTY_BLOCK = b"\x01\x00\x00\xff\xff"
 TERMINATION_LEN = len(FINAL_EMPTY_BLOCK) + 8
-_CHUNK = 1 << 16
 
 
 class GzipLogError(OSError):
@@ -54,98 +74,59 @@ def termination(crc: int, size: int) -> bytes:
     return FINAL_EMPTY_BLOCK + struct.pack("<II", crc & 0xFFFFFFFF, size & 0xFFFFFFFF)
 
 
-@dataclass
-class Member:
-    """One decoded gzip member: where it starts and ends, its complete lines' bytes."""
+class GzipLogDamaged(GzipLogError):
+    """Records in the middle of the log cannot be read (a corruption, not a torn tail).
 
-    start: int
-    end: int  # offset after the member (complete) or after its last byte (torn)
-    data: bytes  # decoded bytes up to and including the last newline
-    complete: bool
+    Attributes:
+        path: the file.
+        scan: what was found (:class:`~harness.providers.gzscan.Scan`): the sound records and
+            every damage with its record number and offset.
+    """
 
-
-def _decode_member(buf: memoryview, start: int) -> Member:
-    """Decode the member at ``start``; a torn or corrupt member yields its readable prefix."""
-    d = zlib.decompressobj(31)
-    try:  # the common case in one call; damage falls back to the careful path below
-        data = d.decompress(buf[start:])
-    except zlib.error:
-        return _decode_member_chunked(buf, start)
-    if d.eof:
-        return Member(start, len(buf) - len(d.unused_data), data[:data.rfind(b"\n") + 1],
-                      True)
-    return Member(start, len(buf), data[:data.rfind(b"\n") + 1], False)
+    def __init__(self, path: Path, found: Scan) -> None:
+        self.path, self.scan = path, found
+        bad = found.corrupt
+        first = bad[0]
+        lost = sum(d.lost for d in bad)
+        super().__init__(
+            f"{path}: damaged: record {first.record} at offset {first.offset}: {first.reason}"
+            + (f" (and {len(bad) - 1} more place(s))" if len(bad) > 1 else "")
+            + f"; {lost} record(s) unreadable, {len(found.lines)} sound")
 
 
-def _decode_member_chunked(buf: memoryview, start: int) -> Member:
-    """:func:`_decode_member` 64 KB at a time, salvaging what decodes before corrupt bytes."""
-    d = zlib.decompressobj(31)
-    out: list[bytes] = []
-    pos, n = start, len(buf)
-    while pos < n:
-        chunk = buf[pos:pos + _CHUNK]
-        snap = d.copy()
-        try:
-            out.append(d.decompress(chunk))
-        except zlib.error:  # corrupt: salvage what decodes before the bad bytes, 64 B at a time
-            d = snap
-            for i in range(0, len(chunk), 64):
-                try:
-                    out.append(d.decompress(chunk[i:i + 64]))
-                except zlib.error:
-                    break
-            data = b"".join(out)
-            return Member(start, pos + len(chunk), data[:data.rfind(b"\n") + 1], False)
-        if d.eof:
-            end = pos + len(chunk) - len(d.unused_data)
-            data = b"".join(out)
-            return Member(start, end, data[:data.rfind(b"\n") + 1], True)
-        pos += len(chunk)
-    data = b"".join(out)
-    return Member(start, n, data[:data.rfind(b"\n") + 1], False)
+def read_members(raw: bytes, name: str = "<gzip>", *, check: Check | None = None) -> list[Member]:
+    """Every member of a gzip log, torn ones included, with their sound lines."""
+    return scan(raw, check=check).members
 
 
-def read_members(raw: bytes, name: str = "<gzip>") -> list[Member]:
-    """Every member of a gzip log, torn ones included; garbage between members is skipped."""
-    buf = memoryview(raw)
-    members: list[Member] = []
-    pos = 0
-    while pos < len(raw):
-        if raw[pos:pos + 3] != MAGIC:
-            nxt = raw.find(MAGIC, pos + 1)
-            log.warning("%s: skipping %d unreadable bytes at offset %d", name,
-                        (nxt if nxt >= 0 else len(raw)) - pos, pos)
-            if nxt < 0:
-                break
-            pos = nxt
-            continue
-        m = _decode_member(buf, pos)
-        members.append(m)
-        if m.complete:
-            pos = m.end
-        else:
-            nxt = raw.find(MAGIC, pos + 1)
-            if nxt < 0:
-                break
-            pos = nxt
-    return members
-
-
-def read_lines(path: str | os.PathLike[str]) -> list[bytes]:
-    """The complete lines (without newline) of a gzip log; a torn tail is warned about."""
-    p = Path(path)
+def scan_file(path: str | os.PathLike[str], *, check: Check | None = None) -> Scan:
+    """:func:`~harness.providers.gzscan.scan` of a file (empty when it does not exist)."""
     try:
-        raw = p.read_bytes()
+        raw = Path(path).read_bytes()
     except FileNotFoundError:
-        return []
-    lines: list[bytes] = []
-    members = read_members(raw, str(p))
-    for m in members:
-        if not m.complete:
+        raw = b""
+    return scan(raw, check=check)
+
+
+def read_lines(path: str | os.PathLike[str], *, check: Check | None = None) -> list[bytes]:
+    """The sound lines (checksums verified and removed) of a gzip log; a torn tail is warned
+    about and skipped.
+
+    Raises:
+        GzipLogDamaged: records in the middle of the file cannot be read.
+    """
+    p = Path(path)
+    found = scan_file(p, check=check)
+    if found.corrupt:
+        raise GzipLogDamaged(p, found)
+    for d in found.damage:
+        log.warning("%s: torn tail at offset %d (an interrupted write): %s; keeping the %d "
+                    "records before it", p, d.offset, d.reason, len(found.lines))
+    for m in found.members:
+        if not m.complete and not m.damage:
             log.warning("%s: member at offset %d is torn (interrupted write); keeping its %d "
-                        "complete records", p, m.start, m.data.count(b"\n"))
-        lines.extend(m.data.split(b"\n")[:-1])
-    return lines
+                        "complete records", p, m.start, len(m.lines))
+    return found.lines
 
 
 def _repair_point(raw: bytes, m: Member) -> tuple[int, bytes]:
@@ -163,6 +144,8 @@ def _repair_point(raw: bytes, m: Member) -> tuple[int, bytes]:
         except zlib.error:
             continue
         if out and not out.endswith(b"\n"):
+            continue
+        if any(unframe(ln)[1] is False for ln in out.split(b"\n")[:-1]):
             continue
         tail = termination(zlib.crc32(out), len(out))
         try:
@@ -188,6 +171,7 @@ class GzipLogWriter:
         self._comp: Any = None
         self._crc = 0
         self._size = 0
+        self._records = 0  # records in our member (a restart point every RESTART_EVERY)
         self._end = -1  # file offset where our member (with its termination) ends
 
     def _open(self) -> int:
@@ -210,7 +194,12 @@ class GzipLogWriter:
             fcntl.flock(self._fd, fcntl.LOCK_UN)
 
     def _repair(self) -> None:
-        """End a torn last member at its last complete record (under the file lock)."""
+        """End a torn last member at its last complete record (under the file lock).
+
+        Raises:
+            GzipLogError: the file is not a gzip log, or records in its middle are damaged
+                (appending would hide them: ``harness cassettes repair`` first).
+        """
         assert self._fd is not None
         size = os.fstat(self._fd).st_size
         if size == 0:
@@ -218,8 +207,10 @@ class GzipLogWriter:
         raw = os.pread(self._fd, size, 0)
         if not MAGIC.startswith(raw[:3]):  # (a torn first header is a prefix of the magic)
             raise GzipLogError(f"{self.path}: not a gzip log (refusing to append)")
-        members = read_members(raw, str(self.path))
-        target = next((m for m in reversed(members) if m.complete or m.data), None)
+        found = scan(raw)
+        if found.corrupt:
+            raise GzipLogDamaged(self.path, found)
+        target = next((m for m in reversed(found.members) if m.complete or m.lines), None)
         if target is None:
             cut, tail = 0, b""
         elif target.complete:
@@ -243,9 +234,10 @@ class GzipLogWriter:
         return tail.startswith(FINAL_EMPTY_BLOCK)
 
     def append(self, line: bytes) -> int:
-        """Append one line (a trailing newline is added); returns the file descriptor, for a
-        later :func:`os.fsync`. The bytes are in the OS (a kill cannot lose them) on return."""
-        data = line if line.endswith(b"\n") else line + b"\n"
+        """Append one line (a trailing newline is added; a JSON object gets its checksum);
+        returns the file descriptor, for a later :func:`os.fsync`. The bytes are in the OS (a
+        kill cannot lose them) on return."""
+        data = frame(line.rstrip(b"\n")) + b"\n"
         with self._lock:
             fd = self._open()
             self._lock_file()
@@ -256,11 +248,12 @@ class GzipLogWriter:
                     end = os.fstat(fd).st_size
                 if self._comp is None or end != self._end:  # new member at the end of the file
                     self._comp = zlib.compressobj(self.level, zlib.DEFLATED, -15)
-                    self._crc, self._size = 0, 0
+                    self._crc, self._size, self._records = 0, 0, 0
                     head, at = HEADER, end
                 else:  # continue our member over its termination
                     head, at = b"", end - TERMINATION_LEN
-                block = self._comp.compress(data) + self._comp.flush(zlib.Z_SYNC_FLUSH)
+                self._records += 1
+                block = self._comp.compress(data) + self._comp.flush(_flush_mode(self._records))
                 self._crc = zlib.crc32(data, self._crc)
                 self._size += len(data)
                 buf = head + block + termination(self._crc, self._size)
@@ -285,8 +278,14 @@ class GzipLogWriter:
                 self._end = -1
 
 
+def _flush_mode(n: int) -> int:
+    """The flush after the ``n``-th record of a member: a restart point every RESTART_EVERY."""
+    return zlib.Z_FULL_FLUSH if n % RESTART_EVERY == 0 else zlib.Z_SYNC_FLUSH
+
+
 def write_lines(path: str | os.PathLike[str], lines: list[bytes], *, level: int = 9) -> int:
-    """Write ``lines`` as a new gzip log (one member) atomically (temp file, fsync, rename).
+    """Write ``lines`` as a new gzip log (one member, framed as :class:`GzipLogWriter` frames
+    them) atomically (temp file, fsync, rename).
 
     Returns the file size in bytes.
     """
@@ -296,14 +295,17 @@ def write_lines(path: str | os.PathLike[str], lines: list[bytes], *, level: int 
     crc, size = 0, 0
     with open(tmp, "wb") as f:
         f.write(HEADER)
-        for ln in lines:
-            data = ln + b"\n"
-            f.write(comp.compress(data))
+        for n, ln in enumerate(lines, 1):
+            data = frame(ln) + b"\n"
+            f.write(comp.compress(data) + comp.flush(_flush_mode(n)))
             crc = zlib.crc32(data, crc)
             size += len(data)
-        f.write(comp.flush(zlib.Z_SYNC_FLUSH))
         f.write(termination(crc, size))
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, p)
     return p.stat().st_size
+
+
+__all__ = ["GzipLogDamaged", "GzipLogError", "GzipLogWriter", "Member", "Scan", "read_lines",
+           "read_members", "scan_file", "termination", "unframe", "write_lines"]

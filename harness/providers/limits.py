@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from harness.providers.cassette import Cassette, cassette_path
-from harness.providers.errors import ProviderConfigError
+from harness.providers.errors import CassetteDamagedError, ProviderConfigError
 from harness.providers.ratelimit import RateLimiter
 from harness.providers.registry import ModelSpec
 
@@ -146,12 +146,22 @@ class LocalCassettes:
         self.fsync = fsync
         self.slim = slim
         self._cassettes: dict[str, Cassette] = {}
+        self._refused: dict[str, CassetteDamagedError] = {}
 
     def cassette(self, model: str) -> Cassette:
         """The (loaded once) cassette of a model."""
         c = self._cassettes.get(model)
         if c is None:
-            c = Cassette(cassette_path(self.directory, model), fsync=self.fsync, slim=self.slim)
+            refused = self._refused.get(model)
+            if refused is not None:  # read once: every later call meets the same refusal
+                raise refused
+            try:
+                c = Cassette(cassette_path(self.directory, model), fsync=self.fsync,
+                             slim=self.slim)
+            except CassetteDamagedError as exc:
+                exc.model = model
+                self._refused[model] = exc
+                raise
             self._cassettes[model] = c
         return c
 

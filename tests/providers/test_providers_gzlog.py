@@ -11,8 +11,11 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from harness.providers.cassette import Cassette, compress_cassettes, read_cassette
 from harness.providers.gzlog import GzipLogWriter, read_lines
+from harness.providers.gzscan import unframe
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -23,7 +26,14 @@ def _recs(n, start=0):
 
 
 def _gunzip_lines(p):
-    return gzip.decompress(p.read_bytes()).split(b"\n")[:-1]
+    """The lines as gzip itself reads them, checksums verified and removed."""
+    out = []
+    for ln in gzip.decompress(p.read_bytes()).split(b"\n")[:-1]:
+        body, ok = unframe(ln)
+        assert ok, ln  # every record carries its checksum, and it matches
+        json.loads(ln)  # and is still one JSON object with the checksum in it
+        out.append(body)
+    return out
 
 
 def _two_sessions(p, recs, split):
@@ -71,17 +81,31 @@ def test_torn_write_at_any_offset_loses_only_the_torn_record(tmp_path, caplog):
     assert len(read_lines(p)) == 13
 
 
-def test_corrupt_bytes_keep_the_records_before_and_the_next_session(tmp_path):
+def test_corrupt_bytes_are_refused_and_named_and_cost_at_most_a_restart_group(tmp_path):
+    from harness.providers.gzlog import GzipLogDamaged, scan_file
+    from harness.providers.gzscan import RESTART_EVERY
+
     p = tmp_path / "m.jsonl.gz"
-    recs = _recs(40)
-    mid = _two_sessions(p, recs, 20) // 2
+    recs = _recs(80)
+    mid = _two_sessions(p, recs, 40) // 2
     data = bytearray(p.read_bytes())
     data[mid:mid + 8] = b"\xde\xad\xbe\xef" * 2
     p.write_bytes(bytes(data))
-    got = read_lines(p)
-    assert recs[20:] == got[-20:]  # the second session's member is intact
-    first = got[:-20]
-    assert first == recs[: len(first)] and len(first) >= 3
+    with pytest.raises(GzipLogDamaged) as e:
+        read_lines(p)
+    msg = str(e.value)
+    assert str(p) in msg and "record" in msg and "offset" in msg and "\n" not in msg
+    found = scan_file(p)
+    (d,) = found.corrupt
+    assert d.offset <= mid and 1 <= d.lost <= RESTART_EVERY and not d.tail
+    got = found.lines
+    assert set(got) <= set(recs) and got == [r for r in recs if r in got]  # in order, no garbage
+    assert recs[40:] == got[-40:]  # the second session's member is intact
+    assert len(got) >= 80 - RESTART_EVERY
+    lost = [i + 1 for i, r in enumerate(recs) if r not in got]
+    assert lost == list(range(d.record, d.record + len(lost)))  # named: its number and on
+    with pytest.raises(OSError):  # a writer does not append past damage either
+        GzipLogWriter(p).append(b'{"key": "x"}')
 
 
 def test_two_writers_interleave(tmp_path):
