@@ -136,7 +136,10 @@ def damaged_error(path: Path, exc: GzipLogDamaged) -> CassetteDamagedError:
     found = exc.scan
     first = found.corrupt[0]
     if not found.lines and first.offset == 0:
-        what = f"not a cassette (no readable gzip JSON Lines record: {first.reason})"
+        return CassetteDamagedError(
+            f"{path}: not a cassette (no readable gzip JSON Lines record: {first.reason}); "
+            f"refused before any call (answers recorded into it would be lost): move it away "
+            f"or run 'harness cassettes repair {path}'", path=path, damage=found.corrupt)
     else:
         lost = sum(d.lost for d in found.corrupt)
         what = (f"damaged cassette: record {first.record} at offset {first.offset} "

@@ -159,23 +159,31 @@ def _sound(line: bytes, check: Check | None, framed: bool) -> tuple[bytes, bool]
     return None
 
 
-def _fast(buf: memoryview, start: int, check: Check | None) -> Member | None:
-    """The member decoded in one call, when gzip's CRC and every line verify."""
+def _fast(buf: memoryview, start: int, first_record: int, check: Check | None) -> Member | None:
+    """The member decoded in one call when gzip's own CRC passes (``None``: it does not).
+    Its bytes are then as written: a line that does not verify is no record (a foreign file),
+    not a torn or corrupted one."""
     d = zlib.decompressobj(31)
     try:
         data = d.decompress(buf[start:])
     except zlib.error:
         return None
-    if not d.eof or not data.endswith(b"\n") and data:
+    if not d.eof:
         return None
-    lines, framed, strict = [], 0, is_framed(buf, start)
-    for raw in data.split(b"\n")[:-1]:
+    m = Member(start, len(buf) - len(d.unused_data), [], True)
+    strict = is_framed(buf, start)
+    raws = data.split(b"\n")
+    if raws[-1] == b"":
+        raws.pop()
+    for raw in raws:
         got = _sound(raw, check, strict)
         if got is None:
-            return None
-        lines.append(got[0])
-        framed += got[1]
-    return Member(start, len(buf) - len(d.unused_data), lines, True, framed=framed)
+            n = first_record + len(m.lines) + sum(x.lost for x in m.damage)
+            m.damage.append(Damage(start, n, 1, "a line that is not a record"))
+            continue
+        m.lines.append(got[0])
+        m.framed += got[1]
+    return m
 
 
 class _Segments:
@@ -204,10 +212,13 @@ def _next_header(buf: memoryview, raw_find: Callable[[bytes, int], int], after: 
 
 
 def _careful(buf: memoryview, raw: bytes, start: int, first_record: int,
-             check: Check | None) -> Member:
-    """The member decoded segment by segment: damage found, named and skipped."""
-    hl = header_len(buf, start) or 10
-    strict = is_framed(buf, start)
+             check: Check | None, *, damaged_header: bool = False) -> Member:
+    """The member decoded segment by segment: damage found, named and skipped.
+    ``damaged_header``: the header does not parse; read it as a framed member's."""
+    if damaged_header:
+        hl, strict = len(FRAMED_HEADER), True
+    else:
+        hl, strict = header_len(buf, start) or 10, is_framed(buf, start)
     segs = _Segments(buf, start + hl)
     m = Member(start, len(buf), [], False)
     d, pending = zlib.decompressobj(-15), b""
@@ -227,19 +238,23 @@ def _careful(buf: memoryview, raw: bytes, start: int, first_record: int,
                 break
             m.lines.append(got[0])
             m.framed += got[1]
-        if bad is None:
-            if d.eof:
-                end = b - len(d.unused_data) + 8  # after the CRC / size trailer
+        retry = rec + 1  # a garbled record may have swallowed later segments: try them all
+        if bad is None and d.eof:
+            end = b - len(d.unused_data) + 8  # after the CRC / size trailer
+            if end >= len(buf) or bytes(buf[end:end + 3]) == MAGIC:
                 if end <= len(buf):
                     m.end, m.complete = end, True
                 return m  # (a torn trailer: incomplete, every record of it sound)
+            bad = "a final deflate block before the member's end"  # (a flipped BFINAL bit)
+            rec = retry = i + 1
+        if bad is None:
             if not pending:
                 rec = i + 1
             i += 1
             continue
-        at = segs.starts[rec]
+        at = segs.starts[min(rec, len(segs.starts) - 1)]
         limit = _next_header(buf, raw.find, at)  # a later member is read on its own
-        nxt = _resync(buf, segs, max(i + 1, rec + 1), check, limit, strict)
+        nxt = _resync(buf, segs, retry, check, limit, strict)
         stop = nxt if nxt is not None else sum(1 for s in segs.starts if s < limit)
         m.damage.append(Damage(at, first_record + len(m.lines), max(stop - rec, 1), bad,
                                tail=nxt is None and limit == len(buf)))
@@ -273,6 +288,20 @@ def _resync(buf: memoryview, segs: _Segments, i: int, check: Check | None,
     return None
 
 
+def _header_damaged(buf: memoryview, raw: bytes, pos: int, first_record: int,
+                    check: Check | None) -> Member | None:
+    """The member at ``pos`` read past a damaged header (most of its bytes equal a framed
+    header's), or ``None`` when nothing sound comes of it."""
+    head = bytes(buf[pos:pos + len(FRAMED_HEADER)])
+    if len(head) < len(FRAMED_HEADER) or sum(a != b for a, b in zip(head, FRAMED_HEADER, strict=True)) > 2:
+        return None
+    m = _careful(buf, raw, pos, first_record, check, damaged_header=True)
+    if not m.lines:
+        return None
+    m.damage.insert(0, Damage(pos, first_record, 0, "damaged gzip header (its records read)"))
+    return m
+
+
 def scan(raw: bytes, *, check: Check | None = None) -> Scan:
     """Every member of a gzip log, its sound lines and every damage found.
 
@@ -286,6 +315,15 @@ def scan(raw: bytes, *, check: Check | None = None) -> Scan:
     pos, records = 0, 0
     while pos < len(raw):
         if header_len(buf, pos) is None:
+            m = _header_damaged(buf, raw, pos, records + 1, check)
+            if m is not None:  # one of our members with a damaged header: read it anyway
+                members.append(m)
+                damage.extend(m.damage)
+                records += len(m.lines) + sum(d.lost for d in m.damage)
+                if m.end <= pos or m.end >= len(raw):
+                    break
+                pos = m.end
+                continue
             nxt = raw.find(MAGIC, pos + 1)
             while nxt >= 0 and header_len(buf, nxt) is None:
                 nxt = raw.find(MAGIC, nxt + 1)
@@ -296,7 +334,7 @@ def scan(raw: bytes, *, check: Check | None = None) -> Scan:
                 break
             pos = nxt
             continue
-        m = _fast(buf, pos, check) or _careful(buf, raw, pos, records + 1, check)
+        m = _fast(buf, pos, records + 1, check) or _careful(buf, raw, pos, records + 1, check)
         members.append(m)
         damage.extend(m.damage)
         records += len(m.lines) + sum(d.lost for d in m.damage)
