@@ -197,3 +197,45 @@ def test_a_refused_connection_is_unreachable_and_a_server_error_transient():
     except openai.APIConnectionError as exc:
         assert classify(exc) == "unreachable"
     assert classify(_status(500)) == "transient"
+
+
+def test_a_run_against_a_dead_port_stops_the_model_with_the_reason(tmp_path, monkeypatch):
+    """Issue 26: a 24-keyframe run against a dead port ends with the reason in one line; no
+    call makes more than the 3 refused attempts (it took 1,030 s at 10 attempts per decision)."""
+    from pathlib import Path
+
+    import yaml
+
+    from harness.api import run as harness_run
+    from harness.providers import backend as backend_mod
+
+    demo = Path(__file__).resolve().parents[2] / "cassettes" / "demo"
+    if not (demo / "keyframes.csv").exists():
+        pytest.skip("no demo data")
+    monkeypatch.setenv("DEAD_TEST_KEY", "sk-dead-0123456789abcdef")  # keyed: not skipped
+    reg = tmp_path / "models.yaml"
+    reg.write_text(yaml.safe_dump({"models": [{
+        "name": "dead-model", "litellm_model": "openai/mock-assertive",
+        "api_base": f"http://127.0.0.1:{_dead_port()}/v1", "api_key_env": "DEAD_TEST_KEY",
+        "params": {"max_tokens": 16}, "prices": {"input": 0.0, "output": 0.0},
+        "concurrency": 8}]}))
+    attempts = []
+    real = backend_mod.LiteLLMBackend.generate
+
+    async def counted(self, spec, messages, params):
+        attempts.append(messages[-1]["content"])  # one prompt per call (keyframe, decision)
+        return await real(self, spec, messages, params)
+
+    monkeypatch.setattr(backend_mod.LiteLLMBackend, "generate", counted)
+    out = harness_run(models="dead-model", strategies="base", references="none",
+                      data=demo / "data", keyframes_file=demo / "keyframes.csv", keyframes=24,
+                      registry=reg, cassettes=tmp_path / "cas", run_dir=tmp_path / "run",
+                      use_cache=False, quiet=True, workers=1)
+    assert out.exit_code == 1
+    (msg,) = [m for m in out.messages if "dead-model" in m]
+    assert "endpoint unreachable" in msg and "3 attempt(s)" in msg and "\n" not in msg
+    from collections import Counter
+
+    per_call = Counter(attempts)
+    assert max(per_call.values()) == 3  # no call tried more than the 3 refused attempts
+    assert len(per_call) <= 24  # the first decision of each keyframe at most: then it stopped
