@@ -170,3 +170,16 @@ def test_cassettes_check_and_repair_commands(server, make_client, tmp_path):
     assert again.exit_code == 0 and "nothing to repair" in again.output
     missing = cli.invoke(app, ["cassettes", "check", str(tmp_path / "nope.jsonl.gz")])
     assert missing.exit_code == 2 and "no such cassette" in missing.output
+
+
+def test_a_plain_cassette_with_a_bad_line_in_the_middle_is_refused_and_repaired(tmp_path):
+    plain = tmp_path / "m.jsonl"
+    recs = [json.dumps({"key": f"k{i}", "response": str(i)}) for i in range(5)]
+    plain.write_text("\n".join(recs[:2] + ["{not json"] + recs[2:]) + "\n")
+    with pytest.raises(CassetteDamagedError) as e:
+        read_cassette(plain)
+    assert f"{plain}:3" in str(e.value)
+    report = repair_cassette(plain)
+    assert report.plain_dropped == [3] and report.kept == 5
+    assert [r["key"] for r in read_cassette(tmp_path / "m.jsonl.gz")] == [f"k{i}" for i in range(5)]
+    assert not plain.exists() and (tmp_path / "m.jsonl.damaged").exists()  # nothing deleted
