@@ -256,8 +256,11 @@ def _careful(buf: memoryview, raw: bytes, start: int, first_record: int,
         limit = _next_header(buf, raw.find, at)  # a later member is read on its own
         nxt = _resync(buf, segs, retry, check, limit, strict)
         stop = nxt if nxt is not None else sum(1 for s in segs.starts if s < limit)
+        # a torn write damages the last record only (its block, and what is left of the
+        # termination it was overwriting): damage followed by more records is a corruption
+        torn = nxt is None and limit == len(buf) and stop - rec <= 2
         m.damage.append(Damage(at, first_record + len(m.lines), max(stop - rec, 1), bad,
-                               tail=nxt is None and limit == len(buf)))
+                               tail=torn))
         if nxt is None:
             m.end = limit
             return m

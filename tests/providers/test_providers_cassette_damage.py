@@ -183,3 +183,23 @@ def test_a_plain_cassette_with_a_bad_line_in_the_middle_is_refused_and_repaired(
     assert report.plain_dropped == [3] and report.kept == 5
     assert [r["key"] for r in read_cassette(tmp_path / "m.jsonl.gz")] == [f"k{i}" for i in range(5)]
     assert not plain.exists() and (tmp_path / "m.jsonl.damaged").exists()  # nothing deleted
+
+
+def test_damage_in_the_last_restart_group_is_no_torn_tail(tmp_path):
+    """A flipped byte a few records before the end is a corruption (refused), not the torn
+    write of the last record (which a writer cuts silently)."""
+    from harness.providers.gzlog import GzipLogDamaged, GzipLogWriter, read_lines
+
+    p = tmp_path / "m.jsonl.gz"
+    recs = [json.dumps({"key": f"k{i}", "text": "frame " * (5 + i % 7)}).encode() for i in range(40)]
+    w = GzipLogWriter(p)
+    for r in recs:
+        w.append(r)
+    w.close()
+    b = bytearray(p.read_bytes())
+    b[int(len(b) * 0.93)] ^= 0x04  # within the last restart group, records after it
+    p.write_bytes(bytes(b))
+    with pytest.raises(GzipLogDamaged):
+        read_lines(p)
+    with pytest.raises(OSError):
+        GzipLogWriter(p).append(b'{"key": "x"}')  # nor is it cut away by the next writer
