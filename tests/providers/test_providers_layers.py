@@ -239,3 +239,14 @@ def test_a_run_against_a_dead_port_stops_the_model_with_the_reason(tmp_path, mon
     per_call = Counter(attempts)
     assert max(per_call.values()) == 3  # no call tried more than the 3 refused attempts
     assert len(per_call) <= 24  # the first decision of each keyframe at most: then it stopped
+
+
+def test_unsupported_parameters_are_fatal_and_never_retried(make_client):
+    with FakeServer() as srv:
+        reg = make_registry(srv.base_url, litellm_model="together_ai/x",
+                            params={"reasoning_effort": "low"})
+        c = make_client(reg, retry=RetryPolicy())
+        with pytest.raises(ProviderConfigError) as e:
+            run(c.complete(M, make_prompt(), meta={}))
+        assert srv.stats.requests == 0 and c.retry_budget.retries == 0
+    assert "reasoning_effort" in str(e.value) and "\n" not in str(e.value)
