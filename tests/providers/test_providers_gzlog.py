@@ -171,3 +171,33 @@ def test_compress_plain_cassettes(tmp_path):
     assert after[:-1] == before and after[-1]["key"] == "g0"
     assert _gunzip_lines(tmp_path / "m.jsonl.gz")[:30] == [ln.encode() for ln in lines]
     assert compress_cassettes(tmp_path) == []
+
+
+def test_an_append_torn_at_any_byte_over_the_old_termination_is_a_torn_tail(tmp_path):
+    """A kill inside an append's pwrite leaves a prefix of the new bytes over the old 13-byte
+    termination, and what is left of that termination after them: never refused as damage,
+    every earlier record kept, and the next writer repairs and appends (at every byte, at and
+    around a restart point)."""
+    from harness.providers.gzlog import TERMINATION_LEN
+
+    p = tmp_path / "m.jsonl.gz"
+    recs = _recs(20)
+    for before in (1, 15, 16, 17):
+        p.unlink(missing_ok=True)
+        w = GzipLogWriter(p)
+        for r in recs[:before]:
+            w.append(r)
+        old = p.read_bytes()
+        w.append(recs[before])
+        new = p.read_bytes()
+        w.close()
+        at = len(old) - TERMINATION_LEN
+        for k in range(len(new) - at):
+            p.write_bytes(old[:at] + new[at:at + k] + (old[at + k:] if k < TERMINATION_LEN else b""))
+            got = read_lines(p)  # warned about, never GzipLogDamaged
+            assert got == recs[:len(got)] and len(got) >= before, (before, k)
+            w = GzipLogWriter(p)
+            w.append(b'{"key": "after"}')
+            w.close()
+            after = read_lines(p)
+            assert after[-1] == b'{"key": "after"}' and after[:-1] == recs[:len(after) - 1]
