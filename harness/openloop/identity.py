@@ -51,15 +51,10 @@ def run_identity(*, data_hash: str, outcome_model_hash: str, keyframe_seed: int,
 
 
 def model_description(spec) -> dict[str, Any]:
-    """A model's answer-determining fields, with no secret (for condition identities): the
-    litellm model, the endpoint, the request parameters and, where the registry sets headers,
-    their names and a hash of their values (``ModelSpec.describe``)."""
-    d = spec.describe()
-    out = {"litellm_model": d["litellm_model"], "api_base": d["api_base"],
-           "params": d["params"]}
-    if d.get("headers"):
-        out["headers"] = d["headers"]
-    return out
+    """A model's answer-determining fields, with no secret (for condition identities):
+    :meth:`harness.providers.registry.ModelSpec.identity` (the litellm model, the endpoint,
+    the request parameters and, when it sends headers, their names and value hashes)."""
+    return spec.identity()
 
 
 def condition_entries(conditions, references: list[str], *, templates, specs,

@@ -8,7 +8,7 @@ from typer.testing import CliRunner
 
 import harness
 from harness.cli import app
-from harness.providers.fake_server import FakeServer
+from harness.testing.fake_server import FakeServer
 
 pytestmark = NEEDS_DEMO
 

@@ -13,7 +13,7 @@ import pytest
 from openloop_helpers import DEMO, NEEDS_DEMO, live_registry
 
 from harness.api import run
-from harness.providers.fake_server import FakeServer
+from harness.testing.fake_server import FakeServer
 
 pytestmark = NEEDS_DEMO
 

@@ -13,7 +13,7 @@ from rich.console import Console
 
 from harness.api import run
 from harness.commands.display import RichDisplay
-from harness.providers.fake_server import FakeServer
+from harness.testing.fake_server import FakeServer
 
 REPO = Path(__file__).resolve().parents[2]
 DEMO = REPO / "cassettes" / "demo"

@@ -11,8 +11,11 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from harness.providers.cassette import Cassette, compress_cassettes, read_cassette
 from harness.providers.gzlog import GzipLogWriter, read_lines
+from harness.providers.gzscan import unframe
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -23,7 +26,14 @@ def _recs(n, start=0):
 
 
 def _gunzip_lines(p):
-    return gzip.decompress(p.read_bytes()).split(b"\n")[:-1]
+    """The lines as gzip itself reads them, checksums verified and removed."""
+    out = []
+    for ln in gzip.decompress(p.read_bytes()).split(b"\n")[:-1]:
+        body, ok = unframe(ln)
+        assert ok, ln  # every record carries its checksum, and it matches
+        json.loads(ln)  # and is still one JSON object with the checksum in it
+        out.append(body)
+    return out
 
 
 def _two_sessions(p, recs, split):
@@ -71,17 +81,31 @@ def test_torn_write_at_any_offset_loses_only_the_torn_record(tmp_path, caplog):
     assert len(read_lines(p)) == 13
 
 
-def test_corrupt_bytes_keep_the_records_before_and_the_next_session(tmp_path):
+def test_corrupt_bytes_are_refused_and_named_and_cost_at_most_a_restart_group(tmp_path):
+    from harness.providers.gzlog import GzipLogDamaged, scan_file
+    from harness.providers.gzscan import RESTART_EVERY
+
     p = tmp_path / "m.jsonl.gz"
-    recs = _recs(40)
-    mid = _two_sessions(p, recs, 20) // 2
+    recs = _recs(80)
+    mid = _two_sessions(p, recs, 40) // 2
     data = bytearray(p.read_bytes())
     data[mid:mid + 8] = b"\xde\xad\xbe\xef" * 2
     p.write_bytes(bytes(data))
-    got = read_lines(p)
-    assert recs[20:] == got[-20:]  # the second session's member is intact
-    first = got[:-20]
-    assert first == recs[: len(first)] and len(first) >= 3
+    with pytest.raises(GzipLogDamaged) as e:
+        read_lines(p)
+    msg = str(e.value)
+    assert str(p) in msg and "record" in msg and "offset" in msg and "\n" not in msg
+    found = scan_file(p)
+    (d,) = found.corrupt
+    assert d.offset <= mid and 1 <= d.lost <= RESTART_EVERY and not d.tail
+    got = found.lines
+    assert set(got) <= set(recs) and got == [r for r in recs if r in got]  # in order, no garbage
+    assert recs[40:] == got[-40:]  # the second session's member is intact
+    assert len(got) >= 80 - RESTART_EVERY
+    lost = [i + 1 for i, r in enumerate(recs) if r not in got]
+    assert lost == list(range(d.record, d.record + len(lost)))  # named: its number and on
+    with pytest.raises(OSError):  # a writer does not append past damage either
+        GzipLogWriter(p).append(b'{"key": "x"}')
 
 
 def test_two_writers_interleave(tmp_path):
@@ -147,3 +171,33 @@ def test_compress_plain_cassettes(tmp_path):
     assert after[:-1] == before and after[-1]["key"] == "g0"
     assert _gunzip_lines(tmp_path / "m.jsonl.gz")[:30] == [ln.encode() for ln in lines]
     assert compress_cassettes(tmp_path) == []
+
+
+def test_an_append_torn_at_any_byte_over_the_old_termination_is_a_torn_tail(tmp_path):
+    """A kill inside an append's pwrite leaves a prefix of the new bytes over the old 13-byte
+    termination, and what is left of that termination after them: never refused as damage,
+    every earlier record kept, and the next writer repairs and appends (at every byte, at and
+    around a restart point)."""
+    from harness.providers.gzlog import TERMINATION_LEN
+
+    p = tmp_path / "m.jsonl.gz"
+    recs = _recs(20)
+    for before in (1, 15, 16, 17):
+        p.unlink(missing_ok=True)
+        w = GzipLogWriter(p)
+        for r in recs[:before]:
+            w.append(r)
+        old = p.read_bytes()
+        w.append(recs[before])
+        new = p.read_bytes()
+        w.close()
+        at = len(old) - TERMINATION_LEN
+        for k in range(len(new) - at):
+            p.write_bytes(old[:at] + new[at:at + k] + (old[at + k:] if k < TERMINATION_LEN else b""))
+            got = read_lines(p)  # warned about, never GzipLogDamaged
+            assert got == recs[:len(got)] and len(got) >= before, (before, k)
+            w = GzipLogWriter(p)
+            w.append(b'{"key": "after"}')
+            w.close()
+            after = read_lines(p)
+            assert after[-1] == b'{"key": "after"}' and after[:-1] == recs[:len(after) - 1]

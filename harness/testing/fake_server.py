@@ -7,7 +7,7 @@ asyncio HTTP/1.1 implementation (keep-alive), so that faults can be injected at 
 byte at a time, a 400 "context length exceeded" and a 401 that echoes part of the key.
 
 Answers come from a FIFO script of :class:`Reply` / :class:`Fault` items when one is queued,
-else from a policy picked by the model name (:mod:`harness.providers.fake_policies`).
+else from a policy picked by the model name (:mod:`harness.testing.fake_policies`).
 
 Usage from sync code::
 
@@ -15,7 +15,7 @@ Usage from sync code::
         srv.base_url            # "http://127.0.0.1:<port>/v1"
         srv.enqueue(Fault("rate_limit", retry_after=0.1), Reply("1.5"))
 
-Command line: ``python -m harness.providers.fake_server --port 18765``.
+Command line: ``python -m harness.testing.fake_server --port 18765``.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from harness.providers.fake_policies import (
+from harness.testing.fake_policies import (
     POLICIES,
     V_MAX,
     VIOLATIONS,
@@ -93,6 +93,9 @@ class ServerStats:
     models_requests: int = 0
     by_model: collections.Counter = field(default_factory=collections.Counter)
     arrivals: list[float] = field(default_factory=list)  # time.monotonic() of each request
+    answered: list[float] = field(default_factory=list)  # time.monotonic() of each 200 answer sent
+    waits: list[float] = field(default_factory=list)  # the latency sleep chosen for each answer
+    trickles_cut: int = 0  # trickled answers the client hung up on before their last byte
     bodies: list[dict[str, Any]] = field(default_factory=list)
     auth_headers: list[str | None] = field(default_factory=list)
 
@@ -290,8 +293,13 @@ class FakeServer:
             body_out = json.dumps(self._answer(item, req)).encode()
             if self.latency_s:  # the answer latency_s after the request came in, however long
                 # the server itself took to make it (its CPU is not the provider's latency)
-                await asyncio.sleep(max(0.0, self.latency_s - (time.monotonic() - arrived)))
+                wait = max(0.0, self.latency_s - (time.monotonic() - arrived))
+                if self.keep_requests:
+                    st.waits.append(wait)
+                await asyncio.sleep(wait)
             await self._send(writer, 200, body_out)
+            if self.keep_requests:
+                st.answered.append(time.monotonic())
             return True
         finally:
             st.in_flight -= 1
@@ -345,10 +353,14 @@ class FakeServer:
             writer.write((f"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\n"
                           f"Content-Length: {len(payload)}\r\nConnection: close\r\n\r\n").encode())
             await writer.drain()
-            for i in range(len(payload)):
-                await asyncio.sleep(f.delay_s)
-                writer.write(payload[i:i + 1])
-                await writer.drain()
+            try:
+                for i in range(len(payload)):
+                    await asyncio.sleep(f.delay_s)
+                    writer.write(payload[i:i + 1])
+                    await writer.drain()
+            except ConnectionError:
+                self.stats.trickles_cut += 1
+                raise
             return False
         raise ValueError(f"unknown fault kind {f.kind!r}")
 
@@ -381,7 +393,7 @@ class FakeServer:
 
 
 class ServerProcess:
-    """``python -m harness.providers.fake_server`` in a process of its own (benchmarks: the
+    """``python -m harness.testing.fake_server`` in a process of its own (benchmarks: the
     server must not share the measured client's GIL), ready once constructed; a context
     manager that stops it.
 
@@ -397,7 +409,7 @@ class ServerProcess:
         import sys
 
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "harness.providers.fake_server", "--port", str(port),
+            [sys.executable, "-m", "harness.testing.fake_server", "--port", str(port),
              "--latency", str(latency_s)], env=env, cwd=cwd, stdout=subprocess.PIPE, text=True)
         assert self.proc.stdout is not None
         line = self.proc.stdout.readline()  # "fake LLM server on <url> (Ctrl-C to stop)"
