@@ -175,7 +175,7 @@ def _play(cfg, err) -> int:
                   soft_wrap=True)
     if outcome.report_failed:
         err.print(f"[red]{escape(outcome.messages[-1])}[/]", soft_wrap=True)
-    display.next_steps(outcome.run_dir, bool(outcome.plan.skipped))
+    display.next_steps(outcome.run_dir, bool(outcome.plan is not None and outcome.plan.skipped))
     return outcome.exit_code
 
 
