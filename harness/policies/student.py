@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,6 +35,7 @@ from harness.paths import resources_dir
 from harness.policies.registry import PolicyContext, UnknownPolicy, register_kind
 from harness.policies.student_net import (
     MinMaxScaler,
+    bfloat16_lstm_supported,
     make_student_net,
     role_speed_range,
     student_features,
@@ -47,6 +49,10 @@ SHIPPED_DIR = resources_dir() / "students"
 WEIGHTS_FILE, SCALER_FILE, METADATA_FILE = "weights.npz", "scaler.json", "metadata.json"
 #: Windows per forward pass at inference.
 INFER_BATCH = 4096
+
+
+class BFloat16Unsupported(RuntimeWarning):
+    """bfloat16 inference was asked for on a CPU that cannot run it; float32 is used."""
 
 
 def model_hash(state: dict[str, np.ndarray], scaler: MinMaxScaler) -> str:
@@ -70,7 +76,9 @@ class StudentModel:
         bfloat16: run inference under CPU bfloat16 autocast (opt-in: about 2.5x the windows/s
             on CPUs with AMX / AVX-512 BF16, at the price of a few modes and targets that
             differ from float32; docs/distill.md). Off by default: play is then exactly
-            reproducible.
+            reproducible. Where the CPU cannot run it (:func:`bfloat16_lstm_supported`, asked
+            once per process), inference falls back to float32 with one
+            :class:`BFloat16Unsupported` warning per model.
     """
 
     def __init__(self, net: Any, scaler: MinMaxScaler, metadata: dict | None = None,
@@ -83,6 +91,20 @@ class StudentModel:
         self.config = config
         self.bfloat16 = bfloat16
         self._hash: str | None = None
+        self._warned_bf16 = False
+
+    def _autocast_bfloat16(self) -> bool:
+        """bfloat16 autocast if asked for and supported; else float32 (warned once)."""
+        if not self.bfloat16:
+            return False
+        if bfloat16_lstm_supported():
+            return True
+        if not self._warned_bf16:
+            self._warned_bf16 = True
+            warnings.warn("bfloat16 inference is not supported on this CPU (no bfloat16 LSTM "
+                          "in oneDNN); the student runs in float32", BFloat16Unsupported,
+                          stacklevel=3)
+        return False
 
     def state_dict_numpy(self) -> dict[str, np.ndarray]:
         """The float32 state dict as numpy arrays."""
@@ -105,8 +127,8 @@ class StudentModel:
         n = x.shape[0]
         logits = np.empty((n, 3), np.float32)
         res = np.empty((n, 3), np.float32)
-        with torch.inference_mode(), torch.autocast("cpu", torch.bfloat16,
-                                                    enabled=self.bfloat16):
+        bf16 = self._autocast_bfloat16()
+        with torch.inference_mode(), torch.autocast("cpu", torch.bfloat16, enabled=bf16):
             for s in range(0, n, INFER_BATCH):
                 lg, r = self.net(torch.from_numpy(x[s:s + INFER_BATCH]))
                 logits[s:s + INFER_BATCH] = lg.float().numpy()

@@ -26,6 +26,7 @@ v_tar = v_cur + r_sel * v_max (docs/decisions.md, "Distillation"). The action la
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -150,7 +151,6 @@ class MinMaxScaler(ScalerFile):
         return cls(lo, hi)
 
 
-
 def make_student_net(hidden: int = HIDDEN, head: int = HEAD, dropout: float = DROPOUT):
     """The network of Supp. Note 5.2 (torch is imported here, lazily).
 
@@ -179,3 +179,25 @@ def make_student_net(hidden: int = HIDDEN, head: int = HEAD, dropout: float = DR
             return self.intent(h), self.residual(h)
 
     return StudentNet()
+
+
+@functools.cache
+def bfloat16_lstm_supported() -> bool:
+    """Whether this machine runs the student network under CPU bfloat16 autocast.
+
+    Asked of the hardware, once per process: one forward pass of the network of
+    :func:`make_student_net` (random weights, two windows) under autocast. oneDNN has no
+    bfloat16 LSTM on CPUs without AVX-512 (an AVX2-only AMD EPYC raises "could not create a
+    primitive descriptor for the LSTM forward propagation primitive"); any ``RuntimeError`` of
+    the probe, or a non-finite output, means unsupported.
+    """
+    import torch
+
+    net = make_student_net().eval()
+    x = torch.zeros(2, WINDOW, N_STUDENT_FEATURES)
+    try:
+        with torch.inference_mode(), torch.autocast("cpu", torch.bfloat16):
+            logits, res = net(x)
+    except RuntimeError:
+        return False
+    return bool(torch.isfinite(logits.float()).all() and torch.isfinite(res.float()).all())

@@ -152,16 +152,84 @@ def test_shipped_student_plays_closed_loop_games_to_their_end():
     assert DEFAULT_CONFIG.max_frames > ep.terminal_frame.max()
 
 
-def test_bfloat16_inference_is_opt_in_and_close():
+def _bf16_decisions():
     from harness.data import random_policy_dataset
     from harness.distill import dataset_from_data
 
-    dd = dataset_from_data(random_policy_dataset(40, seed=5), "all")
+    return dataset_from_data(random_policy_dataset(40, seed=5), "all")
+
+
+def _predict(m, dd):
+    return m.predict(dd.windows, dd.frames, dd.role_is_veh, dd.current_speed)
+
+
+def test_bfloat16_inference_is_opt_in_and_close():
+    """Where the hardware runs it (asked by the probe, never assumed), bfloat16 changes few
+    modes and little target; where it cannot, the model warns once and plays float32."""
+    import warnings
+
+    from harness.policies.student import BFloat16Unsupported
+    from harness.policies.student_net import bfloat16_lstm_supported
+
+    dd = _bf16_decisions()
     m = load_student("h1-4")
     assert m.bfloat16 is False
-    a_mode, a_t = m.predict(dd.windows, dd.frames, dd.role_is_veh, dd.current_speed)
+    a_mode, a_t = _predict(m, dd)
     m16 = StudentModel(m.net, m.scaler, m.metadata, bfloat16=True)
-    b_mode, b_t = m16.predict(dd.windows, dd.frames, dd.role_is_veh, dd.current_speed)
+    if not bfloat16_lstm_supported():  # e.g. an AVX2-only CPU: the fallback, for real
+        with pytest.warns(BFloat16Unsupported):
+            b_mode, b_t = _predict(m16, dd)
+        assert (a_mode == b_mode).all() and (a_t == b_t).all()
+        return
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", BFloat16Unsupported)
+        b_mode, b_t = _predict(m16, dd)
     assert (a_mode == b_mode).mean() > 0.97
     same = a_mode == b_mode
     assert np.median(np.abs(a_t - b_t)[same]) < 0.05
+    assert not (a_t == b_t).all()  # bfloat16 really ran: some targets differ from float32
+
+
+def test_bfloat16_unsupported_falls_back_to_float32_with_one_warning(monkeypatch):
+    """The unsupported branch on every machine: one one-line warning per model, then exactly
+    the float32 play."""
+    from harness.policies import student as student_mod
+    from harness.policies.student import BFloat16Unsupported
+
+    monkeypatch.setattr(student_mod, "bfloat16_lstm_supported", lambda: False)
+    dd = _bf16_decisions()
+    m = load_student("h1-4")
+    a_mode, a_t = _predict(m, dd)
+    m16 = StudentModel(m.net, m.scaler, m.metadata, bfloat16=True)
+    with pytest.warns(BFloat16Unsupported) as rec:
+        b_mode, b_t = _predict(m16, dd)
+        c_mode, c_t = _predict(m16, dd)
+    ours = [w for w in rec if issubclass(w.category, BFloat16Unsupported)]
+    assert len(ours) == 1
+    msg = str(ours[0].message)
+    assert "\n" not in msg and "bfloat16" in msg and "float32" in msg
+    for mode, t in ((b_mode, b_t), (c_mode, c_t)):
+        assert (mode == a_mode).all() and (t == a_t).all()
+
+
+def test_bfloat16_probe_reports_a_cpu_without_bfloat16_lstm(monkeypatch):
+    """The probe itself: oneDNN's refusal (as on an AVX2-only CPU) reads as unsupported."""
+    import torch
+
+    from harness.policies.student_net import bfloat16_lstm_supported
+
+    def refuse(self, *a, **k):
+        if torch.is_autocast_enabled("cpu"):
+            raise RuntimeError("could not create a primitive descriptor for the LSTM forward "
+                               "propagation primitive")
+        return real(self, *a, **k)
+
+    real = torch.nn.LSTM.forward
+    monkeypatch.setattr(torch.nn.LSTM, "forward", refuse)
+    assert bfloat16_lstm_supported.__wrapped__() is False
+    monkeypatch.setattr(torch.nn.LSTM, "forward", real)
+    if bfloat16_lstm_supported.__wrapped__():  # supported here: so said by a real forward pass
+        net = make_student_net().eval()
+        with torch.inference_mode(), torch.autocast("cpu", torch.bfloat16):
+            lg, _ = net(torch.zeros(1, 20, 10))
+        assert lg.dtype == torch.bfloat16
