@@ -4,7 +4,6 @@ everything a run plays with is loaded (harness/openloop/execute.py, docs/decisio
 from __future__ import annotations
 
 import json
-import time
 
 import pytest
 from openloop_helpers import DEMO, NEEDS_DEMO
@@ -13,18 +12,35 @@ from harness.openloop import execute
 from harness.openloop.runner import RunStats
 
 
-def test_rates_are_over_play_time():
-    st = RunStats()
+class _Clock:
+    """A monotonic clock the test moves by hand (no wall-clock assertion)."""
+
+    def __init__(self, t: float = 100.0) -> None:
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_rates_are_over_play_time(monkeypatch):
+    from types import SimpleNamespace
+
+    from harness.openloop import runner
+
+    clock = _Clock()
+    monkeypatch.setattr(runner, "time", SimpleNamespace(monotonic=clock))
+    st = RunStats(started=clock())
     assert st.play_s() == 0.0 and st.calls_per_s() == 0.0  # nothing played yet
-    time.sleep(0.05)  # setup: on the run's clock, not on the play clock
+    clock.t += 5.0  # setup: on the run's clock, not on the play clock
     st.start_play()
     first = st.play_started
+    clock.t += 1.0
     st.start_play()  # a second start keeps the first
-    assert st.play_started == first
+    assert st.play_started == first == 105.0
     st.calls = 10
-    time.sleep(0.05)
-    assert 0.05 <= st.play_s() < time.monotonic() - st.started
-    assert st.calls_per_s() == pytest.approx(10 / st.play_s(), rel=0.05)
+    clock.t += 1.5
+    assert st.play_s() == 2.5 and clock() - st.started == 7.5
+    assert st.calls_per_s() == 10 / 2.5
 
 
 @NEEDS_DEMO
