@@ -13,7 +13,6 @@ DEMO = REPO / "cassettes" / "demo"
 
 
 def test_run_from_a_notebook_and_load_as_dataframes(tmp_path, monkeypatch):
-    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
     cfg = harness.RunConfig(models="mock-cautious", strategies="base", offline=True,
                             data=DEMO / "data", keyframes_file=DEMO / "keyframes.csv",
                             keyframes=12, references="hold", run_dir=tmp_path / "run")

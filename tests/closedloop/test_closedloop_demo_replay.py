@@ -20,7 +20,6 @@ pytestmark = pytest.mark.skipif(not (DEMO / "games.csv").exists(),
 def _replay(out: Path, monkeypatch) -> Path:
     from harness.cli import app
 
-    monkeypatch.setenv("HARNESS_CACHE_DIR", str(out / "cache"))
     r = CliRunner().invoke(app, ["tournament", *POLICIES, "--games", "4", "--conditions",
                                  "paper", "--offline", "--out", str(out / "t"), "--quiet"])
     assert r.exit_code == 0, r.output

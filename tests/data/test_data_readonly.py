@@ -33,8 +33,6 @@ def test_demo_load_and_data_commands_leave_the_checkout_clean(tmp_path, monkeypa
     from harness.commands.data import app as data_app
     from harness.commands.templates import app as templates_app
 
-    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
-    monkeypatch.setenv("HARNESS_DATA_DIR", str(tmp_path / "data"))
     before = _tree_state()
     data = DEMO / "data"
     ds = load_dataset(data, cache=True)  # what `harness run --data cassettes/demo/data` calls

@@ -28,15 +28,9 @@ def _cli(*args: str):
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("distill-run")
-    with pytest.MonkeyPatch.context() as mp:
-        for var, sub in (("HARNESS_CACHE_DIR", "cache"), ("HARNESS_RUNS_DIR", "runs"),
-                         ("HARNESS_DATA_DIR", "data")):
-            mp.setenv(var, str(tmp / sub))
-        for m in ("DEEPSEEK_API_KEY", "OPENAI_API_KEY", "GEMINI_API_KEY"):
-            mp.delenv(m, raising=False)
-        res = _cli("run", "--models", "mock-cautious", "--strategies", "hsn,base",
-                   "--references", "none", "--offline", "--quiet", "--data", DEMO / "data",
-                   "--keyframes-file", DEMO / "keyframes.csv", "--run-dir", tmp / "run")
+    res = _cli("run", "--models", "mock-cautious", "--strategies", "hsn,base",
+               "--references", "none", "--offline", "--quiet", "--data", DEMO / "data",
+               "--keyframes-file", DEMO / "keyframes.csv", "--run-dir", tmp / "run")
     assert res.exit_code == 0, res.output
     return tmp / "run"
 

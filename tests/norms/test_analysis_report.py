@@ -79,7 +79,6 @@ def test_cli_shows_progress_for_each_step(tiny_model, sep_ds, tmp_path, monkeypa
     model, _ = tiny_model
     data = write_dataset(sep_ds, tmp_path / "data")
     model.save(tmp_path / "model")
-    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
     res = CliRunner().invoke(app, ["norms", "analyze", str(data), "--out", str(tmp_path / "o"),
                                    "--model", str(tmp_path / "model"), "--points", "20",
                                    "--no-plots"])

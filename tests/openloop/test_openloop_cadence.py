@@ -17,12 +17,6 @@ from harness.openloop.rundir import RunDir, RunDirError
 pytestmark = NEEDS_DEMO
 
 
-@pytest.fixture(autouse=True)
-def _isolated(tmp_path, monkeypatch):
-    for var, sub in (("HARNESS_CACHE_DIR", "cache"), ("HARNESS_RUNS_DIR", "runs")):
-        monkeypatch.setenv(var, str(tmp_path / sub))
-
-
 def _run(**kw):
     out = harness.run(models="none", references="hold", data=DEMO / "data",
                       keyframes_file=DEMO / "keyframes.csv", keyframes=4, workers=1,

@@ -22,7 +22,6 @@ def _first_keyframe():
 
 
 def test_render_from_recorded_game(tmp_path, monkeypatch):
-    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path))
     kf = _first_keyframe()
     res = CliRunner().invoke(app, ["templates", "render", "hsn", "--data", str(DEMO / "data"),
                                    "--game", kf["game_id"], "--frame", kf["frame"],
@@ -36,7 +35,6 @@ def test_render_from_recorded_game(tmp_path, monkeypatch):
 
 
 def test_render_rejects_a_frame_outside_the_game(tmp_path, monkeypatch):
-    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path))
     kf = _first_keyframe()
     res = CliRunner().invoke(app, ["templates", "render", "base", "--data", str(DEMO / "data"),
                                    "--game", kf["game_id"], "--frame", "100000", "--role", "ped"])

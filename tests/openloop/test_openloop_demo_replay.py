@@ -29,11 +29,6 @@ pytestmark = pytest.mark.skipif(not (DEMO / "keyframes.csv").exists(),
 
 
 def _replay(tmp_path: Path, name: str, monkeypatch) -> Path:
-    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
-    monkeypatch.setenv("HARNESS_RUNS_DIR", str(tmp_path / "runs"))
-    monkeypatch.setenv("HARNESS_DATA_DIR", str(tmp_path / "data"))
-    for m in ("DEEPSEEK_API_KEY", "OPENAI_API_KEY", "GEMINI_API_KEY"):
-        monkeypatch.delenv(m, raising=False)
     run_dir = tmp_path / name
     res = CliRunner().invoke(app, [
         "run", "--models", "mock-*", "--strategies", "paper", "--offline", "--quiet",

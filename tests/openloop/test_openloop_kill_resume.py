@@ -31,8 +31,7 @@ def _results(run_dir: Path) -> list[tuple]:
 
 
 def test_kill_9_then_resume(tmp_path):
-    env = {**os.environ, "HARNESS_CACHE_DIR": str(tmp_path / "cache"),
-           "HARNESS_RUNS_DIR": str(tmp_path / "runs"), "LITELLM_LOCAL_MODEL_COST_MAP": "True"}
+    env = dict(os.environ)  # the user directories of tests/conftest.py, this test's own
     full = tmp_path / "full"
     subprocess.run(_cmd(full), env=env, check=True, capture_output=True, cwd=REPO)
 

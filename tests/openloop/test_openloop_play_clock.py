@@ -48,7 +48,6 @@ def test_rates_are_over_play_time(monkeypatch):
 def test_play_starts_after_torch_is_loaded(tmp_path, monkeypatch, workers):
     from harness.api import run
 
-    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
     order = []
     real_threads, real_start = execute.set_torch_threads, RunStats.start_play
     monkeypatch.setattr(execute, "set_torch_threads",

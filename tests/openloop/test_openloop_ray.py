@@ -21,22 +21,16 @@ pytestmark = NEEDS_DEMO
 
 
 @pytest.fixture(scope="module")
-def local_ray(tmp_path_factory):
-    """One two-CPU local Ray instance for this module; its workers see the module's cache
-    and runs directories (Ray passes the environment of ``ray.init`` to its workers)."""
-    base = tmp_path_factory.mktemp("ray")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("HARNESS_CACHE_DIR", str(base / "cache"))
-        mp.setenv("HARNESS_RUNS_DIR", str(base / "runs"))
-        mp.setenv("LITELLM_LOCAL_MODEL_COST_MAP", "True")
-        mp.setenv("RAY_USAGE_STATS_ENABLED", "0")
-        if ray.is_initialized():
-            ray.shutdown()
-        from harness.openloop.raybackend import ray_init
-
-        ray_init(num_cpus=2)
-        yield
+def local_ray():
+    """One two-CPU local Ray instance for this module; its workers see the session's user
+    directories of tests/conftest.py (Ray passes the environment of ``ray.init`` to them)."""
+    if ray.is_initialized():
         ray.shutdown()
+    from harness.openloop.raybackend import ray_init
+
+    ray_init(num_cpus=2)
+    yield
+    ray.shutdown()
 
 
 def test_ray_backend_gives_the_results_of_one_process(tmp_path, local_ray, monkeypatch):

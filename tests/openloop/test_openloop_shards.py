@@ -85,8 +85,6 @@ def _board(dirs):
 
 @pytestmark_demo
 def test_shards_combine_into_the_unsharded_run(tmp_path, monkeypatch):
-    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
-    monkeypatch.setenv("HARNESS_RUNS_DIR", str(tmp_path / "runs"))
     monkeypatch.setattr(shards, "SHARD_CHUNK", 16)  # 48 keyframes: three chunks per agent
     whole = _run(tmp_path, "whole", workers=1)
     parts = [_run(tmp_path, f"s{k}", shard=f"{k}/3", workers=1 + k % 2) for k in (1, 2, 3)]
@@ -126,8 +124,6 @@ def _cli(*args):
 def test_cli_shards_merge_into_the_unsharded_leaderboard(tmp_path, monkeypatch):
     """The command-line path: ``harness run --shard 1/2`` and ``2/2``, ``harness merge``,
     ``harness leaderboard`` of the merged directory = that of one unsharded run."""
-    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
-    monkeypatch.setenv("HARNESS_RUNS_DIR", str(tmp_path / "runs"))
     monkeypatch.setattr(shards, "SHARD_CHUNK", 16)  # 48 keyframes: three chunks per agent
     common = ["run", "--models", "mock-assertive", "--strategies", "hsn", "--references",
               "human,hold", "--offline", "--data", DEMO / "data", "--keyframes-file",

@@ -21,8 +21,6 @@ pytestmark = pytest.mark.skipif(not (DEMO / "keyframes.csv").exists(), reason="n
 
 
 def test_an_unknown_price_stays_unknown_and_the_budget_says_so(tmp_path, monkeypatch):
-    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
-    monkeypatch.setenv("LITELLM_LOCAL_MODEL_COST_MAP", "True")
     with FakeServer() as srv:
         reg = tmp_path / "models.yaml"
         reg.write_text(f"""models:

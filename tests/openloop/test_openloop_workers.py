@@ -18,13 +18,6 @@ from harness.providers.gzlog import read_members
 pytestmark = NEEDS_DEMO
 
 
-@pytest.fixture(autouse=True)
-def _dirs(tmp_path, monkeypatch):
-    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
-    monkeypatch.setenv("HARNESS_RUNS_DIR", str(tmp_path / "runs"))
-    monkeypatch.setenv("LITELLM_LOCAL_MODEL_COST_MAP", "True")
-
-
 def demo(run_dir: Path, **kw):
     return run(models="mock-*", strategies="base,hsn", references="human,hold,robot-neutral",
                offline=True, data=DEMO / "data", keyframes_file=DEMO / "keyframes.csv",
@@ -79,8 +72,7 @@ def test_workers_exit_with_a_killed_parent(tmp_path):
     import sys
     import time
 
-    env = {**os.environ, "HARNESS_CACHE_DIR": str(tmp_path / "cache"),
-           "HARNESS_RUNS_DIR": str(tmp_path / "runs"), "LITELLM_LOCAL_MODEL_COST_MAP": "True"}
+    env = dict(os.environ)  # the user directories of tests/conftest.py, this test's own
 
     def cmd(d):
         return [sys.executable, "-m", "harness.cli", "run", "--models", "mock-*",
