@@ -9,7 +9,7 @@ stays cheap):
 * ``harness.load_run(dir)`` — a run directory as pandas DataFrames (results, decisions).
 """
 
-__version__ = "0.1.0"
+from harness.version import __version__ as __version__  # defined once, imports nothing
 
 _API = ("run", "tournament", "load_run", "RunConfig", "TournamentConfig")
 

@@ -11,7 +11,7 @@ PKG = Path(__file__).resolve().parents[1] / "harness"
 #: Stages in order; a module may import its own stage and those before it.
 ORDER = ["game", "data", "norms", "population", "prompts", "providers", "policies", "openloop",
          "closedloop", "distill", "rl", "stats", "report", "web"]
-SHARED = {"types", "paths", "exitcodes", "locks", "__init__"}  # importable by every stage, import no stage
+SHARED = {"types", "paths", "exitcodes", "locks", "version", "__init__"}  # importable by every stage, import no stage
 
 
 def _imports(path: Path) -> set[str]:
@@ -41,5 +41,5 @@ def test_stage_imports_only_lower_stages(stage):
 
 
 def test_shared_modules_import_no_stage():
-    for name in ("types", "paths", "exitcodes", "locks"):
+    for name in ("types", "paths", "exitcodes", "locks", "version"):
         assert not (_imports(PKG / f"{name}.py") & set(ORDER)), name

@@ -23,12 +23,12 @@ from pathlib import Path
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from harness import __version__
 from harness.closedloop.matches import CONDITION_SETS, PairingResult, play_pairing
 from harness.game import DEFAULT_CONFIG, GameConfig
 from harness.game.episode import Predictor
 from harness.game.scoring import OUTCOME_NAMES
 from harness.types import Policy
+from harness.version import __version__
 
 GAMES_FILE = "games.csv"
 DECISIONS_FILE = "decisions.jsonl"

@@ -166,7 +166,7 @@ def student_metadata(ds: DistillDataset, model: StudentModel, res: TrainResult, 
     """metadata.json content of a freshly trained student."""
     import torch
 
-    import harness
+    from harness.version import __version__
 
     m = ds.meta
     sources = m.get("sources", [m])
@@ -208,6 +208,6 @@ def student_metadata(ds: DistillDataset, model: StudentModel, res: TrainResult, 
                    "heldout_games": ids_hash(held_games), "model": model.hash},
         "weights_dtype": "float16" if half else "float32",
         "controller": asdict(DEFAULT_CONTROLLER),
-        "code_version": harness.__version__,
+        "code_version": __version__,
         "torch_version": torch.__version__,
     }

@@ -34,6 +34,7 @@ from harness.norms.features import (
     state_features,
     window_indices,
 )
+from harness.norms.outcome_arch import HEAD, HIDDEN, N_CLASSES, state_shapes
 from harness.paths import resources_dir
 
 if TYPE_CHECKING:
@@ -41,9 +42,6 @@ if TYPE_CHECKING:
 
 #: Inference temperature (Methods 4.2, Supp. Note 6.4).
 TEMPERATURE = 4.0
-HIDDEN = 128
-HEAD = 64
-N_CLASSES = 3
 #: Default inference batch size (windows per forward pass).
 INFER_BATCH = 512
 #: Forward passes of fewer windows are padded to this many for bit-identical rows whatever the
@@ -62,21 +60,6 @@ def __getattr__(name: str) -> Any:  # ``from harness.norms.outcome_model import 
 
         return OutcomeNet
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def state_shapes(hidden: int = HIDDEN, head: int = HEAD) -> dict[str, tuple[int, ...]]:
-    """The state dict's tensor shapes of :class:`~harness.norms.outcome_net.OutcomeNet`
-    (checking a weights file without building the network)."""
-    g = 4 * hidden  # the LSTM's four gates
-    shapes: dict[str, tuple[int, ...]] = {}
-    for layer, inputs in ((0, N_FEATURES), (1, hidden)):
-        shapes[f"lstm.weight_ih_l{layer}"] = (g, inputs)
-        shapes[f"lstm.weight_hh_l{layer}"] = (g, hidden)
-        shapes[f"lstm.bias_ih_l{layer}"] = (g,)
-        shapes[f"lstm.bias_hh_l{layer}"] = (g,)
-    shapes.update({"head.0.weight": (head, hidden), "head.0.bias": (head,),
-                   "head.3.weight": (N_CLASSES, head), "head.3.bias": (N_CLASSES,)})
-    return shapes
 
 
 def _state_hash(state: dict[str, np.ndarray], scaler: Scaler, temperature: float) -> str:

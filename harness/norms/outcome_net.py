@@ -1,6 +1,7 @@
 """The outcome model's network (Supp. Note 6.2, Fig. S11), in its own module so that loading a
 model, hashing it and reading its metadata need no torch (:mod:`harness.norms.outcome_model`
-builds the network on its first forward pass; its sizes and :func:`state_shapes` live there)."""
+builds the network on its first forward pass; the sizes and :func:`state_shapes` are in
+:mod:`harness.norms.outcome_arch`, which both import)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import torch
 from torch import nn
 
 from harness.norms.features import N_FEATURES
-from harness.norms.outcome_model import HEAD, HIDDEN, N_CLASSES
+from harness.norms.outcome_arch import HEAD, HIDDEN, N_CLASSES
 
 
 class OutcomeNet(nn.Module):

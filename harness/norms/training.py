@@ -211,7 +211,7 @@ def model_metadata(dataset, model, res: TrainResult, thin: int, seed: int, val_f
     """metadata.json content of a freshly trained model."""
     import torch
 
-    import harness
+    from harness.version import __version__
 
     sim = dataset.simulate()
     h = game_entropy(probs_all)
@@ -244,7 +244,7 @@ def model_metadata(dataset, model, res: TrainResult, thin: int, seed: int, val_f
         "entropy_threshold_rule": "(Q3 of C1-C2 + Q1 of C3-C4) / 2 of per-game cumulative "
                                   "entropy, all games of the training data set",
         "paper_entropy_threshold": PAPER_ENTROPY_THRESHOLD,
-        "code_version": harness.__version__,
+        "code_version": __version__,
         "torch_version": torch.__version__,
     }
 

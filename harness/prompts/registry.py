@@ -26,7 +26,7 @@ from harness.prompts.errors import TemplateError, UnknownTemplateError
 from harness.prompts.header import TEMPLATE_SUFFIX, TemplateInfo, parse_header, strip_front_matter
 from harness.prompts.loader import DirsLoader, UnsafeName, read_source
 from harness.prompts.rendering import check_context, split_messages, template_variables
-from harness.prompts.selectors import order_ids
+from harness.prompts.strategies import order_ids
 from harness.types import PromptContext, RenderedPrompt
 
 #: Environment variable naming user template directories (os.pathsep-separated).

@@ -2,23 +2,16 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
+
+from harness.prompts.strategies import ABLATION_STRATEGIES, PAPER_STRATEGIES, order_ids
+
+__all__ = ["ABLATION_STRATEGIES", "PAPER_STRATEGIES", "canonical_id", "order_ids",
+           "resolve_strategies"]
 
 if TYPE_CHECKING:
     from harness.prompts.registry import TemplateRegistry
-
-#: The paper's four strategies (Supp. Note 3).
-PAPER_STRATEGIES: tuple[str, ...] = ("base", "scot", "ra", "hsn")
-#: Fig. 5a order: Base -> +A/+V/+P -> +AV/+AP/+PV -> HSN (ids: va = +AV, pa = +AP, pv = +PV).
-ABLATION_STRATEGIES: tuple[str, ...] = ("base", "a", "v", "p", "va", "pa", "pv", "hsn")
-
-
-def order_ids(ids: Iterable[str]) -> list[str]:
-    """``ids`` in ``all`` order: paper strategies, then ablations, then the rest by name."""
-    ids = set(ids)
-    known = [t for t in dict.fromkeys(PAPER_STRATEGIES + ABLATION_STRATEGIES) if t in ids]
-    return known + sorted(ids - set(known))
 
 
 def canonical_id(template_id: str, available: Sequence[str]) -> str:

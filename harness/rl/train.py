@@ -31,12 +31,12 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from harness import __version__
 from harness.policies.registry import PolicyContext, UnknownPolicy, resolve, resolve_all
 from harness.policies.rl import STUDENTS_DIR, read_student, student_dir, weights_hash
 from harness.policies.student_net import N_SCALED, MinMaxScaler
 from harness.rl.metrics import UpdateMetrics, append_row, plot_training, read_rows, truncate_rows
 from harness.rl.rewards import NormReward, coefficients
+from harness.version import __version__
 
 #: Table S8: PPO's arguments (SB3 names); one environment.
 TABLE_S8: dict[str, float | int] = {

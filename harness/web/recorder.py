@@ -30,10 +30,10 @@ from typing import Any
 
 import numpy as np
 
-from harness import __version__
 from harness.data.dataset import FRAME_COLUMNS, FRAME_OPTIONAL, GAME_COLUMNS
 from harness.data.io import FRAMES_FILE, GAMES_FILE, INFO_FILE, STATE_FORMAT
 from harness.game import ACTION_NAMES
+from harness.version import __version__
 
 JOURNAL_DIR = ".journal"
 PARTICIPANTS_FILE = "participants.csv"
