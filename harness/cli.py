@@ -37,6 +37,7 @@ from harness.commands import run as run_cmds  # noqa: E402
 from harness.commands import templates as templates_cmds  # noqa: E402
 from harness.commands import web as web_cmds  # noqa: E402
 from harness.commands.common import debug, load_env_file, print_error, set_debug  # noqa: E402
+from harness.locks import DirectoryLocked  # noqa: E402
 
 
 class HarnessGroup(TyperGroup):
@@ -60,6 +61,9 @@ class HarnessGroup(TyperGroup):
         except cx.ClickException as exc:
             print_error(exc.format_message())
             sys.exit(exc.exit_code)
+        except DirectoryLocked as exc:  # another process writes the output directory
+            print_error(exc)
+            sys.exit(exitcodes.USAGE)
         except _ABORT:
             print_error("aborted")
             sys.exit(exitcodes.INTERRUPTED)

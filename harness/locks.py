@@ -6,6 +6,12 @@ a second process that finds it held is refused at once with :class:`DirectoryLoc
 it writes anything. Locks are advisory and per machine: directories on a network file system
 shared by several machines rely on the file system's ``flock`` semantics (NFSv4 honours them).
 
+A thread that already holds a directory's lock may take it again (nested: a command holds
+its output directory while the library entry it calls takes the same lock); the lock is
+released when the outermost holder releases it. Another thread of the same process waits or
+is refused like another process (each holder opens the lock file itself, and ``flock`` locks
+belong to the open file).
+
 Imports no stage of the package: run directories, tournaments, matches, RL and distillation
 outputs, the web server's data directory and the reference cache all use this one module.
 """
@@ -13,12 +19,19 @@ outputs, the web server's data directory and the reference cache all use this on
 from __future__ import annotations
 
 import contextlib
+import functools
+import inspect
 import os
-from collections.abc import Iterator
+import threading
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import IO
+from typing import Any, TypeVar
 
 LOCK_NAME = ".lock"
+F = TypeVar("F", bound=Callable[..., Any])
+#: ``(lock file, thread) -> [open lock file, holders]``: the locks this process holds.
+_HELD: dict[tuple[str, int], list[Any]] = {}
+_HELD_GUARD = threading.Lock()
 
 
 class DirectoryLocked(RuntimeError):
@@ -53,37 +66,56 @@ class DirLock:
 
         self.path = Path(path)
         self.path.mkdir(parents=True, exist_ok=True)
-        self._fh: IO[str] | None = open(self.path / LOCK_NAME, "a+")  # noqa: SIM115
+        self._key: tuple[str, int] | None = None
+        key = (os.path.realpath(self.path / LOCK_NAME), threading.get_ident())
+        with _HELD_GUARD:
+            if key in _HELD:  # this thread holds it already: nested
+                _HELD[key][1] += 1
+                self._key = key
+                return
+        fh = open(self.path / LOCK_NAME, "a+")  # noqa: SIM115
         flags = fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB)
         try:
-            fcntl.flock(self._fh.fileno(), flags)
+            fcntl.flock(fh.fileno(), flags)
         except OSError:
-            self._fh.seek(0)
-            holder = self._fh.read(200).strip()
-            self._fh.close()
-            self._fh = None
+            fh.seek(0)
+            holder = fh.read(200).strip()
+            fh.close()
             raise DirectoryLocked(self.path, holder, what) from None
         # Who holds it, for the next process's message (informational: the flock decides).
-        self._fh.seek(0)
-        self._fh.truncate()
-        self._fh.write(f"pid {os.getpid()} on {os.uname().nodename}")
-        self._fh.flush()
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"pid {os.getpid()} on {os.uname().nodename}")
+        fh.flush()
+        with _HELD_GUARD:
+            _HELD[key] = [fh, 1]
+        self._key = key
 
     @property
     def held(self) -> bool:
-        return self._fh is not None
+        return self._key is not None
 
     def release(self) -> None:
-        """Release the lock (idempotent)."""
-        if self._fh is not None:
-            import fcntl
+        """Release the lock (idempotent; a nested holder only drops its share)."""
+        key, self._key = getattr(self, "_key", None), None
+        if key is None:
+            return
+        with _HELD_GUARD:
+            entry = _HELD.get(key)
+            if entry is None:
+                return
+            entry[1] -= 1
+            if entry[1] > 0:
+                return
+            del _HELD[key]
+        import fcntl
 
-            with contextlib.suppress(OSError):
-                self._fh.seek(0)
-                self._fh.truncate()
-                fcntl.flock(self._fh.fileno(), fcntl.LOCK_UN)
-            self._fh.close()
-            self._fh = None
+        fh = entry[0]
+        with contextlib.suppress(OSError):
+            fh.seek(0)
+            fh.truncate()
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+        fh.close()
 
     def __enter__(self) -> DirLock:
         return self
@@ -104,3 +136,46 @@ def locked_dir(path: str | os.PathLike[str], what: str = "directory", *,
         yield lock.path
     finally:
         lock.release()
+
+
+def holds_lock(arg: str, what: str) -> Callable[[F], F]:
+    """Decorate a library entry point so that it holds the lock of the directory passed as
+    its argument ``arg`` for the whole call (a function or a coroutine function; no lock
+    when that argument is ``None``)::
+
+        @holds_lock("out", "tournament directory")
+        async def run_tournament(config, policies, out, ...): ...
+
+    Raises:
+        DirectoryLocked: another process holds the directory (before the function runs).
+    """
+
+    def decorate(fn: F) -> F:
+        sig = inspect.signature(fn)
+
+        def target(args: tuple, kwargs: dict) -> Any:
+            bound = sig.bind_partial(*args, **kwargs)
+            return bound.arguments.get(arg, sig.parameters[arg].default)
+
+        if inspect.iscoroutinefunction(fn):
+            @functools.wraps(fn)
+            async def run_async(*args: Any, **kwargs: Any) -> Any:
+                path = target(args, kwargs)
+                if path is None:
+                    return await fn(*args, **kwargs)
+                with locked_dir(path, what):
+                    return await fn(*args, **kwargs)
+
+            return run_async  # type: ignore[return-value]
+
+        @functools.wraps(fn)
+        def run(*args: Any, **kwargs: Any) -> Any:
+            path = target(args, kwargs)
+            if path is None:
+                return fn(*args, **kwargs)
+            with locked_dir(path, what):
+                return fn(*args, **kwargs)
+
+        return run  # type: ignore[return-value]
+
+    return decorate

@@ -27,6 +27,7 @@ from harness.closedloop.matches import CONDITION_SETS, PairingResult, play_pairi
 from harness.game import DEFAULT_CONFIG, GameConfig
 from harness.game.episode import Predictor
 from harness.game.scoring import OUTCOME_NAMES
+from harness.locks import holds_lock
 from harness.types import Policy
 from harness.version import __version__
 
@@ -188,12 +189,13 @@ def _done_pairings(games: TournamentGames, n: int) -> set[tuple[str, str]]:
     return {k for k, v in c.items() if v >= n}
 
 
+@holds_lock("out", "tournament directory")  # one writer: concurrent runs duplicate games
 async def run_tournament(config: TournamentConfig, policies: Sequence[Policy], out: Path, *,
                          game_config: GameConfig = DEFAULT_CONFIG,
                          predictor: Predictor | None = None,
                          on_pairing: Callable[[int, int, str, str], None] | None = None,
-                         backend: str = "local", address: str | None = None
-                         ) -> TournamentGames:
+                         backend: str = "local", address: str | None = None,
+                         log: Callable[[str], None] | None = None) -> TournamentGames:
     """Play (or resume) a tournament into ``out`` and return all its games.
 
     Args:
@@ -208,6 +210,11 @@ async def run_tournament(config: TournamentConfig, policies: Sequence[Policy], o
             the games are written in pairing order, so the directory is the same as a local
             one's. LLM policies play locally only.
         address: the Ray cluster (``ray start --head`` prints it; ``auto``).
+        log: one-line messages (a rerun that finds the tournament complete, or resumes it).
+
+    Raises:
+        DirectoryLocked: another process is writing ``out``.
+        TournamentError: ``out`` holds another tournament (or a malformed games.csv).
     """
     if backend not in ("local", "ray"):
         raise ValueError(f"backend {backend!r}: expected local or ray")
@@ -217,6 +224,10 @@ async def run_tournament(config: TournamentConfig, policies: Sequence[Policy], o
     path = out / GAMES_FILE
     games = read_games(path)
     done = _done_pairings(games, config.games)
+    if log is not None and done:
+        n, k = len(config.pairings()), len(done & set(config.pairings()))
+        log(f"{out}: complete: all {n} pairings played; nothing to play" if k == n
+            else f"{out}: resuming: {k} of {n} pairings played")
     if len(games) and len(done) * config.games != len(games):  # a partly written pairing
         keep = [i for i in range(len(games)) if (games.ped[i], games.veh[i]) in done]
         lines = path.read_text(encoding="utf-8").splitlines()

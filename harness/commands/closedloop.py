@@ -17,6 +17,7 @@ import typer
 
 from harness.commands.common import choice, print_error
 from harness.exitcodes import USAGE as EXIT_USAGE
+from harness.locks import DirLock, locked_dir
 
 
 @dataclass
@@ -108,6 +109,28 @@ def _slug(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("_") or "policy"
 
 
+def _match_dir_state(d: Path, match: dict) -> str | None:
+    """A note when ``d`` already holds this match's games; ``None`` when new.
+
+    Raises:
+        ValueError: ``d`` holds something else (other games, another command's output).
+    """
+    import json
+
+    from harness.data.io import INFO_FILE
+
+    if not d.exists() or not any(d.iterdir()):
+        return None
+    try:
+        have = json.loads((d / INFO_FILE).read_text(encoding="utf-8")).get("match")
+    except (OSError, ValueError, AttributeError):
+        have = None
+    if have != match:
+        what = f"the games of another match ({have})" if have else "another command's output"
+        raise ValueError(f"{d} holds {what}; choose another --out or delete it")
+    return f"{d}: complete: holds these games already; writing the same games again"
+
+
 def match(
     ped: str = typer.Argument(..., help="The pedestrian's policy (e.g. robot-neutral)."),
     veh: str = typer.Argument(..., help="The vehicle's policy."),
@@ -132,6 +155,7 @@ def match(
     conditions = choice("--conditions", conditions, tuple(CONDITION_SETS))
     opts = _llm_opts(registry, templates, cassettes, record_mode, offline, outcome_model,
                      paper_threshold, max_cost)
+    hold = None if out is None else DirLock(out, "match directory")  # one writer
     try:
         with policy_context([ped, veh], opts) as (pols, predictor, _):
             pairs = [(pols[0], pols[1])] + ([(pols[1], pols[0])] if swap else [])
@@ -140,6 +164,12 @@ def match(
                         "collisions", "timeouts", "ped first"):
                 table.add_column(col)
             for a, b in pairs:
+                key = {"ped": a.name, "veh": b.name, "games": games, "seed": seed,
+                       "conditions": conditions}
+                sub = None if out is None else out / f"{_slug(a.name)}--{_slug(b.name)}"
+                note = None if sub is None else _match_dir_state(sub, key)  # before playing
+                if note:
+                    _console(stderr=True).print(note)
                 res = asyncio.run(play_pairing(a, b, games, seed=seed, conditions=conditions,
                                                predictor=predictor))
                 s = res.summary()
@@ -148,15 +178,48 @@ def match(
                               f"{100 * s['collision_share']:.1f}%",
                               f"{100 * s['timeout_share']:.1f}%",
                               f"{100 * s['ped_first_share']:.1f}%")
-                if out is not None:
-                    d = write_dataset(res.dataset(), out / f"{_slug(a.name)}--{_slug(b.name)}",
+                if sub is not None:
+                    d = write_dataset(res.dataset(), sub,
                                       info={"description": f"closed-loop games: {a.name} "
                                             f"(pedestrian) vs {b.name} (vehicle)",
-                                            "conditions": conditions, "seed": seed})
+                                            "conditions": conditions, "seed": seed,
+                                            "match": key})
                     _console(stderr=True).print(f"games: {d}")
             _console().print(table)
     except (ValueError, KeyError, FileNotFoundError) as exc:
         raise _fail(exc) from None
+    finally:
+        if hold is not None:
+            hold.release()
+
+
+def _humanai_dir_state(d: Path, rep) -> str | None:
+    """A note when ``d`` already holds this evaluation's report; ``None`` when new.
+
+    Raises:
+        typer.Exit: ``d`` holds another evaluation's report or another command's output
+            (nothing is overwritten).
+    """
+    import json
+
+    from harness.report.closedloop import to_json
+
+    known = {".lock", "report.md", "report.csv", "report.json", "report.html"}
+    present = {p.name for p in d.iterdir()} if d.is_dir() else set()
+    if present - known:
+        raise _fail(ValueError(f"{d} holds another command's output "
+                               f"({', '.join(sorted(present - known)[:3])}); choose another "
+                               "--out or delete it"))
+    if "report.json" not in present:
+        return None
+    try:
+        have = json.loads((d / "report.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        have = None
+    if have != json.loads(to_json(rep)):
+        raise _fail(ValueError(f"{d} holds the report of another evaluation; choose another "
+                               "--out or delete it"))
+    return f"{d}: complete: holds this evaluation's report already (unchanged)"
 
 
 def _default_out(kind: str, payload: str) -> Path:
@@ -210,6 +273,7 @@ def tournament(
     opts = _llm_opts(registry, templates, cassettes, record_mode, offline, outcome_model,
                      paper_threshold, max_cost)
     err = _console(stderr=True, quiet=quiet)
+    hold = DirLock(out, "tournament directory")  # games and reports: one writer
     try:
         with policy_context(names, opts) as (pols, predictor, _):
             names = [p.name for p in pols]
@@ -224,7 +288,7 @@ def tournament(
 
                 res = asyncio.run(run_tournament(cfg, pols, out, predictor=predictor,
                                                  on_pairing=on_pairing, backend=backend,
-                                                 address=address))
+                                                 address=address, log=err.print))
     except (ValueError, KeyError, FileNotFoundError, TournamentError, ImportError) as exc:
         raise _fail(exc) from None
     rep = build_report(
@@ -235,6 +299,7 @@ def tournament(
          "directory": str(out)},
         names, res.ped, res.veh, res.ped_score, res.veh_score, res.outcome)
     paths = write_reports(rep, out)
+    hold.release()
     _console().print(to_rich_table(rep))
     err.print("reports: " + ", ".join(paths))
 
@@ -288,6 +353,10 @@ def humanai(
              f"{n}: {res.participant_score[res.policy == n].mean():.2f}" for n in names)},
         names, ped, veh, ps, vs, outcome, tournament=False, baseline=base)
     out = out or _default_out("humanai", f"{names}|{seed}|{ds.content_hash()}")
-    paths = write_reports(rep, out)
+    with locked_dir(out, "humanai directory"):
+        note = _humanai_dir_state(out, rep)
+        if note:
+            err.print(note)
+        paths = write_reports(rep, out)
     _console().print(to_rich_table(rep))
     err.print("reports: " + ", ".join(paths))

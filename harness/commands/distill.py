@@ -21,6 +21,34 @@ def _fail(msg: str) -> None:
     raise typer.Exit(2)
 
 
+def _student_dir_state(out: Path, want: dict) -> str | None:
+    """A note when ``out`` already holds the student ``want`` describes (its data set, split
+    and training: ``want`` is a subset of ``metadata.json``); ``None`` when ``out`` is new.
+    Refuses (exit 2) a directory holding another student or another command's output."""
+    from harness.policies.student import METADATA_FILE
+
+    if not out.is_dir() or not [p for p in out.iterdir() if p.name != ".lock"]:
+        return None
+    try:
+        meta = json.loads((out / METADATA_FILE).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        meta = None
+    if not isinstance(meta, dict) or meta.get("kind") != "student":
+        _fail(f"{out} holds another command's output; choose another --out or delete it")
+    have = {k: meta.get(a, {}).get(b) if b else meta.get(a) for k, (a, b) in _STUDENT_KEYS.items()}
+    if have != want:
+        diff = ", ".join(f"{k} {have[k]!r} (asked {want[k]!r})" for k in want if have[k] != want[k])
+        _fail(f"{out} holds another student ({diff}); choose another --out or delete it")
+    return (f"{out}: complete: holds this student already (model "
+            f"{str(meta.get('hashes', {}).get('model', ''))[:12]}); nothing to train")
+
+
+#: What identifies a trained student: ``name -> (metadata key, sub-key)``.
+_STUDENT_KEYS = {"data": ("dataset", "path"), "decisions": ("dataset", "n_decisions"),
+                 "seed": ("split", "seed"), "val_frac": ("split", "val_frac"),
+                 "epochs": ("training", "epochs"), "weights": ("weights_dtype", None)}
+
+
 def _load_data(path: Path | None):
     from harness.data import DataFormatError, load_dataset
     from harness.openloop.session import ensure_default_data
@@ -109,13 +137,21 @@ def train(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from harness.distill import DistillDataError, load_distill_datasets, train_student
+    from harness.locks import DirLock
 
     console = Console()
+    hold = DirLock(out, "student directory")  # one writer, from the start
     try:
         ds = load_distill_datasets(datasets)
     except DistillDataError as exc:
         _fail(str(exc))
     ds.meta.setdefault("path", ", ".join(map(str, datasets)))
+    note = _student_dir_state(out, {"data": ds.meta["path"], "decisions": len(ds), "seed": seed,
+                                    "val_frac": val_frac, "epochs": epochs,
+                                    "weights": "float16" if half else "float32"})
+    if note:
+        console.print(note)
+        return
     console.print(f"{len(ds)} decisions of {len(set(ds.game_id.tolist()))} games"
                   f"{_synthetic_note(ds.synthetic)}; {epochs} epochs")
     with Progress(TextColumn("[bold]epoch"), BarColumn(), MofNCompleteColumn(),
@@ -130,6 +166,7 @@ def train(
         except DistillDataError as exc:
             _fail(str(exc))
     model.save(out, half=half)
+    hold.release()
     h = res.heldout
     console.print(f"wrote {out} (model {model.hash[:12]}) in {res.seconds:.0f} s")
     if h:

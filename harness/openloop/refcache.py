@@ -5,11 +5,11 @@ docs/decisions.md)."""
 
 from __future__ import annotations
 
-import contextlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from harness.locks import locked_dir
 from harness.types import DecisionRecord, KeyframeResult
 
 
@@ -95,7 +95,9 @@ class ReferenceCache:
         rl, dl = line_prefixes(results), line_prefixes(decisions)
         if rl is not None and dl is not None:  # the run directory's lines: no re-encoding
             line.update(line_format=LINE_FORMAT, result_lines=rl, decision_lines=dl)
-        with _locked(self._path(name).with_suffix(".lock")):  # runs (shards) side by side
+        # runs (shards) on one machine append side by side: the lock of harness/locks.py,
+        # blocking (a short critical section)
+        with locked_dir(self.dir, "reference cache", blocking=True):
             w = JsonlWriter(self._path(name))
             try:
                 w.write_many([line])
@@ -112,17 +114,3 @@ def _columns(cls: type[Any], names: list[str], rows: list[list[Any]]) -> list[An
         return [cls(*v) for v in rows]
     keep = [(i, n) for i, n in enumerate(names) if n in set(field_names(cls))]
     return [cls(**{n: v[i] for i, n in keep}) for v in rows]
-
-
-@contextlib.contextmanager
-def _locked(path: Path):
-    """An exclusive flock on ``path`` (runs on one machine share the reference cache)."""
-    import fcntl
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a") as fh:
-        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from harness.game import ACC, DEC, DEFAULT_CONFIG, HOLD, GameConfig
+from harness.locks import locked_dir
 from harness.paths import resources_dir
 from harness.policies.registry import PolicyContext, UnknownPolicy, register_kind
 from harness.policies.student_net import (
@@ -175,15 +176,16 @@ class StudentModel:
                 :func:`quantise_half` so that the stored metrics are those of what loads.
         """
         path = Path(path)
-        path.mkdir(parents=True, exist_ok=True)
         state = self.state_dict_numpy()
         dtype = np.float16 if half else np.float32
-        np.savez_compressed(path / WEIGHTS_FILE, **{k: v.astype(dtype) for k, v in state.items()})
-        self.scaler.save(path / SCALER_FILE)
         meta = dict(self.metadata)
         meta["weights_dtype"] = "float16" if half else "float32"
         meta.setdefault("hashes", {})["model"] = self.hash
-        (path / METADATA_FILE).write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
+        with locked_dir(path, "student directory"):  # one writer (harness/locks.py)
+            np.savez_compressed(path / WEIGHTS_FILE,
+                                **{k: v.astype(dtype) for k, v in state.items()})
+            self.scaler.save(path / SCALER_FILE)
+            (path / METADATA_FILE).write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
         self.metadata = meta
         self.path = path
         return path

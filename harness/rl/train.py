@@ -31,6 +31,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from harness.locks import holds_lock
 from harness.policies.registry import PolicyContext, UnknownPolicy, resolve, resolve_all
 from harness.policies.rl import STUDENTS_DIR, read_student, student_dir, weights_hash
 from harness.policies.student_net import N_SCALED, MinMaxScaler
@@ -271,6 +272,7 @@ def make_env(cfg: TrainConfig, om):
                      v_mean=om.v_mean)
 
 
+@holds_lock("out", "RL training directory")  # one writer: concurrent runs duplicate updates
 def train_agent(cfg: TrainConfig, out: Path,
                 on_update: Callable[[dict], None] | None = None,
                 log: Callable[[str], None] = print) -> Path:
@@ -287,6 +289,7 @@ def train_agent(cfg: TrainConfig, out: Path,
 
     Raises:
         ValueError: ``out`` holds another run, or bad arguments (one-line messages).
+        DirectoryLocked: another process is writing ``out``.
     """
     import torch
 
