@@ -15,7 +15,9 @@ OK = 0
 FAILED = 1
 #: Usage or invalid input: an unknown command, option, model, strategy, template or policy; an
 #: option out of range; a file or directory that is missing or unreadable; a data set, registry,
-#: template or configuration that does not validate. Nothing was run (or nothing was lost).
+#: template or configuration that does not validate; an output directory another harness
+#: process is writing (:class:`harness.locks.DirectoryLocked`) or that holds another command's
+#: or configuration's output. Nothing was run (or nothing was lost).
 USAGE = 2
 #: ``--max-cost`` stopped the live calls; the results so far are kept (run again to resume).
 BUDGET = 3
