@@ -132,6 +132,11 @@ def train(
             console.print(f"interrupted: rerun the same command to resume from the last "
                           f"checkpoint in {out / 'checkpoints'}")
             raise typer.Exit(exitcodes.INTERRUPTED) from None
+    _print_trained(out, console)
+
+
+def _print_trained(out: Path, console) -> None:
+    """One line: the trained agent and its last 50 updates' metrics."""
     meta = json.loads((out / "metadata.json").read_text())
     fm = meta["final_metrics_last_50_updates"]
 

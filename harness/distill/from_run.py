@@ -74,6 +74,47 @@ def _bundle(dataset: Dataset, config: GameConfig, cadence: Cadence) -> OpenLoopD
                                 cadence=cadence)
 
 
+def _check_data(run_dir: Path, dataset: Dataset) -> tuple[str, dict[str, Any]]:
+    """``(the data set's content hash, the run's manifest)``; refuses a data set other than
+    the run's (its manifest's ``data_hash``)."""
+    want, manifest = run_data_hash(run_dir)
+    have = dataset.content_hash()
+    if want and want != have:
+        name = (manifest.get("data") or {}).get("name", "?")
+        raise DistillDataError(
+            f"{run_dir / 'manifest.json'}: the run was played on data {want[:12]} ({name}); "
+            f"the data given ({dataset.name}) hashes to {have[:12]}: pass --data with the run's "
+            f"data set")
+    return have, manifest
+
+
+def _agent_records(run_dir: Path, agent: str, results: Sequence[KeyframeResult],
+                   decisions: Sequence[DecisionRecord]
+                   ) -> tuple[list[DecisionRecord], list[DecisionRecord], list[dict[str, Any]]]:
+    """``(the agent's decisions, those at keyframes with a result, those keyframes)``; each
+    decision once (a run resumed over a partly written chunk may repeat one)."""
+    first: dict[tuple[str, int], DecisionRecord] = {}
+    for d in decisions:
+        if d.agent == agent:
+            first.setdefault((d.keyframe_id, int(d.decision_index)), d)
+    mine = list(first.values())
+    if not mine:
+        targeted = sorted({d.agent for d in decisions if d.target_speed is not None})
+        raise DistillDataError(f"{run_dir}: no decisions of agent {agent!r}; agents with target "
+                               f"speeds in this run: {', '.join(targeted) or 'none'}")
+    kfs = {}
+    for r in results:
+        if r.agent == agent:
+            kfs[r.keyframe_id] = {"game_id": r.game_id, "frame": r.frame, "role": r.role,
+                                  "kind": r.kind, "keyframe_id": r.keyframe_id}
+    rows = [d for d in mine if d.keyframe_id in kfs]
+    if len(rows) < len(mine):
+        missing = sorted({d.keyframe_id for d in mine} - set(kfs))
+        raise DistillDataError(f"{run_dir}: decisions of {agent!r} at keyframes with no result "
+                               f"(e.g. {missing[0]}): results.jsonl and decisions.jsonl disagree")
+    return mine, rows, list(kfs.values())
+
+
 def dataset_from_run(run_dir: str | Path, run: tuple[Sequence[KeyframeResult],
                                                      Sequence[DecisionRecord], Mapping[str, Any]],
                      agent: str, dataset: Dataset, *, config: GameConfig = DEFAULT_CONFIG
@@ -93,35 +134,9 @@ def dataset_from_run(run_dir: str | Path, run: tuple[Sequence[KeyframeResult],
             decision with a target speed, or a log that does not replay on this data.
     """
     run_dir = Path(run_dir)
-    want, manifest = run_data_hash(run_dir)
-    have = dataset.content_hash()
-    if want and want != have:
-        name = (manifest.get("data") or {}).get("name", "?")
-        raise DistillDataError(
-            f"{run_dir / 'manifest.json'}: the run was played on data {want[:12]} ({name}); "
-            f"the data given ({dataset.name}) hashes to {have[:12]}: pass --data with the run's "
-            f"data set")
+    have, manifest = _check_data(run_dir, dataset)
     results, decisions, info = run
-    first: dict[tuple[str, int], DecisionRecord] = {}
-    for d in decisions:  # a run resumed over a partly written chunk may repeat a decision
-        if d.agent == agent:
-            first.setdefault((d.keyframe_id, int(d.decision_index)), d)
-    mine = list(first.values())
-    if not mine:
-        targeted = sorted({d.agent for d in decisions if d.target_speed is not None})
-        raise DistillDataError(f"{run_dir}: no decisions of agent {agent!r}; agents with target "
-                               f"speeds in this run: {', '.join(targeted) or 'none'}")
-    kfs = {}
-    for r in results:
-        if r.agent == agent:
-            kfs[r.keyframe_id] = {"game_id": r.game_id, "frame": r.frame, "role": r.role,
-                                  "kind": r.kind, "keyframe_id": r.keyframe_id}
-    rows = [d for d in mine if d.keyframe_id in kfs]
-    if len(rows) < len(mine):
-        missing = sorted({d.keyframe_id for d in mine} - set(kfs))
-        raise DistillDataError(f"{run_dir}: decisions of {agent!r} at keyframes with no result "
-                               f"(e.g. {missing[0]}): results.jsonl and decisions.jsonl disagree")
-    keyframes = list(kfs.values())
+    mine, rows, keyframes = _agent_records(run_dir, agent, results, decisions)
     try:
         batch = keyframe_batch(keyframes, dataset.index_of)
     except KeyError as exc:

@@ -262,6 +262,55 @@ class HumanProxyPlayers:
         cleared = pos >= self.clear
         return t_c, t_in, t_out, cleared
 
+    def _perceive(self, pos_now: np.ndarray, vel_now: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Delayed perception: slot r sees both agents as they were ``delay_r`` frames ago.
+
+        Returns:
+            ``(own_pos, own_vel, opp_pos, opp_vel)``, (2, N) each.
+        """
+        self._hist.append(np.stack([pos_now, vel_now]))
+        if len(self._hist) > self.max_delay + 1:
+            self._hist.pop(0)
+        h = np.stack(self._hist)  # (K, 2 [pos, vel], 2 [agent], N)
+        k = h.shape[0]
+        idx = np.clip(k - 1 - self.delay, 0, k - 1)  # (2, N)
+        ar = np.arange(self.n)
+        own_pos = np.stack([h[idx[0], 0, 0, ar], h[idx[1], 0, 1, ar]])
+        own_vel = np.stack([h[idx[0], 1, 0, ar], h[idx[1], 1, 1, ar]])
+        opp_pos = np.stack([h[idx[0], 0, 1, ar], h[idx[1], 0, 0, ar]])
+        opp_vel = np.stack([h[idx[0], 1, 1, ar], h[idx[1], 1, 0, ar]])
+        return own_pos, own_vel, opp_pos, opp_vel
+
+    def _press(self, v_des: np.ndarray, v_own: np.ndarray) -> np.ndarray:
+        """Burst key presses toward the desired speed: (2, N) actions of this frame."""
+        n = self.n
+        err = v_des - v_own
+        band = self.tr["deadband"] * self.v_max
+        want = np.where(err > band, 1, np.where(err < -band, -1, 0)).astype(np.int8)
+        at_limit = ((want == 1) & (v_own >= self.v_max - 1e-9)) | (
+            (want == -1) & (v_own <= self.v_min + 1e-9))
+        want = np.where(at_limit, 0, want)
+        pressing = self.press_left > 0
+        # a press stops early when the desired speed is reached or the direction flips
+        stop = pressing & (want != self.press_dir)
+        end_gap = np.maximum(np.rint(self.tr["gap_frames"]
+                                     * self.rng.uniform(0.5, 1.5, (2, n))), 1).astype(np.int64)
+        self.gap_left = np.where(stop, end_gap, self.gap_left)
+        self.press_left = np.where(stop, 0, self.press_left)
+        pressing &= ~stop
+        start = ~pressing & (self.gap_left <= 0) & (want != 0)
+        length = np.maximum(np.rint(self.tr["press_frames"]
+                                    * self.rng.uniform(0.5, 1.5, (2, n))), 1).astype(np.int64)
+        self.press_dir = np.where(start, want, self.press_dir).astype(np.int8)
+        self.press_left = np.where(start, length, self.press_left)
+        active = self.press_left > 0
+        action = np.where(active, self.press_dir, HOLD).astype(np.int8)
+        self.press_left = np.where(active, self.press_left - 1, self.press_left)
+        finished = active & (self.press_left == 0)
+        self.gap_left = np.where(finished, end_gap, np.maximum(self.gap_left - (~active), 0))
+        return action
+
     # -- one frame -------------------------------------------------------------------------
 
     def act(self, frame: int, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -274,18 +323,7 @@ class HumanProxyPlayers:
         dist = self.dist
         pos_now = np.stack([state[:, 0], state[:, 2]])
         vel_now = np.stack([state[:, 1], state[:, 3]])
-        self._hist.append(np.stack([pos_now, vel_now]))
-        if len(self._hist) > self.max_delay + 1:
-            self._hist.pop(0)
-        # delayed perception: slot r sees both agents as they were ``delay_r`` frames ago
-        h = np.stack(self._hist)  # (K, 2 [pos, vel], 2 [agent], N)
-        k = h.shape[0]
-        idx = np.clip(k - 1 - self.delay, 0, k - 1)  # (2, N)
-        ar = np.arange(n)
-        own_pos = np.stack([h[idx[0], 0, 0, ar], h[idx[1], 0, 1, ar]])
-        own_vel = np.stack([h[idx[0], 1, 0, ar], h[idx[1], 1, 1, ar]])
-        opp_pos = np.stack([h[idx[0], 0, 1, ar], h[idx[1], 0, 0, ar]])
-        opp_vel = np.stack([h[idx[0], 1, 1, ar], h[idx[1], 1, 0, ar]])
+        own_pos, own_vel, opp_pos, opp_vel = self._perceive(pos_now, vel_now)
         opp_clear = self.clear[::-1]
 
         sc, s_in, s_out, s_cleared = self._windows(own_pos, own_vel)
@@ -344,32 +382,7 @@ class HumanProxyPlayers:
         v_des = np.where(self.intent == 1, self.v_max,
                          np.where(self.intent == -1, v_yield, v_own))
         self.v_des = v_des
-
-        # burst key presses
-        err = v_des - v_own
-        band = self.tr["deadband"] * self.v_max
-        want = np.where(err > band, 1, np.where(err < -band, -1, 0)).astype(np.int8)
-        at_limit = ((want == 1) & (v_own >= self.v_max - 1e-9)) | (
-            (want == -1) & (v_own <= self.v_min + 1e-9))
-        want = np.where(at_limit, 0, want)
-        pressing = self.press_left > 0
-        # a press stops early when the desired speed is reached or the direction flips
-        stop = pressing & (want != self.press_dir)
-        end_gap = np.maximum(np.rint(self.tr["gap_frames"]
-                                     * self.rng.uniform(0.5, 1.5, (2, n))), 1).astype(np.int64)
-        self.gap_left = np.where(stop, end_gap, self.gap_left)
-        self.press_left = np.where(stop, 0, self.press_left)
-        pressing &= ~stop
-        start = ~pressing & (self.gap_left <= 0) & (want != 0)
-        length = np.maximum(np.rint(self.tr["press_frames"]
-                                    * self.rng.uniform(0.5, 1.5, (2, n))), 1).astype(np.int64)
-        self.press_dir = np.where(start, want, self.press_dir).astype(np.int8)
-        self.press_left = np.where(start, length, self.press_left)
-        active = self.press_left > 0
-        action = np.where(active, self.press_dir, HOLD).astype(np.int8)
-        self.press_left = np.where(active, self.press_left - 1, self.press_left)
-        finished = active & (self.press_left == 0)
-        self.gap_left = np.where(finished, end_gap, np.maximum(self.gap_left - (~active), 0))
+        action = self._press(v_des, v_own)
         return action[0], action[1]
 
 

@@ -234,6 +234,24 @@ def population_traits(seed: int | None = 0, n_groups: int = N_GROUPS,
     return pids, traits
 
 
+def _game_meta(sch: Schedule, n_groups: int, pos_lv: np.ndarray, spd_lv: np.ndarray,
+               ped_player: np.ndarray, veh_player: np.ndarray, opponent: str,
+               extra: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The games.csv metadata columns of one data set of the schedule (in this order)."""
+    d = {
+        "position_condition": pos_lv, "speed_condition": spd_lv,
+        "orientation": np.array(ORIENTATIONS, dtype=object)[sch.orientation],
+        "ped_player": ped_player, "veh_player": veh_player,
+        "trial": sch.trial.astype(str).astype(object),
+        "group": np.array([f"{g:02d}" for g in sch.group], dtype=object),
+        "cohort": np.array([cohort_of_group(g, n_groups) for g in sch.group], dtype=object),
+        "pairing": (sch.pairing + 1).astype(str).astype(object),
+        "opponent": np.full(len(sch.group), opponent, dtype=object),
+    }
+    d.update(extra)
+    return d
+
+
 def generate_population(seed: int | None = 0, n_groups: int = N_GROUPS,
                         dist: TraitDistribution = DEFAULT_TRAITS,
                         robot_params: RobotParams = DEFAULT_ROBOT,
@@ -286,23 +304,13 @@ def generate_population(seed: int | None = 0, n_groups: int = N_GROUPS,
     info = {"generator": GENERATOR_VERSION, "seed": seed, "n_groups": n_groups,
             "description": "synthetic human-proxy population (docs/population.md); "
                            "NOT the paper's data"}
-    orient = np.array(ORIENTATIONS, dtype=object)[sch.orientation]
     gtag = np.array([f"g{g:02d}-t{t:03d}" for g, t in zip(sch.group, sch.trial, strict=True)],
                     dtype=object)
     robot_names = np.array([robot_player_id(k) for k in ROBOT_TYPES], dtype=object)
 
     def meta(ped_player, veh_player, opponent, extra):
-        d = {
-            "position_condition": pos_lv, "speed_condition": spd_lv, "orientation": orient,
-            "ped_player": ped_player, "veh_player": veh_player,
-            "trial": sch.trial.astype(str).astype(object),
-            "group": np.array([f"{g:02d}" for g in sch.group], dtype=object),
-            "cohort": np.array([cohort_of_group(g, n_groups) for g in sch.group], dtype=object),
-            "pairing": (sch.pairing + 1).astype(str).astype(object),
-            "opponent": np.full(m, opponent, dtype=object),
-        }
-        d.update(extra)
-        return d
+        return _game_meta(sch, n_groups, pos_lv, spd_lv, ped_player, veh_player, opponent,
+                          extra)
 
     sl_hh, sl_hr = slice(0, m), slice(m, 2 * m)
 

@@ -68,6 +68,111 @@ def _caption(lb: Leaderboard) -> str:
     return lb.dataset_line + (f" — {lb.disclaimer}" if lb.disclaimer else "")
 
 
+def _marks(rows: list[LeaderboardRow]) -> dict[tuple[str, str], str]:
+    """``(agent, metric) -> significance mark`` of the rows (Fig. 2's stars)."""
+    marks: dict[tuple[str, str], str] = {}
+    for r in rows:
+        marks[(r.agent, "collision_probability")] = r.p_c_mark
+        marks[(r.agent, "first_passage_probability")] = r.p_f_mark
+    return marks
+
+
+def _fig2_section(lb: Leaderboard, figures: bool, cap: str) -> list[str]:
+    """Fig. 2 panels: per model, and the reference agents."""
+    parts: list[str] = []
+    if not (figures and lb.baseline in lb.scores):
+        return parts
+    # rows without scores (a skipped model: no key, no cassette) have no figure
+    models = sorted({r.model for r in lb.rows if r.model is not None and r.agent in lb.scores})
+    parts.append("<h2>Open-loop performance vs the human baseline (Fig. 2)</h2>")
+    for model in models:
+        agents = sorted((r for r in lb.rows if r.model == model and r.agent in lb.scores),
+                        key=lambda r: strategy_sort_key(r.strategy))
+        conds = [(lb.baseline, label(None, lb.baseline), lb.scores[lb.baseline])]
+        conds += [(r.agent, label(r.strategy, r.agent), lb.scores[r.agent]) for r in agents]
+        parts.append(_img(fig2_panel(model, conds, _marks(agents), cap),
+                          f"Fig. 2 panel {model}"))
+    refs = [r for r in lb.rows
+            if r.model is None and r.agent != lb.baseline and r.agent in lb.scores]
+    if refs:
+        conds = [(lb.baseline, label(None, lb.baseline), lb.scores[lb.baseline])]
+        conds += [(r.agent, r.agent, lb.scores[r.agent]) for r in refs]
+        parts.append(_img(fig2_panel("reference agents", conds, _marks(refs), cap),
+                          "reference agents"))
+    return parts
+
+
+def _ablation_section(lb: Leaderboard, figures: bool, cap: str) -> list[str]:
+    """Fig. 5a panels and the ablation tests per model."""
+    parts: list[str] = []
+    if not lb.ablation:
+        return parts
+    parts.append("<h2>Ablation of the three principles (Fig. 5a)</h2>")
+    for model, comps in lb.ablation.items():
+        agents = {r.strategy: r for r in lb.rows if r.model == model}
+        present = [s for s in ABLATION_ORDER if s in agents]
+        if figures and len(present) >= 2:
+            conds = [(s, ABLATION_LABELS[s], lb.scores[agents[s].agent]) for s in present]
+            strat_of = {agents[s].agent: s for s in present}
+            edges = [
+                (ABLATION_LABELS[strat_of[c.reference]], ABLATION_LABELS[strat_of[c.condition]],
+                 c.metric, c.stars + c.arrow)
+                for c in comps
+            ]
+            parts.append(_img(ablation_panel(model, conds, edges, cap), f"Fig. 5a {model}"))
+        trs = "".join(
+            f"<tr><td>{html.escape(c.reference)} → {html.escape(c.condition)}</td>"
+            f"<td>{html.escape(c.metric)}</td><td class=num>{c.diff:+.4f}</td>"
+            f"<td class=num>{c.p_adjusted:.4g}</td>"
+            f"<td class=num>{html.escape(c.stars + c.arrow)}</td><td class=num>{c.n}</td></tr>"
+            for c in comps
+        )
+        parts.append(
+            f"<h3>{html.escape(model)}</h3><table><thead><tr><th>left → right</th>"
+            "<th>metric</th><th>Δ (right − left)</th><th>P</th><th>mark</th><th>n</th></tr>"
+            f"</thead><tbody>{trs}</tbody></table>"
+        )
+    return parts
+
+
+def _transitions_section(lb: Leaderboard, figures: bool, cap: str) -> list[str]:
+    """Fig. S9: the human -> agent action correspondence."""
+    parts: list[str] = []
+    if not lb.transitions:
+        return parts
+    by_agent: dict[str, LeaderboardRow] = {r.agent: r for r in lb.rows}
+    parts.append("<h2>Human → agent action correspondence (Fig. S9)</h2>")
+    parts.append('<p class="meta">At each keyframe: the recorded human\'s decision (rows) '
+                 "and the agent's decision in the same state (columns), row percentages; "
+                 "under each column the agent's share of that action (Supp. Note 4).</p>")
+    if lb.human_shares:
+        hs = ", ".join(
+            f"{k.capitalize()} {100 * v:.1f}%" for k, v in lb.human_shares.items()
+            if v is not None and not np.isnan(v)
+        )
+        parts.append(f'<p class="meta">Human decisions at the keyframes (the balanced '
+                     f"reference): {hs}</p>")
+    groups: dict[str, list[tuple[str, Any]]] = {}
+    for agent, tm in lb.transitions.items():
+        r = by_agent.get(agent)
+        key = r.model if r is not None and r.model is not None else "reference agents"
+        lab = label(r.strategy, agent) if r is not None else agent
+        groups.setdefault(key, []).append(
+            (lab, tm, strategy_sort_key(r.strategy if r else None)))
+    for key in sorted(groups):
+        panels = sorted(groups[key], key=lambda t: t[2])
+        if figures:
+            parts.append(_img(
+                transition_panel(key, [(lab, tm.proportions, tm.counts)
+                                       for lab, tm, _ in panels], cap),
+                f"Fig. S9 {key}"))
+        else:
+            for lab, tm, _ in panels:
+                parts.append(f"<p>{html.escape(key)} {html.escape(lab)}: "
+                             f"{html.escape(str(np.round(tm.proportions, 3).tolist()))}</p>")
+    return parts
+
+
 def to_html(lb: Leaderboard, sort: str | None = None, figures: bool = True,
             viewer_url: str | None = None) -> str:
     """Render the report.
@@ -107,91 +212,9 @@ def to_html(lb: Leaderboard, sort: str | None = None, figures: bool = True,
         parts.append(f'<p class="meta">{link}</p>')
     parts += ["<h2>Leaderboard</h2>", _table(lb, rows, viewer_url)]
 
-    by_agent: dict[str, LeaderboardRow] = {r.agent: r for r in lb.rows}
-    # rows without scores (a skipped model: no key, no cassette) have no figure
-    models = sorted({r.model for r in lb.rows if r.model is not None and r.agent in lb.scores})
     cap = _caption(lb)
-    if figures and lb.baseline in lb.scores:
-        parts.append("<h2>Open-loop performance vs the human baseline (Fig. 2)</h2>")
-        for model in models:
-            agents = sorted((r for r in lb.rows if r.model == model and r.agent in lb.scores),
-                            key=lambda r: strategy_sort_key(r.strategy))
-            conds = [(lb.baseline, label(None, lb.baseline), lb.scores[lb.baseline])]
-            conds += [(r.agent, label(r.strategy, r.agent), lb.scores[r.agent]) for r in agents]
-            marks: dict[tuple[str, str], str] = {}
-            for r in agents:
-                marks[(r.agent, "collision_probability")] = r.p_c_mark
-                marks[(r.agent, "first_passage_probability")] = r.p_f_mark
-            parts.append(_img(fig2_panel(model, conds, marks, cap), f"Fig. 2 panel {model}"))
-        refs = [r for r in lb.rows
-                if r.model is None and r.agent != lb.baseline and r.agent in lb.scores]
-        if refs:
-            conds = [(lb.baseline, label(None, lb.baseline), lb.scores[lb.baseline])]
-            conds += [(r.agent, r.agent, lb.scores[r.agent]) for r in refs]
-            marks = {}
-            for r in refs:
-                marks[(r.agent, "collision_probability")] = r.p_c_mark
-                marks[(r.agent, "first_passage_probability")] = r.p_f_mark
-            parts.append(_img(fig2_panel("reference agents", conds, marks, cap),
-                              "reference agents"))
-
-    if lb.ablation:
-        parts.append("<h2>Ablation of the three principles (Fig. 5a)</h2>")
-        for model, comps in lb.ablation.items():
-            agents = {r.strategy: r for r in lb.rows if r.model == model}
-            present = [s for s in ABLATION_ORDER if s in agents]
-            if figures and len(present) >= 2:
-                conds = [(s, ABLATION_LABELS[s], lb.scores[agents[s].agent]) for s in present]
-                strat_of = {agents[s].agent: s for s in present}
-                edges = [
-                    (ABLATION_LABELS[strat_of[c.reference]], ABLATION_LABELS[strat_of[c.condition]],
-                     c.metric, c.stars + c.arrow)
-                    for c in comps
-                ]
-                parts.append(_img(ablation_panel(model, conds, edges, cap), f"Fig. 5a {model}"))
-            trs = "".join(
-                f"<tr><td>{html.escape(c.reference)} → {html.escape(c.condition)}</td>"
-                f"<td>{html.escape(c.metric)}</td><td class=num>{c.diff:+.4f}</td>"
-                f"<td class=num>{c.p_adjusted:.4g}</td>"
-                f"<td class=num>{html.escape(c.stars + c.arrow)}</td><td class=num>{c.n}</td></tr>"
-                for c in comps
-            )
-            parts.append(
-                f"<h3>{html.escape(model)}</h3><table><thead><tr><th>left → right</th>"
-                "<th>metric</th><th>Δ (right − left)</th><th>P</th><th>mark</th><th>n</th></tr>"
-                f"</thead><tbody>{trs}</tbody></table>"
-            )
-
-    if lb.transitions:
-        parts.append("<h2>Human → agent action correspondence (Fig. S9)</h2>")
-        parts.append('<p class="meta">At each keyframe: the recorded human\'s decision (rows) '
-                     "and the agent's decision in the same state (columns), row percentages; "
-                     "under each column the agent's share of that action (Supp. Note 4).</p>")
-        if lb.human_shares:
-            hs = ", ".join(
-                f"{k.capitalize()} {100 * v:.1f}%" for k, v in lb.human_shares.items()
-                if v is not None and not np.isnan(v)
-            )
-            parts.append(f'<p class="meta">Human decisions at the keyframes (the balanced '
-                         f"reference): {hs}</p>")
-        groups: dict[str, list[tuple[str, Any]]] = {}
-        for agent, tm in lb.transitions.items():
-            r = by_agent.get(agent)
-            key = r.model if r is not None and r.model is not None else "reference agents"
-            lab = label(r.strategy, agent) if r is not None else agent
-            groups.setdefault(key, []).append(
-                (lab, tm, strategy_sort_key(r.strategy if r else None)))
-        for key in sorted(groups):
-            panels = sorted(groups[key], key=lambda t: t[2])
-            if figures:
-                parts.append(_img(
-                    transition_panel(key, [(lab, tm.proportions, tm.counts)
-                                           for lab, tm, _ in panels], cap),
-                    f"Fig. S9 {key}"))
-            else:
-                for lab, tm, _ in panels:
-                    parts.append(f"<p>{html.escape(key)} {html.escape(lab)}: "
-                                 f"{html.escape(str(np.round(tm.proportions, 3).tolist()))}</p>")
-
+    parts += _fig2_section(lb, figures, cap)
+    parts += _ablation_section(lb, figures, cap)
+    parts += _transitions_section(lb, figures, cap)
     parts.append(f'<p class="meta">{html.escape(cap)}</p></body></html>')
     return "\n".join(parts)

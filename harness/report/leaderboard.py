@@ -310,20 +310,108 @@ def _human_shares(
     return human_action_shares(seen.values())
 
 
-def build_leaderboard(
-    results: Iterable[KeyframeResult],
-    decisions: Iterable[DecisionRecord] = (),
-    *,
-    run_info: RunInfo | None = None,
-    baseline: str = "human",
-    seed: int = 0,
-    n_resamples: int = N_RESAMPLES,
-    n_boot: int | None = None,
-    holm: bool = False,
-    paired: bool = True,
-    ablation: bool = True,
-    include_incomplete: bool = False,
-) -> Leaderboard:
+def _baseline_tests(by_agent: dict[str, dict[str, KeyframeResult]], baseline: str,
+                    tested: list[str], holm: bool, **test: Any
+                    ) -> dict[tuple[str, str], Comparison]:
+    """``(agent, metric) -> test against the baseline`` (Fig. 2), Holm-corrected over the
+    family of every (agent, metric) when asked."""
+    base = by_agent[baseline]
+    comps = [c for a in tested for m in METRICS
+             if (c := compare_scores(by_agent[a], base, m, condition_name=a,
+                                     reference_name=baseline, **test)) is not None]
+    if holm:
+        comps = apply_holm(comps)
+    return {(c.condition, c.metric): c for c in comps}
+
+
+def _metric_fields(vals: dict[str, np.ndarray], n: int, comps: list[Comparison | None],
+                   paired: bool, n_boot: int, rng: np.random.Generator
+                   ) -> tuple[dict[str, Any], int | None]:
+    """A row's p̄C / p̄F columns (mean, CI, the test against the baseline) and its paired n."""
+    fields_: dict[str, Any] = {}
+    n_paired = None
+    for m, key, c in zip(METRICS, ("p_c", "p_f"), comps, strict=True):
+        if c is not None and c.test.paired and c.n == n:
+            ci = c.test.ci_x
+        else:
+            ci = bootstrap_ci(vals[m], n_boot=n_boot, seed=rng)
+        fields_[key] = float(vals[m].mean())
+        fields_[f"{key}_ci_low"], fields_[f"{key}_ci_high"] = _f(ci[0]), _f(ci[1])
+        if c is None:
+            for s in ("diff", "diff_ci_low", "diff_ci_high", "p", "effect"):
+                fields_[f"{key}_{s}"] = None
+            fields_[f"{key}_mark"] = ""
+            continue
+        n_paired = c.n if paired else None
+        fields_.update({f"{key}_diff": c.diff, f"{key}_diff_ci_low": _f(c.test.ci_low),
+                        f"{key}_diff_ci_high": _f(c.test.ci_high), f"{key}_p": c.p_adjusted,
+                        f"{key}_effect": _f(c.test.effect_size),
+                        f"{key}_mark": c.stars + c.arrow})
+    return fields_, n_paired
+
+
+def _usage_fields(ds: Sequence[DecisionRecord]) -> dict[str, Any]:
+    """Calls, tokens, cost and latency of an LLM agent's decisions (``None`` without any)."""
+    if not ds:
+        return dict(calls=None, tokens=None, cost_usd=None, latency_p50_s=None,
+                    latency_p95_s=None)
+    u = usage_summary(ds)
+    return dict(calls=u.calls, tokens=u.tokens, cost_usd=u.cost_usd,
+                latency_p50_s=_f(u.latency_p50_s), latency_p95_s=_f(u.latency_p95_s))
+
+
+def _decision_fields(ds: Sequence[DecisionRecord], no_decisions: dict[str, Any]
+                     ) -> dict[str, Any]:
+    """A row's action shares (Fig. S9's right nodes: the keyframe decisions; ``no_decisions``
+    without any), decision count and violation rate (every decision)."""
+    kds = keyframe_decisions(ds)
+    sh = action_shares(kds) if kds else no_decisions
+    return dict(acc=_f(sh["acc"]), con=_f(sh["con"]), dec=_f(sh["dec"]), n_decisions=len(ds),
+                violation_rate=violation_rate(ds) if ds else None)
+
+
+def _status(n: int, planned: int | None, incomplete: bool, include_incomplete: bool) -> str:
+    """A row's status: incomplete (tested or not)."""
+    if not incomplete:
+        return ""
+    return f"incomplete ({n} of {planned} keyframes)" + ("" if include_incomplete
+                                                          else ": not tested")
+
+
+def _agent_row(per: dict[str, KeyframeResult], ds: Sequence[DecisionRecord],
+               no_decisions: dict[str, Any], status: str, **columns: Any) -> LeaderboardRow:
+    """An agent's row from its results, decisions and the score ``columns``; failed decisions
+    (provider errors) are counted and added to ``status``."""
+    first = next(iter(per.values()))
+    n_failed = sum(1 for d in ds if d.violation == "provider_error")
+    if n_failed:
+        status = (status + "; " if status else "") + f"{n_failed} failed decisions"
+    return LeaderboardRow(
+        rank=0, agent=first.agent, model=first.model, strategy=first.strategy,
+        n_keyframes=len(per), **columns, **_decision_fields(ds, no_decisions),
+        **_usage_fields(ds if first.model is not None else []), failed_decisions=n_failed,
+        status=status)
+
+
+def _skipped_row(model: str, why: str, planned: int | None) -> LeaderboardRow:
+    """The row of a model the run skipped (no key, no cassette): no scores, the reason."""
+    nan = float("nan")
+    none = {f"{k}_{s}": None for k in ("p_c", "p_f")
+            for s in ("diff", "diff_ci_low", "diff_ci_high", "p", "effect")}
+    return LeaderboardRow(
+        rank=0, agent=model, model=model, strategy=None, n_keyframes=0, n_paired=None,
+        p_c=nan, p_c_ci_low=nan, p_c_ci_high=nan, p_c_mark="", p_f=nan, p_f_ci_low=nan,
+        p_f_ci_high=nan, p_f_mark="", **none, acc=None, con=None, dec=None, n_decisions=0,
+        violation_rate=None, **_usage_fields([]), n_planned=planned, complete=False,
+        status=f"skipped: {why}")
+
+
+def build_leaderboard(results: Iterable[KeyframeResult],
+                      decisions: Iterable[DecisionRecord] = (), *,
+                      run_info: RunInfo | None = None, baseline: str = "human", seed: int = 0,
+                      n_resamples: int = N_RESAMPLES, n_boot: int | None = None,
+                      holm: bool = False, paired: bool = True, ablation: bool = True,
+                      include_incomplete: bool = False) -> Leaderboard:
     """Build the ranked leaderboard of an open-loop run (Fig. 2 / Fig. 5a / Fig. S9).
 
     Args:
@@ -359,114 +447,38 @@ def build_leaderboard(
     info: RunInfo = dict(run_info or {})  # type: ignore[assignment]
     info.setdefault("n_keyframes", len({r.keyframe_id for r in res}))
     dec_by_agent = group_by_agent(decs)
-    base = by_agent[baseline]
     hum_shares = _human_shares(decs, baseline, dec_by_agent) if decs else {}
 
     planned = info.get("n_planned")
     incomplete = {a for a, per in by_agent.items()
                   if planned is not None and len(per) < planned and a != baseline}
-    comps: list[Comparison] = []
-    for agent in sorted(by_agent):
-        if agent == baseline or (agent in incomplete and not include_incomplete):
-            continue
-        for m in METRICS:
-            c = compare_scores(
-                by_agent[agent], base, m, condition_name=agent, reference_name=baseline,
-                paired=paired, n_resamples=n_resamples, seed=seed, n_boot=n_boot,
-            )
-            if c is not None:
-                comps.append(c)
-    if holm:
-        comps = apply_holm(comps)
-    comp_of = {(c.condition, c.metric): c for c in comps}
+    tested = [a for a in sorted(by_agent) if a != baseline
+              and (a not in incomplete or include_incomplete)]
+    comp_of = _baseline_tests(by_agent, baseline, tested, holm, paired=paired,
+                              n_resamples=n_resamples, seed=seed, n_boot=n_boot)
 
     nb = N_BOOT if n_boot is None else n_boot
     rows: list[LeaderboardRow] = []
     scores: dict[str, dict[str, np.ndarray]] = {}
+    no_shares = {"acc": None, "con": None, "dec": None}
     for agent, per in sorted(by_agent.items()):
-        first = next(iter(per.values()))
-        vals = {m: np.array([getattr(r, m) for r in per.values()]) for m in METRICS}
-        scores[agent] = vals
-        fields_: dict[str, Any] = {}
-        n_paired = None
-        for m, key in zip(METRICS, ("p_c", "p_f"), strict=True):
-            c = comp_of.get((agent, m))
-            mean = float(vals[m].mean())
-            if c is not None and c.test.paired and c.n == len(per):
-                ci = c.test.ci_x
-            else:
-                ci = bootstrap_ci(vals[m], n_boot=nb, seed=np.random.default_rng([seed, len(rows)]))
-            fields_[key] = mean
-            fields_[f"{key}_ci_low"], fields_[f"{key}_ci_high"] = _f(ci[0]), _f(ci[1])
-            if c is None:
-                for s in ("diff", "diff_ci_low", "diff_ci_high", "p", "effect"):
-                    fields_[f"{key}_{s}"] = None
-                fields_[f"{key}_mark"] = ""
-            else:
-                n_paired = c.n if paired else None
-                fields_[f"{key}_diff"] = c.diff
-                fields_[f"{key}_diff_ci_low"] = _f(c.test.ci_low)
-                fields_[f"{key}_diff_ci_high"] = _f(c.test.ci_high)
-                fields_[f"{key}_p"] = c.p_adjusted
-                fields_[f"{key}_effect"] = _f(c.test.effect_size)
-                fields_[f"{key}_mark"] = c.stars + c.arrow
-        ds = dec_by_agent.get(agent, [])
-        kds = keyframe_decisions(ds)
-        vr: float | None = violation_rate(ds) if ds else None  # every decision
-        if kds:
-            sh = action_shares(kds)  # Fig. S9's right nodes: the keyframe decisions
-        elif agent == baseline and decs:
-            sh = hum_shares
-        else:
-            sh = {"acc": None, "con": None, "dec": None}
-        if first.model is not None and ds:
-            u = usage_summary(ds)
-            usage = dict(calls=u.calls, tokens=u.tokens, cost_usd=u.cost_usd,
-                         latency_p50_s=_f(u.latency_p50_s), latency_p95_s=_f(u.latency_p95_s))
-        else:
-            usage = dict(calls=None, tokens=None, cost_usd=None, latency_p50_s=None,
-                         latency_p95_s=None)
-        n_failed = sum(1 for d in ds if d.violation == "provider_error")
-        status = ""
-        if agent in incomplete:
-            status = f"incomplete ({len(per)} of {planned} keyframes)"
-            if not include_incomplete:
-                status += ": not tested"
-        if n_failed:
-            status = (status + "; " if status else "") + f"{n_failed} failed decisions"
-        rows.append(
-            LeaderboardRow(
-                rank=0, agent=agent, model=first.model, strategy=first.strategy,
-                n_keyframes=len(per), n_paired=n_paired, **fields_,
-                acc=_f(sh["acc"]), con=_f(sh["con"]), dec=_f(sh["dec"]), n_decisions=len(ds),
-                violation_rate=vr, **usage, n_planned=planned,
-                complete=agent not in incomplete, failed_decisions=n_failed, status=status,
-            )
-        )
-    for model, why in sorted((info.get("skipped") or {}).items()):
-        nan = float("nan")
-        rows.append(LeaderboardRow(
-            rank=0, agent=model, model=model, strategy=None, n_keyframes=0, n_paired=None,
-            p_c=nan, p_c_ci_low=nan, p_c_ci_high=nan, p_c_diff=None, p_c_diff_ci_low=None,
-            p_c_diff_ci_high=None, p_c_p=None, p_c_effect=None, p_c_mark="", p_f=nan,
-            p_f_ci_low=nan, p_f_ci_high=nan, p_f_diff=None, p_f_diff_ci_low=None,
-            p_f_diff_ci_high=None, p_f_p=None, p_f_effect=None, p_f_mark="", acc=None,
-            con=None, dec=None, n_decisions=0, violation_rate=None, calls=None, tokens=None,
-            cost_usd=None, latency_p50_s=None, latency_p95_s=None, n_planned=planned,
-            complete=False, status=f"skipped: {why}"))
+        scores[agent] = {m: np.array([getattr(r, m) for r in per.values()]) for m in METRICS}
+        fields_, n_paired = _metric_fields(
+            scores[agent], len(per), [comp_of.get((agent, m)) for m in METRICS], paired, nb,
+            np.random.default_rng([seed, len(rows)]))
+        rows.append(_agent_row(
+            per, dec_by_agent.get(agent, []), hum_shares if agent == baseline and decs
+            else no_shares, _status(len(per), planned, agent in incomplete, include_incomplete),
+            n_paired=n_paired, **fields_, n_planned=planned, complete=agent not in incomplete))
+    rows += [_skipped_row(model, why, planned)
+             for model, why in sorted((info.get("skipped") or {}).items())]
     ordered = rank_rows(rows, baseline)
-    abl = (
-        ablation_comparisons([r for r in res if include_incomplete or r.agent not in incomplete],
-                             paired=paired, n_resamples=n_resamples, seed=seed, n_boot=0,
-                             holm_correction=holm)
-        if ablation else {}
-    )
+    abl = ablation_comparisons(
+        [r for r in res if include_incomplete or r.agent not in incomplete], paired=paired,
+        n_resamples=n_resamples, seed=seed, n_boot=0, holm_correction=holm) if ablation else {}
     transitions = {a: transition_matrix(keyframe_decisions(ds))
                    for a, ds in sorted(dec_by_agent.items())
                    if a != baseline and keyframe_decisions(ds)}
-    return Leaderboard(
-        rows=ordered, run_info=info, baseline=baseline, paired=paired, holm=holm,
-        n_resamples=n_resamples, seed=seed, ablation=abl, transitions=transitions,
-        human_shares=hum_shares,
-        scores=scores,
-    )
+    return Leaderboard(rows=ordered, run_info=info, baseline=baseline, paired=paired, holm=holm,
+                       n_resamples=n_resamples, seed=seed, ablation=abl,
+                       transitions=transitions, human_shares=hum_shares, scores=scores)

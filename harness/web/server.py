@@ -112,6 +112,18 @@ def play_app(mode: Mode) -> Starlette:
     ], lifespan=lifespan)
 
 
+def _err(status: int, msg: str) -> JSONResponse:
+    return JSONResponse({"error": msg}, status_code=status)
+
+
+def _int(request: Request, key: str, default: int) -> int:
+    """An integer query parameter (``default`` when missing or not a number)."""
+    try:
+        return int(request.query_params.get(key, default))
+    except ValueError:
+        return default
+
+
 def view_app(run=None, games=None, report_html: str | None = None) -> Starlette:
     """The read-only ``harness view`` application.
 
@@ -120,9 +132,6 @@ def view_app(run=None, games=None, report_html: str | None = None) -> Starlette:
         games: a :class:`harness.web.viewdata.GamesView` (or ``None``).
         report_html: the static HTML report with links into this viewer.
     """
-
-    def _err(status: int, msg: str):
-        return JSONResponse({"error": msg}, status_code=status)
 
     async def index(request: Request):
         return _no_cache(FileResponse(STATIC / "view.html"))
@@ -143,12 +152,6 @@ def view_app(run=None, games=None, report_html: str | None = None) -> Starlette:
         if run is None:
             return _err(404, "no run directory")
         return JSONResponse(await asyncio.to_thread(run.leaderboard))
-
-    def _int(request: Request, key: str, default: int) -> int:
-        try:
-            return int(request.query_params.get(key, default))
-        except ValueError:
-            return default
 
     async def keyframes(request: Request):
         if run is None:

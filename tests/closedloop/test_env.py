@@ -10,13 +10,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import parallel_api_test
 
-from harness.closedloop.env import (
-    ACTION_CODES,
-    FinalScore,
-    PedVehEnv,
-    PedVehParallelEnv,
-    observation_space,
-)
+from harness.closedloop.env import ACTION_CODES, FinalScore, PedVehEnv, observation_space
+from harness.closedloop.parallel_env import PedVehParallelEnv
 from harness.game import ACC, DEC, HOLD
 from harness.game.episode import GameBatch, pairing, play_sync
 from harness.policies import HoldPolicy, resolve
