@@ -13,8 +13,11 @@ import ipaddress
 import os
 import socket
 
-import pytest
-from hypothesis import settings
+# Before anything imports litellm (it reads this at import): its bundled cost map, never fetched.
+os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
+
+import pytest  # noqa: E402
+from hypothesis import settings  # noqa: E402
 
 # Property tests check behaviour, not speed: no per-example deadline (CI machines are shared).
 settings.register_profile("harness", deadline=None)
