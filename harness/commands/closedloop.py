@@ -193,16 +193,15 @@ def match(
             hold.release()
 
 
-def _humanai_dir_state(d: Path, rep) -> str | None:
-    """A note when ``d`` already holds this evaluation's report; ``None`` when new.
+def _humanai_dir_state(d: Path, names: list[str], seed: int) -> str | None:
+    """Before playing: a note when ``d`` already holds the report of this evaluation (the same
+    policies and seed); ``None`` when new.
 
     Raises:
         typer.Exit: ``d`` holds another evaluation's report or another command's output
-            (nothing is overwritten).
+            (checked before anything is played; nothing is overwritten).
     """
     import json
-
-    from harness.report.closedloop import to_json
 
     known = {".lock", "report.md", "report.csv", "report.json", "report.html"}
     present = {p.name for p in d.iterdir()} if d.is_dir() else set()
@@ -214,12 +213,14 @@ def _humanai_dir_state(d: Path, rep) -> str | None:
         return None
     try:
         have = json.loads((d / "report.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        have = None
-    if have != json.loads(to_json(rep)):
-        raise _fail(ValueError(f"{d} holds the report of another evaluation; choose another "
-                               "--out or delete it"))
-    return f"{d}: complete: holds this evaluation's report already (unchanged)"
+        key = (have["settings"]["seed"], sorted(r["name"] for r in have["ranking"]))
+    except (OSError, ValueError, KeyError, TypeError):
+        key = None
+    if key != (seed, sorted(names)):
+        was = f" (seed {key[0]}, policies {', '.join(key[1])})" if key else ""
+        raise _fail(ValueError(f"{d} holds the report of another evaluation{was}; choose "
+                               "another --out or delete it"))
+    return f"{d}: complete: holds this evaluation's report already; writing it again"
 
 
 def _default_out(kind: str, payload: str) -> Path:
@@ -327,6 +328,7 @@ def humanai(
     opts = _llm_opts(registry, templates, cassettes, record_mode, offline, outcome_model,
                      paper_threshold, max_cost)
     err = _console(stderr=True)
+    hold = None if out is None else DirLock(out, "humanai directory")  # one writer
     try:
         if data is None:
             if not (default_data_path() / "frames.csv").exists():
@@ -334,6 +336,9 @@ def humanai(
             data = ensure_default_data()
         ds = load_dataset(data)
         with policy_context(names, opts) as (pols, predictor, _):
+            note = None if out is None else _humanai_dir_state(out, [p.name for p in pols], seed)
+            if note:
+                err.print(note)
             res = asyncio.run(run_humanai(pols, seed=seed, predictor=predictor))
     except (ValueError, KeyError, FileNotFoundError) as exc:
         raise _fail(exc) from None
@@ -353,10 +358,9 @@ def humanai(
              f"{n}: {res.participant_score[res.policy == n].mean():.2f}" for n in names)},
         names, ped, veh, ps, vs, outcome, tournament=False, baseline=base)
     out = out or _default_out("humanai", f"{names}|{seed}|{ds.content_hash()}")
-    with locked_dir(out, "humanai directory"):
-        note = _humanai_dir_state(out, rep)
-        if note:
-            err.print(note)
+    with locked_dir(out, "humanai directory"):  # (nested when --out was given)
         paths = write_reports(rep, out)
+    if hold is not None:
+        hold.release()
     _console().print(to_rich_table(rep))
     err.print("reports: " + ", ".join(paths))

@@ -122,3 +122,34 @@ def test_a_locked_match_directory_is_refused_in_one_line(tmp_path):
         other.wait()
     with DirLock(out, "match directory"):  # the OS released it with the process
         pass
+
+
+DEMO_DATA = REPO / "cassettes" / "demo" / "data"
+
+
+def test_humanai_out_complete_or_foreign_checked_before_playing(tmp_path, monkeypatch):
+    from harness.closedloop import humanai as humanai_mod
+
+    out = tmp_path / "h"
+    args = ["humanai", "hold", "--data", str(DEMO_DATA), "--out", str(out)]
+    first = CliRunner().invoke(app, args)
+    assert first.exit_code == 0, first.output
+    report = (out / "report.json").read_text()
+    again = CliRunner().invoke(app, args)
+    assert again.exit_code == 0 and f"{out}: complete" in again.stderr
+    assert (out / "report.json").read_text() == report
+
+    def played(*a, **k):
+        raise AssertionError("a refused directory must be refused before playing")
+
+    monkeypatch.setattr(humanai_mod, "run_humanai", played)
+    other = CliRunner().invoke(app, [*args, "--seed", "1"])
+    assert other.exit_code == 2
+    assert "holds the report of another evaluation (seed 0, policies hold)" in other.stderr
+    assert (out / "report.json").read_text() == report
+    tdir = tmp_path / "t"
+    assert CliRunner().invoke(app, [*TOURNAMENT, "--out", str(tdir), "--quiet"]).exit_code == 0
+    tournament_report = (tdir / "report.json").read_text()
+    foreign = CliRunner().invoke(app, [*args[:-1], str(tdir)])
+    assert foreign.exit_code == 2 and "another command's output" in foreign.stderr
+    assert (tdir / "report.json").read_text() == tournament_report  # untouched
