@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from harness import __version__
 from harness.openloop.config import ConfigError, RunConfig
 from harness.openloop.display import Display, SilentDisplay
 from harness.openloop.identity import condition_entries, default_run_id, run_identity
@@ -27,6 +26,7 @@ from harness.openloop.manifest import RunManifest
 from harness.openloop.preflight import PreflightRow
 from harness.openloop.rollout import Cadence, OpenLoopData
 from harness.openloop.work import LLMCondition, LLMSpec, PlayerSpec
+from harness.version import __version__
 
 
 @dataclass

@@ -42,9 +42,7 @@ def ray_module():
 
 def harness_source() -> str:
     """The directory holding the ``harness`` package this process runs."""
-    import harness
-
-    return str(Path(harness.__file__).resolve().parent.parent)
+    return str(Path(__file__).resolve().parents[2])
 
 
 def ray_init(address: str | None = None, *, num_cpus: int | None = None):

@@ -250,10 +250,9 @@ def load_plugins() -> None:
     for ep in _entry_points():
         _load_entry_point(ep)
     import pkgutil
+    from pathlib import Path
 
-    import harness.policies as pkg
-
-    for mod in pkgutil.iter_modules(pkg.__path__):
+    for mod in pkgutil.iter_modules([str(Path(__file__).resolve().parent)]):  # this stage's
         _import_kind_module(mod.name)
 
 

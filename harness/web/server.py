@@ -144,11 +144,12 @@ async def _receive_loop(ws: WebSocket, person, mode: Mode, peer: str) -> None:
             mode.on_message(person, msg)
 
 
-def _err(status: int, msg: str):
+def _err(status: int, msg: str) -> JSONResponse:
     return JSONResponse({"error": msg}, status_code=status)
 
 
 def _int(request: Request, key: str, default: int) -> int:
+    """An integer query parameter (``default`` when missing or not a number)."""
     try:
         return int(request.query_params.get(key, default))
     except ValueError:
@@ -183,7 +184,7 @@ def view_app(run=None, games=None, report_html: str | None = None) -> Starlette:
         if run is None:
             return _err(404, "no run directory")
         try:
-            return JSONResponse(run.leaderboard())
+            return JSONResponse(await asyncio.to_thread(run.leaderboard))
         except KeyError as exc:
             return _err(404, str(exc.args[0]))
 
