@@ -25,18 +25,28 @@ results never mix configurations.
 
 from __future__ import annotations
 
-import json
-import operator
-import os
 import time
 import warnings
-from collections.abc import Iterable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
 from harness.locks import LOCK_NAME, DirectoryLocked, DirLock
 from harness.openloop.identity import identity_hash
+from harness.openloop.jsonl import (  # noqa: F401 - the line format's names, used here too
+    LINE_FORMAT,
+    JsonlWriter,
+    _encode,
+    _lines,
+    drop_lines,
+    field_names,
+    line_prefixes,
+    read_jsonl,
+    read_numbered,
+    records,
+    row,
+    values,
+)
 from harness.openloop.manifest import (
     MANIFEST,
     ManifestError,
@@ -51,164 +61,11 @@ RESULTS, DECISIONS, EVENTS, LOCK = ("results.jsonl", "decisions.jsonl", "events.
                                     LOCK_NAME)
 
 
-_FIELDS: dict[type, tuple[str, ...]] = {}
-_GETTERS: dict[type, operator.attrgetter] = {}
-#: ``json.dumps(obj, separators=(",", ":"), allow_nan=True)`` without building an encoder
-#: per call (the same output: json.dumps builds exactly this encoder for these arguments)
-_encode = json.JSONEncoder(separators=(",", ":"), allow_nan=True).encode
-#: The version of the lines' text (encoder settings, field order): line prefixes kept
-#: elsewhere (:func:`line_prefixes`, the reference-results cache) are reused only under it.
-LINE_FORMAT = 1
-
-
-def row(record: KeyframeResult | DecisionRecord) -> dict[str, Any]:
-    """A record's fields as a dict (shallow: every field is a plain value; much cheaper
-    than :func:`dataclasses.asdict`, which deep-copies)."""
-    names = _FIELDS.get(type(record))
-    if names is None:
-        names = _FIELDS[type(record)] = tuple(f.name for f in fields(record))
-    return {n: getattr(record, n) for n in names}
-
-
-def values(record: KeyframeResult | DecisionRecord) -> tuple[Any, ...]:
-    """A record's field values in field order (``cls(*values(r)) == r``)."""
-    get = _GETTERS.get(type(record))
-    if get is None:
-        names = _FIELDS.get(type(record)) or tuple(f.name for f in fields(record))
-        _FIELDS[type(record)] = names
-        get = _GETTERS[type(record)] = operator.attrgetter(*names)
-    return get(record)
-
-
-def field_names(cls: type) -> tuple[str, ...]:
-    """A record class's field names, in order."""
-    names = _FIELDS.get(cls)
-    if names is None:
-        names = _FIELDS[cls] = tuple(f.name for f in fields(cls))
-    return names
-
-
 class RunDirError(RuntimeError):
     """A run directory that this command cannot open (another configuration, a lock, damage)."""
 
 
-# -- JSON Lines ------------------------------------------------------------------------------
-
-class JsonlWriter:
-    """Append-only JSON Lines file; each batch of records is flushed and fsync'd."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        path.parent.mkdir(parents=True, exist_ok=True)
-        _repair_tail(path)
-        self._f = open(path, "a", encoding="utf-8")  # noqa: SIM115
-
-    def write_many(self, records: Iterable[dict[str, Any]]) -> None:
-        """Append records as whole lines, then flush and fsync once."""
-        self.write_text(_lines(list(records)))
-
-    def write_text(self, text: str) -> None:
-        """Append whole lines already encoded, then flush and fsync once."""
-        if text:
-            self._f.write(text)
-            self._f.flush()
-            os.fsync(self._f.fileno())
-
-    def close(self) -> None:
-        """Close the file."""
-        self._f.close()
-
-
-def _lines(records: list[dict[str, Any]]) -> str:
-    """``"".join(json.dumps(r, separators=(",", ":"), allow_nan=True) + "\\n" ...)``, in one
-    call of the encoder: the list is encoded whole and split at the records' boundaries,
-    ``},{"<first key>":``, which no encoded string holds (its quotes are escaped); the split
-    is used only when it finds exactly one boundary per record (else record by record)."""
-    if not records:
-        return ""
-    first = next(iter(records[0]), None)
-    if first is not None:
-        sep = "},{" + _encode(first) + ":"
-        text = _encode(records)
-        if text.count(sep) == len(records) - 1:
-            return text[1:-1].replace(sep, "}\n{" + _encode(first) + ":") + "\n"
-    return "".join([_encode(r) + "\n" for r in records])
-
-
-def line_prefixes(records: list[KeyframeResult] | list[DecisionRecord]) -> list[str] | None:
-    """Each record's line in a run directory up to its chunk id (``{...,"chunk":``), to
-    commit it again under another chunk without encoding it (:meth:`RunDir.write`); ``None``
-    if a line does not end in the chunk field."""
-    tail = '"chunk":null}'
-    lines = _lines([{**row(r), "chunk": None} for r in records]).split("\n")[:-1]
-    if len(lines) != len(records) or not all(x.endswith(tail) for x in lines):
-        return None
-    return [x[:-len("null}")] for x in lines]
-
-
-def _repair_tail(path: Path) -> None:
-    """Cut a partial last line (a kill mid-write) so appends start on a fresh line."""
-    if not path.exists() or path.stat().st_size == 0:
-        return
-    with open(path, "rb+") as f:
-        f.seek(-1, os.SEEK_END)
-        if f.read(1) == b"\n":
-            return
-        data = path.read_bytes()
-        cut = data.rfind(b"\n") + 1
-        f.seek(cut)
-        f.truncate()
-    warnings.warn(f"{path}: dropped a truncated last line", stacklevel=2)
-
-
-def read_jsonl(path: Path, *, strict: bool = False) -> list[dict[str, Any]]:
-    """Read a JSON Lines file.
-
-    Trailing lines that do not parse (a kill mid-write) are dropped with a warning; with
-    ``strict``, a bad line followed by good lines is an error naming file and line (else it is
-    skipped with a warning).
-    """
-    if not path.exists():
-        return []
-    lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
-    parsed: list[tuple[int, Any]] = []
-    bad: list[tuple[int, str]] = []
-    for i, line in enumerate(lines, start=1):
-        if not line.strip():
-            continue
-        try:
-            parsed.append((i, json.loads(line)))
-        except json.JSONDecodeError as e:
-            bad.append((i, str(e)))
-    if bad:
-        last_good = parsed[-1][0] if parsed else 0
-        early = [b for b in bad if b[0] < last_good]
-        if early and strict:
-            ln, msg = early[0]
-            raise ValueError(f"{path}:{ln}: invalid JSON ({msg})")
-        what = "unreadable" if early else "truncated trailing"
-        warnings.warn(f"{path}: skipped {len(bad)} {what} line(s) from line {bad[0][0]}",
-                      stacklevel=2)
-    out = []
-    for ln, obj in parsed:
-        if not isinstance(obj, dict):
-            raise ValueError(f"{path}:{ln}: expected a JSON object, got {type(obj).__name__}")
-        out.append(obj)
-    return out
-
-
 T = TypeVar("T", KeyframeResult, DecisionRecord)
-
-
-def _records(rows: list[dict[str, Any]], cls: type[T], path: Path) -> list[T]:
-    names = {f.name for f in fields(cls)}
-    out: list[T] = []
-    for n, obj in enumerate(rows, start=1):
-        try:
-            out.append(cls(**{k: v for k, v in obj.items() if k in names}))
-        except TypeError as e:
-            raise ValueError(f"{path}: record {n}: not a {cls.__name__}: {e}") from None
-    return out
 
 
 # -- reading ---------------------------------------------------------------------------------
@@ -257,9 +114,14 @@ def read_run(run_dir: str | Path) -> RunRecords:
     rpath = d / RESULTS
     if not rpath.exists():
         raise FileNotFoundError(f"{rpath}: missing (expected one JSON object per line)")
-    results = _records(read_jsonl(rpath, strict=True), KeyframeResult, rpath)
-    dpath = d / DECISIONS
-    decisions = _records(read_jsonl(dpath, strict=True), DecisionRecord, dpath)
+    try:
+        results = records(read_numbered(rpath, strict=True)[0], KeyframeResult, rpath)
+        dpath = d / DECISIONS
+        decisions = records(read_numbered(dpath, strict=True)[0], DecisionRecord, dpath)
+    except ValueError as exc:
+        raise ValueError(f"{exc} (run the same harness run command again to repair the "
+                         "directory: damaged lines are dropped and their keyframes replayed)"
+                         ) from None
     results, decisions = committed(results, decisions)
     return RunRecords(d, manifest, results, decisions, read_jsonl(d / EVENTS))
 
@@ -312,6 +174,7 @@ class RunDir:
             raise
 
     def _open(self, manifest: RunManifest | dict[str, Any]) -> None:
+        self._repairs: list[str] = []
         if not isinstance(manifest, RunManifest):
             manifest = parse_manifest(manifest, f"{self.path}: the manifest given")
         if (self.path / MANIFEST).exists():
@@ -328,7 +191,7 @@ class RunDir:
         write_manifest(self.path, manifest)
         self.manifest = manifest
         rpath = self.path / RESULTS
-        results = _records(read_jsonl(rpath), KeyframeResult, rpath)
+        results = self._read_repaired(rpath, self.path / DECISIONS)
         last: dict[tuple[str, str], KeyframeResult] = {}
         for r in results:
             last[(r.agent, r.keyframe_id)] = r
@@ -346,6 +209,54 @@ class RunDir:
         self._results = JsonlWriter(rpath)
         self._decisions = JsonlWriter(dpath)
         self._events = JsonlWriter(self.path / EVENTS)
+        for msg in self._repairs:
+            self.event("repaired", message=msg)
+
+    def _read_repaired(self, rpath: Path, dpath: Path) -> list[KeyframeResult]:
+        """The committed results, after repairing unreadable lines in the middle of either
+        file: a damaged results line is dropped (its keyframe replays); a damaged decisions
+        line drops the chunks around it from both files (their keyframes replay; their answers
+        are in the cassette). Each repair is an event and a warning naming file and line; the
+        originals are kept as ``*.damaged``.
+
+        Raises:
+            RunDirError: a line that parses but whose fields are wrong (file:line named).
+        """
+        rrows, rbad = read_numbered(rpath)
+        drows, dbad = read_numbered(dpath)
+        if dbad:  # a chunk's decisions are one block: the damaged line is a neighbour's
+            import bisect
+
+            numbered = [ln for ln, _ in drows]
+            chunks = set()
+            for b in dbad:
+                i = bisect.bisect(numbered, b)
+                for j in (i - 1, i):
+                    if 0 <= j < len(drows) and isinstance(c := drows[j][1].get("chunk"), str):
+                        chunks.add(c)
+            self._repair(dpath, dbad, chunks)
+            self._repair(rpath, rbad, chunks)
+            rrows, _ = read_numbered(rpath)
+        elif rbad:
+            self._repair(rpath, rbad, set())
+            rrows, _ = read_numbered(rpath)
+        try:
+            return records(rrows, KeyframeResult, rpath)
+        except ValueError as exc:
+            raise RunDirError(f"{exc}: fix or remove that line (or use another --run-dir)"
+                              ) from None
+
+    def _repair(self, path: Path, bad: list[int], chunks: set[str]) -> None:
+        if not bad and not chunks:
+            return
+        backup = drop_lines(path, bad, chunks)
+        what = (f"dropped unreadable line(s) {', '.join(map(str, bad))}" if bad else "")
+        if chunks:
+            what += (", and " if what else "dropped ") + f"the lines of chunk(s) " \
+                    f"{', '.join(sorted(chunks))} around them"
+        msg = f"{path}: {what}; their keyframes are played again (original: {backup})"
+        warnings.warn(msg, stacklevel=3)
+        self._repairs.append(msg)
 
     def write(self, results: list[KeyframeResult], decisions: list[DecisionRecord], *,
               prefixes: tuple[list[str], list[str]] | None = None) -> str:

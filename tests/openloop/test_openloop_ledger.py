@@ -220,3 +220,77 @@ def test_a_stopped_condition_starts_no_new_unit_and_skips_count(tmp_path):
     ledger.finish(first, UnitOutcome("done"))
     assert ledger.stats.failed == {"m/base": "boom"}
     rd.close()
+
+
+def _clean_and_damaged(tmp_path, data, kfs, cond):
+    clean = RunDir(tmp_path / "clean", toy_manifest(data))
+    _play(data, kfs, clean, Counter(speed=1.0).policy, cond)
+    clean.close()
+    rd = RunDir(tmp_path / "run", toy_manifest(data))
+    _play(data, kfs, rd, Counter(speed=1.0).policy, cond)
+    rd.close()
+    return tmp_path / "clean", tmp_path / "run"
+
+
+def _committed(path):
+    from harness.openloop.rundir import read_run
+
+    rec = read_run(path)
+    return (sorted((r.agent, r.keyframe_id, r.collision_probability) for r in rec.results),
+            sorted((d.agent, d.keyframe_id, d.decision_index, d.target_speed)
+                   for d in rec.decisions))
+
+
+@pytest.mark.parametrize("name", ["results.jsonl", "decisions.jsonl"])
+def test_a_corrupt_line_in_the_middle_is_repaired_on_resume(tmp_path, name):
+    """Issue 26: a garbled line in the middle of results.jsonl or decisions.jsonl is dropped
+    with the chunk(s) it belonged to on resume (named, kept as *.damaged), those keyframes are
+    played again, and the directory then reads as a clean run's."""
+    data = make_data()
+    kfs = synthetic_keyframes(data, 12)
+    cond = [LLMCondition("m", "base", "replay")]
+    clean, run = _clean_and_damaged(tmp_path, data, kfs, cond)
+    path = run / name
+    lines = path.read_text().splitlines(keepends=True)
+    llm = [i for i, x in enumerate(lines) if '"agent":"m/base"' in x]
+    mid = llm[len(llm) // 2]  # a line of the LLM condition's (its replay makes calls)
+    lines[mid] = lines[mid][:20] + "\x00garbled" + lines[mid][40:]
+    path.write_text("".join(lines))
+    with pytest.raises(ValueError, match=rf"{name}:{mid + 1}: invalid JSON.*repair"):
+        from harness.openloop.rundir import read_run
+
+        read_run(run)  # the reports refuse it, naming file and line
+    with pytest.warns(UserWarning, match=rf"{name}: dropped unreadable line\(s\) {mid + 1}"):
+        rd = RunDir(run, toy_manifest(data))
+    counter = Counter(speed=1.0)
+    _play(data, kfs, rd, counter.policy, cond)
+    rd.close()
+    # only the dropped keyframes played again: one result's keyframe, or for a decisions
+    # line the chunk(s) on either side of it (here the line sits between the two chunks)
+    assert 0 < counter.calls <= (4 if name == "results.jsonl" else 4 * len(kfs))
+    assert (run / f"{name}.damaged").exists()
+    assert _committed(run) == _committed(clean)
+    events = [e for e in read_jsonl(run / "events.jsonl") if e["event"] == "repaired"]
+    assert len(events) >= 1 and name in events[0]["message"]
+
+
+def test_a_wrong_field_is_refused_with_file_and_line(tmp_path):
+    data = make_data()
+    kfs = synthetic_keyframes(data, 6)
+    _, run = _clean_and_damaged(tmp_path, data, kfs, [])
+    path = run / "results.jsonl"
+    lines = path.read_text().splitlines(keepends=True)
+    row = json.loads(lines[2])
+    row["collision_probability"] = "high"
+    lines[2] = json.dumps(row) + "\n"
+    path.write_text("".join(lines))
+    with pytest.raises(RunDirError, match=r"results.jsonl:3: field collision_probability: "
+                                          r"expected a number in \[0, 1\], got 'high'"):
+        RunDir(run, toy_manifest(data))
+    row["collision_probability"] = float("nan")
+    lines[2] = json.dumps(row) + "\n"
+    path.write_text("".join(lines))
+    from harness.openloop.rundir import read_run
+
+    with pytest.raises(ValueError, match=r"results.jsonl:3: field collision_probability"):
+        read_run(run)
