@@ -142,6 +142,20 @@ def _open_recorder(data: Path | None):
         _fail(f"{out}: {exc.strerror or exc}")
 
 
+def _qr(text: str) -> str:
+    """``text`` as a QR code drawn with block characters (a phone's camera reads it off the
+    experimenter's screen)."""
+    import io
+
+    import qrcode
+
+    qr = qrcode.QRCode(border=2, error_correction=qrcode.constants.ERROR_CORRECT_M)
+    qr.add_data(text)
+    out = io.StringIO()
+    qr.print_ascii(out=out, invert=True)
+    return out.getvalue()
+
+
 def _serve_play(m, recorder, mode: str, host: str, port: int, allow_host: tuple[str, ...]):
     from harness.web.guard import is_default_host, new_token
     from harness.web.server import play_app, serve
@@ -153,8 +167,9 @@ def _serve_play(m, recorder, mode: str, host: str, port: int, allow_host: tuple[
                    f"({len(recorder.records)} games so far); Ctrl-C stops", err=True)
         if token:
             typer.echo("lab mode: every computer opens the URL above (it carries the access "
-                       "token; keep it among the experimenters). No QR code: no QR library "
-                       "is installed; type or paste the URL.", err=True)
+                       "token; keep it among the experimenters), or scans this QR code of it:",
+                       err=True)
+            typer.echo(_qr(url), err=True)
 
     def event(line: str) -> None:
         typer.echo(f"[{time.strftime('%H:%M:%S')}] {line}", err=True)

@@ -34,6 +34,31 @@ def test_a_second_server_on_the_same_data_is_refused_and_the_lock_survives_kill_
     assert json.loads((d / "dataset.json").read_text())["synthetic"] is False
 
 
+def test_the_qr_code_encodes_the_url():
+    """The console's QR code is the URL's: its block characters, decoded two modules a
+    character (qrcode's inverted drawing: a full block is two light modules), are the module
+    matrix qrcode makes of that text."""
+    import qrcode
+
+    from harness.commands.web import _qr
+
+    url = "http://127.0.0.2:8123/?k=abcDEF123"
+    drawn = [line for line in _qr(url).splitlines() if line]
+    qr = qrcode.QRCode(border=2, error_correction=qrcode.constants.ERROR_CORRECT_M)
+    qr.add_data(url)
+    qr.make()
+    n, border = qr.modules_count, 2
+    dark = {"\u2588": (False, False), "\u2584": (True, False), "\u2580": (False, True),
+            "\xa0": (True, True)}  # (top module dark, bottom module dark)
+    grid = []
+    for line in drawn:
+        pairs = [dark[ch] for ch in line]
+        grid += [[t for t, _ in pairs], [b for _, b in pairs]]
+    core = [row[border:border + n] for row in grid[border:border + n]]
+    assert core == [[bool(m) for m in row] for row in qr.modules]
+    assert not any(grid[0]) and not any(row[0] for row in grid[:n + 2 * border])  # quiet zone
+
+
 def test_harness_play_on_another_address_prints_the_token_url_and_who_connects(tmp_path):
     from lab_helpers import ws_session
 
@@ -44,9 +69,9 @@ def test_harness_play_on_another_address_prints_the_token_url_and_who_connects(t
         import time
 
         deadline = time.monotonic() + 10  # the next line of the console may still be coming
-        while time.monotonic() < deadline and "No QR code" not in p.output:
+        while time.monotonic() < deadline and "QR code" not in p.output:
             time.sleep(0.05)
-        assert "lab mode" in p.output and "No QR code" in p.output
+        assert "lab mode" in p.output and "QR code" in p.output
         base, token = p.url.split("/?k=")
         here = base.split("//")[1]
         host, port = here.split(":")
