@@ -305,6 +305,13 @@ def _header_damaged(buf: memoryview, raw: bytes, pos: int, first_record: int,
     return m
 
 
+
+def _took(m, members: list, damage: list) -> int:
+    """Add a scanned member and its damage; the records it accounts for (read or lost)."""
+    members.append(m)
+    damage.extend(m.damage)
+    return len(m.lines) + sum(d.lost for d in m.damage)
+
 def scan(raw: bytes, *, check: Check | None = None) -> Scan:
     """Every member of a gzip log, its sound lines and every damage found.
 
@@ -320,9 +327,7 @@ def scan(raw: bytes, *, check: Check | None = None) -> Scan:
         if header_len(buf, pos) is None:
             m = _header_damaged(buf, raw, pos, records + 1, check)
             if m is not None:  # one of our members with a damaged header: read it anyway
-                members.append(m)
-                damage.extend(m.damage)
-                records += len(m.lines) + sum(d.lost for d in m.damage)
+                records += _took(m, members, damage)
                 if m.end <= pos or m.end >= len(raw):
                     break
                 pos = m.end
@@ -338,9 +343,7 @@ def scan(raw: bytes, *, check: Check | None = None) -> Scan:
             pos = nxt
             continue
         m = _fast(buf, pos, records + 1, check) or _careful(buf, raw, pos, records + 1, check)
-        members.append(m)
-        damage.extend(m.damage)
-        records += len(m.lines) + sum(d.lost for d in m.damage)
+        records += _took(m, members, damage)
         if m.end <= pos or m.end >= len(raw):
             break
         pos = m.end
