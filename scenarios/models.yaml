@@ -15,7 +15,8 @@
 #
 # The paper's five models (Supp. Note 3). The paper does not report sampling settings; the
 # defaults below are ours (docs/decisions.md). Prices are left to litellm's price map unless
-# you set them; models missing from that map cost 0 until you add `prices`.
+# you set them; a model missing from that map has an unknown cost ("?" in the preflight and the
+# reports, never 0), and `--max-cost` refuses to play it unless `--allow-unpriced`.
 models:
   - name: deepseek-v4-flash
     litellm_model: deepseek/deepseek-v4-flash

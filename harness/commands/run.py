@@ -40,6 +40,9 @@ def run(
     offline: bool = typer.Option(False, "--offline", help="Cassettes only: no network call."),
     max_cost: float | None = typer.Option(None, "--max-cost", help="Stop live calls beyond "
                                           "this many USD (results so far are kept)."),
+    allow_unpriced: bool = typer.Option(False, "--allow-unpriced", help="With --max-cost, "
+                                        "play live models whose price is unknown anyway (their "
+                                        "spend is not counted)."),
     max_failures: float = typer.Option(0.02, "--max-failures", help="Share of a condition's "
                                        "decisions that may fail (provider errors) before it "
                                        "stops."),
@@ -97,7 +100,7 @@ def run(
         "models": models, "strategies": strategies, "keyframes": keyframes,
         "keyframes_file": keyframes_file, "seed": seed, "data": data,
         "concurrency": concurrency, "record_mode": record_mode, "offline": offline,
-        "max_cost": max_cost, "max_failures": max_failures, "run_dir": run_dir,
+        "max_cost": max_cost, "allow_unpriced": allow_unpriced, "max_failures": max_failures, "run_dir": run_dir,
         "strict": strict, "strict_protocol": strict_protocol, "references": references,
         "templates": templates, "cassettes": cassettes, "registry": registry,
         "outcome_model": outcome_model, "paper_threshold": paper_threshold,

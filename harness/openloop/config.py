@@ -68,6 +68,8 @@ class RunConfig(BaseModel):
         record_mode: cassette mode (vcrpy's vocabulary).
         offline: cassettes only: no network call.
         max_cost: stop live calls beyond this many USD (results so far are kept).
+        allow_unpriced: with ``max_cost``, play live models whose price is unknown anyway
+            (their spend cannot be counted; without it such a run is refused).
         max_failures: share of a condition's decisions that may fail (provider errors) before
             the condition is stopped.
         run_dir: the run directory (default: derived from the configuration, so the same
@@ -113,6 +115,7 @@ class RunConfig(BaseModel):
     record_mode: RecordMode = "new_episodes"
     offline: bool = False
     max_cost: float | None = Field(None, ge=0.0, allow_inf_nan=False)
+    allow_unpriced: bool = False
     max_failures: float = Field(0.02, ge=0.0, le=1.0)
     run_dir: Path | None = None
     strict: bool = False

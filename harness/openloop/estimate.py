@@ -167,24 +167,13 @@ def _cost(spec: Any, calls: int, prompt_tokens: int, completion: tuple[int, int]
     """USD of ``calls`` calls at the low and high completion tokens (``None``: no price)."""
     if calls == 0:
         return 0.0, 0.0
-    prices = _prices(spec)
+    from harness.providers.accounting import prices_of
+
+    prices = prices_of(spec)
     if prices is None:
         return None
     p_in, p_out = prices
     return tuple(calls * (prompt_tokens * p_in + ct * p_out) / 1e6 for ct in completion)
-
-
-def _prices(spec: Any) -> tuple[float, float] | None:
-    """USD per 1M input and output tokens: the registry's, else litellm's price map."""
-    if spec.prices is not None:
-        return spec.prices.input, spec.prices.output
-    try:
-        from harness.providers.lite import litellm_module
-
-        info = litellm_module().get_model_info(spec.litellm_model)
-        return info["input_cost_per_token"] * 1e6, info["output_cost_per_token"] * 1e6
-    except Exception:  # noqa: BLE001 - not in litellm's price map
-        return None
 
 
 def _time(spec: Any, calls: int, latency_s: float, tokens_per_call: int) -> float:

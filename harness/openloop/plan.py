@@ -375,11 +375,15 @@ def _warnings(p: RunPlan) -> list[str]:
 
         live = {r.model for r in p.preflight if r.mode == "live"}
         unbounded = [s.name for s in p.specs if s.name in live and not price_known(s)]
+        why = (f"--max-cost {p.config.max_cost:g} USD cannot bound {', '.join(unbounded)}: "
+               "the price is unknown (in neither the registry's prices nor litellm's price "
+               "map), so those calls' cost is not counted")
+        if unbounded and not p.config.allow_unpriced:
+            p.close()
+            raise ConfigError(f"{why}; add `prices` to the registry entry, or pass "
+                              "--allow-unpriced to play it unbounded")
         if unbounded:
-            out.append(f"--max-cost {p.config.max_cost:g} USD cannot bound "
-                       f"{', '.join(unbounded)}: the price is unknown (in neither the "
-                       "registry's prices nor litellm's price map), so those calls' cost is "
-                       "not counted")
+            out.append(why)
     if p.dataset.synthetic:
         out.append(f"data: synthetic human-proxy population ({p.dataset.name}); figures are "
                    "not the paper's human data.")

@@ -84,8 +84,10 @@ def preflight(specs, strategies: list[str], templates, *, cassette_dir: Path, of
             mode = "skip"
             reason = ("offline and no cassette" if offline else f"{cred} and no cassette")
         price_in = price_out = None
-        if spec.prices is not None:
-            price_in, price_out = spec.prices.input, spec.prices.output
+        if mode == "live":  # the registry's prices, else litellm's price map
+            from harness.providers.accounting import prices_of
+
+            price_in, price_out = prices_of(spec) or (None, None)
         calls = 0 if mode == "skip" else planned
         live_calls = max(calls - coverage, 0) if mode == "live" else 0
         cost = estimate_cost(live_calls, prompt_tokens, 8, price_in, price_out)

@@ -38,19 +38,27 @@ def cost_usd(spec: ModelSpec, resp: Any, prompt_tokens: int,
         return None, False
 
 
-def price_known(spec: ModelSpec) -> bool:
-    """Whether a model's cost can be counted: it has registry ``prices`` or litellm's price map
-    knows its input and output prices."""
+def prices_of(spec: ModelSpec) -> tuple[float, float] | None:
+    """USD per 1M input and output tokens: the registry's ``prices``, else litellm's price
+    map; ``None`` when neither knows the model (its cost is unknown, never 0)."""
     if spec.prices is not None:
-        return True
+        return spec.prices.input, spec.prices.output
     from harness.providers.lite import litellm_module
 
     try:
         info = litellm_module().get_model_info(spec.litellm_model)
     except Exception:  # noqa: BLE001 - not in litellm's price map
-        return False
-    return info.get("input_cost_per_token") is not None \
-        and info.get("output_cost_per_token") is not None
+        return None
+    p_in, p_out = info.get("input_cost_per_token"), info.get("output_cost_per_token")
+    if p_in is None or p_out is None:
+        return None
+    return p_in * 1e6, p_out * 1e6
+
+
+def price_known(spec: ModelSpec) -> bool:
+    """Whether a model's cost can be counted: it has registry ``prices`` or litellm's price map
+    knows its input and output prices."""
+    return prices_of(spec) is not None
 
 
 class PriceBook:

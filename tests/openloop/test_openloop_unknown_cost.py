@@ -1,5 +1,6 @@
 """A model whose price is unknown (no registry ``prices``, not in litellm's price map): its cost
-stays unknown from the answer to the reports, and ``--max-cost`` warns that it cannot bound it
+stays unknown from the answer to the reports, and ``--max-cost`` refuses to bound it unless
+``--allow-unpriced``, then warns
 (docs/decisions.md "Unknown prices")."""
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from rich.console import Console
 
 from harness.api import run
 from harness.commands.display import RichDisplay
+from harness.openloop.config import ConfigError
 from harness.testing.fake_server import FakeServer
 
 REPO = Path(__file__).resolve().parents[2]
@@ -35,11 +37,16 @@ def test_an_unknown_price_stays_unknown_and_the_budget_says_so(tmp_path, monkeyp
     mock: true
 """)
         buf = io.StringIO()
-        out = run(models="mock-unpriced", strategies="base", references="none",
+        kw = dict(models="mock-unpriced", strategies="base", references="none",
                   data=DEMO / "data", keyframes_file=DEMO / "keyframes.csv", keyframes=3,
                   registry=reg, cassettes=tmp_path / "cas", run_dir=tmp_path / "run",
-                  use_cache=False, workers=1, max_cost=1.0,
-                  display=RichDisplay(Console(file=buf, width=80)))
+                  use_cache=False, workers=1, max_cost=1.0)
+        # a budget that cannot bound a live model is refused before any call (issue 23) ...
+        with pytest.raises(ConfigError, match="cannot bound mock-unpriced.*--allow-unpriced"):
+            run(**kw)
+        assert srv.stats.requests == 0 and not (tmp_path / "run").exists()
+        # ... unless the user says so; then one warning line, and the run goes on
+        out = run(**kw, allow_unpriced=True, display=RichDisplay(Console(file=buf, width=80)))
         assert srv.stats.requests > 0
     assert out.exit_code == 0, out.messages  # not stopped: the spend never reaches the budget
     warning = [ln for ln in buf.getvalue().splitlines() if "warning:" in ln]
