@@ -25,10 +25,10 @@ class _Clock:
 def test_rates_are_over_play_time(monkeypatch):
     from types import SimpleNamespace
 
-    from harness.openloop import runner
+    from harness.openloop import counters
 
     clock = _Clock()
-    monkeypatch.setattr(runner, "time", SimpleNamespace(monotonic=clock))
+    monkeypatch.setattr(counters, "time", SimpleNamespace(monotonic=clock))
     st = RunStats(started=clock())
     assert st.play_s() == 0.0 and st.calls_per_s() == 0.0  # nothing played yet
     clock.t += 5.0  # setup: on the run's clock, not on the play clock
