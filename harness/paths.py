@@ -8,6 +8,10 @@ each overridable by an environment variable.
 | generated data sets | ``HARNESS_DATA_DIR`` | ``user_data_dir("harness")/data`` |
 | run directories | ``HARNESS_RUNS_DIR`` | ``user_data_dir("harness")/runs`` |
 | caches (responses, outcome-model outputs) | ``HARNESS_CACHE_DIR`` | ``user_cache_dir("harness")`` |
+| recorded LLM exchanges (cassettes) | ``HARNESS_CASSETTE_DIR`` | ``user_data_dir("harness")/cassettes`` |
+
+The cassettes shipped with the repository (``cassettes/``, the demo) are read-only inputs:
+they are read beside the user's (``harness.providers.cassette``), never written.
 """
 
 from __future__ import annotations
@@ -32,6 +36,12 @@ def runs_dir() -> Path:
     """Root of default run directories."""
     env = os.environ.get("HARNESS_RUNS_DIR")
     return Path(env) if env else Path(_dirs().user_data_dir) / "runs"
+
+
+def cassettes_dir() -> Path:
+    """Where new recordings of LLM exchanges go by default (the user's cassettes)."""
+    env = os.environ.get("HARNESS_CASSETTE_DIR")
+    return Path(env) if env else Path(_dirs().user_data_dir) / "cassettes"
 
 
 def cache_dir() -> Path:

@@ -31,7 +31,7 @@ def _files(paths: list[Path]) -> list[Path]:
 @app.command("check")
 def check(
     paths: list[Path] = typer.Argument(None, help="Cassette files or directories (default: "
-                                       "$HARNESS_CASSETTE_DIR or cassettes/)"),
+                                       "$HARNESS_CASSETTE_DIR or the user's cassettes)"),
 ) -> None:
     """Read every record of the cassettes; exit 1 when one is damaged (nothing is changed)."""
     from harness.providers.cassette import default_cassette_dir

@@ -43,7 +43,7 @@ def _llm_opts(registry, templates, cassettes, record_mode, offline, outcome_mode
 _REGISTRY = typer.Option(None, "--registry", help="Model registry YAML (llm: policies).")
 _TEMPLATES = typer.Option(None, "--templates", help="Extra template directory (llm: policies).")
 _CASSETTES = typer.Option(None, "--cassettes", help="Cassette directory (default: the "
-                          "repository's cassettes/).")
+                          "user's, with the shipped ones read too).")
 _RECORD = typer.Option("new_episodes", "--record-mode", help="none | once | new_episodes | all.")
 _OFFLINE = typer.Option(False, "--offline", help="Cassettes only: no network call.")
 _OUTCOME = typer.Option(None, "--outcome-model", help="Outcome model directory (llm: policies "

@@ -104,7 +104,7 @@ def check(
 @cassettes_app.command("compress")
 def compress(
     directory: Path | None = typer.Argument(None, help="cassette directory (default "
-                                            "$HARNESS_CASSETTE_DIR or cassettes/)"),
+                                            "$HARNESS_CASSETTE_DIR or the user's cassettes)"),
 ) -> None:
     """Fold plain *.jsonl cassettes into compressed *.jsonl.gz ones (same records, in order)."""
     from harness.providers.cassette import compress_cassettes, default_cassette_dir

@@ -58,7 +58,8 @@ def run(
     templates: Path | None = typer.Option(None, "--templates", help="Extra template "
                                           "directory (also HARNESS_TEMPLATES)."),
     cassettes: Path | None = typer.Option(None, "--cassettes", help="Cassette directory "
-                                          "(default: the repository's cassettes/)."),
+                                          "(default: the user's, with the shipped ones read too; "
+                                          "new recordings never go into the package)."),
     registry: Path | None = typer.Option(None, "--registry", help="Model registry YAML "
                                          "(default: scenarios/models.yaml; HARNESS_MODELS)."),
     outcome_model: Path | None = typer.Option(None, "--outcome-model", help="Outcome model "

@@ -29,7 +29,8 @@ RecordMode = Literal["none", "once", "new_episodes", "new", "all"]
 RECORD_MODES: tuple[str, ...] = ("none", "once", "new_episodes", "new", "all")
 #: Environment variable overriding the cassette directory.
 CASSETTE_ENV = "HARNESS_CASSETTE_DIR"
-DEFAULT_CASSETTE_DIR = repo_root() / "cassettes"
+#: The cassettes shipped with the repository (the demo's): read-only inputs, never written.
+SHIPPED_CASSETTE_DIR = repo_root() / "cassettes"
 #: Format version written into every line (2: finish_reason, tool_call, tool_calls).
 CASSETTE_VERSION = 2
 #: The fields of a record a replay reads (a slim index keeps only these).
@@ -55,9 +56,29 @@ def normalize_mode(mode: str) -> str:
 
 
 def default_cassette_dir() -> Path:
-    """``$HARNESS_CASSETTE_DIR``, else the repository's ``cassettes/``."""
-    env = os.environ.get(CASSETTE_ENV)
-    return Path(env) if env else DEFAULT_CASSETTE_DIR
+    """Where new recordings go: ``$HARNESS_CASSETTE_DIR``, else the user's data directory
+    (:func:`harness.paths.cassettes_dir`), never the installed package."""
+    from harness.paths import cassettes_dir
+
+    return cassettes_dir()
+
+
+def seed_cassettes(path: str | os.PathLike[str]) -> list[Path]:
+    """The read-only cassettes read before the cassette ``path``: for a cassette of the default
+    directory, the shipped one of the same model (:data:`SHIPPED_CASSETTE_DIR`); none for a
+    directory chosen explicitly (``--cassettes``, ``HARNESS_CASSETTE_DIR``)."""
+    p = Path(path)
+    if os.environ.get(CASSETTE_ENV) or not SHIPPED_CASSETTE_DIR.is_dir():
+        return []
+    try:
+        same = p.parent.resolve() == SHIPPED_CASSETTE_DIR.resolve()
+        default = p.parent.resolve() == default_cassette_dir().resolve()
+    except OSError:
+        return []
+    if same or not default:
+        return []
+    shipped = SHIPPED_CASSETTE_DIR / p.name
+    return [shipped] if any(f.exists() for f in cassette_files(shipped)) else []
 
 
 def cassette_path(directory: str | os.PathLike[str], model_name: str) -> Path:
@@ -165,7 +186,9 @@ def read_cassette(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
 
 
 class Cassette:
-    """One model's cassette: an in-memory index over its files; appends go to the gzip file.
+    """One model's cassette: an in-memory index over its files (and, in the default
+    directory, the shipped recordings of the model: :func:`seed_cassettes`); appends go to
+    its own gzip file.
 
     Args:
         path: the cassette (either suffix); created on the first append.
@@ -179,9 +202,10 @@ class Cassette:
         self.plain_path, self.path = cassette_files(path)
         self.fsync = fsync
         self.slim = slim
-        self.existed = self.path.exists() or self.plain_path.exists()
+        seeds = seed_cassettes(self.path)  # the shipped recordings: read, never written
+        self.existed = self.path.exists() or self.plain_path.exists() or bool(seeds)
         self.index: dict[str, dict[str, Any]] = {}
-        for rec in read_cassette(self.path):
+        for rec in [r for seed in seeds for r in read_cassette(seed)] + read_cassette(self.path):
             if rec["key"] not in self.index:  # first recording of a key wins
                 self.index[rec["key"]] = _slim(rec) if slim else rec
         self._writer = GzipLogWriter(self.path)
@@ -243,7 +267,9 @@ def cassette_coverage(directory: str | os.PathLike[str], model_name: str) -> dic
     """
     seen: set[str] = set()
     counts: Counter[str] = Counter()
-    for rec in read_cassette(cassette_path(directory, model_name)):
+    path = cassette_path(directory, model_name)
+    for rec in [r for seed in seed_cassettes(path) for r in read_cassette(seed)] + \
+            read_cassette(path):
         if rec["key"] in seen:
             continue
         seen.add(rec["key"])

@@ -53,7 +53,8 @@ class ProviderClient:
     Args:
         registry: the model registry.
         cassette_dir: directory of ``<model>.jsonl.gz`` cassettes; default
-            ``$HARNESS_CASSETTE_DIR`` or the repository's ``cassettes/``.
+            ``$HARNESS_CASSETTE_DIR`` or the user's cassettes (the shipped ones are read
+            beside them: :func:`~harness.providers.cassette.seed_cassettes`).
         record_mode: one of ``none``, ``once``, ``new_episodes`` (``new``), ``all``.
         cache_dir: response cache directory; default ``$HARNESS_CACHE_DIR`` or the user cache.
         use_cache: consult and fill the diskcache response cache.
