@@ -180,7 +180,7 @@ def test_identity_holds_header_names_and_value_hashes_never_values(monkeypatch):
 
 
 def test_condition_identities_use_the_model_identity(monkeypatch):
-    from harness.openloop.session import model_description
+    from harness.openloop.identity import model_description
     from harness.providers.registry import registry_from_dict
 
     monkeypatch.setenv("ORG_TOKEN", "t" * 20)
