@@ -40,7 +40,9 @@ from harness.population.robot import (
 )
 from harness.types import Choice
 
-GENERATOR_VERSION = "harness-population-2"  # 2: hitbox and destination edges exact (EDGE_TOL)
+# 2: hitbox and destination edges exact (EDGE_TOL); 3: the robot compares both agents at their
+# current speeds and ends deadlocks (docs/decisions.md)
+GENERATOR_VERSION = "harness-population-3"
 COHORTS: tuple[str, str, str, str] = ("M<30", "F<30", "M>=30", "F>=30")
 PAIRINGS: tuple[tuple[int, int], ...] = ((1, 2), (1, 3), (2, 3))
 N_GROUPS = 32

@@ -60,10 +60,13 @@ class RobotParams:
     """
 
     target_svo: tuple[float, float, float] = (30.0, 45.0, 60.0)  # aggressive, neutral, yielding
-    margin: tuple[float, float, float] = (-3.0, -0.6, 1.0)
+    margin: tuple[float, float, float] = (-3.0, -1.79, 1.0)
     zone_ped_m: float = 10.0
     zone_veh_m: float = 20.0
     time_cap_s: float = 20.0
+    comparison: str = "current"
+    restart_s: float = 2.0
+    standing_mps: float = 0.05
 
 
 DEFAULT_ROBOT = RobotParams()
@@ -98,6 +101,16 @@ def _role_is_veh(role, n: int) -> np.ndarray:
     if bad.any():
         raise ValueError(f"unknown role {arr[bad][0]!r}; expected 'ped' or 'veh'")
     return arr == "veh"
+
+
+def _time_at_speed(distance, speed, cap: float) -> np.ndarray:
+    """Time (s) to cover ``distance`` (m, >= 0 used) at constant ``speed``, capped at ``cap``
+    (a standing agent takes ``cap``)."""
+    d = np.maximum(np.asarray(distance, float), 0.0)
+    v = np.asarray(speed, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(v > 1e-9, d / np.maximum(v, 1e-9), cap)
+    return np.minimum(t, cap)
 
 
 def time_to_point_full_acc(distance, speed, v_max, a_acc):
@@ -147,6 +160,7 @@ class RobotController:
         self.config = config
         self.params = params
         self.decision = np.zeros(n, dtype=np.int8)
+        self.zone_decision = np.zeros(n, dtype=np.int8)
         self.decision_t = np.full(n, np.nan)
         self._log_tan = np.log(np.tan(np.radians(np.asarray(params.target_svo, float))))
         self._margin = np.asarray(params.margin, float)
@@ -154,6 +168,7 @@ class RobotController:
     def reset(self) -> None:
         """Forget the zone decisions (a new set of games with the same initial states)."""
         self.decision[:] = UNDECIDED
+        self.zone_decision[:] = UNDECIDED
         self.decision_t[:] = np.nan
 
     def _split(self, state, role):
@@ -199,14 +214,16 @@ class RobotController:
         o_in = (-o_pos <= o_zone) & (o_pos < o_clear)
         new = (self.decision == UNDECIDED) & s_in & o_in
         if new.any():
-            cap = self.params.time_cap_s
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t_o = np.where(o_v > 1e-9, np.maximum(-o_pos, 0.0) / np.maximum(o_v, 1e-9), cap)
-            t_o = np.minimum(t_o, cap)
-            t_s = time_to_point_full_acc(-s_pos, s_v, v_max, a_acc)
+            t_o = _time_at_speed(-o_pos, o_v, self.params.time_cap_s)
+            if self.params.comparison == "current":
+                t_s = _time_at_speed(-s_pos, s_v, self.params.time_cap_s)
+            else:  # "full": the harness-population-2 rule
+                t_s = time_to_point_full_acc(-s_pos, s_v, v_max, a_acc)
             go = (t_o - t_s) > self._margin[self.kind]
             self.decision = np.where(new, np.where(go, GO, YIELD), self.decision).astype(np.int8)
             self.decision_t = np.where(new, t, self.decision_t)
+            self.zone_decision = np.where(new, self.decision, self.zone_decision).astype(np.int8)
+        self._restart(t, s_pos, s_v, o_pos, o_v, v_max, a_acc, is_veh)
 
         # --- SVO tracking outside the zone (eq. 2-3 solved for the own speed) ---
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -216,6 +233,25 @@ class RobotController:
         v_svo = np.clip(v_svo, v_min, v_max)
         return np.where(self.decision == GO, v_max,
                         np.where(self.decision == YIELD, v_min, v_svo))
+
+    def _restart(self, t, s_pos, s_v, o_pos, o_v, v_max, a_acc, is_veh) -> None:
+        """A deadlock ends: a robot that yielded ``restart_s`` ago, standing in front of a
+        standing opponent, goes if its own full-acceleration time to the conflict point is
+        the shorter one (the pedestrian on a tie), so two robots never restart together."""
+        p = self.params
+        if not np.isfinite(p.restart_s):
+            return
+        stuck = ((self.decision == YIELD) & (t - self.decision_t >= p.restart_s)
+                 & (s_v <= p.standing_mps) & (o_v <= p.standing_mps))
+        if not stuck.any():
+            return
+        c = self.config
+        o_vmax = np.where(is_veh, c.ped.v_max, c.veh.v_max)
+        o_acc = np.where(is_veh, c.ped.a_acc, c.veh.a_acc)
+        t_s = time_to_point_full_acc(-s_pos, s_v, v_max, a_acc)
+        t_o = time_to_point_full_acc(-o_pos, o_v, o_vmax, o_acc)
+        first = (t_s < t_o) | ((t_s == t_o) & ~is_veh)
+        self.decision = np.where(stuck & first, GO, self.decision).astype(np.int8)
 
     def act(self, state, t: float | np.ndarray, role=None) -> np.ndarray:
         """Actions (int8 ACC 1 / HOLD 0 / DEC -1) per game for the current frame.

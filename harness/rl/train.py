@@ -46,14 +46,19 @@ TABLE_S8: dict[str, float | int] = {
 }
 #: Supp. Note 7.1: decision steps per agent.
 DEFAULT_STEPS = 256_000
-#: The pool of frozen opponents by default: the shipped imitation students (Supp. Note 7.1).
-DEFAULT_OPPONENTS: tuple[str, ...] = ("student:hum", "student:h1-2", "student:h1-4",
+#: Opponents of the default pool that do not always give way (docs/rl.md "The opponent
+#: pool"): the three robots (Supp. Note 1.5) and five synthetic participants at the 0, 25,
+#: 50, 75 and 100 % quantiles of the default population's assertiveness.
+PRESSING_OPPONENTS: tuple[str, ...] = ("robot-aggressive", "robot-neutral", "robot-yielding",
+                                       "proxy:H05-1", "proxy:H04-2", "proxy:H02-1",
+                                       "proxy:H15-2", "proxy:H27-2")
+#: The shipped imitation students ("frozen human-distilled models", Supp. Note 7.1).
+STUDENT_OPPONENTS: tuple[str, ...] = ("student:hum", "student:h1-2", "student:h1-4",
                                       "student:h1-6")
-#: Used while the students are not shipped: the three robots and one synthetic participant
-#: of each demographic cell (docs/rl.md).
-FALLBACK_OPPONENTS: tuple[str, ...] = ("robot-aggressive", "robot-neutral", "robot-yielding",
-                                       "proxy:H01-1", "proxy:H09-1", "proxy:H17-1",
-                                       "proxy:H25-1")
+#: The pool of frozen opponents by default, one drawn uniformly per episode.
+DEFAULT_OPPONENTS: tuple[str, ...] = PRESSING_OPPONENTS + STUDENT_OPPONENTS
+#: Used while the students are not shipped: the default pool without them.
+FALLBACK_OPPONENTS: tuple[str, ...] = PRESSING_OPPONENTS
 #: The student RL agents start from (Supp. Note 7.1: "the human-distilled model").
 DEFAULT_INIT = "hum"
 AGENT_NAMES = {"base": "RL-Base", "hsn": "RL-HSN"}
@@ -92,7 +97,7 @@ def default_opponents(ctx: PolicyContext | None = None) -> tuple[list[str], str 
     """The default pool and a note when it is the fallback (students not shipped yet)."""
     ctx = ctx or PolicyContext()
     missing = []
-    for name in DEFAULT_OPPONENTS:
+    for name in STUDENT_OPPONENTS:
         try:
             resolve(name, ctx)
         except (UnknownPolicy, ValueError, FileNotFoundError, OSError):
@@ -402,7 +407,8 @@ def _export(out: Path, cfg: TrainConfig, model, scaler: MinMaxScaler, om, studen
     (out / "metadata.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
 
 
-__all__ = ["AGENT_NAMES", "build_model", "make_env", "DEFAULT_INIT", "DEFAULT_OPPONENTS", "DEFAULT_STEPS",
+__all__ = ["AGENT_NAMES", "build_model", "make_env", "DEFAULT_INIT", "DEFAULT_OPPONENTS",
+           "DEFAULT_STEPS", "PRESSING_OPPONENTS", "STUDENT_OPPONENTS",
            "FALLBACK_OPPONENTS", "TABLE_S8", "TrainConfig", "default_opponents",
            "expand_opponents", "resolve_init", "train_agent", "train_seeds"]
 
