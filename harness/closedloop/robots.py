@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from harness.closedloop.matches import play_pairing
-from harness.game.scoring import COLLISION
+from harness.game.scoring import COLLISION, TIMEOUT
 from harness.population.robot import GO, YIELD, RobotPolicy
 from harness.types import Policy, Seats
 
@@ -54,6 +54,7 @@ class RobotBehaviour:
     yield_: float
     undecided: float
     collision: float
+    timeout: float
     robot_first: float
     robot_score: float
     opponent_score: float
@@ -105,6 +106,7 @@ def robot_behaviour(robot: RobotPolicy, opponent: Policy | None, n_games: int,
         go=float(np.mean(dec == GO)), yield_=float(np.mean(dec == YIELD)),
         undecided=float(np.mean((dec != GO) & (dec != YIELD))),
         collision=float(np.mean(outcome == COLLISION)),
+        timeout=float(np.mean(outcome == TIMEOUT)),
         robot_first=float(np.mean(robot_first)),
         robot_score=float(np.mean(r_score)), opponent_score=float(np.mean(o_score)))
 
