@@ -235,6 +235,8 @@ def tournament(
          "directory": str(out)},
         names, res.ped, res.veh, res.ped_score, res.veh_score, res.outcome)
     paths = write_reports(rep, out)
+    if rep.ranking_pairwise:
+        _console().print(to_rich_table(rep, pairwise=True))
     _console().print(to_rich_table(rep))
     err.print("reports: " + ", ".join(paths))
 
@@ -255,7 +257,12 @@ def humanai(
     from harness.closedloop.humanai import human_baseline_slots, run_humanai
     from harness.data.io import load_dataset
     from harness.openloop.session import default_data_path, ensure_default_data
-    from harness.report.closedloop import build_report, to_rich_table, write_reports
+    from harness.report.closedloop import (
+        build_report,
+        synthetic_note,
+        to_rich_table,
+        write_reports,
+    )
     from harness.stats.closedloop import summarise
 
     names = [p for n in policies for p in n.split(",") if p.strip()]
@@ -281,7 +288,7 @@ def humanai(
         "Simulated human-AI evaluation (Fig. 4a)",
         "SYNTHETIC PARTICIPANTS: the 24 players are simulated human proxies "
         "(docs/population.md), not people; Hum. is the human-human baseline of the "
-        f"{synth} data set {ds.name!r}.",
+        f"{synth} data set {ds.name!r}. " + synthetic_note(pols),
         {"participants": 24, "trials per participant": n_trials, "blocks": 6, "seed": seed,
          "baseline data": ds.name,
          "participants' mean score per policy": ", ".join(

@@ -23,7 +23,15 @@ from harness.stats.closedloop import (
     joint_matrix,
     policy_scores,
     self_play,
+    without_self_play,
 )
+
+#: Which ranking the paper's figures are (docs/closedloop.md): Figs. 4b and S13 rank the
+#: strategies over the games of each *pair* ("each pair of strategies played 1,000 complete
+#: games under both role assignments", Supp. Note 7.3.2); self-play is Fig. 5b's own figure.
+PAPER_RANKING_NOTE = ("the ranking without self-play is the one the paper's Figs. 4b and S13 "
+                      "show (games between different policies); the ranking with self-play "
+                      "counts each self-play game once per role")
 
 
 @dataclass
@@ -39,6 +47,9 @@ class ClosedLoopReport:
         joint: the joint-score matrix (tournaments).
         self_play: self-play scores (tournaments).
         baseline: a reference row shown beside the ranking (``Hum.`` of Fig. 4a).
+        ranking_pairwise, tests_pairwise: the ranking and its tests over the games between
+            different policies only (Figs. 4b, S13); empty when no self-play game was played
+            (the main ranking is then already pairwise).
     """
 
     title: str
@@ -49,6 +60,8 @@ class ClosedLoopReport:
     joint: JointMatrix | None = None
     self_play: list[SelfPlay] = field(default_factory=list)
     baseline: PolicyScores | None = None
+    ranking_pairwise: list[PolicyScores] = field(default_factory=list)
+    tests_pairwise: list[WelchTest] = field(default_factory=list)
 
 
 def synthetic_note(pols) -> str:
@@ -77,12 +90,36 @@ def build_report(title: str, disclaimer: str, settings: dict[str, Any], names, p
     tests = adjacent_tests(rows, ped, veh, ped_score, veh_score, outcome)
     jm = joint_matrix(names, ped, veh, ped_score, veh_score) if tournament else None
     selfplay = self_play(names, ped, veh, ped_score, veh_score) if tournament else []
-    return ClosedLoopReport(title, disclaimer, settings, ranking, tests, jm, selfplay, baseline)
+    pw_rank, pw_tests = [], []
+    if tournament and (np.asarray(ped) == np.asarray(veh)).any():
+        cols = without_self_play(ped, veh, ped_score, veh_score, outcome)
+        pw_rank = policy_scores(names, *cols)
+        pw_tests = adjacent_tests(pw_rank, *cols)
+        settings = {**settings, "rankings": PAPER_RANKING_NOTE}
+    return ClosedLoopReport(title, disclaimer, settings, ranking, tests, jm, selfplay, baseline,
+                            pw_rank, pw_tests)
 
 
 def _test_marks(rep: ClosedLoopReport) -> dict[tuple[str, str], str]:
     """(policy, metric) -> the mark of its test against the next policy of the ranking."""
     return {(t.left, t.metric): t.stars for t in rep.tests}
+
+
+def _ranking_rows(ranking, tests, baseline) -> list[str]:
+    out = ["| # | policy | n | self-score | vs next | total score | vs next | collisions | "
+           "timeouts |", "|---|---|---|---|---|---|---|---|---|"]
+    marks = {(t.left, t.metric): t.stars for t in tests}
+    for i, r in enumerate(ranking, 1):
+        out.append(f"| {i} | {r.name} | {r.n} | {r.self_mean:.2f} ± {r.self_sd:.2f} | "
+                   f"{marks.get((r.name, 'self'), '')} | {r.total_mean:.2f} ± "
+                   f"{r.total_sd:.2f} | {marks.get((r.name, 'total'), '')} | "
+                   f"{100 * r.collision_share:.1f}% | {100 * r.timeout_share:.1f}% |")
+    if baseline is not None:
+        b = baseline
+        out.append(f"| – | {b.name} (baseline) | {b.n} | {b.self_mean:.2f} ± {b.self_sd:.2f} | "
+                   f"| {b.total_mean:.2f} ± {b.total_sd:.2f} | | "
+                   f"{100 * b.collision_share:.1f}% | {100 * b.timeout_share:.1f}% |")
+    return out
 
 
 def to_markdown(rep: ClosedLoopReport, disclaimer: bool = True) -> str:
@@ -95,20 +132,14 @@ def to_markdown(rep: ClosedLoopReport, disclaimer: bool = True) -> str:
     """
     out = [f"# {rep.title}", ""] + ([f"> **{rep.disclaimer}**", ""] if disclaimer else [])
     out += [f"- {k}: {v}" for k, v in rep.settings.items()]
-    out += ["", "## Ranking (mean self-score; Welch's t-test against the next row)", "",
-            "| # | policy | n | self-score | vs next | total score | vs next | collisions | "
-            "timeouts |", "|---|---|---|---|---|---|---|---|---|"]
-    marks = _test_marks(rep)
-    for i, r in enumerate(rep.ranking, 1):
-        out.append(f"| {i} | {r.name} | {r.n} | {r.self_mean:.2f} ± {r.self_sd:.2f} | "
-                   f"{marks.get((r.name, 'self'), '')} | {r.total_mean:.2f} ± "
-                   f"{r.total_sd:.2f} | {marks.get((r.name, 'total'), '')} | "
-                   f"{100 * r.collision_share:.1f}% | {100 * r.timeout_share:.1f}% |")
-    if rep.baseline is not None:
-        b = rep.baseline
-        out.append(f"| – | {b.name} (baseline) | {b.n} | {b.self_mean:.2f} ± {b.self_sd:.2f} | "
-                   f"| {b.total_mean:.2f} ± {b.total_sd:.2f} | | "
-                   f"{100 * b.collision_share:.1f}% | {100 * b.timeout_share:.1f}% |")
+    heading = "## Ranking (mean self-score; Welch's t-test against the next row)"
+    if rep.ranking_pairwise:
+        out += ["", heading.replace("## Ranking", "## Ranking without self-play (Figs. 4b, "
+                                    "S13)"), ""]
+        out += _ranking_rows(rep.ranking_pairwise, rep.tests_pairwise, None)
+        heading = heading.replace("## Ranking", "## Ranking with self-play (one observation "
+                                  "per role)")
+    out += ["", heading, ""] + _ranking_rows(rep.ranking, rep.tests, rep.baseline)
     if rep.joint is not None:
         jm = rep.joint
         out += ["", "## Joint scores (pedestrian / vehicle mean; rows: pedestrian policy, "
@@ -136,16 +167,22 @@ def to_csv(rep: ClosedLoopReport) -> str:
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["# " + rep.disclaimer])
     w.writerow(["rank", "policy", "n", "self_mean", "self_sd", "self_vs_next", "total_mean",
-                "total_sd", "total_vs_next", "collision_share", "timeout_share"])
+                "total_sd", "total_vs_next", "collision_share", "timeout_share",
+                "rank_without_self_play", "self_mean_without_self_play",
+                "total_mean_without_self_play"])
     marks = _test_marks(rep)
+    pairwise = {r.name: (i, r) for i, r in enumerate(rep.ranking_pairwise, 1)}
     rows = [(str(i), r) for i, r in enumerate(rep.ranking, 1)]
     if rep.baseline is not None:
         rows.append(("baseline", rep.baseline))
     for rank, r in rows:
+        pw = pairwise.get(r.name) if rank != "baseline" else None
         w.writerow([rank, r.name, r.n, f"{r.self_mean:.6g}", f"{r.self_sd:.6g}",
                     marks.get((r.name, "self"), ""), f"{r.total_mean:.6g}", f"{r.total_sd:.6g}",
                     marks.get((r.name, "total"), ""), f"{r.collision_share:.6g}",
-                    f"{r.timeout_share:.6g}"])
+                    f"{r.timeout_share:.6g}", "" if pw is None else pw[0],
+                    "" if pw is None else f"{pw[1].self_mean:.6g}",
+                    "" if pw is None else f"{pw[1].total_mean:.6g}"])
     return buf.getvalue()
 
 
@@ -168,6 +205,10 @@ def to_json(rep: ClosedLoopReport) -> str:
         "baseline": None if rep.baseline is None else
         {k: _nan_none(v) for k, v in asdict(rep.baseline).items()},
         "self_play": [asdict(s) | {"total_mean": s.total_mean} for s in rep.self_play],
+        "ranking_without_self_play": [{k: _nan_none(v) for k, v in asdict(r).items()}
+                                      for r in rep.ranking_pairwise],
+        "tests_without_self_play": [{**{k: _nan_none(v) for k, v in asdict(t).items()},
+                                     "stars": t.stars} for t in rep.tests_pairwise],
     }
     if rep.joint is not None:
         jm = rep.joint
@@ -176,17 +217,21 @@ def to_json(rep: ClosedLoopReport) -> str:
     return json.dumps(d, indent=2)
 
 
-def to_rich_table(rep: ClosedLoopReport):
-    """A rich Table of the ranking."""
+def to_rich_table(rep: ClosedLoopReport, pairwise: bool = False):
+    """A rich Table of the ranking (``pairwise``: the one without self-play)."""
     from rich.table import Table
 
-    t = Table(title=rep.title, caption=rep.disclaimer, title_justify="left")
+    title = rep.title + (" — without self-play (Figs. 4b, S13)" if pairwise else
+                         " — with self-play" if rep.ranking_pairwise else "")
+    t = Table(title=title, caption=rep.disclaimer, title_justify="left")
     for col in ("#", "policy", "n", "self-score", "vs next", "total", "vs next", "coll.",
                 "timeout"):
         t.add_column(col)
-    marks = _test_marks(rep)
-    rows = [(str(i), r) for i, r in enumerate(rep.ranking, 1)]
-    if rep.baseline is not None:
+    ranking, tests = ((rep.ranking_pairwise, rep.tests_pairwise) if pairwise
+                      else (rep.ranking, rep.tests))
+    marks = {(x.left, x.metric): x.stars for x in tests}
+    rows = [(str(i), r) for i, r in enumerate(ranking, 1)]
+    if rep.baseline is not None and not pairwise:
         rows.append(("base", rep.baseline))
     for rank, r in rows:
         t.add_row(rank, r.name, str(r.n), f"{r.self_mean:.2f}", marks.get((r.name, "self"), ""),

@@ -158,6 +158,15 @@ def self_play(names: Sequence[str], ped, veh, ped_score, veh_score) -> list[Self
     return sorted(out, key=lambda s: (s.total_mean, s.name))
 
 
+def without_self_play(ped, veh, *columns) -> tuple[np.ndarray, ...]:
+    """The games between two different policies: ``(ped, veh, *columns)`` without the rows
+    where one policy holds both slots (the pairwise games of Figs. 4b and S13; self-play is
+    Fig. 5b's)."""
+    ped, veh = np.asarray(ped), np.asarray(veh)
+    keep = ped != veh
+    return (ped[keep], veh[keep], *(np.asarray(c)[keep] for c in columns))
+
+
 def summarise(name: str, self_scores, total_scores, outcomes) -> PolicyScores:
     """A :class:`PolicyScores` from slot arrays (e.g. the human-human baseline Hum.)."""
     s, t, o = (np.asarray(x) for x in (self_scores, total_scores, outcomes))

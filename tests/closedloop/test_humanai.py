@@ -31,3 +31,22 @@ def test_full_factorial_per_participant_in_six_blocks():
     agent_ped = res.agent_role == "ped"
     assert (ped[agent_ped] == res.policy[agent_ped]).all()
     assert (ps[agent_ped] == res.agent_score[agent_ped]).all()
+
+
+def test_humanai_report_names_the_students_as_synthetic(tmp_path):
+    """The disclaimer names the participants *and* each policy trained on synthetic data."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from harness.cli import app
+    from harness.data.io import write_dataset
+    from harness.population import generate_population
+
+    data = tmp_path / "data"
+    write_dataset(generate_population(0, n_groups=1).human_human, data)
+    r = CliRunner().invoke(app, ["humanai", "hold", "student:h1-2", "--data", str(data),
+                                 "--out", str(tmp_path / "h")])
+    assert r.exit_code == 0, r.output
+    note = json.loads((tmp_path / "h" / "report.json").read_text())["disclaimer"]
+    assert "SYNTHETIC PARTICIPANTS" in note and "SYNTHETIC: student:h1-2 is" in note

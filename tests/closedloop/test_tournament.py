@@ -93,3 +93,35 @@ def test_report_names_the_policies_built_on_synthetic_data(tmp_path):
     note = json.loads((tmp_path / "t" / "report.json").read_text())["disclaimer"]
     assert "SYNTHETIC: student:h1-2, proxy:H01-1 are" in note and "hold" not in note
     assert note.split("SYNTHETIC")[1] in (tmp_path / "t" / "report.md").read_text()
+
+
+def test_both_rankings_by_hand():
+    """Without self-play (Figs. 4b, S13): A's self-play game (5 / 7) drops out, and the
+    ranking turns: A (10 + 40) / 2 = 25 ties B (30 + 20) / 2 = 25, broken by name."""
+    from harness.report.closedloop import build_report, to_csv, to_json, to_markdown
+
+    ped = np.array(["A", "B", "A", "A"], object)
+    veh = np.array(["B", "A", "A", "B"], object)
+    ps, vs = np.array([10.0, 20.0, 5.0, 12.0]), np.array([30.0, 40.0, 7.0, 10.0])
+    out = np.array(["ped_first", "collision", "veh_first", "ped_first"], object)
+    rep = build_report("t", "d", {}, ["A", "B"], ped, veh, ps, vs, out)
+    with_sp = {r.name: r.self_mean for r in rep.ranking}
+    without = {r.name: r.self_mean for r in rep.ranking_pairwise}
+    assert with_sp == {"A": (10 + 40 + 5 + 7 + 12) / 5, "B": (30 + 20 + 10) / 3}
+    assert without == {"A": (10 + 40 + 12) / 3, "B": (30 + 20 + 10) / 3}
+    assert [r.name for r in rep.ranking_pairwise] == ["A", "B"]
+    assert [r.name for r in rep.ranking] == ["B", "A"]
+    assert rep.ranking_pairwise[0].n == 3 and rep.tests_pairwise[0].left == "A"
+    md = to_markdown(rep)
+    assert "Ranking without self-play (Figs. 4b, S13)" in md and "Ranking with self-play" in md
+    assert "Figs. 4b and S13" in rep.settings["rankings"]
+    assert json.loads(to_json(rep))["ranking_without_self_play"][0]["name"] == "A"
+    rows = to_csv(rep).splitlines()
+    assert rows[1].endswith("rank_without_self_play,self_mean_without_self_play,"
+                            "total_mean_without_self_play")
+    assert rows[2].split(",")[1] == "B" and rows[2].split(",")[-3] == "2"
+    # no self-play game: one ranking, already pairwise
+    keep = ped != veh
+    rep2 = build_report("t", "d", {}, ["A", "B"], ped[keep], veh[keep], ps[keep], vs[keep],
+                        out[keep])
+    assert rep2.ranking_pairwise == [] and "Ranking without" not in to_markdown(rep2)
