@@ -28,3 +28,14 @@ def __getattr__(name: str):
 
         return TournamentConfig
     raise AttributeError(f"module 'harness' has no attribute {name!r}")
+
+
+def _register_environments() -> None:
+    """``gymnasium.make("harness/PedVeh-v0", opponents=...)`` after ``import harness``
+    (docs/rl.md "Gymnasium registration")."""
+    from harness.rl.envs import register_gymnasium
+
+    register_gymnasium()
+
+
+_register_environments()
