@@ -124,8 +124,11 @@ def print_tables(res: dict) -> None:
 
 
 def main() -> None:
+    import torch
+
     from harness.rl.train import DEFAULT_OPPONENTS
 
+    torch.set_num_threads(1)  # much faster on a shared machine (docs/benchmarks.md)
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("base", type=Path)
     ap.add_argument("hsn", type=Path)
