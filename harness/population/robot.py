@@ -18,12 +18,18 @@ hold, decelerate):
   away at the average initial speed. The first frame at which *both* agents are in the zone,
   the robot makes a one-time decision and keeps it to the end of the game: ``go`` (accelerate
   to ``v_max``, then hold) or ``yield`` (decelerate to a standstill, then hold).
-* **The decision** compares the opponent's time to the conflict point at its current speed,
-  ``T_o = d_o / v_o`` (20 s for a standing agent), with the robot's own time to it under full
-  acceleration ``T_s``: the robot goes when ``T_o - T_s > margin`` with ``margin`` = -3.0 s
-  (aggressive: goes unless the opponent is far ahead), -0.6 s (neutral: goes unless the
-  opponent is clearly ahead) and +1.0 s (yielding: yields unless it is clearly ahead). The
-  margins were fitted so that people score 38.7 against the robot on average (Table S6).
+* **The decision** (``harness-population-3``) compares the opponent's and the robot's own
+  time to the conflict point, both at their current speeds (20 s for a standing agent): the
+  robot goes when ``T_o - T_s > margin`` with ``margin`` = -3.0 s (aggressive: goes unless
+  the opponent is far ahead), -1.79 s (neutral) and +1.0 s (yielding: yields unless it is
+  clearly ahead). The comparison is symmetric, so two robots with a positive margin never
+  both go. The neutral margin is fitted so that people score 38.7 against the robot on
+  average (Table S6); the behaviour per type is in docs/population.md.
+  ``comparison="full"`` (with the old margins) is the rule of ``harness-population-2``: the
+  robot's own time under full acceleration.
+* **A deadlock ends**: a robot that yielded ``restart_s`` = 2 s ago, standing in front of a
+  standing opponent, goes if its own full-acceleration time is the shorter one (the
+  pedestrian on a tie); ``zone_decision`` keeps the one-time zone decision.
 
 :class:`RobotController` is vectorised over N games; :class:`RobotPolicy` seats it in the episode
 loop (:mod:`harness.game.episode`) as the ``robot-<type>`` policies.
@@ -56,7 +62,11 @@ class RobotParams:
         margin: decision margin per type (aggressive, neutral, yielding), s.
         zone_ped_m, zone_veh_m: extent of the critical decision zone before the conflict point,
             m (pedestrian, vehicle).
-        time_cap_s: cap of the opponent's time to the conflict point (a standing agent), s.
+        time_cap_s: cap of the time to the conflict point (a standing agent), s.
+        comparison: ``current`` (both agents at their current speeds) or ``full`` (the robot
+            under full acceleration: ``harness-population-2``).
+        restart_s: seconds after a yield decision from which a deadlock ends (``inf``: never).
+        standing_mps: speed at or below which an agent counts as standing, m/s.
     """
 
     target_svo: tuple[float, float, float] = (30.0, 45.0, 60.0)  # aggressive, neutral, yielding
@@ -68,11 +78,16 @@ class RobotParams:
     restart_s: float = 2.0
     standing_mps: float = 0.05
 
+    def __post_init__(self) -> None:
+        if self.comparison not in ("current", "full"):
+            raise ValueError(f"RobotParams.comparison {self.comparison!r}: expected 'current' "
+                             "or 'full'")
+
 
 DEFAULT_ROBOT = RobotParams()
 #: Target SVO angle per type, degrees (Supp. Note 1.5).
 TARGET_SVO: dict[str, float] = dict(zip(ROBOT_TYPES, DEFAULT_ROBOT.target_svo, strict=True))
-#: Go/yield margin per type, s: go when T_opp - T_self_full_acceleration > margin.
+#: Go/yield margin per type, s: go when T_opp - T_self > margin (both at current speeds).
 DECISION_MARGIN: dict[str, float] = dict(zip(ROBOT_TYPES, DEFAULT_ROBOT.margin, strict=True))
 
 
@@ -143,7 +158,9 @@ class RobotController:
         params: robot parameters.
 
     Attributes:
-        decision: (N,) int8, 0 undecided, 1 go, -1 yield (kept to the end once taken).
+        decision: (N,) int8, 0 undecided, 1 go, -1 yield (kept to the end once taken, but for
+            a deadlock's end).
+        zone_decision: (N,) int8, the one-time zone decision itself.
         decision_frame_t: (N,) game time of the decision, s (nan while undecided).
     """
 

@@ -89,3 +89,8 @@ def test_the_old_rule_is_kept_as_an_option():
     old = RobotParams(margin=(-3.0, -0.6, 1.0), comparison="full", restart_s=float("inf"))
     b = robot_behaviour(RobotPolicy("yielding", params=old), resolve("hold"), N, "paper")
     assert b.go > 0.5
+
+
+def test_an_unknown_comparison_is_refused():
+    with pytest.raises(ValueError, match="comparison 'both'"):
+        RobotParams(comparison="both")
