@@ -18,12 +18,18 @@ hold, decelerate):
   away at the average initial speed. The first frame at which *both* agents are in the zone,
   the robot makes a one-time decision and keeps it to the end of the game: ``go`` (accelerate
   to ``v_max``, then hold) or ``yield`` (decelerate to a standstill, then hold).
-* **The decision** compares the opponent's time to the conflict point at its current speed,
-  ``T_o = d_o / v_o`` (20 s for a standing agent), with the robot's own time to it under full
-  acceleration ``T_s``: the robot goes when ``T_o - T_s > margin`` with ``margin`` = -3.0 s
-  (aggressive: goes unless the opponent is far ahead), -0.6 s (neutral: goes unless the
-  opponent is clearly ahead) and +1.0 s (yielding: yields unless it is clearly ahead). The
-  margins were fitted so that people score 38.7 against the robot on average (Table S6).
+* **The decision** (``harness-population-3``) compares the opponent's and the robot's own
+  time to the conflict point, both at their current speeds (20 s for a standing agent): the
+  robot goes when ``T_o - T_s > margin`` with ``margin`` = -3.0 s (aggressive: goes unless
+  the opponent is far ahead), -1.79 s (neutral) and +1.0 s (yielding: yields unless it is
+  clearly ahead). The comparison is symmetric, so two robots with a positive margin never
+  both go. The neutral margin is fitted so that people score 38.7 against the robot on
+  average (Table S6); the behaviour per type is in docs/population.md.
+  ``comparison="full"`` (with the old margins) is the rule of ``harness-population-2``: the
+  robot's own time under full acceleration.
+* **A deadlock ends**: a robot that yielded ``restart_s`` = 2 s ago, standing in front of a
+  standing opponent, goes if its own full-acceleration time is the shorter one (the
+  pedestrian on a tie); ``zone_decision`` keeps the one-time zone decision.
 
 :class:`RobotController` is vectorised over N games; :class:`RobotPolicy` seats it in the episode
 loop (:mod:`harness.game.episode`) as the ``robot-<type>`` policies.
@@ -56,20 +62,32 @@ class RobotParams:
         margin: decision margin per type (aggressive, neutral, yielding), s.
         zone_ped_m, zone_veh_m: extent of the critical decision zone before the conflict point,
             m (pedestrian, vehicle).
-        time_cap_s: cap of the opponent's time to the conflict point (a standing agent), s.
+        time_cap_s: cap of the time to the conflict point (a standing agent), s.
+        comparison: ``current`` (both agents at their current speeds) or ``full`` (the robot
+            under full acceleration: ``harness-population-2``).
+        restart_s: seconds after a yield decision from which a deadlock ends (``inf``: never).
+        standing_mps: speed at or below which an agent counts as standing, m/s.
     """
 
     target_svo: tuple[float, float, float] = (30.0, 45.0, 60.0)  # aggressive, neutral, yielding
-    margin: tuple[float, float, float] = (-3.0, -0.6, 1.0)
+    margin: tuple[float, float, float] = (-3.0, -1.79, 1.0)
     zone_ped_m: float = 10.0
     zone_veh_m: float = 20.0
     time_cap_s: float = 20.0
+    comparison: str = "current"
+    restart_s: float = 2.0
+    standing_mps: float = 0.05
+
+    def __post_init__(self) -> None:
+        if self.comparison not in ("current", "full"):
+            raise ValueError(f"RobotParams.comparison {self.comparison!r}: expected 'current' "
+                             "or 'full'")
 
 
 DEFAULT_ROBOT = RobotParams()
 #: Target SVO angle per type, degrees (Supp. Note 1.5).
 TARGET_SVO: dict[str, float] = dict(zip(ROBOT_TYPES, DEFAULT_ROBOT.target_svo, strict=True))
-#: Go/yield margin per type, s: go when T_opp - T_self_full_acceleration > margin.
+#: Go/yield margin per type, s: go when T_opp - T_self > margin (both at current speeds).
 DECISION_MARGIN: dict[str, float] = dict(zip(ROBOT_TYPES, DEFAULT_ROBOT.margin, strict=True))
 
 
@@ -98,6 +116,16 @@ def _role_is_veh(role, n: int) -> np.ndarray:
     if bad.any():
         raise ValueError(f"unknown role {arr[bad][0]!r}; expected 'ped' or 'veh'")
     return arr == "veh"
+
+
+def _time_at_speed(distance, speed, cap: float) -> np.ndarray:
+    """Time (s) to cover ``distance`` (m, >= 0 used) at constant ``speed``, capped at ``cap``
+    (a standing agent takes ``cap``)."""
+    d = np.maximum(np.asarray(distance, float), 0.0)
+    v = np.asarray(speed, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(v > 1e-9, d / np.maximum(v, 1e-9), cap)
+    return np.minimum(t, cap)
 
 
 def time_to_point_full_acc(distance, speed, v_max, a_acc):
@@ -130,7 +158,9 @@ class RobotController:
         params: robot parameters.
 
     Attributes:
-        decision: (N,) int8, 0 undecided, 1 go, -1 yield (kept to the end once taken).
+        decision: (N,) int8, 0 undecided, 1 go, -1 yield (kept to the end once taken, but for
+            a deadlock's end).
+        zone_decision: (N,) int8, the one-time zone decision itself.
         decision_frame_t: (N,) game time of the decision, s (nan while undecided).
     """
 
@@ -147,6 +177,7 @@ class RobotController:
         self.config = config
         self.params = params
         self.decision = np.zeros(n, dtype=np.int8)
+        self.zone_decision = np.zeros(n, dtype=np.int8)
         self.decision_t = np.full(n, np.nan)
         self._log_tan = np.log(np.tan(np.radians(np.asarray(params.target_svo, float))))
         self._margin = np.asarray(params.margin, float)
@@ -154,6 +185,7 @@ class RobotController:
     def reset(self) -> None:
         """Forget the zone decisions (a new set of games with the same initial states)."""
         self.decision[:] = UNDECIDED
+        self.zone_decision[:] = UNDECIDED
         self.decision_t[:] = np.nan
 
     def _split(self, state, role):
@@ -199,14 +231,16 @@ class RobotController:
         o_in = (-o_pos <= o_zone) & (o_pos < o_clear)
         new = (self.decision == UNDECIDED) & s_in & o_in
         if new.any():
-            cap = self.params.time_cap_s
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t_o = np.where(o_v > 1e-9, np.maximum(-o_pos, 0.0) / np.maximum(o_v, 1e-9), cap)
-            t_o = np.minimum(t_o, cap)
-            t_s = time_to_point_full_acc(-s_pos, s_v, v_max, a_acc)
+            t_o = _time_at_speed(-o_pos, o_v, self.params.time_cap_s)
+            if self.params.comparison == "current":
+                t_s = _time_at_speed(-s_pos, s_v, self.params.time_cap_s)
+            else:  # "full": the harness-population-2 rule
+                t_s = time_to_point_full_acc(-s_pos, s_v, v_max, a_acc)
             go = (t_o - t_s) > self._margin[self.kind]
             self.decision = np.where(new, np.where(go, GO, YIELD), self.decision).astype(np.int8)
             self.decision_t = np.where(new, t, self.decision_t)
+            self.zone_decision = np.where(new, self.decision, self.zone_decision).astype(np.int8)
+        self._restart(t, s_pos, s_v, o_pos, o_v, v_max, a_acc, is_veh)
 
         # --- SVO tracking outside the zone (eq. 2-3 solved for the own speed) ---
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -216,6 +250,25 @@ class RobotController:
         v_svo = np.clip(v_svo, v_min, v_max)
         return np.where(self.decision == GO, v_max,
                         np.where(self.decision == YIELD, v_min, v_svo))
+
+    def _restart(self, t, s_pos, s_v, o_pos, o_v, v_max, a_acc, is_veh) -> None:
+        """A deadlock ends: a robot that yielded ``restart_s`` ago, standing in front of a
+        standing opponent, goes if its own full-acceleration time to the conflict point is
+        the shorter one (the pedestrian on a tie), so two robots never restart together."""
+        p = self.params
+        if not np.isfinite(p.restart_s):
+            return
+        stuck = ((self.decision == YIELD) & (t - self.decision_t >= p.restart_s)
+                 & (s_v <= p.standing_mps) & (o_v <= p.standing_mps))
+        if not stuck.any():
+            return
+        c = self.config
+        o_vmax = np.where(is_veh, c.ped.v_max, c.veh.v_max)
+        o_acc = np.where(is_veh, c.ped.a_acc, c.veh.a_acc)
+        t_s = time_to_point_full_acc(-s_pos, s_v, v_max, a_acc)
+        t_o = time_to_point_full_acc(-o_pos, o_v, o_vmax, o_acc)
+        first = (t_s < t_o) | ((t_s == t_o) & ~is_veh)
+        self.decision = np.where(stuck & first, GO, self.decision).astype(np.int8)
 
     def act(self, state, t: float | np.ndarray, role=None) -> np.ndarray:
         """Actions (int8 ACC 1 / HOLD 0 / DEC -1) per game for the current frame.
