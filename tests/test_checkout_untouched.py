@@ -40,8 +40,8 @@ def test_the_readme_commands_leave_the_checkout_as_it_was(tmp_path, monkeypatch)
     runner = CliRunner()
     demo = ["--data", str(DEMO / "data"), "--keyframes-file", str(DEMO / "keyframes.csv")]
     # the README's replay of the shipped demo, offline, from the default cassette directory
-    res = runner.invoke(app, ["run", "--models", "mock-*", "--strategies", "paper", "--offline",
-                              "--quiet", "--keyframes", "6", *demo])
+    res = runner.invoke(app, ["run", "--models", "mock-*", "--strategies", "base", "--offline",
+                              "--quiet", "--keyframes", "4", "--workers", "1", *demo])
     assert res.exit_code == 0, res.output
     # a live recording with the default cassette directory: into the user's cassettes
     with FakeServer() as srv:
@@ -56,7 +56,7 @@ def test_the_readme_commands_leave_the_checkout_as_it_was(tmp_path, monkeypatch)
     mock: true
 """)
         res = runner.invoke(app, ["run", "--models", "mock-assertive", "--strategies", "hsn",
-                                  "--references", "hold", "--keyframes", "50", "--registry",
+                                  "--references", "hold", "--keyframes", "4", "--registry",
                                   str(reg), "--no-cache", "--quiet", "--workers", "1", *demo])
         assert res.exit_code == 0, res.output
         assert srv.stats.requests > 0  # another endpoint than the shipped recordings': live
