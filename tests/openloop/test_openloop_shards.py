@@ -156,3 +156,24 @@ def test_cli_shards_merge_into_the_unsharded_leaderboard(tmp_path, monkeypatch):
     assert code == 0 and "note:" in out and "2/2" in out
     code, out = _cli("merge", tmp_path / "s1", tmp_path / "s2", "--out", tmp_path / "merged")
     assert code == 2 and "not empty" in out and "Traceback" not in out
+
+
+def test_shard_sets_of_different_splits_or_keyframes_are_refused():
+    """Issue 26: shards 1/2 + 2/3 are no partition of one run; nor are shards of other
+    keyframes (the manifests' identities differ)."""
+    from pathlib import Path
+
+    from harness.openloop.manifest import RunManifest
+    from harness.openloop.merge import _conditions, shard_problems
+    from harness.openloop.rundir import RunRecords
+
+    def rec(shard, kf="k1"):
+        m = RunManifest(data_hash="d", keyframes_file=kf, shard=shard)
+        return RunRecords(Path(f"/runs/{shard}-{kf}"), m, [], [], [])
+
+    (why,) = shard_problems([rec("1/2"), rec("2/3")])
+    assert "different splits" in why
+    assert shard_problems([rec("1/2"), rec("2/2")]) == []
+    assert "missing" in shard_problems([rec("1/3"), rec("3/3")])[0]
+    with pytest.raises(RunDirError, match="keyframes_file differs"):
+        _conditions([rec("1/2", "k1"), rec("2/2", "k2")])
