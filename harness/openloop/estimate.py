@@ -67,8 +67,6 @@ class Estimate:
 def estimates(plan: Any) -> list[Estimate]:
     """The :class:`Estimate` of every condition of ``plan``
     (:class:`~harness.openloop.plan.RunPlan`)."""
-    from harness.openloop.shards import shard_keyframes
-
     done = _done_keyframes(plan)
     by_name = {s.name: s for s in plan.specs}
     prompts: dict[str, list] = {}  # strategy -> the sample's rendered prompts (every model's)
@@ -76,7 +74,7 @@ def estimates(plan: Any) -> list[Estimate]:
     out = []
     for c in plan.conditions:
         spec = by_name[c.model]
-        mine = shard_keyframes(c.agent, plan.keyframes, plan.config.shard_spec())
+        mine = plan.keyframes_of(c.agent)
         n = plan.cadence.n_decisions
         e = Estimate(c.agent, c.model, c.strategy, c.mode, calls=len(mine) * n)
         have = done.get(c.agent, set())

@@ -121,14 +121,17 @@ class RunPlan:
             self._estimates = estimates(self)
         return self._estimates
 
+    def keyframes_of(self, agent: str) -> list[dict[str, Any]]:
+        """The keyframes this run plays for ``agent`` (its shard's, or all), in order."""
+        from harness.openloop.shards import shard_keyframes
+
+        return shard_keyframes(agent, self.keyframes, self.config.shard_spec())
+
     def planned_calls(self) -> int:
         """Decisions planned over every condition: its keyframes (of this shard) x the
         cadence's decisions per keyframe."""
-        from harness.openloop.shards import shard_keyframes
-
-        shard = self.config.shard_spec()
-        return sum(len(shard_keyframes(c.agent, self.keyframes, shard))
-                   for c in self.conditions) * self.cadence.n_decisions
+        return sum(len(self.keyframes_of(c.agent)) for c in self.conditions) \
+            * self.cadence.n_decisions
 
 
 def reference_names(spec: str) -> list[str]:
