@@ -100,9 +100,9 @@ def build_report(title: str, disclaimer: str, settings: dict[str, Any], names, p
                             pw_rank, pw_tests)
 
 
-def _test_marks(rep: ClosedLoopReport) -> dict[tuple[str, str], str]:
+def _test_marks(tests) -> dict[tuple[str, str], str]:
     """(policy, metric) -> the mark of its test against the next policy of the ranking."""
-    return {(t.left, t.metric): t.stars for t in rep.tests}
+    return {(t.left, t.metric): t.stars for t in tests}
 
 
 def _ranking_rows(ranking, tests, baseline) -> list[str]:
@@ -170,7 +170,7 @@ def to_csv(rep: ClosedLoopReport) -> str:
                 "total_sd", "total_vs_next", "collision_share", "timeout_share",
                 "rank_without_self_play", "self_mean_without_self_play",
                 "total_mean_without_self_play"])
-    marks = _test_marks(rep)
+    marks = _test_marks(rep.tests)
     pairwise = {r.name: (i, r) for i, r in enumerate(rep.ranking_pairwise, 1)}
     rows = [(str(i), r) for i, r in enumerate(rep.ranking, 1)]
     if rep.baseline is not None:
@@ -277,17 +277,20 @@ def _width(n: int, per: float, extra: float, least: float) -> float:
     return min(MAX_WIDTH_IN, max(least, per * n + extra))
 
 
-def bars_plot(rep: ClosedLoopReport):
-    """The matplotlib figure of :func:`bars_figure`."""
+def bars_plot(rep: ClosedLoopReport, pairwise: bool = False):
+    """The matplotlib figure of :func:`bars_figure` (``pairwise``: the ranking without
+    self-play, the one of Figs. 4b and S13)."""
     from harness.report.figures import FONT_PT, wrap_label
 
     plt = _plt()
-    rows = list(rep.ranking) + ([rep.baseline] if rep.baseline is not None else [])
+    ranking, tests = ((rep.ranking_pairwise, rep.tests_pairwise) if pairwise
+                      else (rep.ranking, rep.tests))
+    rows = list(ranking) + ([rep.baseline] if rep.baseline is not None else [])
     x = np.arange(len(rows))
     fig, ax = plt.subplots(figsize=(_width(len(rows), 1.0, 2.0, 6.0), 4.4))
     ax.bar(x, [r.total_mean for r in rows], 0.7, color="#a6c8e8", label="mean total score")
     ax.bar(x, [r.self_mean for r in rows], 0.45, color="#1f4e79", label="mean self-score")
-    marks = _test_marks(rep)
+    marks = _test_marks(tests)
     values = [v for r in rows for v in (r.total_mean, r.self_mean, 0.0)]
     lo, hi = min(values), max(values)
     span = max(hi - lo, 1.0)
@@ -305,14 +308,18 @@ def bars_plot(rep: ClosedLoopReport):
     ax.set_ylabel("score", fontsize=FONT_PT["label"])
     ax.legend(fontsize=FONT_PT["text"], loc="upper right")
     ax.axhline(0, color="black", lw=0.6)
-    _finish(fig, ax, rep.title, rep.disclaimer)
+    title = rep.title
+    if rep.ranking_pairwise:
+        title += " — without self-play (Figs. 4b, S13)" if pairwise else " — with self-play"
+    _finish(fig, ax, title, rep.disclaimer)
     return fig
 
 
-def bars_figure(rep: ClosedLoopReport) -> bytes:
+def bars_figure(rep: ClosedLoopReport, pairwise: bool = False) -> bytes:
     """Figs. 4a/4b/S13: mean self-score (dark) and mean total score (light) per policy, with
-    the adjacent Welch tests' stars (self in black, total in grey) between the two bars."""
-    return _png(bars_plot(rep))
+    the adjacent Welch tests' stars (self in black, total in grey) between the two bars;
+    ``pairwise``: over the games between different policies (the paper's Figs. 4b, S13)."""
+    return _png(bars_plot(rep, pairwise))
 
 
 def joint_plot(jm: JointMatrix, disclaimer: str):
@@ -342,7 +349,7 @@ def joint_plot(jm: JointMatrix, disclaimer: str):
                         fontsize=FONT_PT["cell"] if cell >= 0.9 else FONT_PT["caption"])
     ax.set_xlim(-0.6, k - 0.4)
     ax.set_ylim(k - 0.4, -0.6)
-    ax.set_xticks(range(k), [wrap_label(n, 12) for n in jm.names])
+    ax.set_xticks(range(k), [wrap_label(n, 9) for n in jm.names])
     ax.set_yticks(range(k), jm.names)
     ax.set_xlabel("vehicle policy (right square: vehicle score)", fontsize=FONT_PT["label"])
     ax.set_ylabel("pedestrian policy\n(left square: pedestrian score)",
@@ -404,6 +411,9 @@ def to_html(rep: ClosedLoopReport, figures: bool = True) -> str:
              f'<div class="disclaimer">{html.escape(rep.disclaimer)}</div>', body]
     if figures and rep.ranking:
         parts.append("<h2>Figures</h2>")
+        if rep.ranking_pairwise:  # the paper's ranking first, as in report.md
+            parts.append(_img(bars_figure(rep, pairwise=True), "mean self-score and total "
+                              "score without self-play (Figs. 4b, S13)"))
         parts.append(_img(bars_figure(rep), "mean self-score and total score"))
         if rep.joint is not None and len(rep.joint.names) > 1:
             parts.append(_img(joint_figure(rep.joint, rep.disclaimer), "joint scores"))

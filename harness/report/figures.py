@@ -49,15 +49,16 @@ FONT_PT = {"title": 12.0, "label": 10.5, "tick": 10.0, "mark": 10.0, "cell": 10.
 
 
 def wrap_label(text: str, width: int = 10) -> str:
-    """A tick label on at most a few short lines: break after ``-`` / at spaces when longer
-    than ``width`` characters (``robot-yielding`` -> ``robot-\\nyielding``)."""
+    """A tick label on at most a few short lines: break after ``-`` or ``:`` / at spaces when
+    longer than ``width`` characters (``robot-yielding`` -> ``robot-\\nyielding``,
+    ``student:h1-2`` -> ``student:\\nh1-2``)."""
     if len(text) <= width:
         return text
-    words = text.replace("-", "- ").split(" ")
+    words = text.replace("-", "- ").replace(":", ": ").split(" ")
     lines: list[str] = []
     for w in words:
         if lines and len(lines[-1]) + len(w) <= width:
-            lines[-1] += w if lines[-1].endswith("-") else " " + w
+            lines[-1] += w if lines[-1].endswith(("-", ":")) else " " + w
         else:
             lines.append(w)
     return "\n".join(ln.rstrip() for ln in lines)

@@ -184,3 +184,41 @@ def test_every_figure_is_shown_at_its_natural_size(report_html):
         assert (int(w), int(h)) == png_size_css(base64.b64decode(b64))
         assert int(w) <= PAGE_PX  # never scaled down in a 1280-px window
     assert "overflow-wrap:anywhere" in report_html  # no word runs off the page
+
+
+def test_s13_bars_draw_the_ranking_without_self_play(rng):
+    """Figs. 4b/S13 rank the games between different policies: the pairwise figure's dark
+    bars are each policy's mean self-score over its non-self-play seats, recomputed here
+    from the columns, in that order (the with-self-play figure keeps every seat)."""
+    import matplotlib.pyplot as plt
+
+    from harness.report.closedloop import bars_plot, build_report
+
+    names = [f"p{i}" for i in range(4)]
+    ped, veh = [], []
+    for a in names:
+        for b in names:
+            ped += [a] * 15
+            veh += [b] * 15
+    ped, veh = np.array(ped), np.array(veh)
+    ps, vs = rng.normal(40, 30, ped.size), rng.normal(40, 30, ped.size)
+    ps[ped == veh] += 200.0  # self-play would dominate the ranking if it were counted
+    outcome = rng.choice(np.array(["ped_first", "veh_first", "collision"]), ped.size)
+    rep = build_report("T", "synthetic", {}, names, ped, veh, ps, vs, outcome)
+    other = ped != veh
+    want = {n: np.concatenate([ps[other & (ped == n)], vs[other & (veh == n)]]).mean()
+            for n in names}
+    order = sorted(names, key=lambda n: -want[n])
+    for pairwise, expect in ((True, [want[n] for n in order]), (False, None)):
+        fig = bars_plot(rep, pairwise=pairwise)
+        ax = fig.axes[0]
+        labels = [t.get_text() for t in ax.get_xticklabels()]
+        dark = [p.get_height() for p in ax.patches][len(names):2 * len(names)]
+        if pairwise:
+            assert labels == order
+            assert np.allclose(dark, expect)
+            assert "without self-play" in ax.get_title()
+        else:
+            assert "with self-play" in ax.get_title()
+            assert not np.allclose(dark, [want[n] for n in labels])
+        plt.close(fig)
