@@ -247,6 +247,12 @@ class ProtocolMode(Mode):
         gender, age_group = msg.get("gender"), msg.get("age_group")
         age = str(msg.get("age") or "").strip()
         err = ""
+        mine = person.info.get("member")
+        if mine is not None and mine != member and self.members.get(mine) is person:
+            # one participant number per page: a second registration keeps the first
+            person.show(self._wait_screen(
+                f"You are already registered as {person.pid}. Waiting for the session..."))
+            return
         if member not in (1, 2, 3):
             err = "Choose your participant number."
         elif member in self.members and self.members[member] is not person \
@@ -362,14 +368,14 @@ class ProtocolMode(Mode):
         await self._ready_event.wait()
         if not any(rec.has_game(g.game_id) for t in self.trials for g in t.games):
             await self._practice()
-        played_in_block: set[int] = set()
+        last_block: int | None = None  # the block of the last trial played in this run
         for trial in self.trials:
             todo = [g for g in trial.games if not rec.has_game(g.game_id)]
             if not todo:
                 continue
-            if trial.block > 1 and (trial.block - 1) in played_in_block:
-                await self._break(trial.block - 1)
-            played_in_block.add(trial.block)
+            if last_block is not None and trial.block != last_block:
+                await self._break(last_block)  # one break per block boundary (Methods 4.1)
+            last_block = trial.block
             self.current = trial.number
             await self._all_connected()
             await asyncio.gather(*(self._play_game(self._spec(trial, g)) for g in todo))

@@ -105,3 +105,46 @@ def ws_session(url: str, messages: list, origin: str | None, *, raw: bool = Fals
             return got, None, False
     except InvalidStatus:
         return got, None, True
+
+
+class Member(threading.Thread):
+    """A scripted participant over a raw WebSocket (loopback): says hello, registers as
+    ``member``, presses "I am ready" on the instructions and then only listens; every message
+    is kept with its arrival time (``time.time()``, the clock of ``ends_at_ms``)."""
+
+    def __init__(self, url: str, member: int, origin: str, *, timeout_s: float = 120.0,
+                 headers: dict[str, str] | None = None) -> None:
+        super().__init__(daemon=True)
+        self.url, self.member, self.origin = url, member, origin
+        self.timeout_s, self.headers = timeout_s, dict(headers or {})
+        self.got: list[tuple[float, dict]] = []
+        self.error: BaseException | None = None
+
+    def run(self) -> None:
+        from websockets.exceptions import ConnectionClosed
+        from websockets.sync.client import connect
+
+        end = time.monotonic() + self.timeout_s
+        try:
+            with connect(self.url, additional_headers={"Origin": self.origin, **self.headers},
+                         open_timeout=10) as ws:
+                ws.send(json.dumps({"t": "hello", "token": None}))
+                ws.send(json.dumps({"t": "register", "member": self.member, "gender": "F",
+                                    "age_group": "<30", "age": "", "consent": True}))
+                while time.monotonic() < end:
+                    try:
+                        m = json.loads(ws.recv(timeout=1.0))
+                    except TimeoutError:
+                        continue
+                    self.got.append((time.time(), m))
+                    if m.get("screen") == "instructions":
+                        ws.send(json.dumps({"t": "ready"}))
+                    if m.get("screen") == "done":
+                        return
+        except ConnectionClosed:
+            return
+        except BaseException as exc:  # noqa: BLE001 - reported by the test
+            self.error = exc
+
+    def screens(self, name: str) -> list[tuple[float, dict]]:
+        return [(t, m) for t, m in self.got if m.get("screen") == name]
