@@ -197,6 +197,8 @@ def view(
     port: int = typer.Option(8766, "--port", help="port (0 = any free port)."),
     host: str = typer.Option("127.0.0.1", "--host", help="address to serve on (default "
                              "loopback only; any other: lab mode with an access token)."),
+    allow_host: list[str] = typer.Option([], "--allow-host", help="lab mode: another name "
+                                         "the server is reached by (a DNS name); repeatable."),
 ) -> None:
     """Serve a read-only viewer of a run: leaderboard, keyframes, prompts, answers, games."""
     from harness.web.server import one_torch_thread
@@ -214,7 +216,8 @@ def view(
         typer.echo(f"harness view on {url} — {note}; Ctrl-C stops", err=True)
 
     try:
-        serve(app, port, ready, host=host, token=None if is_default_host(host) else new_token())
+        serve(app, port, ready, host=host, token=None if is_default_host(host) else new_token(),
+              allow_hosts=tuple(allow_host))
     except OSError as exc:
         _fail(str(exc))
 

@@ -9,12 +9,22 @@ checks and the lab-mode access token, as one ASGI middleware (docs/web.md, "Lab 
   allowed host); a WebSocket handshake without an ``Origin`` is refused too (every browser
   sends one), so no page of another site can start or play a recorded game.
 * **Token** (lab mode, any ``--host`` other than 127.0.0.1): the URL the console prints carries
-  ``?k=TOKEN``; the first request with it sets a ``SameSite=Strict``, ``HttpOnly`` cookie, and
-  every later request and the WebSocket must carry the cookie (or ``k``). Compared in constant
-  time.
+  ``?k=TOKEN``; the first request with it sets a ``SameSite=Strict``, ``HttpOnly`` cookie named
+  after the server's port (:func:`cookie_name`: a browser sends every port's cookies to every
+  port of a host, so two servers on one machine must not share a name), and every later
+  request and the WebSocket must carry the cookie (or ``k``). Compared in constant time.
+* **Refusals** are logged per peer address: the first of a window (:attr:`Guard.window_s`,
+  a minute) at once, the rest of the window as one summary line. After
+  :data:`LOCKOUT_AFTER` wrong tokens from one address, that address is refused for
+  :data:`LOCKOUT_S` seconds, the right token included (one line says so).
+* **Headers** of every response, refusals included (:data:`SECURITY_HEADERS`): a
+  Content-Security-Policy without inline scripts (``script-src 'self'``, so a value a page
+  failed to escape cannot run), ``frame-ancestors 'none'`` / ``X-Frame-Options: DENY`` (no
+  foreign page frames ours), ``nosniff`` and ``Referrer-Policy: no-referrer`` (the token never
+  leaves in a Referer).
 
 A refused HTTP request gets 403 with a one-line reason; a refused WebSocket handshake is closed
-(code 1008) before it is accepted. Each refusal is logged once per reason and peer.
+(code 1008) before it is accepted.
 """
 
 from __future__ import annotations
@@ -23,6 +33,7 @@ import hmac
 import ipaddress
 import logging
 import secrets
+import time
 from collections.abc import Iterable
 from http.cookies import SimpleCookie
 from urllib.parse import parse_qs, urlsplit
@@ -32,6 +43,33 @@ log = logging.getLogger("harness.web")
 COOKIE = "harness_key"
 TOKEN_PARAM = "k"
 DEFAULT_HOST = "127.0.0.1"
+#: Wrong tokens from one address before it is locked out, and for how long (s).
+LOCKOUT_AFTER, LOCKOUT_S = 20, 300.0
+#: The policy of every page: scripts and styles only from the server's own files, no inline
+#: script or handler, no plugin, no framing, WebSocket / fetch to the own origin only.
+CSP = ("default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' data:; "
+       "connect-src 'self'; base-uri 'none'; form-action 'none'; object-src 'none'; "
+       "frame-ancestors 'none'")
+#: The run's own report.html keeps its inline <style>; still no script of any kind.
+REPORT_CSP = CSP.replace("style-src 'self'", "style-src 'self' 'unsafe-inline'")
+SECURITY_HEADERS = ((b"x-content-type-options", b"nosniff"), (b"x-frame-options", b"DENY"),
+                    (b"referrer-policy", b"no-referrer"))
+
+
+def cookie_name(port: int) -> str:
+    """The access cookie of the server on ``port`` (cookies are shared by every port of a
+    host: one name per server keeps a second server from replacing the first one's)."""
+    return f"{COOKIE}_{int(port)}"
+
+
+def with_security_headers(headers, path: str = "") -> list:
+    """``headers`` (ASGI pairs) plus :data:`SECURITY_HEADERS` and the page's CSP (the
+    application's own CSP, if it set one, is kept)."""
+    out = [(k, v) for k, v in headers if k.lower() not in {h for h, _ in SECURITY_HEADERS}]
+    if not any(k.lower() == b"content-security-policy" for k, _ in out):
+        csp = REPORT_CSP if path == "/report" else CSP
+        out.append((b"content-security-policy", csp.encode()))
+    return [*out, *SECURITY_HEADERS]
 
 
 def is_default_host(host: str) -> bool:
@@ -75,7 +113,10 @@ class Guard:
         self.hosts = {h.lower().strip("[]") for h in hosts}
         self.port = int(port)
         self.token = token
-        self._logged: set[tuple[str, str]] = set()
+        self.window_s = 60.0
+        self._window: dict[str, list] = {}  # peer -> [window start, refusals since the first]
+        self._wrong: dict[str, int] = {}  # peer -> wrong tokens so far
+        self._locked: dict[str, float] = {}  # peer -> locked out until (time.monotonic())
 
     def bind_port(self, port: int) -> None:
         """The actual port (after binding port 0)."""
@@ -102,27 +143,32 @@ class Guard:
             return False
         return self._host_ok(parts.netloc)
 
-    def _token_ok(self, scope, headers: dict[str, str]) -> tuple[bool, bool]:
-        """(allowed, came in the query string)."""
+    def _token_ok(self, scope, headers: dict[str, str]) -> tuple[bool, bool, bool]:
+        """(allowed, came in the query string, a wrong token was given)."""
         if self.token is None:
-            return True, False
+            return True, False, False
         q = parse_qs(scope.get("query_string", b"").decode("latin-1"))
         given = (q.get(TOKEN_PARAM) or [""])[0]
         if given and hmac.compare_digest(given.encode(), self.token.encode()):
-            return True, True
+            return True, True, False
         cookie = SimpleCookie()
         try:
             cookie.load(headers.get("cookie", ""))
         except Exception:  # noqa: BLE001 - a malformed cookie header is no token
-            return False, False
-        morsel = cookie.get(COOKIE)
+            return False, False, bool(given)
+        morsel = cookie.get(cookie_name(self.port))
         ok = morsel is not None and hmac.compare_digest(morsel.value.encode(),
                                                         self.token.encode())
-        return ok, False
+        return ok, False, not ok and (bool(given) or morsel is not None)
 
     def check(self, scope) -> tuple[str | None, bool]:
         """(the reason to refuse, or ``None``; whether to set the token cookie)."""
         h = _headers(scope)
+        peer = _peer(scope)
+        until = self._locked.get(peer)
+        if until is not None and time.monotonic() < until:
+            return (f"this address is locked out after {LOCKOUT_AFTER} wrong access tokens "
+                    f"(for {until - time.monotonic():.0f} s more)"), False
         if not self._host_ok(h.get("host", "")):
             return f"Host {h.get('host', '')!r} is not this server", False
         origin = h.get("origin")
@@ -130,18 +176,53 @@ class Guard:
             return "WebSocket without an Origin", False
         if origin is not None and not self._origin_ok(origin):
             return f"Origin {origin!r} is not this server", False
-        ok, via_query = self._token_ok(scope, h)
+        ok, via_query, wrong = self._token_ok(scope, h)
         if not ok:
+            if wrong:
+                self._count_wrong(peer)
             return "missing or wrong access token (open the URL the console printed)", False
         return None, via_query
 
+    def _count_wrong(self, peer: str) -> None:
+        if len(self._wrong) > 10_000:  # bounded: a sweep of addresses forgets the oldest
+            self._wrong.clear()
+        self._wrong[peer] = n = self._wrong.get(peer, 0) + 1
+        if n >= LOCKOUT_AFTER:
+            self._wrong.pop(peer)
+            self._locked[peer] = time.monotonic() + LOCKOUT_S
+            log.warning("locked out %s for %.0f s after %d wrong access tokens", peer,
+                        LOCKOUT_S, n)
+
     def _log(self, scope, reason: str) -> None:
-        peer = (scope.get("client") or ("?", 0))[0]
-        key = (peer, reason.split(" ", 1)[0])
-        if key not in self._logged and len(self._logged) < 1000:
-            self._logged.add(key)
-            log.warning("refused %s %s from %s: %s", scope["type"], scope.get("path", ""),
-                        peer, reason)
+        """The first refusal of a peer's window at once; the rest as one summary line, written
+        when the window ends (at the peer's next refusal or by the loop's timer)."""
+        peer, now = _peer(scope), time.monotonic()
+        w = self._window.get(peer)
+        if w is not None and now - w[0] < self.window_s:
+            w[1] += 1
+            return
+        if w is not None and w[1]:
+            self._summary(peer, w)
+        if len(self._window) > 10_000:
+            self._window.clear()
+        self._window[peer] = w = [now, 0]
+        log.warning("refused %s %s from %s: %s", scope["type"], scope.get("path", ""), peer,
+                    reason)
+        try:
+            import asyncio
+
+            asyncio.get_running_loop().call_later(self.window_s, self._flush, peer, w)
+        except RuntimeError:  # no loop (a direct call): the next refusal writes the summary
+            pass
+
+    def _flush(self, peer: str, w: list) -> None:
+        if self._window.get(peer) is w and w[1]:
+            self._summary(peer, w)
+            w[1] = 0
+
+    def _summary(self, peer: str, w: list) -> None:
+        log.warning("refused %d more request(s) from %s in the last %.0f s", w[1], peer,
+                    self.window_s)
 
     # -- ASGI -------------------------------------------------------------------------------
 
@@ -158,22 +239,33 @@ class Guard:
                 return
             body = f"refused: {reason}\n".encode()
             await send({"type": "http.response.start", "status": 403,
-                        "headers": [(b"content-type", b"text/plain; charset=utf-8"),
-                                    (b"content-length", str(len(body)).encode())]})
+                        "headers": with_security_headers(
+                            [(b"content-type", b"text/plain; charset=utf-8"),
+                             (b"content-length", str(len(body)).encode())])})
             await send({"type": "http.response.body", "body": body})
             return
-        if not set_cookie or scope["type"] != "http":
+        if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        cookie = (f"{COOKIE}={self.token}; Path=/; HttpOnly; SameSite=Strict").encode()
+        extra = []
+        if set_cookie:
+            extra.append((b"set-cookie", (f"{cookie_name(self.port)}={self.token}; Path=/; "
+                                          "HttpOnly; SameSite=Strict").encode()))
+        path = scope.get("path", "")
 
-        async def send_with_cookie(msg) -> None:
+        async def send_with_headers(msg) -> None:
             if msg["type"] == "http.response.start":
-                msg = {**msg, "headers": [*msg.get("headers", []), (b"set-cookie", cookie)]}
+                msg = {**msg, "headers": with_security_headers(
+                    [*msg.get("headers", []), *extra], path)}
             await send(msg)
 
-        await self.app(scope, receive, send_with_cookie)
+        await self.app(scope, receive, send_with_headers)
 
 
-__all__ = ["COOKIE", "DEFAULT_HOST", "Guard", "TOKEN_PARAM", "is_default_host", "is_loopback",
-           "new_token"]
+def _peer(scope) -> str:
+    return str((scope.get("client") or ("?", 0))[0])
+
+
+__all__ = ["COOKIE", "CSP", "DEFAULT_HOST", "Guard", "LOCKOUT_AFTER", "LOCKOUT_S", "REPORT_CSP",
+           "SECURITY_HEADERS", "TOKEN_PARAM", "cookie_name", "is_default_host", "is_loopback",
+           "new_token", "with_security_headers"]

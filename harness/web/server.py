@@ -32,13 +32,24 @@ from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from harness.web.guard import DEFAULT_HOST, TOKEN_PARAM, Guard, is_loopback
-from harness.web.messages import CLOSE_POLICY, MAX_MESSAGE, BadMessage, parse_message
+from harness.web.messages import (
+    CLOSE_POLICY,
+    CLOSE_TOO_BIG,
+    MAX_MESSAGE,
+    BadMessage,
+    parse_message,
+)
 from harness.web.modes import Mode
 from harness.web.people import Hub
 
 STATIC = Path(__file__).resolve().parent / "static"
 HOST = DEFAULT_HOST  # loopback by default; --host serves a lab (token, docs/web.md)
 log = logging.getLogger("harness.web")
+#: Largest WebSocket frame the protocol layer reads (bytes); a longer one is closed (1009)
+#: and logged; below it, messages over :data:`MAX_MESSAGE` characters are refused too.
+MAX_FRAME = MAX_MESSAGE * 4
+#: Largest page of /api/keyframes and /api/games.
+MAX_LIMIT = 1000
 
 
 def _no_cache(resp):
@@ -68,7 +79,11 @@ def play_app(mode: Mode, hub: Hub | None = None, on_event=None) -> Starlette:
         await ws.accept()
         peer = "%s:%s" % (ws.client or ("?", 0))
         try:
-            hello = parse_message(await asyncio.wait_for(ws.receive(), 30))
+            first = await asyncio.wait_for(ws.receive(), 30)
+            if first["type"] == "websocket.disconnect":
+                _log_disconnect(first, peer, "new page")
+                return
+            hello = parse_message(first)
             if hello["t"] != "hello":
                 raise BadMessage(f"expected hello first, got {hello['t']!r}")
         except (TimeoutError, BadMessage) as exc:
@@ -119,6 +134,14 @@ async def _writer(ws: WebSocket, queue: asyncio.Queue[str], peer: str) -> None:
             return
 
 
+def _log_disconnect(frame: dict[str, Any], peer: str, label: str) -> None:
+    """One line when the protocol layer closed the connection for a frame over
+    :data:`MAX_FRAME` bytes (code 1009); an ordinary close says nothing here."""
+    if frame.get("code") == CLOSE_TOO_BIG:
+        log.warning("closing %s (%s): %s", peer, label,
+                    frame.get("reason") or f"a frame over the limit of {MAX_FRAME} bytes")
+
+
 async def _receive_loop(ws: WebSocket, person, mode: Mode, peer: str) -> None:
     """Read and dispatch messages until the page leaves or sends a bad message."""
     while True:
@@ -127,6 +150,7 @@ async def _receive_loop(ws: WebSocket, person, mode: Mode, peer: str) -> None:
         except (WebSocketDisconnect, RuntimeError):
             return
         if frame["type"] == "websocket.disconnect":
+            _log_disconnect(frame, peer, person.label)
             return
         try:
             msg = parse_message(frame)
@@ -148,12 +172,31 @@ def _err(status: int, msg: str) -> JSONResponse:
     return JSONResponse({"error": msg}, status_code=status)
 
 
-def _int(request: Request, key: str, default: int) -> int:
-    """An integer query parameter (``default`` when missing or not a number)."""
-    try:
-        return int(request.query_params.get(key, default))
-    except ValueError:
+class BadQuery(ValueError):
+    """A query parameter out of its range (answered 400 with the message)."""
+
+
+def _int(request: Request, key: str, default: int, low: int = 0, high: int | None = None) -> int:
+    """An integer query parameter: ``default`` when missing, capped at ``high``.
+
+    Raises:
+        BadQuery: not an integer, or below ``low``.
+    """
+    raw = request.query_params.get(key)
+    if raw is None or raw == "":
         return default
+    try:
+        v = int(raw)
+    except ValueError:
+        raise BadQuery(f"{key}={raw[:20]!r}: expected a whole number") from None
+    if v < low:
+        raise BadQuery(f"{key}={v}: expected {low} or more")
+    return v if high is None else min(v, high)
+
+
+def _page(request: Request) -> tuple[int, int]:
+    """``offset`` (>= 0) and ``limit`` (1 .. :data:`MAX_LIMIT`) of a list request."""
+    return _int(request, "offset", 0), _int(request, "limit", 200, 1, MAX_LIMIT)
 
 
 def view_app(run=None, games=None, report_html: str | None = None) -> Starlette:
@@ -171,7 +214,8 @@ def view_app(run=None, games=None, report_html: str | None = None) -> Starlette:
     async def info(request: Request):
         d: dict[str, Any] = {"run": None, "games": None}
         if run is not None:
-            d["run"] = {"path": str(run.path), "info": run.info, "facets": run.facets(),
+            d["run"] = {"name": run.path.name, "info": _no_paths(run.info),
+                        "facets": run.facets(),
                         "data_matches": run.data_matches,
                         "data_name": run.data.dataset.name,
                         "synthetic": bool(run.data.dataset.synthetic)}
@@ -192,10 +236,14 @@ def view_app(run=None, games=None, report_html: str | None = None) -> Starlette:
         if run is None:
             return _err(404, "no run directory")
         q = request.query_params
+        try:
+            offset, limit = _page(request)
+        except BadQuery as exc:
+            return _err(400, str(exc))
         return JSONResponse(run.keyframes(
             agent=q.get("agent", ""), model=q.get("model", ""), strategy=q.get("strategy", ""),
             kind=q.get("kind", ""), role=q.get("role", ""), violation=q.get("violation", ""),
-            offset=_int(request, "offset", 0), limit=_int(request, "limit", 200)))
+            offset=offset, limit=limit))
 
     async def keyframe(request: Request):
         if run is None:
@@ -211,7 +259,11 @@ def view_app(run=None, games=None, report_html: str | None = None) -> Starlette:
     async def game_list(request: Request):
         if games is None:
             return _err(404, "no games directory")
-        return JSONResponse(games.games(_int(request, "offset", 0), _int(request, "limit", 200)))
+        try:
+            offset, limit = _page(request)
+        except BadQuery as exc:
+            return _err(400, str(exc))
+        return JSONResponse(games.games(offset, limit))
 
     async def game(request: Request):
         if games is None:
@@ -233,6 +285,18 @@ def view_app(run=None, games=None, report_html: str | None = None) -> Starlette:
         Route("/api/games", game_list), Route("/api/game", game), Route("/report", report),
         Mount("/static", StaticFiles(directory=STATIC), name="static"),
     ])
+
+
+def _no_paths(info: Any) -> Any:
+    """The run's info without absolute paths (a path becomes its last part): the viewer
+    shows what was run, not where the files are on this machine."""
+    if isinstance(info, dict):
+        return {k: _no_paths(v) for k, v in info.items()}
+    if isinstance(info, list):
+        return [_no_paths(v) for v in info]
+    if isinstance(info, str) and (info.startswith("/") or info[1:3] in (":\\", ":/")):
+        return Path(info).name
+    return info
 
 
 def bind(port: int = 0, host: str = HOST) -> socket.socket:
@@ -260,7 +324,7 @@ def _config(app):
 
     return uvicorn.Config(app, log_level="warning", lifespan="on", ws="websockets-sansio",
                           ws_ping_interval=20.0, ws_ping_timeout=20.0,
-                          ws_max_size=MAX_MESSAGE * 4)
+                          ws_max_size=MAX_FRAME)
 
 
 def one_torch_thread() -> None:
@@ -360,7 +424,8 @@ class ServerThread:
         self.host = host
         self.url = public_url(host, self.port, token)
         self.base = f"http://{host}:{self.port}/"
-        self._server = uvicorn.Server(_config(guarded(app, host, self.port, token)))
+        self.guard = guarded(app, host, self.port, token)
+        self._server = uvicorn.Server(_config(self.guard))
         self._thread = threading.Thread(target=self._server.run,
                                          kwargs={"sockets": [self._sock]}, daemon=True)
         self._thread.start()

@@ -48,3 +48,9 @@ def test_play_validates_every_option_before_writing_anything(tmp_path):
     code, out = _run(["play", "--port", "70000", "--data", str(d)])
     assert code == 2 and "--port" in out
     assert not d.exists()  # nothing was written by any refusal
+
+
+def test_view_takes_allow_host_like_play(tmp_path):
+    code, out = _run(["view", str(tmp_path / "missing"), "--host", "127.0.0.2",
+                      "--allow-host", "lab-pc.example.org"])
+    assert code == 2 and "not a directory" in out  # the option is known

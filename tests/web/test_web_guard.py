@@ -68,9 +68,10 @@ def test_lab_mode_needs_the_token_on_every_route(tmp_path):
             assert st == 403 and "token" in body
             assert request("127.0.0.2", srv.port, path + "?k=wrong", {"Host": here})[0] == 403
         st, hdrs, _ = request("127.0.0.2", srv.port, "/?k=s3cret-token", {"Host": here})
-        assert st == 200 and "harness_key=s3cret-token" in hdrs["set-cookie"]
+        jar = f"harness_key_{srv.port}=s3cret-token"  # the cookie of this server (its port)
+        assert st == 200 and jar in hdrs["set-cookie"]
         assert "SameSite=Strict" in hdrs["set-cookie"] and "HttpOnly" in hdrs["set-cookie"]
-        cookie = {"Host": here, "Cookie": "harness_key=s3cret-token"}
+        cookie = {"Host": here, "Cookie": jar}
         assert request("127.0.0.2", srv.port, "/api/status", cookie)[0] == 200
         # 127.0.0.1 is not the lab address the server was started for
         assert request("127.0.0.2", srv.port, "/", {**cookie, "Host": f"127.0.0.1:{srv.port}"}
@@ -79,7 +80,7 @@ def test_lab_mode_needs_the_token_on_every_route(tmp_path):
         ws = f"ws://{here}/ws"
         assert ws_session(ws, hello, f"http://{here}", wait_s=0.3)[2]  # no token: refused
         got, _, refused = ws_session(ws, hello, f"http://{here}", wait_s=0.3,
-                                     headers={"Cookie": "harness_key=s3cret-token"})
+                                     headers={"Cookie": jar})
         assert not refused and got[0]["t"] == "hello"
     ctx.recorder.close()
 

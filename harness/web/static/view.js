@@ -276,7 +276,7 @@ async function gameDetail(id) {
 async function main() {
   INFO = await api("/api/info");
   const r = INFO.run;
-  document.getElementById("runinfo").textContent = r ? `— ${r.path} · ${r.data_name}${r.synthetic ? " [SYNTHETIC]" : ""}` :
+  document.getElementById("runinfo").textContent = r ? `— ${r.name} · ${r.data_name}${r.synthetic ? " [SYNTHETIC]" : ""}` :
     (INFO.games ? `— ${INFO.games.name}${INFO.games.synthetic ? " [SYNTHETIC]" : ""}` : "");
   document.getElementById("tab-board").onclick = () => go({});
   document.getElementById("tab-kf").onclick = () => go({ view: "keyframes" });
