@@ -33,6 +33,33 @@ SCHEMA: dict[str, dict[str, tuple[type, ...]]] = {
 CLOSE_POLICY, CLOSE_UNSUPPORTED, CLOSE_TOO_BIG = 1008, 1003, 1009
 
 
+#: Messages a page may send per second on average, and at once (a token bucket per
+#: connection): a page sends one message per key change (a fast player makes ~10 a second).
+RATE_PER_S, BURST = 40.0, 80
+
+
+class TokenBucket:
+    """A token bucket: :meth:`take` is False once more than ``burst`` messages came faster
+    than ``rate`` per second (the connection is then closed as a flood)."""
+
+    def __init__(self, rate: float = RATE_PER_S, burst: int = BURST, clock=None) -> None:
+        import time
+
+        self.rate, self.burst = float(rate), float(burst)
+        self.clock = clock or time.monotonic
+        self.tokens, self.t = self.burst, self.clock()
+
+    def take(self) -> bool:
+        """One message: whether it is within the rate."""
+        now = self.clock()
+        self.tokens = min(self.burst, self.tokens + (now - self.t) * self.rate)
+        self.t = now
+        if self.tokens < 1.0:
+            return False
+        self.tokens -= 1.0
+        return True
+
+
 class BadMessage(ValueError):
     """A message the server does not accept; ``code`` is the WebSocket close code."""
 
@@ -117,4 +144,5 @@ def parse_message(frame: dict[str, Any]) -> dict[str, Any]:
     return msg
 
 
-__all__ = ["BadMessage", "MAX_MESSAGE", "SCHEMA", "parse_message"]
+__all__ = ["BURST", "BadMessage", "MAX_MESSAGE", "RATE_PER_S", "SCHEMA", "TokenBucket",
+           "parse_message"]

@@ -35,8 +35,11 @@ from harness.web.guard import DEFAULT_HOST, TOKEN_PARAM, Guard, is_loopback
 from harness.web.messages import (
     CLOSE_POLICY,
     CLOSE_TOO_BIG,
+    BURST,
     MAX_MESSAGE,
+    RATE_PER_S,
     BadMessage,
+    TokenBucket,
     parse_message,
 )
 from harness.web.modes import Mode
@@ -143,7 +146,12 @@ def _log_disconnect(frame: dict[str, Any], peer: str, label: str) -> None:
 
 
 async def _receive_loop(ws: WebSocket, person, mode: Mode, peer: str) -> None:
-    """Read and dispatch messages until the page leaves or sends a bad message."""
+    """Read and dispatch messages until the page leaves, sends a bad message or floods.
+
+    Each message is followed by a turn of the event loop, so a burst a page sent (already
+    buffered, read without waiting) cannot hold up the games' clocks and the other pages'
+    frames; a page over the token bucket's rate (:class:`TokenBucket`) is closed."""
+    bucket = TokenBucket()
     while True:
         try:
             frame = await ws.receive()
@@ -153,6 +161,9 @@ async def _receive_loop(ws: WebSocket, person, mode: Mode, peer: str) -> None:
             _log_disconnect(frame, peer, person.label)
             return
         try:
+            if not bucket.take():
+                raise BadMessage(f"more than {BURST} messages at once (a page sends at most "
+                                 f"{RATE_PER_S:.0f} a second): a flood")
             msg = parse_message(frame)
         except BadMessage as exc:
             log.warning("closing %s (%s): %s", peer, person.label, exc)
@@ -166,6 +177,7 @@ async def _receive_loop(ws: WebSocket, person, mode: Mode, peer: str) -> None:
             person.send({"t": "pong", "ts": msg.get("ts")})
         elif kind != "hello":
             mode.on_message(person, msg)
+        await asyncio.sleep(0)  # the games' clocks and the other pages go first
 
 
 def _err(status: int, msg: str) -> JSONResponse:

@@ -136,3 +136,54 @@ def test_the_viewer_carries_the_headers_and_bounds_its_api(small_run, tmp_path):
         st, _, body = get("/api/info")
         assert str(run) not in body and str(root) not in body and "/tmp" not in body
         assert json.loads(body)["run"]["name"] == run.name
+
+
+def test_a_flood_closes_its_connection_and_the_others_keep_their_frames(tmp_path, caplog):
+    """One page sends 3,000 pings at once: that connection is closed with one line; a page
+    in a game meanwhile keeps receiving frames to the end of its game."""
+    import json
+    import threading
+
+    from websockets.sync.client import connect
+
+    caplog.set_level(logging.INFO, logger="harness.web")
+    ctx = PlayContext(DataRecorder(tmp_path / "d"), Timing(speed=1.0, countdown_s=0.0,
+                      feedback_s=0.0), session="t")
+    with ServerThread(play_app(SoloMode(ctx, "hold", "veh"))) as srv:
+        here = f"127.0.0.1:{srv.port}"
+        hdr = {"Origin": f"http://{here}"}
+        frames: list[int] = []
+        with connect(f"ws://{here}/ws", additional_headers=hdr) as player:
+            player.send('{"t": "hello", "token": null}')
+            player.send('{"t": "start", "name": "p", "consent": true}')
+            while json.loads(player.recv(timeout=10)).get("t") != "frame":
+                pass
+            closed: list[int | None] = []
+
+            def flood() -> None:
+                from websockets.exceptions import ConnectionClosed
+
+                with connect(f"ws://{here}/ws", additional_headers=hdr) as ws:
+                    ws.send('{"t": "hello", "token": null}')
+                    try:
+                        for k in range(3000):
+                            ws.send(json.dumps({"t": "ping", "ts": k}))
+                        while True:
+                            ws.recv(timeout=10)
+                    except ConnectionClosed as exc:
+                        closed.append(exc.rcvd.code if exc.rcvd else None)
+                    except TimeoutError:
+                        closed.append(None)
+
+            t = threading.Thread(target=flood, daemon=True)
+            t.start()
+            for _ in range(60):  # three simulated seconds of the game at the real clock
+                m = json.loads(player.recv(timeout=10))
+                if m.get("t") == "frame":
+                    frames.append(m["f"])
+            t.join(20)
+    assert closed == [1008]
+    lines = [r.getMessage() for r in caplog.records if "closing" in r.getMessage()]
+    assert len(lines) == 1 and "messages" in lines[0]
+    assert len(frames) >= 50 and frames == sorted(frames)
+    ctx.recorder.close()
