@@ -5,6 +5,13 @@ printed, not asserted.
 
     python benchmarks/bench_web.py [--games 6] [--pages 1] [--opponent hold]
     python benchmarks/bench_web.py --frames [--games 2] [--at-once 3] [--load 2]
+    python benchmarks/bench_web.py --flood [--pages 3] [--pings 20000] [--seconds 12]
+
+``--flood`` (no browser; issue 32): a real server in its own process (real clock, solo games
+against ``hold``), ``--pages`` scripted pages playing game after game over WebSockets, and
+one more page that sends ``--pings`` pings as fast as it can, a few seconds in. Printed: the
+other pages' frame inter-arrival times (within a game) before the flood and from its start on
+(target: p99 <= 50 ms), and how the flooding connection ended.
 
 ``--frames`` (no browser): live games at the real clock against ``student:hum`` and
 ``rl:base``, ``--at-once`` games in one server at a time (a human-AI session plays three),
@@ -203,6 +210,107 @@ def frames_main(args) -> None:
             h.join(5)
 
 
+def _flood_server(port_q, stop) -> None:
+    """A solo server (the person is the vehicle, vs ``hold``) until ``stop`` is set."""
+    import tempfile as _t
+
+    from harness.web.live import Timing
+    from harness.web.modes import PlayContext, SoloMode
+    from harness.web.recorder import DataRecorder
+    from harness.web.server import ServerThread, one_torch_thread, play_app
+
+    one_torch_thread()
+    ctx = PlayContext(DataRecorder(Path(_t.mkdtemp(prefix="bench-flood-")) / "d"),
+                      Timing(1.0, 0.0, 0.3, 0.0), seed=0)
+    with ServerThread(play_app(SoloMode(ctx, "hold", "veh"))) as srv:
+        port_q.put(srv.port)
+        stop.wait(600)
+    ctx.recorder.close()
+
+
+async def _flood_clients(port: int, n_pages: int, n_pings: int, seconds: float):
+    import asyncio
+    import json
+
+    from websockets.asyncio.client import connect
+    from websockets.exceptions import ConnectionClosed
+
+    url, hdr = f"ws://127.0.0.1:{port}/ws", {"Origin": f"http://127.0.0.1:{port}"}
+    gaps: list[tuple[float, float]] = []  # (arrival, gap since the previous frame), s
+    flood: dict = {"sent": 0, "start": None, "end": "still open"}
+    t_end = time.perf_counter() + seconds
+
+    async def page(k: int) -> None:
+        async with connect(url, additional_headers=hdr) as ws:
+            await ws.send(json.dumps({"t": "hello", "token": None}))
+            await ws.send(json.dumps({"t": "start", "name": f"p{k}", "consent": True}))
+            last = None
+            while time.perf_counter() < t_end:
+                try:
+                    m = json.loads(await asyncio.wait_for(ws.recv(), 1.0))
+                except TimeoutError:
+                    continue
+                now = time.perf_counter()
+                if m.get("t") == "frame":
+                    if last is not None and m["f"] == last[1] + 1:
+                        gaps.append((now, now - last[0]))
+                    last = (now, m["f"])
+                elif m.get("screen") == "home":
+                    last = None
+                    await ws.send(json.dumps({"t": "start", "name": f"p{k}", "consent": True}))
+
+    async def flooder() -> None:
+        await asyncio.sleep(seconds / 3)
+        async with connect(url, additional_headers=hdr) as ws:
+            await ws.send(json.dumps({"t": "hello", "token": None}))
+            flood["start"] = time.perf_counter()
+            try:
+                for k in range(n_pings):
+                    await ws.send(json.dumps({"t": "ping", "ts": k}))
+                    flood["sent"] = k + 1
+                while True:
+                    await ws.recv()
+            except ConnectionClosed as exc:
+                flood["end"] = f"closed by the server (code {exc.rcvd.code if exc.rcvd else '?'})"
+
+    await asyncio.gather(*(page(k) for k in range(n_pages)),
+                         asyncio.wait_for(flooder(), seconds))
+    return gaps, flood
+
+
+def flood_main(args) -> None:
+    import asyncio
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    port_q, stop = ctx.Queue(), ctx.Event()
+    proc = ctx.Process(target=_flood_server, args=(port_q, stop), daemon=True)
+    proc.start()
+    try:
+        port = port_q.get(timeout=120)
+        gaps, flood = asyncio.run(_flood_clients(port, args.pages, args.pings, args.seconds))
+    finally:
+        stop.set()
+        proc.join(30)
+    print(f"frame inter-arrival of {args.pages} page(s) in games (real clock), one more page "
+          f"sending {args.pings} pings from {args.seconds / 3:.0f} s on; {len(gaps)} gaps")
+    t0 = flood["start"] or float("inf")
+    for name, sel in (("before the flood", [g for t, g in gaps if t < t0]),
+                      ("from the flood on", [g for t, g in gaps if t >= t0])):
+        a = 1000 * np.array(sel)
+        if a.size == 0:
+            print(f"  {name:18s} no samples")
+            continue
+        for what, v in (("interval", a), ("late by", a - 50.0)):
+            p50, p95, p99 = np.percentile(v, [50, 95, 99])
+            print(f"  {name:18s} {what:8s} n={v.size:5d}  p50 {p50:6.1f}  p95 {p95:6.1f}  "
+                  f"p99 {p99:6.1f}  max {v.max():7.1f} ms")
+    print(f"  the flooding page sent {flood['sent']} pings; its connection: {flood['end']}")
+    print("  interval = time between two consecutive frames of a game (the clock: 50 ms); "
+          "late by = interval - 50 ms.\n  target: the flood changes neither; late by p99 <= "
+          "50 ms (no frame a period late)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--games", type=int, default=6, help="games per page")
@@ -212,7 +320,14 @@ def main() -> None:
     ap.add_argument("--frames", action="store_true", help="the frame budget (no browser)")
     ap.add_argument("--at-once", type=int, default=3, help="--frames: games at once")
     ap.add_argument("--load", type=int, default=2, help="--frames: CPU-spinning processes")
+    ap.add_argument("--flood", action="store_true", help="one page floods, the others play "
+                    "(no browser)")
+    ap.add_argument("--pings", type=int, default=20000, help="--flood: pings the page sends")
+    ap.add_argument("--seconds", type=float, default=12.0, help="--flood: how long to measure")
     args = ap.parse_args()
+    if args.flood:
+        flood_main(args)
+        return
     if args.frames:
         frames_main(args)
         return

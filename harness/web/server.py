@@ -334,7 +334,9 @@ def bind(port: int = 0, host: str = HOST) -> socket.socket:
 def _config(app):
     import uvicorn
 
-    return uvicorn.Config(app, log_level="warning", lifespan="on", ws="websockets-sansio",
+    from harness.web.transport import ClosingWebSocketProtocol
+
+    return uvicorn.Config(app, log_level="warning", lifespan="on", ws=ClosingWebSocketProtocol,
                           ws_ping_interval=20.0, ws_ping_timeout=20.0,
                           ws_max_size=MAX_FRAME)
 

@@ -173,7 +173,7 @@ def test_a_flood_closes_its_connection_and_the_others_keep_their_frames(tmp_path
                     except ConnectionClosed as exc:
                         closed.append(exc.rcvd.code if exc.rcvd else None)
                     except TimeoutError:
-                        closed.append(None)
+                        closed.append("still open")
 
             t = threading.Thread(target=flood, daemon=True)
             t.start()
@@ -182,7 +182,8 @@ def test_a_flood_closes_its_connection_and_the_others_keep_their_frames(tmp_path
                 if m.get("t") == "frame":
                     frames.append(m["f"])
             t.join(20)
-    assert closed == [1008]
+    # closed by the server: its close frame (1008), or a reset if the page was still sending
+    assert closed in ([1008], [None])
     lines = [r.getMessage() for r in caplog.records if "closing" in r.getMessage()]
     assert len(lines) == 1 and "messages" in lines[0]
     assert len(frames) >= 50 and frames == sorted(frames)
