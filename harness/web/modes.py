@@ -80,11 +80,17 @@ class PlayContext:
         return (c.ped_x0, c.veh_y0, c.ped_v0, c.veh_v0), pos, spd
 
 
+#: Free play (a name field on the page): what is recorded.
 RECORDING_NOTICE = ("Your games (every key you press, frame by frame) and the name you type "
                     "are recorded in a research data set.")
+#: Protocol sessions (no name: a participant number and the registration answers).
+PROTOCOL_RECORDING_NOTICE = ("Your games (every key you press, frame by frame) and your "
+                             "registration answers (participant number, gender, age group and "
+                             "age if given) are recorded in a research data set.")
 
 
-def game_facts(config: GameConfig = DEFAULT_CONFIG) -> dict[str, Any]:
+def game_facts(config: GameConfig = DEFAULT_CONFIG,
+               recording: str = RECORDING_NOTICE) -> dict[str, Any]:
     """What a first-time player is told, from the game's constants: the endowment and the
     first-passage reward (Table S4: 50, 50), the speed-change cost rate and cap (eq. S2,
     Table S4: 50/3 points per second of key holding, at most 50), the collision penalties
@@ -95,7 +101,7 @@ def game_facts(config: GameConfig = DEFAULT_CONFIG) -> dict[str, Any]:
                       "penalty": {"ped": config.ped.collision_penalty,
                                   "veh": config.veh.collision_penalty},
                       "time_limit_s": config.max_duration_s},
-            "recording": RECORDING_NOTICE}
+            "recording": recording}
 
 
 CONSENT_NEEDED = "Please tick the box to agree that your games are recorded."
@@ -293,5 +299,5 @@ class PairMode(Mode):
             self.busy -= {a.token, b.token}
 
 
-__all__ = ["Mode", "PairMode", "PlayContext", "RECORDING_NOTICE", "ROLE_NAMES", "SoloMode",
+__all__ = ["Mode", "PROTOCOL_RECORDING_NOTICE", "PairMode", "PlayContext", "RECORDING_NOTICE", "ROLE_NAMES", "SoloMode",
            "clean_name", "consented", "game_facts"]

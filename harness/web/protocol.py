@@ -34,7 +34,13 @@ from harness.policies.registry import resolve
 from harness.population.protocol import build_schedule, participant_id
 from harness.population.robot import ROBOT_TYPES, robot_player_id
 from harness.web.live import GameSpec
-from harness.web.modes import ROLE_NAMES, Mode, PlayContext, game_facts
+from harness.web.modes import (
+    PROTOCOL_RECORDING_NOTICE,
+    ROLE_NAMES,
+    Mode,
+    PlayContext,
+    game_facts,
+)
 from harness.web.people import Person
 
 PROTOCOLS = ("human-human", "human-ai")
@@ -214,7 +220,8 @@ class ProtocolMode(Mode):
         return {"screen": "register", "protocol": self.protocol, "group": self.group,
                 "members": [{"member": m, "id": self.participant_id(m)} for m in free],
                 "genders": list(GENDERS), "age_groups": list(AGE_GROUPS),
-                "consent": self.consent, "error": error, **game_facts(self.ctx.config)}
+                "consent": self.consent, "error": error,
+                **game_facts(self.ctx.config, PROTOCOL_RECORDING_NOTICE)}
 
     def _wait_screen(self, text: str) -> dict[str, Any]:
         return {"screen": "wait", "text": text}
@@ -364,7 +371,7 @@ class ProtocolMode(Mode):
             p.show({"screen": "instructions", "pairing": self.pairing_text,
                     "trials": len(self.trials), "left": n_left, "blocks": self.n_blocks,
                     "break_s": ctx.timing.break_s, "roles": ROLE_NAMES,
-                    "id": p.pid, **game_facts(ctx.config)})
+                    "id": p.pid, **game_facts(ctx.config, PROTOCOL_RECORDING_NOTICE)})
         await self._ready_event.wait()
         if not any(rec.has_game(g.game_id) for t in self.trials for g in t.games):
             await self._practice()
@@ -398,9 +405,10 @@ class ProtocolMode(Mode):
             for role in ("ped", "veh"):
                 if r.meta.get(f"{role}_player") == pid:
                     scores.append(float(r.meta.get(f"{role}_score", "nan")))
+        # unrounded: the page formats every score one way, two decimals (-14.37, not -14.40)
         return {"screen": "done", "id": pid, "games": len(scores),
-                "mean_score": round(float(np.mean(scores)), 1) if scores else None,
-                "total_score": round(float(np.sum(scores)), 1) if scores else None}
+                "mean_score": float(np.mean(scores)) if scores else None,
+                "total_score": float(np.sum(scores)) if scores else None}
 
 
 def parse_agents(spec: str) -> dict[str, str]:

@@ -95,10 +95,13 @@ def test_a_page_of_another_origin_cannot_play_or_record(tmp_path, serve, pages):
 
     ctx = PlayContext(DataRecorder(tmp_path / "data"), FAST, session="t")
     srv = serve(play_app(SoloMode(ctx, "hold")))
-    evil = serve(Starlette(routes=[Route("/", lambda r: HTMLResponse(EVIL % srv.port))]))
+    # another site, with its own policy (inline script allowed there, as on most sites)
+    evil_csp = {"Content-Security-Policy": "script-src 'unsafe-inline'; connect-src *"}
+    evil = serve(Starlette(routes=[Route("/", lambda r: HTMLResponse(EVIL % srv.port,
+                                                                     headers=evil_csp))]))
     page = pages.new()
     page.goto(evil.url)  # another origin: http://127.0.0.1:<another port>
-    page.wait_for_function("window.__result.closed", timeout=10_000)
+    page.wait_for_function("() => window.__result.closed", timeout=10_000)
     res = page.evaluate("window.__result")
     assert res == {"opened": False, "closed": True, "messages": 0}
     time.sleep(1.0)
@@ -239,7 +242,8 @@ def test_a_replay_is_identical_to_its_recording(played, serve, pages):
     page.select_option("#speed", "4")
     page.eval_on_selector("#scrub", "e => { e.value = 0; e.dispatchEvent(new Event('input')); }")
     page.click("#playpause")
-    page.wait_for_function("Number(document.getElementById('anim-game').dataset.frame) > 10")
+    page.wait_for_function(  # a function: the page's CSP forbids evaluating a string
+        "() => Number(document.getElementById('anim-game').dataset.frame) > 10")
 
 
 def test_the_viewers_marks_are_the_runs_own_leaderboard(small_run, tmp_path, serve, pages):
@@ -276,7 +280,8 @@ def test_the_viewers_marks_are_the_runs_own_leaderboard(small_run, tmp_path, ser
             if r[f"{key}_diff"] is None:
                 assert cells[col] == "(baseline)"
             else:
-                assert cells[col] == f"{r[f'{key}_diff']:.4f} {r[f'{key}_mark']}".strip()
+                # as the report prints it: signed (harness.report.formats)
+                assert cells[col] == f"{r[f'{key}_diff']:+.4f} {r[f'{key}_mark']}".strip()
     row = page.locator("#board tbody tr[data-agent='robot-neutral'] td").all_text_contents()
     assert row[7].endswith("PLANTED")
 

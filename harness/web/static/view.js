@@ -4,9 +4,8 @@
 "use strict";
 
 const app = document.getElementById("app");
-const esc = s => String(s ?? "").replace(/[&<>"']/g, c => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;",
-  '"': "&quot;", "'": "&#39;" }[c]));
-const num = (v, d = 4) => (v === null || v === undefined) ? "–" : Number(v).toFixed(d);
+// every value reaches the markup through html`` and a number through fmt (html.js)
+const num = fmt.num;
 const L = Scene.DEFAULT_LAYOUT;
 let INFO = null, anim = null;
 
@@ -19,7 +18,7 @@ async function api(path) {
 
 function setView(name) { document.body.dataset.view = name; }
 // the run's data set is synthetic: every page of the run says so
-function runSynth() { return INFO.run && INFO.run.synthetic ? ' <span class="synthetic" title="synthetic data set">SYNTHETIC data</span>' : ""; }
+function runSynth() { return INFO.run && INFO.run.synthetic ? html` <span class="synthetic" title="synthetic data set">SYNTHETIC data</span>` : ""; }
 
 function parseHash() {
   const p = new URLSearchParams(location.hash.slice(1));
@@ -38,7 +37,7 @@ async function route() {
       return await keyframeList(h);
     return await leaderboard();
   } catch (e) {
-    app.innerHTML = `<div class="card warn">Error: ${esc(e.message)}</div>`;
+    setHTML(app, html`<div class="card warn">Error: ${e.message}</div>`);
     setView("error");
   }
 }
@@ -46,20 +45,22 @@ async function route() {
 // ---- leaderboard -------------------------------------------------------------------------
 async function leaderboard() {
   const d = await api("/api/leaderboard");
-  const rows = d.rows.map(r => `<tr data-agent="${esc(r.agent)}"><td class="num">${r.rank}</td>
-    <td class="num">${r.tier}</td><td>${esc(r.agent)}</td><td class="num">${r.n_keyframes}</td>
-    <td class="num">${num(r.p_c)}</td><td class="num">${r.p_c_diff === null ? "(baseline)" : num(r.p_c_diff) + " " + esc(r.p_c_mark)}</td>
-    <td class="num">${num(r.p_f)}</td><td class="num">${r.p_f_diff === null ? "(baseline)" : num(r.p_f_diff) + " " + esc(r.p_f_mark)}</td>
-    <td class="num">${r.violation_rate === null ? "–" : (100 * r.violation_rate).toFixed(1) + "%"}</td></tr>`).join("");
-  app.innerHTML = `<div class="card"><h1>Leaderboard${runSynth()}</h1>
-    ${d.disclaimer ? `<p class="warn">${esc(d.disclaimer)}</p>` : ""}
+  // a Δ as the report prints it: signed, four decimals, then the significance mark
+  const delta = (v, mark) => v === null ? "(baseline)" : `${fmt.diff(v)} ${mark ?? ""}`.trim();
+  const rows = d.rows.map(r => html`<tr data-agent="${r.agent}"><td class="num">${r.rank}</td>
+    <td class="num">${r.tier}</td><td>${r.agent}</td><td class="num">${r.n_keyframes}</td>
+    <td class="num">${num(r.p_c)}</td><td class="num">${delta(r.p_c_diff, r.p_c_mark)}</td>
+    <td class="num">${num(r.p_f)}</td><td class="num">${delta(r.p_f_diff, r.p_f_mark)}</td>
+    <td class="num">${r.violation_rate === null ? "–" : num(100 * r.violation_rate, 1) + "%"}</td></tr>`);
+  setHTML(app, html`<div class="card"><h1>Leaderboard${runSynth()}</h1>
+    ${d.disclaimer ? html`<p class="warn">${d.disclaimer}</p>` : ""}
     <p class="muted">Lower p̄C is safer, higher p̄F more assertive; Δ against the human baseline
-      (${esc(d.test || "paired")} permutation tests, <span id="resamples">${d.n_resamples}</span> resamples).
-      The run's own leaderboard: <span id="board-source">${esc(d.source || "")}</span>.
+      (${d.test || "paired"} permutation tests, <span id="resamples">${d.n_resamples}</span> resamples).
+      The run's own leaderboard: <span id="board-source">${d.source || ""}</span>.
       Click an agent to see its keyframes.</p>
-    ${d.ranking_rule ? `<p class="muted" id="ranking-rule">${esc(d.ranking_rule)}</p>` : ""}
+    ${d.ranking_rule ? html`<p class="muted" id="ranking-rule">${d.ranking_rule}</p>` : ""}
     <table class="data" id="board"><thead><tr><th>rank</th><th>tier</th><th>agent</th><th>keyframes</th><th>p̄C</th>
-    <th>Δ p̄C</th><th>p̄F</th><th>Δ p̄F</th><th>violations</th></tr></thead><tbody>${rows}</tbody></table></div>`;
+    <th>Δ p̄C</th><th>p̄F</th><th>Δ p̄F</th><th>violations</th></tr></thead><tbody>${rows}</tbody></table></div>`);
   app.querySelectorAll("#board tbody tr").forEach(tr => tr.onclick = () => go({ agent: tr.dataset.agent }));
   setView("leaderboard");
 }
@@ -69,25 +70,26 @@ const FILTERS = ["agent", "model", "strategy", "kind", "role", "violation"];
 async function keyframeList(h) {
   const q = new URLSearchParams();
   for (const f of FILTERS) if (h[f]) q.set(f, h[f]);
-  const offset = Number(h.offset || 0);
+  const offset = Math.max(0, Math.floor(Number(h.offset) || 0));
   q.set("offset", offset); q.set("limit", 100);
   const d = await api("/api/keyframes?" + q);
   const facets = INFO.run.facets;
-  const sel = f => `<label>${f} <select data-f="${f}"><option value="">any</option>${facets[f].map(v =>
-    `<option ${h[f] === v ? "selected" : ""}>${esc(v)}</option>`).join("")}</select></label>`;
-  const rows = d.rows.map(r => `<tr data-agent="${esc(r.agent)}" data-kf="${esc(r.keyframe_id)}">
-    <td>${esc(r.agent)}</td><td>${esc(r.keyframe_id)}</td><td>${esc(r.kind)}</td><td>${esc(r.role)}</td>
+  const sel = f => html`<label>${f} <select data-f="${f}"><option value="">any</option>${facets[f].map(v =>
+    html`<option ${h[f] === v ? html`selected` : ""}>${v}</option>`)}</select></label>`;
+  const rows = d.rows.map(r => html`<tr data-agent="${r.agent}" data-kf="${r.keyframe_id}">
+    <td>${r.agent}</td><td>${r.keyframe_id}</td><td>${r.kind}</td><td>${r.role}</td>
     <td class="num">${num(r.p_c)}</td><td class="num">${num(r.human_p_c)}</td>
     <td class="num">${num(r.p_f)}</td><td class="num">${num(r.human_p_f)}</td>
-    <td>${esc(r.outcome || "")}</td><td>${esc(r.violations.join(", "))}</td></tr>`).join("");
-  app.innerHTML = `<div class="card"><h1>Keyframes${runSynth()}</h1><div class="filters">${FILTERS.map(sel).join("")}</div>
-    <p class="muted">${d.total} rows${d.total > 100 ? `, showing ${offset + 1}–${Math.min(offset + 100, d.total)}` : ""}.
+    <td>${r.outcome || ""}</td><td>${[].concat(r.violations || []).join(", ")}</td></tr>`);
+  const total = fmt.int(d.total);
+  setHTML(app, html`<div class="card"><h1>Keyframes${runSynth()}</h1><div class="filters">${FILTERS.map(sel)}</div>
+    <p class="muted">${total} rows${d.total > 100 ? html`, showing ${offset + 1}–${Math.min(offset + 100, d.total)}` : ""}.
       p̄C / p̄F of the agent beside the human's at the same keyframe.
-      ${offset > 0 ? `<button class="secondary" id="prev">previous</button>` : ""}
-      ${offset + 100 < d.total ? `<button class="secondary" id="next">next</button>` : ""}</p>
-    <div class="scroll" style="max-height:640px"><table class="data" id="kflist"><thead><tr><th>agent</th><th>keyframe</th><th>kind</th>
+      ${offset > 0 ? html`<button class="secondary" id="prev">previous</button>` : ""}
+      ${offset + 100 < d.total ? html`<button class="secondary" id="next">next</button>` : ""}</p>
+    <div class="scroll tall"><table class="data" id="kflist"><thead><tr><th>agent</th><th>keyframe</th><th>kind</th>
     <th>role</th><th>p̄C</th><th>human p̄C</th><th>p̄F</th><th>human p̄F</th><th>outcome</th><th>violations</th></tr></thead>
-    <tbody>${rows}</tbody></table></div></div>`;
+    <tbody>${rows}</tbody></table></div></div>`);
   app.querySelectorAll("select[data-f]").forEach(s => s.onchange = () => {
     const p = { view: "keyframes" };
     app.querySelectorAll("select[data-f]").forEach(x => { if (x.value) p[x.dataset.f] = x.value; });
@@ -125,25 +127,25 @@ function chart(canvas, d, upto) {
 async function keyframeDetail(agent, kf, h) {
   const d = await api(`/api/keyframe?agent=${encodeURIComponent(agent)}&keyframe_id=${encodeURIComponent(kf)}`);
   const n = d.agent_states.length, take = d.takeover_index;
-  const decs = d.decisions.map((x, i) => `<button data-d="${i}" class="${i === 0 ? "active" : ""}">decision ${x.decision_index + 1} (frame ${x.frame})</button>`).join("");
+  const decs = d.decisions.map((x, i) => html`<button data-d="${i}" class="${i === 0 ? "active" : ""}">decision ${fmt.int(Number(x.decision_index) + 1)} (frame ${fmt.int(x.frame)})</button>`);
   const back = { ...h, view: "keyframes" }; delete back.kf;
-  app.innerHTML = `<div class="card"><p><a href="#${new URLSearchParams(back)}">← keyframes</a></p>
-    <h1>${esc(d.agent)} at ${esc(d.keyframe_id)}${runSynth()}</h1>
-    <div class="kv"><span>game / frame / role / kind</span><span>${esc(d.game_id)} / ${d.frame} / ${d.role === "ped" ? "pedestrian" : "vehicle"} / ${esc(d.kind)}</span>
+  setHTML(app, html`<div class="card"><p><a id="back" href="#${new URLSearchParams(back).toString()}">← keyframes</a></p>
+    <h1>${d.agent} at ${d.keyframe_id}${runSynth()}</h1>
+    <div class="kv"><span>game / frame / role / kind</span><span>${d.game_id} / ${fmt.int(d.frame)} / ${d.role === "ped" ? "pedestrian" : "vehicle"} / ${d.kind}</span>
       <span>p̄C agent / human</span><span id="pc">${num(d.p_c)} / ${num(d.human_p_c)}</span>
       <span>p̄F agent / human</span><span id="pf">${num(d.p_f)} / ${num(d.human_p_f)}</span>
-      <span>outcome in the window</span><span>${esc(d.outcome || "still running")} (human: ${esc(d.human_outcome || "still running")})</span></div>
-    ${d.template_note ? `<p class="warn">${esc(d.template_note)}</p>` : ""}
-    <div class="pair" style="margin-top:12px">
-      <figure><figcaption>Agent: ${esc(d.agent)} (re-simulated)</figcaption><canvas id="anim-agent" class="scene" width="420" height="520"></canvas></figure>
+      <span>outcome in the window</span><span>${d.outcome || "still running"} (human: ${d.human_outcome || "still running"})</span></div>
+    ${d.template_note ? html`<p class="warn">${d.template_note}</p>` : ""}
+    <div class="pair mt">
+      <figure><figcaption>Agent: ${d.agent} (re-simulated)</figcaption><canvas id="anim-agent" class="scene" width="420" height="520"></canvas></figure>
       <figure><figcaption>Human: the recorded continuation</figcaption><canvas id="anim-human" class="scene" width="420" height="520"></canvas></figure>
-      <figure><figcaption>p_C (red) and p_F (blue): agent solid, human dashed</figcaption><canvas id="probs" width="440" height="260" style="border:1px solid #c9d1da"></canvas>
+      <figure><figcaption>p_C (red) and p_F (blue): agent solid, human dashed</figcaption><canvas id="probs" class="chart" width="440" height="260"></canvas>
         <p><button id="playpause">Pause</button> <label>speed <select id="speed"><option value="0.25">0.25×</option>
           <option value="0.5" selected>0.5×</option><option value="1">1×</option><option value="2">2×</option></select></label>
-          <input id="scrub" type="range" min="0" max="${n - 1}" value="0" style="width:260px"></p>
+          <input id="scrub" class="scrub" type="range" min="0" max="${n - 1}" value="0"></p>
         <p id="frame-label" class="muted"></p></figure></div>
-    <h2 style="margin-top:16px">Decisions</h2><div class="tabs" id="dtabs">${decs || "<span class='muted'>no decisions logged</span>"}</div>
-    <div id="decision"></div></div>`;
+    <h2 class="mt">Decisions</h2><div class="tabs" id="dtabs">${decs.length ? decs : html`<span class='muted'>no decisions logged</span>`}</div>
+    <div id="decision"></div></div>`);
   const ca = document.getElementById("anim-agent"), ch = document.getElementById("anim-human");
   const pc = document.getElementById("probs"), scrub = document.getElementById("scrub");
   const label = document.getElementById("frame-label");
@@ -173,21 +175,21 @@ async function keyframeDetail(agent, kf, h) {
     document.getElementById("playpause").textContent = "Play"; anim.i = Number(scrub.value); drawAt(anim.i); };
   const showDecision = i => {
     const x = d.decisions[i], el = document.getElementById("decision");
-    if (!x) { el.innerHTML = ""; return; }
-    const snap = (x.snapshot || []).map(f => `<tr><td class="num">${f.frame}</td><td class="num">${f.t.toFixed(2)}</td>
-      <td class="num">${f.ped_x.toFixed(2)}</td><td class="num">${f.ped_v.toFixed(2)}</td><td class="num">${f.ped_ttc.toFixed(2)}</td>
-      <td class="num">${f.veh_y.toFixed(2)}</td><td class="num">${f.veh_v.toFixed(2)}</td><td class="num">${f.veh_ttc.toFixed(2)}</td>
-      <td class="num">${f.cum_entropy === null ? "–" : f.cum_entropy.toFixed(2)}</td><td class="num">${f.svo_sum === null ? "–" : f.svo_sum.toFixed(1)}</td></tr>`).join("");
-    const prompt = (x.prompt || []).map(msg => `<h3>${esc(msg.role)}</h3><pre class="prompt">${esc(msg.content)}</pre>`).join("");
-    el.innerHTML = `<div class="kv" style="margin-top:10px">
+    if (!x) { setHTML(el, html``); return; }
+    const snap = (x.snapshot || []).map(f => html`<tr><td class="num">${fmt.int(f.frame)}</td><td class="num">${num(f.t, 2)}</td>
+      <td class="num">${num(f.ped_x, 2)}</td><td class="num">${num(f.ped_v, 2)}</td><td class="num">${num(f.ped_ttc, 2)}</td>
+      <td class="num">${num(f.veh_y, 2)}</td><td class="num">${num(f.veh_v, 2)}</td><td class="num">${num(f.veh_ttc, 2)}</td>
+      <td class="num">${num(f.cum_entropy, 2)}</td><td class="num">${num(f.svo_sum, 1)}</td></tr>`);
+    const prompt = (x.prompt || []).map(msg => html`<h3>${msg.role}</h3><pre class="prompt">${msg.content}</pre>`);
+    setHTML(el, html`<div class="kv mt">
       <span>current speed</span><span>${num(x.current_speed, 2)} m/s</span>
       <span>parsed target</span><span id="target">${x.target_speed === null ? "none (holds its speed)" : num(x.target_speed, 2) + " m/s"}</span>
-      <span>action class agent / human</span><span>${esc(x.agent_class)} / ${esc(x.human_class)}</span>
-      <span>violation</span><span>${esc(x.violation || "none")}</span>
-      <span>raw answer</span><span><code id="raw">${esc(x.raw_answer ?? "–")}</code></span></div>
-      ${snap ? `<h3>Snapshot the agent saw</h3><div class="scroll"><table class="data"><thead><tr><th>frame</th><th>t</th><th>ped x</th>
+      <span>action class agent / human</span><span>${x.agent_class} / ${x.human_class}</span>
+      <span>violation</span><span>${x.violation || "none"}</span>
+      <span>raw answer</span><span><code id="raw">${x.raw_answer ?? "–"}</code></span></div>
+      ${snap.length ? html`<h3>Snapshot the agent saw</h3><div class="scroll"><table class="data"><thead><tr><th>frame</th><th>t</th><th>ped x</th>
       <th>ped v</th><th>ped TTC</th><th>veh y</th><th>veh v</th><th>veh TTC</th><th>cum. entropy</th><th>SVO sum</th></tr></thead><tbody>${snap}</tbody></table></div>` : ""}
-      ${prompt ? `<h3>Prompt</h3>${prompt}` : (x.prompt_error ? `<p class="warn">${esc(x.prompt_error)}</p>` : "")}`;
+      ${prompt.length ? html`<h3>Prompt</h3>${prompt}` : (x.prompt_error ? html`<p class="warn">${x.prompt_error}</p>` : "")}`);
   };
   document.querySelectorAll("#dtabs button").forEach(b => b.onclick = () => {
     document.querySelectorAll("#dtabs button").forEach(x => x.classList.remove("active"));
@@ -199,24 +201,25 @@ async function keyframeDetail(agent, kf, h) {
 
 // ---- games ---------------------------------------------------------------------------------
 const GAMES_PAGE = 100;
-function synthLabel(note) { return note ? `<p class="warn" id="synthetic-note">${esc(note)}</p>` : ""; }
+function synthLabel(note) { return note ? html`<p class="warn" id="synthetic-note">${note}</p>` : ""; }
 
 async function gamesList(h) {
-  if (!INFO.games) { app.innerHTML = `<div class="card">No games (harness view --games DIR).</div>`; setView("games"); return; }
-  const offset = Math.max(0, Number(h.offset || 0));
+  if (!INFO.games) { setHTML(app, html`<div class="card">No games (harness view --games DIR).</div>`); setView("games"); return; }
+  const offset = Math.max(0, Math.floor(Number(h.offset) || 0));
   const d = await api(`/api/games?offset=${offset}&limit=${GAMES_PAGE}`);
-  const rows = d.rows.map(r => `<tr data-g="${esc(r.game_id)}"><td>${esc(r.game_id)}${r.synthetic ? ' <span class="synthetic">SYNTHETIC</span>' : ""}</td>
-    <td>${esc(r.ped_player || "")}</td><td>${esc(r.veh_player || "")}</td><td>${esc(r.outcome)}</td><td class="num">${num(r.ped_score, 2)}</td>
-    <td class="num">${num(r.veh_score, 2)}</td><td class="num">${num(r.duration_s, 2)}</td><td>${esc(r.category)}</td>
-    <td>${r.abandoned ? '<b class="abandoned">abandoned</b>' : ""}</td></tr>`).join("");
+  const SYN = html` <span class="synthetic">SYNTHETIC</span>`;
+  const rows = d.rows.map(r => html`<tr data-g="${r.game_id}"><td>${r.game_id}${r.synthetic ? SYN : ""}</td>
+    <td>${r.ped_player || ""}</td><td>${r.veh_player || ""}</td><td>${r.outcome}</td><td class="num">${num(r.ped_score, 2)}</td>
+    <td class="num">${num(r.veh_score, 2)}</td><td class="num">${num(r.duration_s, 2)}</td><td>${r.category}</td>
+    <td>${r.abandoned ? html`<b class="abandoned">abandoned</b>` : ""}</td></tr>`);
   const last = Math.min(offset + GAMES_PAGE, d.total);
-  app.innerHTML = `<div class="card"><h1>Games: ${esc(d.name)}${d.synthetic ? ' <span class="synthetic">SYNTHETIC</span>' : ""}</h1>
+  setHTML(app, html`<div class="card"><h1>Games: ${d.name}${d.synthetic ? SYN : ""}</h1>
     ${synthLabel(d.note)}
-    <p class="muted"><span id="games-range">${d.total ? offset + 1 : 0}–${last} of ${d.total}</span> games. Click one to replay it.
-      ${offset > 0 ? `<button class="secondary" id="gprev">previous</button>` : ""}
-      ${last < d.total ? `<button class="secondary" id="gnext">next</button>` : ""}</p>
-    <div class="scroll" style="max-height:640px"><table class="data" id="games"><thead><tr><th>game</th><th>pedestrian</th><th>vehicle</th><th>outcome</th>
-    <th>ped score</th><th>veh score</th><th>duration (s)</th><th>category</th><th>flag</th></tr></thead><tbody>${rows}</tbody></table></div></div>`;
+    <p class="muted"><span id="games-range">${d.total ? offset + 1 : 0}–${last} of ${fmt.int(d.total)}</span> games. Click one to replay it.
+      ${offset > 0 ? html`<button class="secondary" id="gprev">previous</button>` : ""}
+      ${last < d.total ? html`<button class="secondary" id="gnext">next</button>` : ""}</p>
+    <div class="scroll tall"><table class="data" id="games"><thead><tr><th>game</th><th>pedestrian</th><th>vehicle</th><th>outcome</th>
+    <th>ped score</th><th>veh score</th><th>duration (s)</th><th>category</th><th>flag</th></tr></thead><tbody>${rows}</tbody></table></div></div>`);
   const nav = o => () => go({ view: "games", offset: o });
   if (document.getElementById("gprev")) document.getElementById("gprev").onclick = nav(Math.max(0, offset - GAMES_PAGE));
   if (document.getElementById("gnext")) document.getElementById("gnext").onclick = nav(offset + GAMES_PAGE);
@@ -227,25 +230,26 @@ async function gamesList(h) {
 const ACT = { acc: "+", dec: "−", hold: "·" };
 async function gameDetail(id) {
   const d = await api(`/api/game?game_id=${encodeURIComponent(id)}`);
-  const n = d.states.length, back = parseHash().offset || 0;
-  const same = d.identical === true ? `<span id="identical">identical to the recording</span>` :
-    d.identical === false ? `<span id="identical" class="bad">not the recording</span>` : `<span id="identical">no recorded states to compare</span>`;
-  app.innerHTML = `<div class="card"><p><a href="#view=games&offset=${back}">← games</a></p><h1>${esc(id)}${d.synthetic ? ' <span class="synthetic">SYNTHETIC</span>' : ""}</h1>
+  const n = d.states.length;
+  const back = new URLSearchParams({ view: "games", offset: Math.max(0, Math.floor(Number(parseHash().offset) || 0)) });
+  const same = d.identical === true ? html`<span id="identical">identical to the recording</span>` :
+    d.identical === false ? html`<span id="identical" class="bad">not the recording</span>` : html`<span id="identical">no recorded states to compare</span>`;
+  setHTML(app, html`<div class="card"><p><a id="back" href="#${back.toString()}">← games</a></p><h1>${id}${d.synthetic ? html` <span class="synthetic">SYNTHETIC</span>` : ""}</h1>
     ${synthLabel(INFO.games && INFO.games.note)}
-    <div class="kv"><span>outcome</span><span>${esc(d.outcome)}${d.abandoned ? ' — <b class="abandoned">abandoned</b> (a player left)' : ""}</span><span>scores (ped / veh)</span>
+    <div class="kv"><span>outcome</span><span>${d.outcome}${d.abandoned ? html` — <b class="abandoned">abandoned</b> (a player left)` : ""}</span><span>scores (ped / veh)</span>
     <span>${num(d.ped_score, 2)} / ${num(d.veh_score, 2)}</span><span>players</span>
-    <span>${esc(d.meta.ped_player || "?")} / ${esc(d.meta.veh_player || "?")}</span>
+    <span>${d.meta.ped_player || "?"} / ${d.meta.veh_player || "?"}</span>
     <span>replay</span><span>the recorded inputs re-simulated: ${same}</span></div>
-    ${d.note ? `<p class="warn" id="game-note">${esc(d.note)}</p>` : ""}
-    <div class="pair" style="margin-top:12px"><canvas id="anim-game" class="scene" width="460" height="560"></canvas>
+    ${d.note ? html`<p class="warn" id="game-note">${d.note}</p>` : ""}
+    <div class="pair mt"><canvas id="anim-game" class="scene" width="460" height="560"></canvas>
     <div><p><button id="playpause">Pause</button>
       <label>speed <select id="speed"><option value="0.25">0.25×</option><option value="0.5">0.5×</option>
       <option value="1" selected>1×</option><option value="2">2×</option><option value="4">4×</option></select></label></p>
-      <p><input id="scrub" type="range" min="0" max="${n - 1}" value="0" style="width:300px"></p>
+      <p><input id="scrub" class="scrub wide" type="range" min="0" max="${n - 1}" value="0"></p>
       <p id="frame-label" class="muted"></p>
       <table class="data inputs"><tr><th></th><th>input</th><th>x / y (m)</th><th>speed (m/s)</th></tr>
         <tr><td>pedestrian</td><td id="in-ped"></td><td id="pos-ped"></td><td id="v-ped"></td></tr>
-        <tr><td>vehicle</td><td id="in-veh"></td><td id="pos-veh"></td><td id="v-veh"></td></tr></table></div></div></div>`;
+        <tr><td>vehicle</td><td id="in-veh"></td><td id="pos-veh"></td><td id="v-veh"></td></tr></table></div></div></div>`);
   const c = document.getElementById("anim-game"), scrub = document.getElementById("scrub"), label = document.getElementById("frame-label");
   const cell = (k, v) => { document.getElementById(k).textContent = v; };
   const drawAt = i => {
