@@ -33,9 +33,9 @@ from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from harness.web.guard import DEFAULT_HOST, TOKEN_PARAM, Guard, is_loopback
 from harness.web.messages import (
+    BURST,
     CLOSE_POLICY,
     CLOSE_TOO_BIG,
-    BURST,
     MAX_MESSAGE,
     RATE_PER_S,
     BadMessage,
@@ -224,17 +224,7 @@ def view_app(run=None, games=None, report_html: str | None = None) -> Starlette:
         return _no_cache(FileResponse(STATIC / "view.html"))
 
     async def info(request: Request):
-        d: dict[str, Any] = {"run": None, "games": None}
-        if run is not None:
-            d["run"] = {"name": run.path.name, "info": _no_paths(run.info),
-                        "facets": run.facets(),
-                        "data_matches": run.data_matches,
-                        "data_name": run.data.dataset.name,
-                        "synthetic": bool(run.data.dataset.synthetic)}
-        if games is not None:
-            d["games"] = {"name": games.name, "total": len(games),
-                          "synthetic": bool(games.synthetic), "note": games.synthetic_note}
-        return JSONResponse(d)
+        return JSONResponse(_info(run, games))
 
     async def leaderboard(request: Request):
         if run is None:
@@ -297,6 +287,19 @@ def view_app(run=None, games=None, report_html: str | None = None) -> Starlette:
         Route("/api/games", game_list), Route("/api/game", game), Route("/report", report),
         Mount("/static", StaticFiles(directory=STATIC), name="static"),
     ])
+
+
+def _info(run, games) -> dict[str, Any]:
+    """``/api/info``: what the viewer shows of the run and the games (no absolute path)."""
+    d: dict[str, Any] = {"run": None, "games": None}
+    if run is not None:
+        d["run"] = {"name": run.path.name, "info": _no_paths(run.info), "facets": run.facets(),
+                    "data_matches": run.data_matches, "data_name": run.data.dataset.name,
+                    "synthetic": bool(run.data.dataset.synthetic)}
+    if games is not None:
+        d["games"] = {"name": games.name, "total": len(games),
+                      "synthetic": bool(games.synthetic), "note": games.synthetic_note}
+    return d
 
 
 def _no_paths(info: Any) -> Any:

@@ -152,7 +152,9 @@ def test_a_protocol_session_survives_a_page_reload(tmp_path, serve, pages):
     mine = [tab.ped_score[i] if ds.meta["ped_player"][i] == "H01-1" else tab.veh_score[i]
             for i in range(len(ds)) if "H01-1" in (ds.meta["ped_player"][i],
                                                     ds.meta["veh_player"][i])]
-    assert mean == pytest.approx(np.mean(mine), abs=0.05)
+    assert mean == pytest.approx(np.mean(mine), abs=0.005)
+    assert people[0].text_content("#mean-score") == f"{np.mean(mine):.2f}"  # one format
+    assert people[0].text_content("#total-score") == f"{np.sum(mine):.2f}"
 
 
 # -- the viewer ----------------------------------------------------------------------------

@@ -296,6 +296,10 @@ def test_the_page_says_when_the_connection_is_lost(tmp_path, pages):
     page.wait_for_selector("body[data-screen=home]")
     assert page.locator("#conn").is_hidden()
     assert "16.7" in page.text_content("#rules") and "60" in page.text_content("#time-limit")
+    # how a game ends (docs/game.md): the first arrival, or a collision
+    end = page.text_content("#game-end")
+    assert "as soon as one of the two players reaches their finish line" in end
+    assert "collide" in end and "both have crossed" not in page.text_content("#rules")
     assert "recorded" in page.text_content("#recording")
     srv.stop()  # the server dies
     page.wait_for_selector("body[data-conn=lost]", timeout=15_000)

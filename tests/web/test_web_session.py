@@ -4,9 +4,11 @@ block boundary, of ``--break`` seconds (item 1); one participant number per conn
 
 from __future__ import annotations
 
+import numpy as np
+import pytest
 from lab_helpers import Member
 
-from harness.data import load_dataset
+from harness.data import game_table, load_dataset
 from harness.web.live import Timing
 from harness.web.modes import PlayContext
 from harness.web.protocol import ProtocolMode, Trial, human_human_trials
@@ -49,6 +51,21 @@ def test_a_six_block_session_has_one_break_per_block_boundary(tmp_path):
     assert len(ds) == 2 * len(trials)
     blocks = sorted({int(b) for b in ds.meta["block"]})
     assert blocks == [1, 2, 3, 4, 5, 6]
+    # the final screen: the participant's mean and total unrounded (the page shows two
+    # decimals of them, -14.37 not -14.40), from the recorded scores
+    tab = game_table(ds)
+    for m in members:
+        pid = f"H05-{m.member}"
+        mine = [tab.ped_score[i] if ds.meta["ped_player"][i] == pid else tab.veh_score[i]
+                for i in range(len(ds)) if pid in (ds.meta["ped_player"][i],
+                                                    ds.meta["veh_player"][i])]
+        done = m.screens("done")[-1][1]
+        assert done["games"] == len(mine)
+        assert done["mean_score"] == pytest.approx(np.mean(mine), abs=1e-9)
+        assert done["total_score"] == pytest.approx(np.sum(mine), abs=1e-9)
+        # what is recorded, as the participants are told: no name field in a protocol session
+        told = m.screens("instructions")[-1][1]["recording"]
+        assert "name you type" not in told and "participant number" in told
     ctx.recorder.close()
 
 
