@@ -261,6 +261,12 @@ async def _flood_clients(port: int, n_pages: int, n_pings: int, seconds: float):
 
     async def flooder() -> None:
         await asyncio.sleep(seconds / 3)
+        try:
+            await asyncio.wait_for(flood_once(), max(0.1, t_end - time.perf_counter()))
+        except TimeoutError:  # the server never closed it
+            pass
+
+    async def flood_once() -> None:
         async with connect(url, additional_headers=hdr) as ws:
             await ws.send(json.dumps({"t": "hello", "token": None}))
             flood["start"] = time.perf_counter()
@@ -273,8 +279,7 @@ async def _flood_clients(port: int, n_pages: int, n_pings: int, seconds: float):
             except ConnectionClosed as exc:
                 flood["end"] = f"closed by the server (code {exc.rcvd.code if exc.rcvd else '?'})"
 
-    await asyncio.gather(*(page(k) for k in range(n_pages)),
-                         asyncio.wait_for(flooder(), seconds))
+    await asyncio.gather(*(page(k) for k in range(n_pages)), flooder())
     return gaps, flood
 
 
@@ -314,7 +319,8 @@ def flood_main(args) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--games", type=int, default=6, help="games per page")
-    ap.add_argument("--pages", type=int, default=1, help="pages (games) played at once")
+    ap.add_argument("--pages", type=int, default=None, help="pages (games) played at once "
+                    "(default 1; --flood: 3)")
     ap.add_argument("--opponent", default="hold")
     ap.add_argument("--chromium", default="/usr/bin/chromium")
     ap.add_argument("--frames", action="store_true", help="the frame budget (no browser)")
@@ -326,8 +332,10 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=12.0, help="--flood: how long to measure")
     args = ap.parse_args()
     if args.flood:
+        args.pages = args.pages or 3
         flood_main(args)
         return
+    args.pages = args.pages or 1
     if args.frames:
         frames_main(args)
         return
