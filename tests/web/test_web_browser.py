@@ -111,7 +111,7 @@ def test_a_protocol_session_survives_a_page_reload(tmp_path, serve, pages):
     # speed 2: the reload below must come back within the game, and the break must last
     # while three pages are checked in turn (a loaded machine is slow)
     ctx = _context(tmp_path, timing=Timing(speed=2.0, countdown_s=0.3, feedback_s=0.4,
-                                           break_s=3.0))
+                                           break_s=2.0))
     real = human_human_trials(group=1, seed=0)[:2]  # two trials of the real schedule
     trials = [Trial(t.number, k + 1, t.games) for k, t in enumerate(real)]
     mode = ProtocolMode(ctx, "human-human", 1, consent="Consent text for the test.",

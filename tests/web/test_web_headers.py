@@ -163,7 +163,8 @@ def test_a_flood_closes_its_connection_and_the_others_keep_their_frames(tmp_path
             def flood() -> None:
                 from websockets.exceptions import ConnectionClosed
 
-                with connect(f"ws://{here}/ws", additional_headers=hdr) as ws:
+                with connect(f"ws://{here}/ws", additional_headers=hdr,
+                             close_timeout=0.5) as ws:
                     ws.send('{"t": "hello", "token": null}')
                     try:
                         for k in range(3000):

@@ -297,7 +297,7 @@ def test_the_page_says_when_the_connection_is_lost(tmp_path, pages):
     assert page.locator("#conn").is_hidden()
     assert "16.7" in page.text_content("#rules") and "60" in page.text_content("#time-limit")
     # how a game ends (docs/game.md): the first arrival, or a collision
-    end = page.text_content("#game-end")
+    end = " ".join(page.text_content("#game-end").split())
     assert "as soon as one of the two players reaches their finish line" in end
     assert "collide" in end and "both have crossed" not in page.text_content("#rules")
     assert "recorded" in page.text_content("#recording")
