@@ -101,3 +101,13 @@ def small_run(tmp_path_factory):
     return root, run
 
 
+
+
+@pytest.fixture(scope="session")
+def small_view_app(small_run):
+    """The viewer of :func:`small_run` with its games (read-only: shared by the tests)."""
+    from harness.commands.web import build_view_app
+
+    root, run = small_run
+    app, _ = build_view_app(run, data=root / "data", games=root / "data")
+    return app

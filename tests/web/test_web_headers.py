@@ -111,12 +111,9 @@ def test_a_frame_over_the_limit_is_closed_with_one_line(tmp_path, caplog):
     ctx.recorder.close()
 
 
-def test_the_viewer_carries_the_headers_and_bounds_its_api(small_run, tmp_path):
-    from harness.commands.web import build_view_app
-
+def test_the_viewer_carries_the_headers_and_bounds_its_api(small_run, small_view_app):
     root, run = small_run
-    app, _ = build_view_app(run, data=root / "data", games=root / "data")
-    with ServerThread(app, host="127.0.0.2", token="view-tok") as srv:
+    with ServerThread(small_view_app, host="127.0.0.2", token="view-tok") as srv:
         here = f"127.0.0.2:{srv.port}"
         get = lambda p: request("127.0.0.2", srv.port, p + ("&" if "?" in p else "?")  # noqa: E731
                                 + "k=view-tok", {"Host": here})

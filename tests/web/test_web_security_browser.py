@@ -6,7 +6,6 @@ new address."""
 
 from __future__ import annotations
 
-import shutil
 from urllib.parse import urlsplit
 
 from web_helpers import DEMO_DATA
@@ -136,14 +135,9 @@ def test_tampered_run_files_are_shown_as_text_and_run_nothing(tmp_path, serve, p
     assert "decision – (frame –)" in page.text_content("#dtabs")  # not numbers: shown as –
 
 
-def test_every_page_carries_the_csp_and_breaks_none_of_it(small_run, tmp_path, serve, pages):
-    from harness.commands.web import build_view_app
-
-    root, run = small_run
-    mine = tmp_path / "run"
-    shutil.copytree(run, mine)
-    app, _ = build_view_app(mine, data=root / "data", games=root / "data")
-    view = serve(app)
+def test_every_page_carries_the_csp_and_breaks_none_of_it(small_view_app, tmp_path, serve,
+                                                          pages):
+    view = serve(small_view_app)
     ctx = PlayContext(DataRecorder(tmp_path / "d"), FAST, session="t")
     play = serve(play_app(SoloMode(ctx, "hold")))
     page, probes = _watched(pages)
