@@ -11,6 +11,10 @@ Messages of the play socket (JSON objects, ``t`` = type):
   ``game {phase, role, initial, layout, ...}`` (a game's countdown / play / feedback) and
   ``frame {f, s, chg, ack}`` after every simulated frame (``s`` = ped_x, ped_v, veh_y, veh_v;
   ``ack`` = the ``seq`` of the key state that frame applied), ``pong {ts}``.
+
+A page over the rate of :class:`~harness.web.messages.TokenBucket`, or sending a bad message,
+is closed with one log line; every response carries the security headers of
+:mod:`harness.web.guard`.
 """
 
 from __future__ import annotations
