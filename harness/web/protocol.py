@@ -34,7 +34,13 @@ from harness.policies.registry import resolve
 from harness.population.protocol import build_schedule, participant_id
 from harness.population.robot import ROBOT_TYPES, robot_player_id
 from harness.web.live import GameSpec
-from harness.web.modes import ROLE_NAMES, Mode, PlayContext, game_facts
+from harness.web.modes import (
+    PROTOCOL_RECORDING_NOTICE,
+    ROLE_NAMES,
+    Mode,
+    PlayContext,
+    game_facts,
+)
 from harness.web.people import Person
 
 PROTOCOLS = ("human-human", "human-ai")
@@ -214,7 +220,8 @@ class ProtocolMode(Mode):
         return {"screen": "register", "protocol": self.protocol, "group": self.group,
                 "members": [{"member": m, "id": self.participant_id(m)} for m in free],
                 "genders": list(GENDERS), "age_groups": list(AGE_GROUPS),
-                "consent": self.consent, "error": error, **game_facts(self.ctx.config)}
+                "consent": self.consent, "error": error,
+                **game_facts(self.ctx.config, PROTOCOL_RECORDING_NOTICE)}
 
     def _wait_screen(self, text: str) -> dict[str, Any]:
         return {"screen": "wait", "text": text}
@@ -247,6 +254,12 @@ class ProtocolMode(Mode):
         gender, age_group = msg.get("gender"), msg.get("age_group")
         age = str(msg.get("age") or "").strip()
         err = ""
+        mine = person.info.get("member")
+        if mine is not None and mine != member and self.members.get(mine) is person:
+            # one participant number per page: a second registration keeps the first
+            person.show(self._wait_screen(
+                f"You are already registered as {person.pid}. Waiting for the session..."))
+            return
         if member not in (1, 2, 3):
             err = "Choose your participant number."
         elif member in self.members and self.members[member] is not person \
@@ -358,18 +371,18 @@ class ProtocolMode(Mode):
             p.show({"screen": "instructions", "pairing": self.pairing_text,
                     "trials": len(self.trials), "left": n_left, "blocks": self.n_blocks,
                     "break_s": ctx.timing.break_s, "roles": ROLE_NAMES,
-                    "id": p.pid, **game_facts(ctx.config)})
+                    "id": p.pid, **game_facts(ctx.config, PROTOCOL_RECORDING_NOTICE)})
         await self._ready_event.wait()
         if not any(rec.has_game(g.game_id) for t in self.trials for g in t.games):
             await self._practice()
-        played_in_block: set[int] = set()
+        last_block: int | None = None  # the block of the last trial played in this run
         for trial in self.trials:
             todo = [g for g in trial.games if not rec.has_game(g.game_id)]
             if not todo:
                 continue
-            if trial.block > 1 and (trial.block - 1) in played_in_block:
-                await self._break(trial.block - 1)
-            played_in_block.add(trial.block)
+            if last_block is not None and trial.block != last_block:
+                await self._break(last_block)  # one break per block boundary (Methods 4.1)
+            last_block = trial.block
             self.current = trial.number
             await self._all_connected()
             await asyncio.gather(*(self._play_game(self._spec(trial, g)) for g in todo))
@@ -392,9 +405,10 @@ class ProtocolMode(Mode):
             for role in ("ped", "veh"):
                 if r.meta.get(f"{role}_player") == pid:
                     scores.append(float(r.meta.get(f"{role}_score", "nan")))
+        # unrounded: the page formats every score one way, two decimals (-14.37, not -14.40)
         return {"screen": "done", "id": pid, "games": len(scores),
-                "mean_score": round(float(np.mean(scores)), 1) if scores else None,
-                "total_score": round(float(np.sum(scores)), 1) if scores else None}
+                "mean_score": float(np.mean(scores)) if scores else None,
+                "total_score": float(np.sum(scores)) if scores else None}
 
 
 def parse_agents(spec: str) -> dict[str, str]:
