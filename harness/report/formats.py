@@ -120,42 +120,35 @@ def folded_line(folded: Sequence[LeaderboardRow]) -> str:
     return f"not played ({len(folded)}): " + "; ".join(parts)
 
 
-#: Columns the terminal table leaves out first, in this order, when it would not fit.
-DROP_ORDER = ("latency_p50_s", "latency_p95_s", "tokens", "calls", "status")
+#: What the terminal table gives up, in this order, until it fits (harness.report.terminal):
+#: usage columns, then shorter headers, then the action shares, then the frame; past that a
+#: long agent name folds onto a second line.
+FIT_STEPS = ("latency_p50_s", "latency_p95_s", "tokens", "calls", "status", "short",
+             "cost_usd", "violation_rate", "con", "acc", "dec", "compact")
+#: Shorter headers of the terminal table at narrow widths.
+SHORT_HEADERS = {"p_c_delta": "Δp̄C", "p_f_delta": "Δp̄F", "latency_p50_s": "p50 s",
+                 "latency_p95_s": "p95 s", "cost_usd": "$", "violation_rate": "viol."}
 
 
 def to_rich_table(lb: Leaderboard, sort: str | None = None, width: int | None = None) -> Any:
-    """A ``rich.table.Table`` of the compact view (title = data set, caption = disclaimer and
-    the folded line of :func:`terminal_view`). With ``width`` (the terminal's columns), the
-    columns of :data:`DROP_ORDER` are left out one by one until no cell has to be cut."""
+    """A ``rich.table.Table`` of the compact view (title = data set, caption = disclaimer, the
+    folded line of :func:`terminal_view` and the columns left out). With ``width`` (the
+    terminal's columns) it gives up what :data:`FIT_STEPS` names, one step at a time, until it
+    fits: no cell is ever emptied or cut (:func:`harness.report.terminal.fit_table`)."""
+    from harness.report.terminal import Column, fit_table, left_out_line
+
     cols, played, folded = terminal_view(lb, sort)
-    table = _table(lb, cols, played, folded)
-    if width is None:
-        return table
-    from rich.console import Console
-    from rich.measure import Measurement
-
-    wide = Console(width=100_000)  # measures the table's natural width, unclamped
-    for key in DROP_ORDER:
-        if Measurement.get(wide, wide.options, table).maximum <= width:
-            break
-        cols = [c for c in cols if c[1] != key]
-        table = _table(lb, cols, played, folded)
-    return table
-
-
-def _table(lb: Leaderboard, cols, played, folded) -> Any:
-    from rich.table import Table
-
+    columns = [Column(k, h, SHORT_HEADERS.get(k), "left" if k == "agent" else "right",
+                      wrap=k == "status", fold=k == "agent") for h, k in cols]
+    rows = [[cell(r, k, lb.baseline) for _, k in cols] for r in played]
     lines = header_lines(lb)
     caption = lines[1:] + ([folded_line(folded)] if folded else [])
-    t = Table(title=lines[0], caption="\n".join(caption), caption_justify="left")
-    for h, key in cols:
-        t.add_column(h, justify="left" if key == "agent" else "right",
-                     no_wrap=key in ("agent", "p_c_delta", "p_f_delta"))
-    for r in played:
-        t.add_row(*(cell(r, k, lb.baseline) for _, k in cols))
-    return t
+    fitted = fit_table(columns, rows, width, FIT_STEPS, title=lines[0],
+                       caption_justify="left")
+    note = left_out_line(fitted.dropped, width or 0, "harness leaderboard RUN_DIR --format md "
+                         "shows every column")
+    fitted.table.caption = "\n".join(caption + ([note] if note else []))
+    return fitted.table
 
 
 def to_text(lb: Leaderboard, sort: str | None = None, width: int = 200) -> str:
