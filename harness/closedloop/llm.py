@@ -75,8 +75,10 @@ class LLMOptions:
 
 
 def is_llm(name: str) -> bool:
-    """Whether a policy name is an ``llm:`` policy."""
-    return name.strip().lower().startswith(LLM_PREFIX)
+    """Whether a policy name is an ``llm:`` policy (``<model>/<strategy>`` too)."""
+    from harness.policies.registry import policy_name
+
+    return policy_name(name).lower().startswith(LLM_PREFIX)
 
 
 def decisions_per_game(config: GameConfig = DEFAULT_CONFIG,
@@ -136,9 +138,10 @@ def parse_llm(name: str, registry: Any, templates: Any) -> tuple[str, str, str]:
     Raises:
         ValueError: not ``llm:<model>/<strategy>``, an unknown model or template.
     """
+    from harness.policies.registry import policy_name
     from harness.prompts.selectors import canonical_id
 
-    rest = name.strip()[len(LLM_PREFIX):]
+    rest = policy_name(name)[len(LLM_PREFIX):]
     model, sep, strategy = rest.partition("/")
     if not sep or not model or not strategy:
         raise ValueError(f"llm policy {name!r}: expected llm:<model>/<strategy>, "
@@ -150,10 +153,13 @@ def parse_llm(name: str, registry: Any, templates: Any) -> tuple[str, str, str]:
 
 def canonical_names(names: Sequence[str], opts: LLMOptions | None = None) -> list[str]:
     """The names policies give themselves, without building them (``llm:`` names parsed by
-    :func:`parse_llm`, others resolved): a dry run's tournament pairings.
+    :func:`parse_llm`, others resolved): a dry run's tournament pairings. An LLM condition is
+    one agent under either name: ``M/S`` (the open loop's) is ``llm:M/S``
+    (:func:`harness.policies.registry.policy_name`).
 
     Raises:
-        ValueError, KeyError: an unknown policy, model or template.
+        ValueError, KeyError: an unknown policy, model or template; an unknown model or
+            strategy of an ``llm:`` name suggests the closest ``llm:<model>/<strategy>``.
     """
     from harness.policies import PolicyContext, resolve
 
@@ -167,10 +173,32 @@ def canonical_names(names: Sequence[str], opts: LLMOptions | None = None) -> lis
                 from harness.providers.registry import load_registry
 
                 reg, templates = load_registry(opts.registry), load_templates(opts.templates)
-            out.append(parse_llm(n, reg, templates)[0])
+            try:
+                out.append(parse_llm(n, reg, templates)[0])
+            except (ValueError, KeyError) as exc:
+                raise ValueError(_llm_hint(n, exc, reg, templates)) from None
         else:
             out.append(resolve(n, PolicyContext()).name)
     return out
+
+
+def _llm_hint(name: str, exc: BaseException, registry: Any, templates: Any) -> str:
+    """The error of an ``llm:`` name that does not parse, with the closest ``llm:M/S`` names
+    (over both spellings: difflib on the registry's models x the templates' strategies)."""
+    import difflib
+
+    from harness.policies.registry import policy_name
+
+    msg = str(exc.args[0]) if exc.args else str(exc)
+    given = policy_name(name)
+    model, _, strategy = given[len(LLM_PREFIX):].partition("/")
+    models = difflib.get_close_matches(model, registry.names(), n=2, cutoff=0.5) or [model]
+    strats = difflib.get_close_matches(strategy.lower(), templates.ids(), n=1, cutoff=0.5) \
+        or [strategy]
+    close = [f"{LLM_PREFIX}{m}/{s}" for m in models for s in strats
+             if m in registry.names() and s in templates.ids() and f"{LLM_PREFIX}{m}/{s}" != given]
+    hint = f"; did you mean {' or '.join(close)}?" if close else ""
+    return f"policy {name.strip()!r}: {msg}{hint}"
 
 
 def plan_llm(seats: dict[str, int], games: int, opts: LLMOptions, *, what: str,

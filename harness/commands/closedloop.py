@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import asyncio
 import hashlib
-import re
 from pathlib import Path
 
 import typer
@@ -88,7 +87,11 @@ def _fail(exc: BaseException) -> typer.Exit:
 
 
 def _slug(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("_") or "policy"
+    """A policy's name in a directory name, readable and reversible
+    (:func:`harness.policies.registry.path_name`: ``student:hum`` -> ``student~hum``)."""
+    from harness.policies.registry import path_name
+
+    return path_name(name)
 
 
 def _match_dir_state(d: Path, match: dict) -> str | None:
@@ -119,7 +122,9 @@ def match(
     games: int = typer.Option(100, "--games", min=1, help="Games per role assignment."),
     seed: int = typer.Option(0, "--seed", help="Seeds the initial conditions and the policies."),
     conditions: str = typer.Option("paper", "--conditions", help="paper (the nine Table S3 "
-                                   "conditions) | uniform (Supp. Note 1.3's ranges)."),
+                                   "conditions, those of the paper's human games: a match is "
+                                   "read against them) | uniform (Supp. Note 1.3's ranges, "
+                                   "the default of tournament: Methods 4.4)."),
     swap: bool = typer.Option(False, "--swap", help="Also play the swapped role assignment."),
     out: Path | None = typer.Option(None, "--out", help="Write the games as data sets here "
                                     "(one directory per assignment)."),
@@ -244,7 +249,10 @@ def tournament(
     games: int = typer.Option(1000, "--games", min=1, help="Games per ordered pairing "
                               "(Methods 4.4: 1,000)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the initial conditions and policies."),
-    conditions: str = typer.Option("uniform", "--conditions", help="uniform | paper."),
+    conditions: str = typer.Option("uniform", "--conditions", help="uniform (Supp. Note "
+                                   "1.3's ranges: the tournament of Methods 4.4 draws its "
+                                   "initial conditions at random) | paper (the nine Table S3 "
+                                   "conditions, the default of match and humanai)."),
     no_self_play: bool = typer.Option(False, "--no-self-play", help="Skip A-vs-A pairings."),
     out: Path | None = typer.Option(None, "--out", help="Output directory (default: derived "
                                     "from the configuration, so the same command resumes)."),

@@ -69,14 +69,17 @@ def _synthetic_note(synthetic: bool) -> str:
 def from_run(
     run_dir: Path = typer.Argument(..., help="an open-loop run directory (harness run)"),
     agent: str = typer.Option(..., "--agent", help="the agent whose decisions to distil, "
-                                                   "MODEL/STRATEGY (e.g. deepseek-v4-flash/hsn)"),
+                                                   "MODEL/STRATEGY (e.g. deepseek-v4-flash/hsn; "
+                                                   "llm:MODEL/STRATEGY too)"),
     out: Path = typer.Option(..., "--out", help="data-set directory to write"),
     data: Path | None = _DATA,
 ) -> None:
     """Every decision of AGENT in the run's decision log: window, current and target speed."""
     from harness.distill import DistillDataError, dataset_from_run
+    from harness.policies.registry import agent_name
     from harness.report.rundir import load_run
 
+    agent = agent_name(agent)  # the closed loop's llm:M/S names the same agent
     ds, data_path = _load_data(data)
     try:
         run = load_run(run_dir)

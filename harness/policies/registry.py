@@ -9,7 +9,7 @@ The same names work everywhere (``harness run --references``, ``match``, ``tourn
 | ``human`` | the recording, replayed (open loop only) |
 | ``robot-aggressive`` / ``robot-neutral`` / ``robot-yielding`` | the rule-based robot (Supp. Note 1.5) |
 | ``proxy:<participant id>`` | a synthetic participant of the default population (e.g. ``proxy:H01-1``) |
-| ``llm:<model>/<strategy>`` | a registry model prompted with a strategy template |
+| ``llm:<model>/<strategy>`` | a registry model prompted with a strategy template (also written ``<model>/<strategy>``, the open loop's name of the condition) |
 | ``student:<name or dir>`` | a distilled student (Supp. Note 5) |
 | ``rl:<dir>`` | a PPO agent (Supp. Note 7) |
 
@@ -39,6 +39,8 @@ from harness.types import Policy
 REFERENCE_NAMES: tuple[str, ...] = (
     "human", "hold", "robot-aggressive", "robot-neutral", "robot-yielding",
 )
+#: The prefix of LLM policies; ``<model>/<strategy>`` without it names the same policy.
+LLM_PREFIX = "llm:"
 #: Entry-point group of installed plug-ins: ``name = "package.module"`` (imported when a name
 #: of prefix ``name`` is first resolved; the module registers its kind) or
 #: ``name = "package.module:Factory"`` (registered as the bare name ``name``).
@@ -308,14 +310,64 @@ def _unknown(name: str, ctx: PolicyContext) -> UnknownPolicy:
     return UnknownPolicy(f"unknown policy {name!r}{hint} (known: {', '.join(names)})")
 
 
+def policy_name(name: str) -> str:
+    """The one name of an agent in every command, as the closed loop writes it: the open
+    loop's ``<model>/<strategy>`` (its leaderboards and decision logs) is ``llm:<model>/<strategy>``;
+    every other name is returned stripped. A name with a ``:`` prefix or registered as a bare
+    name is never rewritten."""
+    n = name.strip()
+    if ":" not in n and "/" in n and n.lower() not in _NAMES:
+        return LLM_PREFIX + n
+    return n
+
+
+def agent_name(name: str) -> str:
+    """The open loop's name of an agent (a leaderboard row, ``distill from-run --agent``):
+    ``llm:<model>/<strategy>`` is ``<model>/<strategy>``; other names unchanged."""
+    n = name.strip()
+    return n[len(LLM_PREFIX):] if n.lower().startswith(LLM_PREFIX) else n
+
+
+def path_name(name: str) -> str:
+    """A filesystem-safe, reversible spelling of a policy name for directory names:
+    ``:`` is written ``~``, ``/`` is ``+``; every other character outside letters, digits,
+    ``.``, ``_`` and ``-`` (and a ``~``, ``+`` or ``%`` of the name itself) is ``%XX``, as is a
+    ``-`` next to another or at either end (``--`` separates the two players of a match
+    directory).
+    ``student:hum`` -> ``student~hum``, ``llm:fake-mini/hsn`` -> ``llm~fake-mini+hsn``;
+    :func:`name_from_path` reverses it (docs/closedloop.md "Match directories")."""
+    out = []
+    for i, ch in enumerate(name):
+        if ch == ":":
+            out.append("~")
+        elif ch == "/":
+            out.append("+")
+        elif ch == "-" and (i in (0, len(name) - 1) or "-" in name[i - 1:i] + name[i + 1:i + 2]):
+            out.append("%2D")
+        elif ch.isascii() and (ch.isalnum() or ch in "._-"):
+            out.append(ch)
+        else:
+            out.append("".join(f"%{b:02X}" for b in ch.encode("utf-8")))
+    return "".join(out) or "%00"
+
+
+def name_from_path(text: str) -> str:
+    """The policy name :func:`path_name` spelt as ``text``."""
+    import urllib.parse
+
+    return urllib.parse.unquote(text.replace("~", ":").replace("+", "/"))
+
+
 def validate_name(name: str) -> str:
     """``name`` as the registry writes it (bare names lower-case), checked to be a registered
     name or of a registered prefix, without building the policy.
 
+    ``<model>/<strategy>`` is ``llm:<model>/<strategy>`` (:func:`policy_name`).
+
     Raises:
         UnknownPolicy: no kind resolves it (the closest names suggested).
     """
-    name = name.strip()
+    name = policy_name(name)
     if name.lower() in _NAMES:
         return name.lower()
     prefix, sep, rest = name.partition(":")
