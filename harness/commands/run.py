@@ -20,7 +20,9 @@ def run(
                                             "given on the command line override it."),
     models: str = typer.Option("all", "--models", help="'all' (every non-mock registry "
                                "model), names or globs, comma-separated; 'none' for reference "
-                               "agents only."),
+                               "agents only; a litellm id provider/model not in the registry "
+                               "is an ad-hoc model (its key from the provider's variable, "
+                               "e.g. OPENAI_API_KEY)."),
     strategies: str = typer.Option("hsn", "--strategies", help="Template ids, 'paper' "
                                    "(base,scot,ra,hsn), 'ablations', 'all'; comma-separated."),
     keyframes: int | None = typer.Option(None, "--keyframes", "--limit", help="First N "
@@ -93,12 +95,20 @@ def run(
                                   "endpoint and key before playing (by default: GET /models "
                                   "with its credentials, or one 1-token call; an unreachable "
                                   "endpoint or a rejected key refuses the run, exit 2)."),
+    model_base_url: str | None = typer.Option(None, "--model-base-url", help="Endpoint of "
+                                              "the ad-hoc models of --models (litellm ids "
+                                              "provider/model not in the registry; default: "
+                                              "the provider's variable, e.g. "
+                                              "OPENAI_BASE_URL)."),
+    model_param: list[str] = typer.Option([], "-M", "--model-param", help="key=value: a "
+                                          "request parameter of the ad-hoc models (e.g. -M "
+                                          "temperature=0; repeat it)."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Plan only: per model x strategy "
                                  "the calls, what is done and what replays, tokens, USD and "
                                  "time; no provider call, nothing played."),
 ) -> None:
     """Evaluate models x strategies and the reference agents on keyframes of recorded games."""
-    from harness.openloop.config import ConfigError, load_config_file, make_config
+    from harness.openloop.config import load_config_file, make_config
     from harness.ui import console
 
     values = {
@@ -112,16 +122,20 @@ def run(
         "use_cache": not no_cache, "include_incomplete": include_incomplete, "quiet": quiet,
         "workers": workers, "shard": shard, "backend": backend, "address": address,
         "game": game, "decision_interval": decision_interval, "horizon": horizon,
-        "check_endpoints": not no_check,
+        "check_endpoints": not no_check, "model_base_url": model_base_url,
     }
     err = console(stderr=True)
     try:
+        if model_param:
+            from harness.providers.adhoc import parse_params
+
+            values["model_params"] = parse_params(model_param)
         if config_file is not None:
             given = {k: v for k, v in values.items() if _on_command_line(ctx, _param(k))}
             cfg = load_config_file(config_file, given)
         else:
             cfg = make_config(values)
-    except ConfigError as exc:
+    except ValueError as exc:  # a ConfigError, or a -M item that is not key=value
         from harness.commands.common import fail
 
         fail(exc, exitcodes.USAGE)
@@ -206,4 +220,5 @@ def _on_command_line(ctx: typer.Context, name: str) -> bool:
 
 def _param(field: str) -> str:
     """The click parameter name of a RunConfig field."""
-    return {"use_cache": "no_cache", "check_endpoints": "no_check"}.get(field, field)
+    return {"use_cache": "no_cache", "check_endpoints": "no_check",
+            "model_params": "model_param"}.get(field, field)

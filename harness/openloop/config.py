@@ -105,6 +105,13 @@ class RunConfig(BaseModel):
             /models with its credentials, or one 1-token call) and refuse the run if one
             cannot be reached or is not authorised (``--no-check`` turns it off; it is not
             part of the run's identity).
+        model_base_url: the endpoint of the ad-hoc models of ``models`` (litellm ids
+            ``provider/model`` not in the registry; default: the provider's base-URL
+            variable, e.g. ``OPENAI_BASE_URL``; docs/providers.md "Ad-hoc models").
+        model_params: request parameters of the ad-hoc models (``-M key=value``).
+
+    ``models``, ``strategies`` and ``references`` also take YAML lists in a ``--config`` file
+    (``strategies: [hsn, base]``), read as the comma-separated string.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -141,6 +148,16 @@ class RunConfig(BaseModel):
     decision_interval: int = Field(10, ge=1, le=1200)
     horizon: int = Field(40, ge=1, le=1200)
     check_endpoints: bool = True
+    model_base_url: str | None = Field(None, min_length=1, max_length=2000)
+    model_params: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("models", "strategies", "references", mode="before")
+    @classmethod
+    def _lists(cls, v: Any) -> Any:
+        """A YAML list (``[hsn, base]``) is the comma-separated selector."""
+        if isinstance(v, list | tuple) and all(isinstance(x, str) for x in v):
+            return ",".join(x.strip() for x in v)
+        return v
 
     @field_validator("shard")
     @classmethod

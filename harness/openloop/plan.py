@@ -247,7 +247,8 @@ def _selection(cfg: RunConfig) -> dict[str, Any]:
         refs.insert(0, "human")
     try:
         reg = load_registry(cfg.registry)
-        specs = [] if cfg.models.strip().lower() == "none" else select_models(reg, cfg.models)
+        specs = [] if cfg.models.strip().lower() == "none" else select_models(
+            reg, cfg.models, base_url=cfg.model_base_url, params=cfg.model_params)
         treg = load_templates(cfg.templates)
         strats = resolve_strategies(cfg.strategies, treg)  # refused even with no models
     except (ValueError, KeyError, FileNotFoundError, OSError) as exc:

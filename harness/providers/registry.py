@@ -449,18 +449,26 @@ def load_registry(path: str | os.PathLike[str] | None = None) -> ModelRegistry:
     return registry_from_dict(data, source=str(p), lines=lines)
 
 
-def select_models(registry: ModelRegistry, spec: str) -> list[ModelSpec]:
+def select_models(registry: ModelRegistry, spec: str, *, base_url: str | None = None,
+                  params: dict[str, Any] | None = None) -> list[ModelSpec]:
     """Models matching a selector (case-insensitive).
 
     Args:
         registry: the registry.
         spec: ``all`` (every non-mock model), or comma-separated names and fnmatch globs
-            (``gpt-*,mock-*``). Order follows the registry; duplicates removed.
+            (``gpt-*,mock-*``), or litellm ids ``<provider>/<model>`` that no registry name
+            matches: ad-hoc models (:func:`adhoc_model`), added to ``registry`` so that
+            every later step (workers, reports) finds them. Order follows the registry;
+            duplicates removed.
+        base_url, params: the ad-hoc models' endpoint (``--model-base-url``) and request
+            parameters (``-M key=value``).
 
     Raises:
         RegistryError: a name or glob matches nothing; the message suggests close names and
             lists the known ones.
     """
+    from harness.providers.adhoc import add_adhoc, is_adhoc
+
     wanted: list[str] = []
     for tok in (t.strip() for t in spec.split(",")):
         if not tok:
@@ -470,10 +478,13 @@ def select_models(registry: ModelRegistry, spec: str) -> list[ModelSpec]:
         else:
             pat = tok.casefold()
             hits = [m.name for m in registry.models if fnmatch.fnmatchcase(m.name.casefold(), pat)]
+        if not hits and is_adhoc(tok):
+            hits = [add_adhoc(registry, tok, base_url=base_url, params=params).name]
         if not hits:
             raise RegistryError(
                 f"no model matches {tok!r} in {registry.source or 'registry'}"
-                f"{suggest(tok, registry.names())}; known: {', '.join(registry.names())}")
+                f"{suggest(tok, registry.names())}; known: {', '.join(registry.names())} "
+                "(or a litellm id <provider>/<model> for a model not in the registry)")
         wanted.extend(hits)
     if not wanted:
         raise RegistryError(f"empty model selector; known: {', '.join(registry.names())}")
