@@ -27,10 +27,10 @@ def test_a_list_of_non_names_is_refused_naming_the_field(tmp_path):
 
 def test_the_run_reads_the_lists(tmp_path):
     """The plan selects exactly the listed conditions (a dry run: nothing played)."""
+    from openloop_helpers import DEMO
     from typer.testing import CliRunner
 
     from harness.cli import app
-    from openloop_helpers import DEMO
 
     f = tmp_path / "run.yaml"
     f.write_text(f"models: [mock-assertive, mock-cautious]\nstrategies: [hsn, base]\n"
