@@ -36,6 +36,7 @@ from harness.commands import parse as parse_cmds  # noqa: E402
 from harness.commands import policies as policies_cmds  # noqa: E402
 from harness.commands import rl as rl_cmds  # noqa: E402
 from harness.commands import run as run_cmds  # noqa: E402
+from harness.commands import runs as runs_cmds  # noqa: E402
 from harness.commands import templates as templates_cmds  # noqa: E402
 from harness.commands import web as web_cmds  # noqa: E402
 from harness.commands.common import debug, load_env_file, print_error, set_debug  # noqa: E402
@@ -135,6 +136,7 @@ app.add_typer(templates_cmds.app, name="templates", help="Prompt templates: list
 app.add_typer(models_cmds.app, name="models", help="The model registry: list, check.")
 app.add_typer(cassettes_cmds.app, name="cassettes", help="Cassettes: check, repair damaged ones.")
 app.command("run")(run_cmds.run)
+app.add_typer(runs_cmds.app, name="runs", help="Past runs: list (newest first: id, date, data, agents, status, spend), show one.")
 app.command("match")(closedloop_cmds.match)
 app.command("tournament")(closedloop_cmds.tournament)
 app.command("humanai")(closedloop_cmds.humanai)

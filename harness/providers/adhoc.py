@@ -84,49 +84,21 @@ def parse_params(items: Iterable[str]) -> dict[str, Any]:
     return out
 
 
-def adhoc_model(litellm_id: str, *, base_url: str | None = None,
-                params: dict[str, Any] | None = None) -> Any:
-    """The :class:`~harness.providers.registry.ModelSpec` of an ad-hoc model.
-
-    Raises:
-        RegistryError: an invalid id, URL or parameter (``--models``, ``--model-base-url``
-            or ``-M`` named).
-    """
-    from pydantic import ValidationError
-
-    from harness.providers.registry import ModelSpec
-
+def adhoc_fields(litellm_id: str, *, base_url: str | None = None,
+                 params: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The registry fields of an ad-hoc model (validated by
+    :func:`harness.providers.registry.adhoc_model`)."""
     provider = litellm_id.split("/", 1)[0]
     url = base_url or next((os.environ[v] for v in base_url_vars(provider)
                             if os.environ.get(v)), None)
-    try:
-        return ModelSpec(name=adhoc_name(litellm_id), litellm_model=litellm_id, api_base=url,
-                         api_key_env=key_var(provider), params=dict(params or {}),
-                         description=f"ad-hoc model {litellm_id} (--models)")
-    except ValidationError as exc:
-        e = exc.errors()[0]
-        field = {"api_base": "--model-base-url", "params": "-M"}.get(str(e["loc"][0]),
-                                                                     "--models")
-        raise RegistryError(f"{field} (ad-hoc model {litellm_id}): "
-                            f"{e['msg'].removeprefix('Value error, ')}") from None
+    return {"name": adhoc_name(litellm_id), "litellm_model": litellm_id, "api_base": url,
+            "api_key_env": key_var(provider), "params": dict(params or {}),
+            "description": f"ad-hoc model {litellm_id} (--models)"}
 
 
-def add_adhoc(registry: Any, litellm_id: str, *, base_url: str | None = None,
-              params: dict[str, Any] | None = None) -> Any:
-    """The ad-hoc model of ``litellm_id``, added to ``registry`` (once).
-
-    Raises:
-        RegistryError: the registry names another model so, or the model is invalid.
-    """
-    from harness.providers.secrets import register_env_secrets
-
-    m = adhoc_model(litellm_id, base_url=base_url, params=params)
-    have = next((x for x in registry.models if x.name.casefold() == m.name.casefold()), None)
-    if have is None:
-        registry.models.append(m)
-        register_env_secrets(m.env_names())
-        return m
-    if have.litellm_model != m.litellm_model:
-        raise RegistryError(f"--models {litellm_id}: its ad-hoc name {m.name!r} is another "
-                            f"model in {registry.source or 'the registry'}")
-    return have
+def adhoc_error(litellm_id: str, exc: Any) -> str:
+    """The one-line refusal of an invalid ad-hoc model (a pydantic ``ValidationError``),
+    naming the option at fault."""
+    e = exc.errors()[0]
+    field = {"api_base": "--model-base-url", "params": "-M"}.get(str(e["loc"][0]), "--models")
+    return f"{field} (ad-hoc model {litellm_id}): {e['msg'].removeprefix('Value error, ')}"

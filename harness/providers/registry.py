@@ -8,7 +8,6 @@ and the field. Names are matched case-insensitively, with "did you mean" suggest
 
 from __future__ import annotations
 
-import difflib
 import fnmatch
 import os
 from pathlib import Path
@@ -22,9 +21,11 @@ from harness.providers.registry_checks import (
     check_header_names,
     check_json,
     check_url,
+    error_location,
     header_fingerprint,
     header_value_problem,
     provider_model,
+    suggest,
 )
 from harness.providers.secrets import MASK, register_env_secrets, register_secret, scrub, scrub_obj
 
@@ -371,35 +372,6 @@ class ModelRegistry(BaseModel):
         return registry_from_dict(data, source=f"{self.source or 'registry'} (overrides)")
 
 
-def suggest(name: str, known: list[str]) -> str:
-    """``" (did you mean 'x'?)"`` for the closest known names, or ``""``."""
-    folded = {k.casefold(): k for k in known}
-    close = difflib.get_close_matches(name.casefold(), list(folded), n=3, cutoff=0.6)
-    if not close:
-        return ""
-    return " (did you mean " + " or ".join(repr(folded[c]) for c in close) + "?)"
-
-
-def _loc(err: dict[str, Any], data: Any) -> str:
-    """Human-readable location of a pydantic error: ``models[2] (gpt-5.4-mini).concurrency``."""
-    parts: list[str] = []
-    node = data
-    for i, p in enumerate(err.get("loc", ())):
-        if isinstance(p, int):
-            label = f"[{p}]"
-            try:
-                node = node[p]
-                if i == 1 and isinstance(node, dict) and "name" in node:
-                    label += f" ({node['name']})"
-            except (IndexError, KeyError, TypeError):
-                node = None
-            parts.append(label)
-        else:
-            node = node.get(p) if isinstance(node, dict) else None
-            parts.append(("." if parts else "") + str(p))
-    return "".join(parts) or "<root>"
-
-
 def registry_from_dict(data: Any, source: str = "<dict>", lines: Any = None) -> ModelRegistry:
     """Validate a parsed registry document; the message names the file, line and field.
 
@@ -421,7 +393,7 @@ def registry_from_dict(data: Any, source: str = "<dict>", lines: Any = None) -> 
         for e in errs[:3]:
             line = lines(e.get("loc", ())) if lines is not None else None
             where = f"{source}:{line}" if line else source
-            msgs.append(f"{where}: {_loc(e, data)}: {e['msg']}")
+            msgs.append(f"{where}: {error_location(e, data)}: {e['msg']}")
         more = f" (and {len(errs) - 3} more)" if len(errs) > 3 else ""
         raise RegistryError("; ".join(msgs) + more) from None
     reg.source = source
@@ -467,7 +439,7 @@ def select_models(registry: ModelRegistry, spec: str, *, base_url: str | None = 
         RegistryError: a name or glob matches nothing; the message suggests close names and
             lists the known ones.
     """
-    from harness.providers.adhoc import add_adhoc, is_adhoc
+    from harness.providers.adhoc import is_adhoc
 
     wanted: list[str] = []
     for tok in (t.strip() for t in spec.split(",")):
@@ -490,3 +462,37 @@ def select_models(registry: ModelRegistry, spec: str, *, base_url: str | None = 
         raise RegistryError(f"empty model selector; known: {', '.join(registry.names())}")
     chosen = set(wanted)
     return [m for m in registry.models if m.name in chosen]
+
+
+def adhoc_model(litellm_id: str, *, base_url: str | None = None,
+                params: dict[str, Any] | None = None) -> ModelSpec:
+    """The model of a litellm id that no registry entry names (:mod:`.adhoc`: the provider's
+    key and base-URL variables, ``--model-base-url``, ``-M`` parameters, litellm's prices).
+
+    Raises:
+        RegistryError: an invalid id, URL or parameter (the option named).
+    """
+    from harness.providers.adhoc import adhoc_error, adhoc_fields
+
+    try:
+        return ModelSpec(**adhoc_fields(litellm_id, base_url=base_url, params=params))
+    except ValidationError as exc:
+        raise RegistryError(adhoc_error(litellm_id, exc)) from None
+
+
+def add_adhoc(registry: ModelRegistry, litellm_id: str, **how: Any) -> ModelSpec:
+    """The ad-hoc model of ``litellm_id`` (:func:`adhoc_model`), added to ``registry`` once.
+
+    Raises:
+        RegistryError: the registry names another model so, or the model is invalid.
+    """
+    m = adhoc_model(litellm_id, **how)
+    have = next((x for x in registry.models if x.name.casefold() == m.name.casefold()), None)
+    if have is None:
+        registry.models.append(m)
+        register_env_secrets(m.env_names())
+        return m
+    if have.litellm_model != m.litellm_model:
+        raise RegistryError(f"--models {litellm_id}: its ad-hoc name {m.name!r} is another "
+                            f"model in {registry.source or 'the registry'}")
+    return have

@@ -6,6 +6,7 @@ into the registry's one-line refusal naming the file, the line and the field.
 
 from __future__ import annotations
 
+import difflib
 import math
 import urllib.parse
 from typing import Any
@@ -97,3 +98,32 @@ def check_json(v: Any, where: str, depth: int = 0) -> None:
             raise ValueError(f"{where}: {v} is not a finite number")
     elif v is not None and not isinstance(v, str | int | bool):
         raise ValueError(f"{where}: {type(v).__name__} is not a JSON value")
+
+
+def error_location(err: dict[str, Any], data: Any) -> str:
+    """Human-readable location of a pydantic error: ``models[2] (gpt-5.4-mini).concurrency``."""
+    parts: list[str] = []
+    node = data
+    for i, p in enumerate(err.get("loc", ())):
+        if isinstance(p, int):
+            label = f"[{p}]"
+            try:
+                node = node[p]
+                if i == 1 and isinstance(node, dict) and "name" in node:
+                    label += f" ({node['name']})"
+            except (IndexError, KeyError, TypeError):
+                node = None
+            parts.append(label)
+        else:
+            node = node.get(p) if isinstance(node, dict) else None
+            parts.append(("." if parts else "") + str(p))
+    return "".join(parts) or "<root>"
+
+
+def suggest(name: str, known: list[str]) -> str:
+    """``" (did you mean 'x'?)"`` for the closest known names, or ``""``."""
+    folded = {k.casefold(): k for k in known}
+    close = difflib.get_close_matches(name.casefold(), list(folded), n=3, cutoff=0.6)
+    if not close:
+        return ""
+    return " (did you mean " + " or ".join(repr(folded[c]) for c in close) + "?)"

@@ -6,7 +6,8 @@ them altogether. :func:`fit_table` never lets it: it tries the table as declared
 the caller's steps one at a time (shorter headers, a column left out, a compact frame) until
 the table's narrowest rendering fits. Cells of ``no_wrap`` columns then print in full on one
 line; the cells of ``wrap`` columns (reasons, notes) may break at spaces, never inside a word.
-If nothing fits, the columns marked ``fold`` (names) fold across lines, still shown in full.
+If nothing fits, the columns marked ``fold`` (names) fold across lines, still shown in full;
+on a console narrower still, every cell folds (never an ellipsis, never an emptied cell).
 """
 
 from __future__ import annotations
@@ -103,7 +104,11 @@ def _layout(columns: Sequence[Column], table: Any, width: int, fold: bool
     room = width - need
     if room < 0:
         return None
-    for _ in range(room):  # one column at a time to the one furthest from its widest cell
+    for f in flex:  # a folding name first gets what it needs to be one line
+        if not columns[f[0]].wrap:
+            grow = min(room, f[2] - f[1])
+            f[1], room = f[1] + grow, room - grow
+    for _ in range(room):  # then one column at a time to the one furthest from its widest
         f = max(flex, key=lambda f: f[2] - f[1], default=None)
         if f is None or f[1] >= f[2]:
             break
@@ -146,6 +151,8 @@ def fit_table(columns: Sequence[Column], rows: Sequence[Sequence[Any]], width: i
             for i, w in widths.items():
                 table.columns[i].width = w
             return Fitted(table, dropped, fold)
+    for col in table.columns:  # a very narrow console: every cell folds, none is cut
+        col.no_wrap = False
     return Fitted(table, dropped, True)
 
 

@@ -13,10 +13,10 @@ import pytest
 from typer.testing import CliRunner
 
 from harness import exitcodes
-from harness.providers.adhoc import adhoc_model, base_url_vars, is_adhoc, key_var, parse_params
+from harness.providers.adhoc import base_url_vars, is_adhoc, key_var, parse_params
 from harness.providers.errors import RegistryError
 from harness.providers.pricemap import map_prices
-from harness.providers.registry import load_registry, select_models
+from harness.providers.registry import adhoc_model, load_registry, select_models
 from harness.testing.fake_server import FakeServer
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "openloop"))
