@@ -8,11 +8,12 @@ answer fast.
 from __future__ import annotations
 
 import os
+import re
 import sys
 from pathlib import Path
 
 import typer
-from typer.core import TyperGroup
+from typer.core import TyperGroup, TyperOption
 
 try:  # typer >= 0.22 vendors click as typer._click: its exceptions are not click's
     from typer._click import exceptions as cx
@@ -49,6 +50,7 @@ class HarnessGroup(TyperGroup):
 
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True,
              **extra):
+        plain_help(self)
         if not standalone_mode:
             return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         try:
@@ -77,6 +79,38 @@ class HarnessGroup(TyperGroup):
                         "traceback)")
             sys.exit(exit_code_of(exc))
         sys.exit(rv if isinstance(rv, int) and not isinstance(rv, bool) else exitcodes.OK)
+
+
+#: A bracketed word of a help text that rich would read as a markup tag (``harness[ray]``).
+_TAG = re.compile(r"\[(?=[A-Za-z0-9_,.-]*\])")
+
+
+def plain_help(cmd, done: set | None = None) -> None:
+    """The help texts as written: a ``[word]`` is shown, not taken as rich markup
+    (``pip install 'harness[ray]'``), and a flag shows no ``<bool>`` type (it takes no
+    value). Applied once to every command and option of the tree."""
+    done = set() if done is None else done
+    if id(cmd) in done:
+        return
+    done.add(id(cmd))
+    if cmd.help:
+        cmd.help = _TAG.sub(r"\\[", cmd.help)
+    for p in cmd.params:
+        if getattr(p, "help", None):
+            p.help = _TAG.sub(r"\\[", p.help)
+    for sub in getattr(cmd, "commands", {}).values():
+        plain_help(sub, done)
+
+
+def _flag_type(self, ctx):
+    """No ``<bool>`` beside a flag (``--offline``, ``--help``) in the help: it takes no value."""
+    if getattr(self, "is_flag", False) and self.metavar is None:
+        return ""
+    return _TYPE_RICH(self, ctx)
+
+
+_TYPE_RICH = TyperOption.display_type_rich
+TyperOption.display_type_rich = _flag_type
 
 
 def exit_code_of(exc: BaseException) -> int:
@@ -142,7 +176,7 @@ app.command("tournament")(closedloop_cmds.tournament)
 app.command("humanai")(closedloop_cmds.humanai)
 app.command("parse")(parse_cmds.parse)
 app.add_typer(distill_cmds.app, name="distill", help="Distilled students and imitation agents (Supp. Note 5): from-run, from-data, train, evaluate, info.")
-app.add_typer(leaderboard_cmds.app, name="leaderboard")
+app.command("leaderboard", help=leaderboard_cmds.app.info.help)(leaderboard_cmds.leaderboard)
 app.command("merge")(leaderboard_cmds.merge)
 app.command("play")(web_cmds.play)
 app.command("view")(web_cmds.view)

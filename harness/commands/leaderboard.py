@@ -23,7 +23,10 @@ _FORMATS = ("table", "md", "csv", "json", "html")
 @app.callback(invoke_without_command=True)
 def leaderboard(
     run_dirs: list[Path] = typer.Argument(..., help="Run directories (combined, deduplicated), or tournament directories (their rankings, with and without self-play)."),
-    sort: str | None = typer.Option(None, "--sort", help="Sort by this column (default: rank)."),
+    sort: str | None = typer.Option(None, "--sort", help="Sort by this column (default: rank): "
+                                    "rank, agent, n, pC, pF, dpC, dpF, acc, con, dec, "
+                                    "violations, calls, tokens, cost, p50, p95 (or any field of "
+                                    "the JSON rows)."),
     fmt: str = typer.Option("table", "--format", help="table | md | csv | json | html."),
     out: Path | None = typer.Option(None, "--out", help="Write to this file instead of stdout."),
     holm: bool = typer.Option(False, "--holm", help="Holm-Bonferroni correction."),
@@ -48,8 +51,8 @@ def leaderboard(
         _tournaments(tournaments, fmt, out)
         return
 
-    if sort is not None and sort not in COLUMNS:
-        raise typer.BadParameter(f"--sort must be one of {', '.join(COLUMNS)}, got {sort!r}")
+    if sort is not None:
+        sort = sort_column(sort, COLUMNS)
     try:
         results, decisions, info = load_runs(run_dirs)
         lb = build_leaderboard(
@@ -77,6 +80,34 @@ def leaderboard(
     else:
         out.write_text(text, encoding="utf-8")
         typer.echo(f"wrote {out} ({fmt})", err=True)
+
+
+#: The ``--sort`` names of the leaderboard's columns (any JSON field name works too).
+SORT_NAMES = {"rank": "rank", "agent": "agent", "n": "n_keyframes", "pC": "p_c", "pF": "p_f",
+              "dpC": "p_c_diff", "dpF": "p_f_diff", "acc": "acc", "con": "con", "dec": "dec",
+              "violations": "violation_rate", "calls": "calls", "tokens": "tokens",
+              "cost": "cost_usd", "p50": "latency_p50_s", "p95": "latency_p95_s"}
+
+
+def sort_column(value: str, columns) -> str:
+    """The leaderboard field ``--sort`` names: a :data:`SORT_NAMES` name, spelt loosely
+    (``pC``, ``p̄C``, ``p_c``, ``PC``), or a field name; else the usage error with the closest
+    name and the list of the names above."""
+    import re
+
+    from harness.commands.common import did_you_mean, fail
+
+    if value in columns:
+        return value
+
+    def norm(x: str) -> str:
+        return re.sub(r"[^a-z0-9]", "", x.lower())
+
+    for name, field_ in SORT_NAMES.items():
+        if norm(value) in (norm(name), norm(field_)):
+            return field_
+    fail(f"--sort {value!r}: not a column{did_you_mean(value, [*SORT_NAMES, *columns])}; "
+         f"sort by one of {', '.join(SORT_NAMES)} (or a field of the JSON rows)")
 
 
 def _tournaments(dirs: list[Path], fmt: str, out: Path | None) -> None:

@@ -41,6 +41,16 @@ def _key_state(m) -> str:
     return "MISSING " + ",".join(missing) if missing else "set"
 
 
+def _prices(m) -> tuple[str, str]:
+    """USD per 1M input and output tokens: the registry's ``prices``, else litellm's price
+    map (:func:`harness.providers.pricemap.map_prices`), else ``?`` (unknown, never 0)."""
+    from harness.providers.pricemap import map_prices
+
+    p = (m.prices.input, m.prices.output) if m.prices is not None else \
+        map_prices(m.litellm_model)
+    return ("?", "?") if p is None else (f"{p[0]:,.4g}", f"{p[1]:,.4g}")
+
+
 @app.command("list")
 def list_models(
     registry: Path | None = _REGISTRY_OPT,
@@ -52,22 +62,36 @@ def list_models(
     if as_json:
         typer.echo(json.dumps([m.describe() for m in models], indent=2))
         return
-    from rich.console import Console
-    from rich.table import Table
+    from rich.markup import escape
 
-    t = Table(title=f"models ({reg.source})")
-    for col in ("name", "litellm model", "api_base", "key variable", "key", "headers",
-                "concurrency", "params", "mock"):
-        t.add_column(col)
+    from harness.report.terminal import Column, fit_table
+    from harness.ui import console
+
+    cols = (Column("name", "name", justify="left", fold=True),
+            Column("litellm", "litellm model", justify="left", fold=True),
+            Column("api_base", "api_base", justify="left", fold=True),
+            Column("key_var", "key variable", "key var.", "left", fold=True),
+            Column("key", "key", justify="left", wrap=True),
+            Column("headers", "headers", justify="left", wrap=True),
+            Column("concurrency", "concurrency", "conc."),
+            Column("params", "params", justify="left", wrap=True),
+            Column("in", "USD / 1M in", "$/1M in", wrap=True),
+            Column("out", "USD / 1M out", "$/1M out", wrap=True),
+            Column("mock", "mock", justify="left"))
+    rows = []
     for m in models:
         d = m.describe()
         headers = ", ".join(f"{k}={v if isinstance(v, str) else '$' + v['env']}"
                             for k, v in d["headers"].items())
         params = ", ".join(f"{k}={v}" for k, v in d["params"].items())
-        t.add_row(d["name"], d["litellm_model"], d["api_base"] or "(default)",
-                  d["api_key_env"] or "-", _key_state(m), headers or "-", str(d["concurrency"]),
-                  params, "yes" if d["mock"] else "")
-    Console(width=200).print(t)
+        rows.append([escape(x) for x in (
+            d["name"], d["litellm_model"], d["api_base"] or "(default)", d["api_key_env"] or "-",
+            _key_state(m), headers or "-", str(d["concurrency"]), params, *_prices(m),
+            "yes" if d["mock"] else "")])
+    out = console(stderr=False)
+    out.print(fit_table(cols, rows, out.width, ("short", "compact", "headers", "mock",
+                                                "concurrency", "api_base"),
+                        title=f"models ({reg.source})").table)
 
 
 @app.command("check")

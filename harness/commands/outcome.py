@@ -166,4 +166,22 @@ def info(model_dir: Path | None = _MODEL) -> None:
     model = _load_model(model_dir)
     meta = dict(model.metadata)
     meta["path"] = str(model.path)
+    for k in ("path", "data_dir"):  # never another machine's directories
+        if isinstance(meta.get(k), str):
+            meta[k] = shown_path(meta[k])
     typer.echo(json.dumps(meta, indent=2, sort_keys=True))
+
+
+def shown_path(p: str) -> str:
+    """A recorded path as ``info`` shows it: relative to the package (``<package>/...``) or
+    the user's home (``~/...``); a path of the machine the model was trained on keeps only
+    its last two parts (``<training machine>/synth-v4/human-human``)."""
+    from harness.paths import repo_root
+
+    path = Path(p)
+    for base, label in ((repo_root(), "<package>"), (Path.home(), "~")):
+        try:
+            return f"{label}/{path.resolve().relative_to(base.resolve())}"
+        except ValueError:
+            continue
+    return f"<training machine>/{'/'.join(path.parts[-2:])}" if path.is_absolute() else p

@@ -35,6 +35,9 @@ def list_policies(as_json: bool = typer.Option(False, "--json", help="JSON lines
     table = Table(title="policies (harness/policies/registry.py)", title_justify="left")
     for col in ("name", "kind", "names", "description", "source"):
         table.add_column(col)
-    for r in rows:
-        table.add_row(r["name"], r["kind"], ", ".join(r["names"]), r["description"], r["source"])
+    from rich.markup import escape
+
+    for r in rows:  # names and descriptions as written (student:<dir>, [..] never markup)
+        table.add_row(*(escape(x) for x in (r["name"], r["kind"], ", ".join(r["names"]),
+                                            r["description"], r["source"])))
     console(stderr=False).print(table)

@@ -11,7 +11,18 @@ Not part of the product: nothing in ``harness`` outside this package imports it
   ``mock-cautious``) that the server answers with.
 """
 
-from harness.testing.fake_policies import Reply
-from harness.testing.fake_server import FakeServer, Fault, ServerProcess, ServerStats
-
 __all__ = ["FakeServer", "Fault", "Reply", "ServerProcess", "ServerStats"]
+
+_WHERE = {"Reply": "fake_policies", "FakeServer": "fake_server", "Fault": "fake_server",
+          "ServerProcess": "fake_server", "ServerStats": "fake_server"}
+
+
+def __getattr__(name: str):
+    """The names above, imported on first use: importing the package does not import
+    ``fake_server``, so ``python -m harness.testing.fake_server`` runs it once, without
+    runpy's "found in sys.modules" RuntimeWarning."""
+    if name in _WHERE:
+        import importlib
+
+        return getattr(importlib.import_module(f"{__name__}.{_WHERE[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
