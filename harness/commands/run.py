@@ -54,9 +54,10 @@ def run(
     strict: bool = typer.Option(False, "--strict", help="A skipped model is an error."),
     strict_protocol: bool = typer.Option(False, "--strict-protocol", help="Read only bare "
                                          "numbers (the paper's output protocol, Fig. S8)."),
-    references: str = typer.Option("all", "--references", help="Reference agents: 'all', "
-                                   "'none' or names (human, hold, robot-aggressive, "
-                                   "robot-neutral, robot-yielding)."),
+    references: str = typer.Option("all", "--references", help="Reference agents: 'all' "
+                                   "(human, hold and the three robots), 'none', or any "
+                                   "registered policy names, comma-separated (e.g. "
+                                   "human,hold,student:hum; harness policies list)."),
     templates: Path | None = typer.Option(None, "--templates", help="Extra template "
                                           "directory (also HARNESS_TEMPLATES)."),
     cassettes: Path | None = typer.Option(None, "--cassettes", help="Cassette directory "
