@@ -160,7 +160,8 @@ def match(
             pols = s.policies
             pairs = [(pols[0], pols[1])] + ([(pols[1], pols[0])] if swap else [])
             try:
-                with display.games(len(pairs) * games, s.stats) as update:
+                with display.games(len(pairs) * games, s.stats,
+                                   budget=opts.max_cost) as update:
                     for k, (pa, pb) in enumerate(pairs):
                         _play_assignment(pa, pb, games, seed, conditions, out, s.predictor,
                                          table, lambda done, k=k: update(k * games + done),
@@ -313,7 +314,8 @@ def tournament(
             cfg = cfg.model_copy(update={"policies": tuple(p.name for p in pols)})
             err.print(f"tournament directory: {out}")
             try:
-                with display.games(len(cfg.pairings()) * games, s.stats) as update:
+                with display.games(len(cfg.pairings()) * games, s.stats,
+                                   budget=opts.max_cost) as update:
                     res = asyncio.run(run_tournament(
                         cfg, pols, out, predictor=s.predictor, backend=backend,
                         address=address, log=err.print,
@@ -398,7 +400,8 @@ def humanai(
             if note:
                 err.print(note)
             try:
-                with display.games(humanai_games(len(pols)), s.stats) as update:
+                with display.games(humanai_games(len(pols)), s.stats,
+                                   budget=opts.max_cost) as update:
                     res = asyncio.run(run_humanai(pols, seed=seed, predictor=s.predictor,
                                                   on_games=lambda done, _n: update(done)))
             except BudgetExceeded as exc:
