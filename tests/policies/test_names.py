@@ -96,3 +96,27 @@ def test_a_misspelt_llm_name_suggests_the_closest_in_either_spelling(tmp_path, t
     line = r.output.strip().splitlines()[-1]
     assert line.startswith("error: ") and "did you mean llm:fake-mini/base?" in line, line
     assert "unknown policy" not in line
+
+
+def test_distill_takes_the_closed_loops_name_of_an_open_loop_agent(tmp_path):
+    """``distill from-run --agent llm:M/S`` reads the decisions the open loop logged as M/S."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "openloop"))
+    from openloop_helpers import DEMO
+
+    if not (DEMO / "keyframes.csv").exists():
+        pytest.skip("no demo data")
+    run = tmp_path / "run"
+    r = _cli("run", "--models", "mock-cautious", "--strategies", "base", "--offline",
+             "--data", DEMO / "data", "--keyframes-file", DEMO / "keyframes.csv",
+             "--keyframes", "2", "--references", "none", "--workers", "1", "--run-dir", run)
+    assert r.exit_code == 0, r.output
+    outs = {}
+    for name in ("mock-cautious/base", "llm:mock-cautious/base"):
+        out = tmp_path / name.replace(":", "_").replace("/", "_")
+        r = _cli("distill", "from-run", run, "--agent", name, "--out", out, "--data",
+                 DEMO / "data")
+        assert r.exit_code == 0, r.output
+        outs[name] = sorted(p.read_bytes() for p in out.iterdir() if p.suffix != ".json")
+    assert outs["mock-cautious/base"] == outs["llm:mock-cautious/base"]  # the same examples
