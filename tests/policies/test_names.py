@@ -119,4 +119,5 @@ def test_distill_takes_the_closed_loops_name_of_an_open_loop_agent(tmp_path):
                  DEMO / "data")
         assert r.exit_code == 0, r.output
         outs[name] = sorted(p.read_bytes() for p in out.iterdir() if p.suffix != ".json")
+    assert len(outs["mock-cautious/base"]) == 2  # windows.npz, decisions.csv
     assert outs["mock-cautious/base"] == outs["llm:mock-cautious/base"]  # the same examples
