@@ -8,11 +8,12 @@ answer fast.
 from __future__ import annotations
 
 import os
+import re
 import sys
 from pathlib import Path
 
 import typer
-from typer.core import TyperGroup
+from typer.core import TyperGroup, TyperOption
 
 try:  # typer >= 0.22 vendors click as typer._click: its exceptions are not click's
     from typer._click import exceptions as cx
@@ -36,6 +37,7 @@ from harness.commands import parse as parse_cmds  # noqa: E402
 from harness.commands import policies as policies_cmds  # noqa: E402
 from harness.commands import rl as rl_cmds  # noqa: E402
 from harness.commands import run as run_cmds  # noqa: E402
+from harness.commands import runs as runs_cmds  # noqa: E402
 from harness.commands import templates as templates_cmds  # noqa: E402
 from harness.commands import web as web_cmds  # noqa: E402
 from harness.commands.common import debug, load_env_file, print_error, set_debug  # noqa: E402
@@ -48,6 +50,7 @@ class HarnessGroup(TyperGroup):
 
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True,
              **extra):
+        plain_help(self)
         if not standalone_mode:
             return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         try:
@@ -76,6 +79,38 @@ class HarnessGroup(TyperGroup):
                         "traceback)")
             sys.exit(exit_code_of(exc))
         sys.exit(rv if isinstance(rv, int) and not isinstance(rv, bool) else exitcodes.OK)
+
+
+#: A bracketed word of a help text that rich would read as a markup tag (``harness[ray]``).
+_TAG = re.compile(r"\[(?=[A-Za-z0-9_,.-]*\])")
+
+
+def plain_help(cmd, done: set | None = None) -> None:
+    """The help texts as written: a ``[word]`` is shown, not taken as rich markup
+    (``pip install 'harness[ray]'``), and a flag shows no ``<bool>`` type (it takes no
+    value). Applied once to every command and option of the tree."""
+    done = set() if done is None else done
+    if id(cmd) in done:
+        return
+    done.add(id(cmd))
+    if cmd.help:
+        cmd.help = _TAG.sub(r"\\[", cmd.help)
+    for p in cmd.params:
+        if getattr(p, "help", None):
+            p.help = _TAG.sub(r"\\[", p.help)
+    for sub in getattr(cmd, "commands", {}).values():
+        plain_help(sub, done)
+
+
+def _flag_type(self, ctx):
+    """No ``<bool>`` beside a flag (``--offline``, ``--help``) in the help: it takes no value."""
+    if getattr(self, "is_flag", False) and self.metavar is None:
+        return ""
+    return _TYPE_RICH(self, ctx)
+
+
+_TYPE_RICH = TyperOption.display_type_rich
+TyperOption.display_type_rich = _flag_type
 
 
 def exit_code_of(exc: BaseException) -> int:
@@ -135,12 +170,13 @@ app.add_typer(templates_cmds.app, name="templates", help="Prompt templates: list
 app.add_typer(models_cmds.app, name="models", help="The model registry: list, check.")
 app.add_typer(cassettes_cmds.app, name="cassettes", help="Cassettes: check, repair damaged ones.")
 app.command("run")(run_cmds.run)
+app.add_typer(runs_cmds.app, name="runs", help="Past runs: list (newest first: id, date, data, agents, status, spend), show one.")
 app.command("match")(closedloop_cmds.match)
 app.command("tournament")(closedloop_cmds.tournament)
 app.command("humanai")(closedloop_cmds.humanai)
 app.command("parse")(parse_cmds.parse)
 app.add_typer(distill_cmds.app, name="distill", help="Distilled students and imitation agents (Supp. Note 5): from-run, from-data, train, evaluate, info.")
-app.add_typer(leaderboard_cmds.app, name="leaderboard")
+app.command("leaderboard", help=leaderboard_cmds.app.info.help)(leaderboard_cmds.leaderboard)
 app.command("merge")(leaderboard_cmds.merge)
 app.command("play")(web_cmds.play)
 app.command("view")(web_cmds.view)

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import asyncio
 import hashlib
-import re
 from pathlib import Path
 
 import typer
@@ -88,7 +87,11 @@ def _fail(exc: BaseException) -> typer.Exit:
 
 
 def _slug(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("_") or "policy"
+    """A policy's name in a directory name, readable and reversible
+    (:func:`harness.policies.registry.path_name`: ``student:hum`` -> ``student~hum``)."""
+    from harness.policies.registry import path_name
+
+    return path_name(name)
 
 
 def _match_dir_state(d: Path, match: dict) -> str | None:
@@ -119,7 +122,9 @@ def match(
     games: int = typer.Option(100, "--games", min=1, help="Games per role assignment."),
     seed: int = typer.Option(0, "--seed", help="Seeds the initial conditions and the policies."),
     conditions: str = typer.Option("paper", "--conditions", help="paper (the nine Table S3 "
-                                   "conditions) | uniform (Supp. Note 1.3's ranges)."),
+                                   "conditions, those of the paper's human games: a match is "
+                                   "read against them) | uniform (Supp. Note 1.3's ranges, "
+                                   "the default of tournament: Methods 4.4)."),
     swap: bool = typer.Option(False, "--swap", help="Also play the swapped role assignment."),
     out: Path | None = typer.Option(None, "--out", help="Write the games as data sets here "
                                     "(one directory per assignment)."),
@@ -155,7 +160,8 @@ def match(
             pols = s.policies
             pairs = [(pols[0], pols[1])] + ([(pols[1], pols[0])] if swap else [])
             try:
-                with display.games(len(pairs) * games, s.stats) as update:
+                with display.games(len(pairs) * games, s.stats,
+                                   budget=opts.max_cost) as update:
                     for k, (pa, pb) in enumerate(pairs):
                         _play_assignment(pa, pb, games, seed, conditions, out, s.predictor,
                                          table, lambda done, k=k: update(k * games + done),
@@ -244,7 +250,10 @@ def tournament(
     games: int = typer.Option(1000, "--games", min=1, help="Games per ordered pairing "
                               "(Methods 4.4: 1,000)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the initial conditions and policies."),
-    conditions: str = typer.Option("uniform", "--conditions", help="uniform | paper."),
+    conditions: str = typer.Option("uniform", "--conditions", help="uniform (Supp. Note "
+                                   "1.3's ranges: the tournament of Methods 4.4 draws its "
+                                   "initial conditions at random) | paper (the nine Table S3 "
+                                   "conditions, the default of match and humanai)."),
     no_self_play: bool = typer.Option(False, "--no-self-play", help="Skip A-vs-A pairings."),
     out: Path | None = typer.Option(None, "--out", help="Output directory (default: derived "
                                     "from the configuration, so the same command resumes)."),
@@ -305,7 +314,8 @@ def tournament(
             cfg = cfg.model_copy(update={"policies": tuple(p.name for p in pols)})
             err.print(f"tournament directory: {out}")
             try:
-                with display.games(len(cfg.pairings()) * games, s.stats) as update:
+                with display.games(len(cfg.pairings()) * games, s.stats,
+                                   budget=opts.max_cost) as update:
                     res = asyncio.run(run_tournament(
                         cfg, pols, out, predictor=s.predictor, backend=backend,
                         address=address, log=err.print,
@@ -390,7 +400,8 @@ def humanai(
             if note:
                 err.print(note)
             try:
-                with display.games(humanai_games(len(pols)), s.stats) as update:
+                with display.games(humanai_games(len(pols)), s.stats,
+                                   budget=opts.max_cost) as update:
                     res = asyncio.run(run_humanai(pols, seed=seed, predictor=s.predictor,
                                                   on_games=lambda done, _n: update(done)))
             except BudgetExceeded as exc:
