@@ -19,9 +19,11 @@ Every figure is one ``harness run`` command line (a subprocess, as a user runs i
    time of the whole command with the default workers and with ``--workers 1`` (target
    < 30 s); with ``--profile`` also a cProfile top 10 of the one-process replay.
 3. ``first-run``: ``harness run --models all --strategies hsn`` without keys, cold (empty
-   HARNESS_DATA_DIR and HARNESS_CACHE_DIR: the population is generated, the reference agents
-   played; issue 23's target < 60 s), the same command again (the complete run shows its
-   stored reports; target < 5 s) and warm in a new run directory (the caches hit).
+   HARNESS_DATA_DIR and HARNESS_CACHE_DIR: the population is generated, the shipped
+   recorded-frame outputs and reference results read and checked; issue 33's target <= 30 s),
+   the same command again (the complete run shows its stored reports; target < 5 s) and warm
+   in a new run directory (the caches hit; target <= 5 s). On an AVX-512 machine,
+   ``ONEDNN_MAX_CPU_ISA=AVX2`` measures what an AVX2-only CPU sees.
 
 API keys are removed from the environment. The machine's load average is printed at the start
 and the end (the figures are only as good as the machine is idle).
@@ -62,6 +64,17 @@ def load() -> str:
             x += i & 7
         best = min(best, time.process_time() - t0)
     return " ".join(f"{x:.2f}" for x in os.getloadavg()) + f", CPU probe {1000 * best:.0f} ms"
+
+
+def isa() -> str:
+    """The vector instructions the CPU has and oneDNN may use (``ONEDNN_MAX_CPU_ISA=AVX2``
+    measures an AVX-512 machine as an AVX2-only one sees it: the outcome LSTM is oneDNN's)."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text().split("flags", 2)[1].split("\n", 1)[0].split()
+    except (OSError, IndexError):
+        flags = []
+    have = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "no AVX2"
+    return f"CPU {have}, ONEDNN_MAX_CPU_ISA={os.environ.get('ONEDNN_MAX_CPU_ISA', 'unset')}"
 
 
 LAST_CPU = {"s": 0.0}
@@ -206,9 +219,10 @@ def bench_first_run(a, env: dict[str, str], work: Path) -> None:
     c_same = LAST_CPU["s"]
     t_warm = harness([*args, "--run-dir", str(cold / "runs" / "warm")], env)
     print(f"[3] harness run --models all --strategies hsn, no keys: cold {t_cold:.1f} s wall "
-          f"({c_cold:.1f} s CPU; target < 60 s); the same command again (the complete run's "
+          f"({c_cold:.1f} s CPU; target <= 30 s); the same command again (the complete run's "
           f"stored reports) {t_same:.1f} s wall ({c_same:.1f} s CPU; target < 5 s); a new run "
-          f"directory on the warm caches {t_warm:.1f} s wall ({LAST_CPU['s']:.1f} s CPU)")
+          f"directory on the warm caches {t_warm:.1f} s wall ({LAST_CPU['s']:.1f} s CPU; "
+          "target <= 5 s)")
 
 
 def main() -> None:
@@ -228,7 +242,7 @@ def main() -> None:
     from harness.openloop.loop import loop_name
 
     print(f"{time.strftime('%Y-%m-%d %H:%M')}, {os.cpu_count()} CPUs, load average {load()}, "
-          f"event loop {loop_name()}")
+          f"event loop {loop_name()}, {isa()}")
     sections = {"workers": bench_workers, "replay": bench_replay, "first-run": bench_first_run}
     for name, fn in sections.items():
         if a.only in (None, name):

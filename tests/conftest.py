@@ -41,6 +41,16 @@ FIXED = {"LITELLM_LOCAL_MODEL_COST_MAP": "True", "HARNESS_NO_DOTENV": "1",
          "RAY_USAGE_STATS_ENABLED": "0"}
 
 
+def pytest_xdist_auto_num_workers(config) -> int:
+    """``-n auto`` (pyproject.toml's addopts): one worker per CPU this process may run on
+    (its affinity, not the host's count), at most 8."""
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        cpus = os.cpu_count() or 1
+    return max(1, min(cpus, 8))
+
+
 def _isolate(mp: pytest.MonkeyPatch, root) -> None:
     for var, sub in USER_DIRS.items():
         mp.setenv(var, str(root / sub))

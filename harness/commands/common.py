@@ -154,7 +154,8 @@ def outcome_progress(dataset, model, cache_dir):
     from harness.norms.metrics import RecordedOutcomes
     from harness.ui import console, progress_task
 
-    if RecordedOutcomes.cached(dataset, model, cache_dir):
+    if RecordedOutcomes.cached(dataset, model, cache_dir) or (
+            cache_dir is not None and RecordedOutcomes.shipped(dataset, model)):
         return contextlib.nullcontext(lambda done, total: None)
     con = console()
     where = f"; cached in {cache_dir}" if cache_dir is not None else ""

@@ -186,16 +186,24 @@ def render_cmd(
     template_id = _canonical(reg, template_id)
     try:
         if data is not None:
+            import numpy as np
+
             from harness.commands.common import outcome_progress
             from harness.data.io import load_dataset
+            from harness.norms.metrics import RecordedOutcomes
             from harness.norms.outcome_model import load_outcome_model
             from harness.openloop.session import context_at, prepare_data
             from harness.paths import cache_dir
 
-            ds = load_dataset(data)
+            full = load_dataset(data)
             om = load_outcome_model(outcome_model)
-            with outcome_progress(ds, om, cache_dir() / "outcomes") as update:
-                open_loop_data = prepare_data(ds, om, cache=cache_dir() / "outcomes", progress=update)
+            ocache = cache_dir() / "outcomes"
+            if RecordedOutcomes.cached(full, om, ocache):  # the whole set's, computed once
+                ds, cache = full, ocache
+            else:  # only its game: a window's outputs depend on its game alone
+                ds, cache = full.subset(np.array([full.index_of(game)], np.int64)), None
+            with outcome_progress(ds, om, cache) as update:
+                open_loop_data = prepare_data(ds, om, cache=cache, progress=update)
             ctx_obj = context_at(open_loop_data, game, frame, role)
         elif context is not None:
             ctx_obj = load_context(context, role=role)

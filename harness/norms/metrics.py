@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from harness.game import DEFAULT_CONFIG, GameConfig
+from harness.norms import recorded_store
 from harness.norms.entropy import DT, cumulative_entropy, game_entropy
 from harness.norms.svo import svo_angles
 
@@ -73,9 +74,11 @@ class RecordedOutcomes:
 
     ``probs[r]`` is the model's (p_P, p_V, p_C) for the window ending at frame row ``r``
     (rows as in :class:`harness.data.Dataset`). With ``cache_dir`` the array is persisted as
-    ``outcomes-<data hash[:16]>-<model hash[:16]>.npz`` and reused. Computing it takes
-    minutes for a full data set (about 443,000 windows): ``progress(rows done, rows)`` reports
-    it, and :meth:`cached` says beforehand whether it will be needed.
+    ``outcomes-<data hash[:16]>-<model hash[:16]>.npz`` and reused; with ``cache_dir`` and no
+    cached file, the package's shipped outputs of the same key are read, checked
+    (:mod:`harness.norms.recorded_store`; ``shipped=None``: never) and cached. Computing it
+    takes minutes for a full data set (about 443,000 windows): ``progress(rows done, rows)``
+    reports it, and :meth:`cached` / :meth:`shipped` say beforehand whether it will be needed.
 
     Attributes:
         probs: (M, 3) float32.
@@ -83,32 +86,47 @@ class RecordedOutcomes:
         key: the cache key.
     """
 
-    def __init__(self, dataset, model, cache_dir=None, progress=None) -> None:
+    def __init__(self, dataset, model, cache_dir=None, progress=None, *,
+                 shipped: Path | None | bool = True) -> None:
         self.dataset = dataset
         self.model = model
         self.states = dataset.states()
-        self.key = f"outcomes-{dataset.content_hash()[:16]}-{model.hash[:16]}"
+        self.key = recorded_store.outcomes_key(dataset.content_hash(), model.hash)
         path = Path(cache_dir) / f"{self.key}.npz" if cache_dir is not None else None
+        n = int(dataset.offsets[-1])
         probs = None
         if path is not None and path.is_file():
             with np.load(path) as z:
-                if z["probs"].shape == (int(dataset.offsets[-1]), 3):
+                if z["probs"].shape == (n, 3):
                     probs = z["probs"]
+        if probs is None and cache_dir is not None:  # shipped (the default population)
+            probs = recorded_store.read_shipped(
+                self.key, n, recorded_store.SHIPPED_DIR if shipped is True else shipped or None)
+            if probs is not None and recorded_store.verify_sample(
+                    model, self.states, dataset.offsets, probs) > recorded_store.SAMPLE_ATOL:
+                probs = None  # this machine's model disagrees: compute every row
         if probs is None:
             probs = model.predict_states(self.states, dataset.offsets, progress=progress)
-            if path is not None:
-                path.parent.mkdir(parents=True, exist_ok=True)
-                tmp = path.with_suffix(".tmp.npz")
-                np.savez(tmp, probs=probs)
-                tmp.replace(path)
+        if path is not None and not path.is_file():
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp.npz")
+            np.savez(tmp, probs=probs)
+            tmp.replace(path)
         self.probs = probs
         self._fields: dict[str, np.ndarray] | None = None
 
     @staticmethod
     def cached(dataset, model, cache_dir) -> bool:
         """Whether the outputs of ``dataset`` under ``model`` are already in ``cache_dir``."""
-        key = f"outcomes-{dataset.content_hash()[:16]}-{model.hash[:16]}"
+        key = recorded_store.outcomes_key(dataset.content_hash(), model.hash)
         return cache_dir is not None and (Path(cache_dir) / f"{key}.npz").is_file()
+
+    @staticmethod
+    def shipped(dataset, model) -> bool:
+        """Whether the package ships the outputs of ``dataset`` under ``model`` (checked when
+        they are read: :mod:`harness.norms.recorded_store`)."""
+        key = recorded_store.outcomes_key(dataset.content_hash(), model.hash)
+        return recorded_store.is_shipped(key, recorded_store.SHIPPED_DIR)
 
     def game(self, i: int) -> np.ndarray:
         """(n_frames_i, 3) probabilities of game ``i``'s rows."""

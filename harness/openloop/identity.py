@@ -21,8 +21,8 @@ from pathlib import Path
 from typing import Any
 
 from harness.game import DEFAULT_CONFIG, GameConfig
+from harness.openloop.refcache import SCORING_VERSION
 from harness.openloop.rollout import PAPER_CADENCE, Cadence
-from harness.paths import code_fingerprint
 
 
 def identity_hash(spec: Any, length: int = 16) -> str:
@@ -61,12 +61,13 @@ def condition_entries(conditions, references: list[str], *, templates, specs,
                       parser: dict[str, Any], policy_identity: Mapping[str, str] | None = None
                       ) -> dict[str, dict[str, Any]]:
     """``agent -> {kind, model, strategy, mode, spec, identity}``: what determines each
-    condition's answers, and its hash. ``policy_identity``: reference name -> the identity a
+    condition's answers, and its hash (a reference policy's: its name, the scoring code's
+    :data:`~harness.openloop.refcache.SCORING_VERSION` and its weights). ``policy_identity``: reference name -> the identity a
     trained policy reports (its ``identity`` attribute: a hash of its weights)."""
     by_name = {s.name: s for s in specs}
     out: dict[str, dict[str, Any]] = {}
     for r in references:
-        spec = {"policy": r, "code_version": code_fingerprint(),
+        spec = {"policy": r, "scoring_version": SCORING_VERSION,
                 **({"weights": w} if (w := (policy_identity or {}).get(r)) else {})}
         out[r] = {"kind": "reference", "spec": spec, "identity": identity_hash(spec)}
     for c in conditions:

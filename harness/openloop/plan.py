@@ -301,14 +301,20 @@ def _open_loop_data(cfg: RunConfig, display: Display, dataset, model, game) -> O
     from harness.paths import cache_dir
 
     ocache = cache_dir() / "outcomes"
-    if not RecordedOutcomes.cached(dataset, model, ocache):
-        set_torch_threads(1)
-        display.note(f"outcome model on the {int(dataset.offsets[-1]):,} recorded frames "
-                     f"(once per data set and model; cached in {ocache})")
-    with display.task("recorded frames", unit="windows") as update:
+
+    def prepare(update=None) -> OpenLoopData:
         return session.prepare_data(dataset, model, paper_threshold=cfg.paper_threshold,
                                     cache=ocache, progress=update, config=game,
                                     cadence=cfg.cadence())
+
+    if RecordedOutcomes.cached(dataset, model, ocache) or \
+            RecordedOutcomes.shipped(dataset, model):  # read (and checked): no bar
+        return prepare()
+    set_torch_threads(1)
+    display.note(f"outcome model on the {int(dataset.offsets[-1]):,} recorded frames "
+                 f"(once per data set and model; cached in {ocache})")
+    with display.task("recorded frames", unit="windows") as update:
+        return prepare(update)
 
 
 def _preflight(cfg: RunConfig, sel: dict[str, Any], data: OpenLoopData, kfs, cassette_dir,

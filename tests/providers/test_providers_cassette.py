@@ -218,4 +218,37 @@ def test_kill_9_repeats_at_most_the_call_in_flight(tmp_path):
         outs = [run(c.complete(M, make_prompt(i), meta={})) for i in range(recorded + 2)]
         c.close()
         assert [o.source for o in outs[:recorded]] == ["cassette"] * recorded
-        assert srv.stats.requests == 2  # resume asks only what was not answered
+        # the answer in flight at the kill is in the response cache when the kill came after
+        # its cache commit and before its cassette line (the client writes the cache first):
+        # both interleavings are sound; whatever neither holds is asked again, nothing else
+        tail = [o.source for o in outs[recorded:]]
+        assert tail in (["live", "live"], ["cache", "live"]), tail
+        assert srv.stats.requests == tail.count("live")  # resume asks only what was not kept
+
+
+def test_resume_after_a_kill_between_cache_and_cassette(tmp_path):
+    """The state a kill -9 leaves when it lands after an answer's cache commit and before its
+    cassette line (the client writes the cache first): the resumed run takes that answer from
+    the cache and asks only what neither holds (the interleaving that
+    test_kill_9_repeats_at_most_the_call_in_flight meets by chance, made deterministic)."""
+    with FakeServer(latency_s=0.0) as srv:
+        reg = make_registry(srv.base_url)
+        cache = tmp_path / "cache"
+        first = ProviderClient(reg, cassette_dir=tmp_path / "cassettes", cache_dir=cache,
+                               fsync=False)
+        for i in range(2):
+            run(first.complete(M, make_prompt(i), meta={}))
+        first.close()
+        # the answer in flight: committed to the cache, its cassette line never written
+        inflight = ProviderClient(reg, cassette_dir=tmp_path / "elsewhere", cache_dir=cache,
+                                  fsync=False)
+        run(inflight.complete(M, make_prompt(2), meta={}))
+        inflight.close()
+        assert len(read_cassette(cassette_file(tmp_path))) == 2
+        srv.reset_stats()
+        c = ProviderClient(reg, cassette_dir=tmp_path / "cassettes", cache_dir=cache,
+                           fsync=False)
+        outs = [run(c.complete(M, make_prompt(i), meta={})) for i in range(4)]
+        c.close()
+        assert [o.source for o in outs] == ["cassette", "cassette", "cache", "live"]
+        assert srv.stats.requests == 1
