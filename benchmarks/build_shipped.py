@@ -13,7 +13,7 @@ paper's 6,924 keyframes (seed 0) it computes, from scratch and with no cache:
   and its ``manifest.json`` (sha256 per file; :mod:`harness.openloop.refcache`).
 
 Run it when the population's generator, the outcome model or
-:data:`harness.openloop.refcache.SCORING_VERSION` changes
+:data:`harness.openloop.rollout.SCORING_VERSION` changes
 (``tests/openloop/test_shipped_results.py`` says so); it prints the files and their sizes.
 """
 

@@ -21,8 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from harness.game import DEFAULT_CONFIG, GameConfig
-from harness.openloop.refcache import SCORING_VERSION
-from harness.openloop.rollout import PAPER_CADENCE, Cadence
+from harness.openloop.rollout import PAPER_CADENCE, SCORING_VERSION, Cadence
 
 
 def identity_hash(spec: Any, length: int = 16) -> str:
@@ -62,8 +61,8 @@ def condition_entries(conditions, references: list[str], *, templates, specs,
                       ) -> dict[str, dict[str, Any]]:
     """``agent -> {kind, model, strategy, mode, spec, identity}``: what determines each
     condition's answers, and its hash (a reference policy's: its name, the scoring code's
-    :data:`~harness.openloop.refcache.SCORING_VERSION` and its weights). ``policy_identity``: reference name -> the identity a
-    trained policy reports (its ``identity`` attribute: a hash of its weights)."""
+    :data:`~harness.openloop.rollout.SCORING_VERSION` and its weights). ``policy_identity``:
+    reference name -> the identity a trained policy reports (its ``identity`` attribute: a hash of its weights)."""
     by_name = {s.name: s for s in specs}
     out: dict[str, dict[str, Any]] = {}
     for r in references:

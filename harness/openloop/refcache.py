@@ -6,7 +6,8 @@ user cache, each file checked against its sha256; issue 33).
 
 A key is what the results depend on: the data set's hash, the outcome model's hash, the game,
 the cadence (:func:`~harness.openloop.identity.reference_key`) and, per policy, its name, its
-weights' hash (trained policies) and :data:`SCORING_VERSION` (the scoring code), so a cache
+weights' hash (trained policies) and
+:data:`~harness.openloop.rollout.SCORING_VERSION` (the scoring code), so a cache
 survives upgrades that do not change a result.
 """
 
@@ -23,13 +24,6 @@ from harness.locks import locked_dir
 from harness.paths import resources_dir
 from harness.types import DecisionRecord, KeyframeResult
 
-#: The version of the code that scores a reference policy (the open loop's rollout, the episode
-#: loop, the reference policies, the outcome model's inference): part of every reference
-#: policy's identity, so cached and shipped results are reused across upgrades that change none
-#: of it. **Bump it with any change that alters a result**:
-#: ``tests/openloop/test_shipped_results.py`` recomputes a random sample of the shipped results
-#: from scratch and fails when they no longer agree.
-SCORING_VERSION = 1
 #: Reference results shipped with the package (``<key>/<policy>-<identity>.jsonl.gz`` and
 #: ``manifest.json``: each file's sha256), built by ``python -m harness.openloop.shipped``.
 SHIPPED_DIR = resources_dir() / "openloop" / "reference-results"

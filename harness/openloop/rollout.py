@@ -48,6 +48,13 @@ from harness.types import (
     role_name,
 )
 
+#: The version of the code that scores a reference policy (this rollout, the episode loop, the
+#: reference policies, the outcome model's inference): part of every reference policy's
+#: identity (:func:`harness.openloop.identity.condition_entries`), so cached and shipped
+#: results are reused across upgrades that change none of it. **Bump it with any change that
+#: alters a result**: ``tests/openloop/test_shipped_results.py`` plays a random sample of the
+#: shipped results from scratch and fails when they no longer agree.
+SCORING_VERSION = 1
 WINDOW = 20  # frames of outcome-model input and of the snapshot (Supp. Notes 3.2, 6.1)
 CON_THRESHOLD = 0.05  # |residual| / v_max below which a decision is Con (Supp. Note 5.3)
 

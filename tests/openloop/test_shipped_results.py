@@ -1,7 +1,7 @@
 """The first run's shipped artefacts (issue 33): the default population's recorded-frame
 outputs and reference results, checked against a fresh computation of a random sample.
 
-These tests guard :data:`harness.openloop.refcache.SCORING_VERSION`: a change to the scoring
+These tests guard :data:`harness.openloop.rollout.SCORING_VERSION`: a change to the scoring
 code (rollout, episode loop, reference policies, the outcome model's inference) that alters a
 result without bumping it fails here, and so does a new population generator, outcome model or
 version without rebuilt artefacts (``python benchmarks/build_shipped.py``)."""
