@@ -51,6 +51,17 @@ def pytest_xdist_auto_num_workers(config) -> int:
     return max(1, min(cpus, 8))
 
 
+def pytest_collection_modifyitems(session, config, items) -> None:
+    """The browser tests (``tests/web``) last, as in a one-process run's file order: their
+    session-scoped chromium (Playwright's sync API) keeps an event loop running in the process
+    until the session ends, so a test after them in the same process (an xdist worker: files
+    are handed out in this order) could not call ``asyncio.run``."""
+    web = [i for i in items if "web" in i.path.parent.parts[-1:]]
+    if web:
+        keep = set(map(id, web))
+        items[:] = [i for i in items if id(i) not in keep] + web
+
+
 def _isolate(mp: pytest.MonkeyPatch, root) -> None:
     for var, sub in USER_DIRS.items():
         mp.setenv(var, str(root / sub))

@@ -199,11 +199,11 @@ def render_cmd(
             om = load_outcome_model(outcome_model)
             ocache = cache_dir() / "outcomes"
             if RecordedOutcomes.cached(full, om, ocache):  # the whole set's, computed once
-                ds, cache = full, ocache
-            else:  # only its game: a window's outputs depend on its game alone
-                ds, cache = full.subset(np.array([full.index_of(game)], np.int64)), None
-            with outcome_progress(ds, om, cache) as update:
-                open_loop_data = prepare_data(ds, om, cache=cache, progress=update)
+                with outcome_progress(full, om, ocache) as update:
+                    open_loop_data = prepare_data(full, om, cache=ocache, progress=update)
+            else:  # only its game (a few hundred windows): its outputs depend on it alone
+                one = full.subset(np.array([full.index_of(game)], np.int64))
+                open_loop_data = prepare_data(one, om, cache=None)
             ctx_obj = context_at(open_loop_data, game, frame, role)
         elif context is not None:
             ctx_obj = load_context(context, role=role)

@@ -70,8 +70,11 @@ def execute_plan(plan: RunPlan, display: Display | None = None) -> Played:
     executor_name = None
     try:
         if plan.live and cfg.backend == "local":
-            _warm_up(plan)
-        units = ledger.units()
+            with display.task("loading the provider client (litellm)") as update:
+                update(0, 1)
+                _warm_up(plan)
+                update(1, 1)
+        units = _units(plan, ledger, display)
         if units:
             executor = make_executor(cfg.backend, workers=cfg.effective_workers(),
                                      units=len(units), address=cfg.address,
@@ -85,6 +88,30 @@ def execute_plan(plan: RunPlan, display: Display | None = None) -> Played:
         rd.close()
         plan.cassettes.close()
     return Played(rd.path, ledger.stats, rd.records(), executor_name)
+
+
+def _units(plan: RunPlan, ledger: Ledger, display: Display) -> list:
+    """The ledger's units to play; the reference results it commits from the cache first are
+    shown as a progress bar (opened with the first committed chunk: none when nothing is
+    cached)."""
+    base = {r: ledger.stats.keyframes_done.get(r, 0) for r in plan.references}
+    total = sum(len(ledger.planned[r]) - base[r] for r in plan.references)
+    bar: list = []  # [context manager, update] once opened
+    previous = ledger.on_progress
+
+    def progress(stats) -> None:
+        if not bar:
+            cm = display.task("reference results from the cache", unit="keyframes")
+            bar.extend([cm, cm.__enter__()])
+        bar[1](sum(stats.keyframes_done.get(r, 0) - base[r] for r in plan.references), total)
+
+    ledger.on_progress = progress
+    try:
+        return ledger.units()
+    finally:
+        ledger.on_progress = previous
+        if bar:
+            bar[0].__exit__(None, None, None)
 
 
 def _warm_up(plan: RunPlan) -> None:

@@ -26,9 +26,9 @@ def test_distill_train_out_complete_or_foreign(tmp_path):
     weights = (out / "weights.npz").read_bytes()
     again = _train(ds, out)
     assert again.exit_code == 0, again.output
-    said = " ".join(again.output.split())  # rich wraps long lines
-    assert f"{out}: complete: holds this student already (model {meta['hashes']['model'][:12]})" \
-        in said
+    said = "".join(again.output.split())  # rich wraps long lines (a long path mid-word too)
+    assert "".join(f"{out}: complete: holds this student already (model "
+                   f"{meta['hashes']['model'][:12]})".split()) in said
     assert (out / "weights.npz").read_bytes() == weights
     other = _train(ds, out, "--seed", "7")
     assert other.exit_code == 2
