@@ -41,6 +41,27 @@ FIXED = {"LITELLM_LOCAL_MODEL_COST_MAP": "True", "HARNESS_NO_DOTENV": "1",
          "RAY_USAGE_STATS_ENABLED": "0"}
 
 
+def pytest_xdist_auto_num_workers(config) -> int:
+    """``-n auto`` (pyproject.toml's addopts): one worker per CPU this process may run on
+    (its affinity, not the host's count), at most 8."""
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        cpus = os.cpu_count() or 1
+    return max(1, min(cpus, 8))
+
+
+def pytest_collection_modifyitems(session, config, items) -> None:
+    """The browser tests (``tests/web``) last, as in a one-process run's file order: their
+    session-scoped chromium (Playwright's sync API) keeps an event loop running in the process
+    until the session ends, so a test after them in the same process (an xdist worker: files
+    are handed out in this order) could not call ``asyncio.run``."""
+    web = [i for i in items if "web" in i.path.parent.parts[-1:]]
+    if web:
+        keep = set(map(id, web))
+        items[:] = [i for i in items if id(i) not in keep] + web
+
+
 def _isolate(mp: pytest.MonkeyPatch, root) -> None:
     for var, sub in USER_DIRS.items():
         mp.setenv(var, str(root / sub))
