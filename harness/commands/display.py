@@ -178,6 +178,12 @@ class RichDisplay:
                           f"{c.calls - c.live_calls:,}", f"{c.retries:,}", f"{c.violations:,}",
                           f"{c.prompt_tokens:,}", f"{c.completion_tokens:,}",
                           "?" if c.cost_unknown else f"{c.cost_usd:.4f}")
+        if getattr(stats, "max_cost", None) is not None or getattr(stats, "spent_before", 0):
+            from harness.openloop.accounting import spent_of_budget
+
+            run = spent_of_budget(stats.run_spent(), stats.max_cost)
+            table.caption = f"this invocation's calls; {run} over every invocation"
+            table.caption_justify = "left"
         self.err.print(table)
 
     @contextlib.contextmanager
@@ -201,6 +207,10 @@ class RichDisplay:
 
         def on_progress(st) -> None:
             rate = f"{st.calls_per_s():.1f} calls/s"
+            if st.max_cost is not None or st.spent_before:
+                from harness.openloop.accounting import spent_of_budget
+
+                rate += f"  {spent_of_budget(st.run_spent(), st.max_cost)}"
             for a, task in tasks.items():
                 c = st.per_agent.get(a)
                 info = "" if c is None else f"{rate}  {progress_info(c)}"

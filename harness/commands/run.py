@@ -38,8 +38,11 @@ def run(
     record_mode: str = typer.Option("new_episodes", "--record-mode", help="Cassette mode: "
                                     "none | once | new_episodes | all."),
     offline: bool = typer.Option(False, "--offline", help="Cassettes only: no network call."),
-    max_cost: float | None = typer.Option(None, "--max-cost", help="Stop live calls beyond "
-                                          "this many USD (results so far are kept)."),
+    max_cost: float | None = typer.Option(None, "--max-cost", help="The run's budget in "
+                                          "USD, over every invocation of its run directory "
+                                          "(what it already spent counts): live calls stop "
+                                          "when it is reached (exit 3; results are kept); "
+                                          "rerun with a larger value to continue."),
     allow_unpriced: bool = typer.Option(False, "--allow-unpriced", help="With --max-cost, "
                                         "play live models whose price is unknown anyway (their "
                                         "spend is not counted)."),

@@ -4,11 +4,20 @@
 calls: calls, retries, violations, tokens and live spend go into a
 :class:`~harness.openloop.counters.RunStats`, and ``--max-cost`` stops live calls once the
 run's spend (:class:`Spend`, or :class:`SharedSpend` across worker processes) reaches it.
+
+The budget belongs to the run, not to one invocation (docs/openloop.md "Budget"): what a run
+directory has spent is read from its own records (:func:`spent_in_run`: the ``spend`` events
+the ledger appends to ``events.jsonl`` as calls are counted), so a second invocation, a
+resume after Ctrl-C or kill -9, starts from what was already spent, and :func:`budget_check`
+says whether a budget is reached. Both are free of open-loop specifics (any run directory
+with an ``events.jsonl``: the closed loop's too).
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from harness.game import DEFAULT_CONFIG, GameConfig
@@ -19,6 +28,87 @@ from harness.policies.reference import DECISION_INTERVAL
 
 class BudgetExceeded(RuntimeError):
     """The run reached --max-cost."""
+
+
+#: The ``event`` of an ``events.jsonl`` line that records live spend (``usd``, ``live_calls``).
+SPEND_EVENT = "spend"
+#: What a budget stop tells the user to do.
+BUDGET_FIX = "raise --max-cost to continue (the budget is the run's, over every invocation)"
+
+
+def format_usd(usd: float) -> str:
+    """USD as every budget figure prints it (one rounding: 4 decimals)."""
+    return f"{usd:.4f}"
+
+
+def spent_of_budget(spent: float, max_cost: float | None) -> str:
+    """The run's spend against its budget, as the progress and the summary print it:
+    ``run: 0.0213 / 0.02 USD`` (``run: 0.0213 USD`` without a budget)."""
+    return (f"run: {format_usd(spent)} USD" if max_cost is None
+            else f"run: {format_usd(spent)} / {max_cost:g} USD")
+
+
+def spend_event(usd: float, live_calls: int) -> dict[str, Any]:
+    """An ``events.jsonl`` line recording ``usd`` spent on ``live_calls`` live calls (failed
+    attempts' cost included)."""
+    import time
+
+    return {"time": time.time(), "event": SPEND_EVENT, "usd": usd, "live_calls": live_calls}
+
+
+def spent_in_run(run_dir: str | Path) -> float:
+    """USD spent on live calls in the run directory ``run_dir``, over all its invocations.
+
+    The sum of the ``spend`` events of ``run_dir/events.jsonl`` (:func:`spend_event`, appended
+    and fsync'd by the run's one writer as each unit's counters arrive, whether the unit's
+    results were committed or not: a budget stop's, a failed one's). A directory written before
+    spend events existed counts its committed live decisions' ``cost_usd`` instead. Unknown
+    prices count 0 (``--max-cost`` refuses them unless ``--allow-unpriced``). A line a kill
+    cut short is ignored. No directory: 0.
+    """
+    path = Path(run_dir)
+    total, seen = 0.0, False
+    events = path / "events.jsonl"
+    if events.exists():
+        with events.open("rb") as f:
+            for line in f:
+                if b'"spend"' not in line:
+                    continue
+                try:
+                    ev = json.loads(line)
+                except ValueError:  # a line cut short by a kill
+                    continue
+                if isinstance(ev, dict) and ev.get("event") == SPEND_EVENT:
+                    seen = True
+                    usd = ev.get("usd")
+                    total += float(usd) if isinstance(usd, int | float) else 0.0
+    if seen or not (path / "decisions.jsonl").exists():
+        return total
+    return _committed_live_cost(path / "decisions.jsonl")
+
+
+def _committed_live_cost(path: Path) -> float:
+    """USD of the live decisions of a decisions.jsonl (an older run directory's spend)."""
+    total = 0.0
+    with path.open("rb") as f:
+        for line in f:
+            try:
+                d = json.loads(line)
+            except ValueError:
+                continue
+            if isinstance(d, dict) and d.get("source") == "live":
+                total += d.get("cost_usd") or 0.0
+    return total
+
+
+def budget_check(spent: float, max_cost: float | None) -> str | None:
+    """``None`` while ``spent`` (USD, the run's total: :func:`spent_in_run` plus this
+    invocation's) is under ``max_cost`` (``None``: no budget); else the one line that says the
+    budget is reached, with the run's spend and the remedy."""
+    if max_cost is None or spent < max_cost:
+        return None
+    return (f"--max-cost {max_cost:g} USD reached: {format_usd(spent)} USD spent in this run; "
+            f"{BUDGET_FIX}")
 
 
 @dataclass
@@ -43,6 +133,7 @@ class LLMSetup:
     strict_protocol: bool = False
     spend: Any = None  # Spend: the run's live spend (default: this process's)
     decision_interval: int = DECISION_INTERVAL  # frames between an LLM's decisions
+    spent_before: float = 0.0  # USD the run spent before this invocation (spent_in_run)
 
     def __post_init__(self) -> None:
         if self.spend is None:
@@ -58,14 +149,14 @@ class LLMSetup:
             self.client.gate = self._gate
 
     def _gate(self, model: str) -> None:
-        if self.max_cost is not None and self.cost_so_far >= self.max_cost:
-            raise BudgetExceeded(f"--max-cost {self.max_cost:.2f} USD reached "
-                                 f"({self.cost_so_far:.2f} USD spent)")
+        why = budget_check(self.cost_so_far, self.max_cost)
+        if why:
+            raise BudgetExceeded(why)
 
     @property
     def cost_so_far(self) -> float:
-        """USD spent on live calls so far by the whole run."""
-        return self.spend.total()
+        """USD spent on live calls so far by the whole run (earlier invocations included)."""
+        return self.spent_before + self.spend.total()
 
     @classmethod
     def for_data(cls, templates: Any, client: Any, data: OpenLoopData, **kw: Any) -> LLMSetup:
@@ -96,9 +187,7 @@ class LLMSetup:
 
     def before_call(self, agent: str) -> None:
         """Refuse further calls once ``--max-cost`` is reached."""
-        if self.max_cost is not None and self.cost_so_far >= self.max_cost:
-            raise BudgetExceeded(f"--max-cost {self.max_cost:.2f} USD reached "
-                                 f"({self.cost_so_far:.2f} USD spent)")
+        self._gate(agent)
 
     def after_call(self, agent: str, completion, parsed) -> None:
         """Count the call, run-wide and for its condition; replayed answers carry their

@@ -52,6 +52,9 @@ class RunStats:
 
     Attributes:
         budget_stop: why ``--max-cost`` stopped the live calls (``None``: it did not).
+        spent_before: USD the run directory had spent before this invocation
+            (:func:`~harness.openloop.accounting.spent_in_run`); ``max_cost``: the run's
+            budget (``None``: none). :meth:`run_spent` is the run's total.
         failed: condition -> why it was stopped.
     """
 
@@ -69,11 +72,17 @@ class RunStats:
     keyframes_done: dict[str, int] = field(default_factory=dict)
     failed: dict[str, str] = field(default_factory=dict)
     budget_stop: str | None = None
+    spent_before: float = 0.0
+    max_cost: float | None = None
     per_agent: dict[str, AgentCounters] = field(default_factory=dict)
     #: failed attempts by kind, run-wide (per condition: ``per_agent[a].failures``)
     failures: dict[str, int] = field(default_factory=dict)
     #: failure events not yet reported (a player) or not yet written (the run's ledger)
     pending_events: list[dict[str, Any]] = field(default_factory=list)
+
+    def run_spent(self) -> float:
+        """USD the run has spent live over all its invocations (this one's included)."""
+        return self.spent_before + self.cost_usd
 
     def agent(self, name: str) -> AgentCounters:
         """The counters of one condition."""
@@ -169,6 +178,9 @@ def merge_counters(stats: RunStats, counters: dict[str, dict[str, Any]]) -> None
 def write_summary(path: Path, stats: RunStats) -> None:
     """A small JSON summary of the run's counters (overwritten at the end of each invocation).
 
+    The counters are this invocation's; ``spent_usd`` is the run's live spend over every
+    invocation (against ``max_cost``, the run's budget).
+
     Costs are ``null`` where a price is unknown: unknown stays unknown. ``wall_s`` counts from
     the stats' start, ``play_s`` from the start of play (:class:`RunStats`)."""
     path.write_text(json.dumps({
@@ -178,6 +190,7 @@ def write_summary(path: Path, stats: RunStats) -> None:
         "cost_usd": None if stats.cost_unknown else stats.cost_usd,
         "keyframes_done": stats.keyframes_done, "failed": stats.failed,
         "budget_stop": stats.budget_stop, "failures": stats.failures,
+        "spent_usd": stats.run_spent(), "max_cost": stats.max_cost,
         "per_agent": {a: {**asdict(c), "cost_usd": None if c.cost_unknown else c.cost_usd}
                       for a, c in stats.per_agent.items()},
         "wall_s": time.monotonic() - stats.started,

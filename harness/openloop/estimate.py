@@ -47,6 +47,8 @@ class Estimate:
         completion_tokens: per call, ``(low, high)``.
         cost_usd: ``(low, high)`` USD of the live calls, ``None`` when the price is unknown.
         time_s: seconds the live calls take at the model's limits.
+        unmatched: cassette records of the model and template this run never asks (another
+            endpoint, parameters or prompts): not replayed.
     """
 
     agent: str
@@ -62,11 +64,25 @@ class Estimate:
     completion_tokens: tuple[int, int] = (1, DEFAULT_MAX_TOKENS)
     cost_usd: tuple[float, float] | None = (0.0, 0.0)
     time_s: float = 0.0
+    unmatched: int = 0
 
 
 def estimates(plan: Any) -> list[Estimate]:
     """The :class:`Estimate` of every condition of ``plan``
-    (:class:`~harness.openloop.plan.RunPlan`)."""
+    (:class:`~harness.openloop.plan.RunPlan`).
+
+    Keyframes the run directory holds count zero. For a live condition, a call counts as
+    replayed only if the cassette holds its exact request key: the keyframes still to do are
+    played offline against the cassette (:func:`harness.openloop.probe.probe_replay`, the
+    run's own replay code) when the cassette has any answer of the model and template, and
+    each keyframe's live calls are the decisions it can still reach
+    (:func:`~harness.openloop.probe.reachable_decisions`) from its first miss on. Records of
+    the model and template that the run never asks (another endpoint, other parameters, a
+    foreign cassette) are counted in :attr:`Estimate.unmatched` and named in the preflight
+    row's reason.
+    """
+    from harness.openloop.probe import probe_replay, reachable_decisions
+
     done = _done_keyframes(plan)
     by_name = {s.name: s for s in plan.specs}
     prompts: dict[str, list] = {}  # strategy -> the sample's rendered prompts (every model's)
@@ -78,23 +94,64 @@ def estimates(plan: Any) -> list[Estimate]:
         n = plan.cadence.n_decisions
         e = Estimate(c.agent, c.model, c.strategy, c.mode, calls=len(mine) * n)
         have = done.get(c.agent, set())
-        e.done = sum(n for k in mine if k["keyframe_id"] in have)
-        rec = recorded[c.model].get(plan.templates.template_hash(c.strategy))
+        todo = [k for k in mine if k["keyframe_id"] not in have]
+        e.done = (len(mine) - len(todo)) * n
+        th = plan.templates.template_hash(c.strategy)
+        rec = recorded[c.model].get(th)
         if c.strategy not in prompts and not (rec and rec["prompt_tokens"]):
             prompts[c.strategy] = _sample_prompts(plan, c.strategy)
-        out.append(complete_estimate(e, spec, rec, prompts.get(c.strategy, [])))
+        replayed = live = None
+        if c.mode == "live":
+            if rec:
+                probe = probe_replay(plan, c, todo)
+                replayed, live = probe.replayed, probe.live
+                e.unmatched = int(rec["n"]) - len(probe.asked & _keys_of(plan, c.model, th))
+            else:
+                replayed = 0
+                live = sum(len(reachable_decisions(plan, k)) for k in todo)
+        out.append(complete_estimate(e, spec, rec, prompts.get(c.strategy, []),
+                                     replayed=replayed, live=live))
+    _flag_unmatched(plan, out)
     return out
 
 
+def _keys_of(plan: Any, model: str, template_hash: str) -> set[str]:
+    """The request keys of ``model``'s cassette recorded with ``template_hash``."""
+    return {k for k, r in plan.cassettes.cassette(model).index.items()
+            if (r.get("template_hash") or "") == template_hash}
+
+
+def _flag_unmatched(plan: Any, estimates_: list[Estimate]) -> None:
+    """Name, in the preflight row of each live model, the cassette records the run will not
+    replay (recorded through another endpoint, with other parameters or prompts: a foreign
+    or mismatched cassette)."""
+    per_model: dict[str, int] = {}
+    for e in estimates_:
+        if e.unmatched:
+            per_model[e.model] = per_model.get(e.model, 0) + e.unmatched
+    for r in plan.preflight:
+        n = per_model.get(r.model)
+        if n and "not replayed" not in r.reason:
+            note = (f"cassette: {n:,} record(s) match no request of this run (another "
+                    "endpoint, parameters or prompts): not replayed")
+            r.reason = f"{r.reason}; {note}" if r.reason else note
+
+
 def complete_estimate(e: Estimate, spec: Any, rec: dict[str, float] | None,
-                      prompts: list[list[dict[str, str]]]) -> Estimate:
+                      prompts: list[list[dict[str, str]]], *, replayed: int | None = None,
+                      live: int | None = None) -> Estimate:
     """Fill in what ``e`` (its calls and done set) will take: replayed and live calls, tokens,
     USD and time, from the recorded answers ``rec`` of its model and template
-    (:func:`recorded_usage`) or the rendered sample ``prompts``. Shared by the open loop and
-    the closed loop (:mod:`harness.closedloop.llm`)."""
+    (:func:`recorded_usage`) or the rendered sample ``prompts``. ``replayed`` and ``live``,
+    when given, are the calls counted by request key (:func:`estimates`); else at most the
+    recorded answers replay. Shared by the open loop and the closed loop
+    (:mod:`harness.closedloop.llm`)."""
     left = e.calls - e.done
-    e.replayed = min(left, rec["n"]) if rec else 0
-    e.live_calls = left - e.replayed if e.mode == "live" else 0
+    e.replayed = replayed if replayed is not None else (min(left, rec["n"]) if rec else 0)
+    if live is not None:
+        e.live_calls = live if e.mode == "live" else 0
+    else:
+        e.live_calls = left - e.replayed if e.mode == "live" else 0
     if rec and rec["prompt_tokens"]:
         e.prompt_tokens, e.prompt_source = rec["prompt_tokens"], "recorded"
     else:

@@ -61,11 +61,15 @@ def execute_plan(plan: RunPlan, display: Display | None = None) -> Played:
         from harness.paths import cache_dir
 
         cache = reference_cache(cache_dir() / "reference-results", reference_key(plan.identity))
+    from harness.openloop.accounting import spent_in_run
+
+    spent_before = spent_in_run(rd.path)  # the budget is the run's: under the lock
     ledger = Ledger(rd, plan.keyframes, references=plan.references,
                     conditions=plan.conditions, chunk_size=plan.chunk_size(),
                     max_failures=cfg.max_failures, reference_cache=cache,
                     shard=cfg.shard_spec(), identities={a: e["identity"]
-                                                         for a, e in plan.entries.items()})
+                                                         for a, e in plan.entries.items()},
+                    max_cost=cfg.max_cost, spent_before=spent_before)
     display.note(f"run directory: {rd.path}")
     executor_name = None
     try:
@@ -76,11 +80,15 @@ def execute_plan(plan: RunPlan, display: Display | None = None) -> Played:
             executor = make_executor(cfg.backend, workers=cfg.effective_workers(),
                                      units=len(units), address=cfg.address,
                                      cassettes=plan.cassettes)
-            execute(executor, plan.player_spec(), ledger,
+            spec = plan.player_spec()
+            if spec.llm is not None:
+                spec.llm.spent_before = spent_before
+            execute(executor, spec, ledger,
                     chunks_in_flight=plan.chunks_in_flight(),
                     display=lambda: display.playing(plan, ledger))
             executor_name = executor.description
     finally:
+        ledger.settle()
         write_summary(rd.path / "summary.json", ledger.stats)
         rd.close()
         plan.cassettes.close()

@@ -41,6 +41,15 @@ class Ledger:
         identities: agent -> its identity hash; a reference policy's cached results are kept
             under it (another code version or set of weights never reuses them).
         on_progress: called with the stats after every commit.
+        max_cost: the run's budget (USD over every invocation; ``None``: none).
+        spent_before: USD the run directory spent before this invocation
+            (:func:`~harness.openloop.accounting.spent_in_run`); at or over ``max_cost``, no
+            unit of a live condition is played (the budget stop is said at once).
+
+    Every change of the live spend that reaches the ledger (a unit's counters, calls that
+    finished while a player drained) is appended to ``events.jsonl`` as a ``spend`` event
+    (:func:`~harness.openloop.accounting.spend_event`) before anything else: the run's own
+    record of what it spent, read back by the next invocation.
     """
 
     def __init__(self, run_dir: RunDir, keyframes: Sequence[dict[str, Any]], *,
@@ -49,7 +58,8 @@ class Ledger:
                  reference_cache: ReferenceCache | None = None,
                  shard: tuple[int, int] | None = None,
                  identities: dict[str, str] | None = None,
-                 on_progress: Callable[[RunStats], None] | None = None) -> None:
+                 on_progress: Callable[[RunStats], None] | None = None,
+                 max_cost: float | None = None, spent_before: float = 0.0) -> None:
         from harness.openloop.shards import shard_keyframes
 
         self.run_dir = run_dir
@@ -74,6 +84,13 @@ class Ledger:
         #: stops seen in outcomes not committed yet (no new unit of theirs starts meanwhile)
         self._stopping: set[str] = set()
         self._budget_seen = False
+        self.stats.spent_before, self.stats.max_cost = spent_before, max_cost
+        self._recorded = (0.0, 0)  # the spend and live calls written as spend events
+        from harness.openloop.accounting import budget_check
+
+        why = budget_check(spent_before, max_cost)
+        if why and any(c.mode == "live" for c in self.conditions):
+            self.budget(why)
 
     # -- planning ----------------------------------------------------------------------------
 
@@ -144,6 +161,7 @@ class Ledger:
         """
         if outcome is not None:
             merge_counters(self.stats, outcome.counters)
+            self._record_spend()
             self._write_events()
             if outcome.kind == "budget":
                 self._budget_seen = True
@@ -160,7 +178,18 @@ class Ledger:
         """Counter changes reported outside a unit's outcome (calls that finished while a
         player drained)."""
         merge_counters(self.stats, counters)
+        self._record_spend()
         self._write_events()
+
+    def _record_spend(self) -> None:
+        """Append the live spend counted since the last ``spend`` event (if any)."""
+        from harness.openloop.accounting import spend_event
+
+        usd, calls = self._recorded
+        d_usd, d_calls = self.stats.cost_usd - usd, self.stats.live_calls - calls
+        if d_usd > 0 or d_calls > 0:
+            self.run_dir.append_events([spend_event(d_usd, d_calls)])
+            self._recorded = (self.stats.cost_usd, self.stats.live_calls)
 
     def _write_events(self) -> None:
         """The failure events reported so far (each failed attempt, each failed decision;
@@ -213,6 +242,17 @@ class Ledger:
         if agent not in self.stats.failed:
             self.stats.failed[agent] = why
             self.run_dir.event("condition_failed", agent=agent, error=why)
+
+    def settle(self) -> None:
+        """The end of the invocation: the spend not yet recorded is recorded, and a budget
+        stop's line says the run's final spend (calls in flight when it stopped included:
+        one figure, the summary's)."""
+        from harness.openloop.accounting import budget_check
+
+        self._record_spend()
+        if self.stats.budget_stop is not None:
+            self.stats.budget_stop = (budget_check(self.stats.run_spent(), self.stats.max_cost)
+                                      or self.stats.budget_stop)
 
     def budget(self, why: str) -> None:
         """``--max-cost`` stopped the live calls (logged once)."""

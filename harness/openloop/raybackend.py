@@ -157,7 +157,7 @@ class RayExecutor:
                     continue
                 share = None
                 if llm is not None and llm.max_cost is not None:
-                    share = max(0.0, llm.max_cost - spent) / slots
+                    share = max(0.0, llm.max_cost - llm.spent_before - spent) / slots
                 pending[remote.remote(spec_ref, index_ref, shard, share)] = shard
 
         try:

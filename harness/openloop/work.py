@@ -98,6 +98,9 @@ class LLMSpec:
     max_cost: float | None
     strict_protocol: bool
     templates_dir: Path | None = None  # the run's extra template directory
+    #: USD the run directory spent before this invocation (the budget is the run's:
+    #: :func:`harness.openloop.accounting.spent_in_run`)
+    spent_before: float = 0.0
 
     def __getstate__(self) -> dict[str, Any]:
         return {**self.__dict__, "templates": None}
@@ -163,6 +166,10 @@ class UnitPlayer:
         self._client_factory = client or (lambda llm: llm.client())
         self._spend = spend
         self._max_cost = max_cost if max_cost is not None else (spec.llm and spec.llm.max_cost)
+        #: the run's earlier spend counts against the spec's budget (a share given as
+        #: ``max_cost`` is this player's own)
+        self._spent_before = (spec.llm.spent_before if max_cost is None and spec.llm
+                              else 0.0)
         self.stats = RunStats()
         self.counters = DeltaCounter(self.stats)
         self.setup: LLMSetup | None = None
@@ -179,7 +186,8 @@ class UnitPlayer:
             self.setup = LLMSetup.for_data(llm.template_registry(), self.client, self.spec.data,
                                            max_cost=self._max_cost,
                                            strict_protocol=llm.strict_protocol,
-                                           spend=self._spend, stats=self.stats)
+                                           spend=self._spend, stats=self.stats,
+                                           spent_before=self._spent_before)
         return self.setup
 
     def policy(self, unit: Unit) -> Policy:

@@ -24,9 +24,12 @@ def test_dry_run_calls_nothing_and_counts_what_is_done(tmp_path, monkeypatch):
         (before,) = harness.plan(keyframes=12, **kw).estimate()
         assert srv.stats.requests == 0 and not (tmp_path / "run").exists()  # nothing played
         assert (before.calls, before.done, before.replayed) == (48, 0, 0)
-        assert before.live_calls == 48 and before.prompt_source in ("tokenizer", "characters")
+        # the decisions the keyframes can reach (a recorded game the opponent ends by its
+        # passage ends the simulated one by then: issue 31), at most the 48 planned
+        assert 40 <= before.live_calls <= 48
+        assert before.prompt_source in ("tokenizer", "characters")
         lo, hi = before.cost_usd  # $2 per 1M input tokens, output free (the registry's prices)
-        assert lo == hi == 48 * before.prompt_tokens * 2.0 / 1e6
+        assert lo == hi == before.live_calls * before.prompt_tokens * 2.0 / 1e6
         live = CliRunner().invoke(app, [
             "run", "--models", "mock-assertive", "--strategies", "base", "--references", "none",
             "--data", str(DEMO / "data"), "--keyframes-file", str(DEMO / "keyframes.csv"),
@@ -43,7 +46,10 @@ def test_dry_run_calls_nothing_and_counts_what_is_done(tmp_path, monkeypatch):
         (after,) = harness.plan(keyframes=12, **kw).estimate()
         assert srv.stats.requests == made  # the dry run called nothing
     assert after.done == 6 * 4 and after.calls == 48
-    assert after.prompt_source == "recorded" and after.replayed == min(made, 48 - 24)
+    # the cassette holds the answers of the keyframes done only: by request key, none of
+    # the 24 calls left replays (issue 31: they were subtracted twice)
+    assert after.prompt_source == "recorded" and after.replayed == 0
+    assert 0 < after.live_calls <= 48 - 24
     assert after.completion_tokens[0] == after.completion_tokens[1]  # the recorded mean
     res = CliRunner().invoke(app, ["run", "--models", "mock-assertive", "--strategies", "base",
                                    "--references", "none", "--data", str(DEMO / "data"),
@@ -54,7 +60,9 @@ def test_dry_run_calls_nothing_and_counts_what_is_done(tmp_path, monkeypatch):
     assert res.exit_code == 0, res.output
     assert "48 calls planned" in res.output and "nothing was played" in res.output
     total = re.search(r"calls planned; est\. (\$[0-9.,]+(?:-[0-9.,]+)?)", res.output).group(1)
-    assert total == "$0.00"  # all of it done or replayed  # the preflight's cost is the dry run's estimate, not another figure
+    # the server is down now: a keyless model whose endpoint is down replays only, unpaid
+    # (live, its 24 calls left were priced above: nothing replays them)
+    assert total == "$0.00" and after.cost_usd[0] > 0
 
 
 def test_dry_run_calls_and_prompt_tokens_match_a_live_run(tmp_path, monkeypatch):

@@ -1,0 +1,114 @@
+"""Issue 31: the estimate is the bill. The dry run's live calls and USD bound the calls and
+spend the run then makes (made <= estimate <= 1.1 x made + 2), counting a call as replayed
+only when the cassette holds its exact request key: for a fresh run, a half-done run, after a
+budget stop, with a cassette recorded through another endpoint and with a foreign cassette."""
+
+from __future__ import annotations
+
+import shutil
+
+from openloop_helpers import DEMO, NEEDS_DEMO
+
+import harness
+from harness.openloop.accounting import spent_in_run
+from harness.testing.fake_server import FakeServer
+
+pytestmark = NEEDS_DEMO
+
+
+def registry(tmp_path, url: str, *, litellm_model: str = "openai/mock-assertive",
+             name: str = "models.yaml"):
+    """mock-assertive served by the fake server at ``url``, priced in and out."""
+    p = tmp_path / name
+    p.write_text(f"""models:
+  - name: mock-assertive
+    litellm_model: {litellm_model}
+    api_base: {url}
+    api_key_env: null
+    params: {{temperature: 0.0, max_tokens: 64}}
+    prices: {{input: 10.0, output: 20.0}}
+    concurrency: 4
+    timeout_s: 10
+    mock: true
+""")
+    return p
+
+
+def options(tmp_path, reg, **kw):
+    return dict(models="mock-assertive", strategies="base,hsn", references="none",
+                data=DEMO / "data", keyframes_file=DEMO / "keyframes.csv", registry=reg,
+                cassettes=tmp_path / "cas", run_dir=tmp_path / "run", use_cache=False,
+                workers=1, quiet=True, keyframes=12) | kw
+
+
+def bill(srv, kw) -> tuple[tuple[int, float], tuple[int, float]]:
+    """``((estimated live calls, estimated USD high), (calls made, USD spent))`` of one run."""
+    est = harness.plan(**kw).estimate()
+    live = sum(e.live_calls for e in est)
+    usd = sum(e.cost_usd[1] for e in est)
+    before, spent = srv.stats.requests, spent_in_run(kw["run_dir"])
+    harness.run(**kw)
+    return (live, usd), (srv.stats.requests - before, spent_in_run(kw["run_dir"]) - spent)
+
+
+def bounded(est: tuple[int, float], made: tuple[int, float]) -> None:
+    for e, m in zip(est, made, strict=True):
+        assert m <= e <= 1.1 * m + 2, (est, made)
+
+
+def counter():
+    from harness.providers.lite import litellm_module
+
+    count = litellm_module().token_counter
+    return lambda model, messages: count(model="openai/mock-assertive", messages=messages)
+
+
+def test_fresh_and_half_done_runs(tmp_path, monkeypatch):
+    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
+    with FakeServer(token_counter=counter()) as srv:
+        kw = options(tmp_path, registry(tmp_path, srv.base_url))
+        est, made = bill(srv, kw | {"keyframes": 6})  # fresh
+        assert made[0] > 0
+        bounded(est, made)
+        est, made = bill(srv, kw)  # half done: the first 6 keyframes count zero
+        assert made[0] > 0
+        bounded(est, made)
+
+
+def test_after_a_budget_stop(tmp_path, monkeypatch):
+    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
+    with FakeServer(token_counter=counter()) as srv:
+        kw = options(tmp_path, registry(tmp_path, srv.base_url))
+        stopped = harness.run(**kw, max_cost=0.05)
+        assert stopped.stats.budget_stop is not None and srv.stats.requests > 0
+        # the stopped chunk's answers are in the cassette: replayed by key, not billed
+        est, made = bill(srv, kw)
+        assert made[0] > 0
+        bounded(est, made)
+
+
+def test_a_cassette_from_another_endpoint_or_a_foreign_one(tmp_path, monkeypatch):
+    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
+    with FakeServer(token_counter=counter()) as other:
+        kw = options(tmp_path, registry(tmp_path, other.base_url, name="other.yaml"),
+                     run_dir=tmp_path / "recorded")
+        harness.run(**kw)  # records the cassette through another port
+        foreign = options(tmp_path, registry(tmp_path, other.base_url, name="foreign.yaml",
+                                             litellm_model="openai/mock-cautious"),
+                          cassettes=tmp_path / "foreign-rec", run_dir=tmp_path / "frec")
+        harness.run(**foreign)  # another model's answers, under this model's name
+    with FakeServer(token_counter=counter()) as srv:
+        reg = registry(tmp_path, srv.base_url)
+        kw = options(tmp_path, reg)
+        plan = harness.plan(**kw)
+        (reason,) = [r.reason for r in plan.preflight]
+        est = plan.estimate()
+        assert sum(e.replayed for e in est) == 0 and all(e.unmatched > 0 for e in est)
+        assert "match no request of this run" in plan.preflight[0].reason, reason
+        est, made = bill(srv, kw)
+        bounded(est, made)
+        (tmp_path / "cas2").mkdir()
+        shutil.copy(tmp_path / "foreign-rec" / "mock-assertive.jsonl.gz", tmp_path / "cas2")
+        est, made = bill(srv, kw | {"cassettes": tmp_path / "cas2", "run_dir": tmp_path / "r2"})
+        assert made[0] > 0
+        bounded(est, made)
