@@ -84,7 +84,9 @@ class RichDisplay:
             f"dry run: {len(plan.keyframes):,} keyframes x {plan.cadence.n_decisions} "
             f"decisions, run directory {plan.run_dir}", plan.estimate(),
             ("calls", "done"), lambda e: (f"{e.calls:,}", f"{e.done:,}"),
-            f"{plan.planned_calls():,} calls planned")
+            f"{sum(e.calls for e in plan.estimate()):,} calls planned"
+            + (" (models marked 'key missing' as if live: set their keys to play them)"
+               if any(e.mode == "key missing" for e in plan.estimate()) else ""))
 
     def closed_loop_estimates(self, plan: Any) -> None:
         """The dry run of closed-loop play (a :class:`~harness.closedloop.llm.ClosedLoopPlan`)

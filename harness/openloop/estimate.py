@@ -81,14 +81,16 @@ def estimates(plan: Any) -> list[Estimate]:
     foreign cassette) are counted in :attr:`Estimate.unmatched` and named in the preflight
     row's reason.
     """
-    from harness.openloop.probe import probe_replay, reachable_decisions
+    from harness.openloop.probe import probe_replay, reachable_counts
 
     done = _done_keyframes(plan)
     by_name = {s.name: s for s in plan.specs}
     prompts: dict[str, list] = {}  # strategy -> the sample's rendered prompts (every model's)
-    recorded = {m: recorded_usage(plan.cassettes, m) for m in {c.model for c in plan.conditions}}
+    conditions = [*plan.conditions, *_key_missing(plan)]
+    recorded = {m: recorded_usage(plan.cassettes, m) for m in {c.model for c in conditions}}
+    reach: dict[str, int] = {}  # keyframe id -> decisions it can reach
     out = []
-    for c in plan.conditions:
+    for c in conditions:
         spec = by_name[c.model]
         mine = plan.keyframes_of(c.agent)
         n = plan.cadence.n_decisions
@@ -107,12 +109,50 @@ def estimates(plan: Any) -> list[Estimate]:
                 replayed, live = probe.replayed, probe.live
                 e.unmatched = int(rec["n"]) - len(probe.asked & _keys_of(plan, c.model, th))
             else:
-                replayed = 0
-                live = sum(len(reachable_decisions(plan, k)) for k in todo)
+                if not reach:
+                    reach.update(reachable_counts(plan, plan.keyframes))
+                replayed, live = 0, sum(reach[k["keyframe_id"]] for k in todo)
         out.append(complete_estimate(e, spec, rec, prompts.get(c.strategy, []),
                                      replayed=replayed, live=live))
+        if getattr(c, "key_missing", False):
+            e.mode = KEY_MISSING
     _flag_unmatched(plan, out)
     return out
+
+
+#: The mode column of a condition whose model has no key: estimated as if live.
+KEY_MISSING = "key missing"
+
+
+@dataclass(frozen=True)
+class _KeyMissing:
+    """A condition of a model skipped for its missing key, estimated as if live."""
+
+    model: str
+    strategy: str
+    mode: str = "live"
+    key_missing: bool = True
+
+    @property
+    def agent(self) -> str:
+        return f"{self.model}/{self.strategy}"
+
+
+def _key_missing(plan: Any) -> list[_KeyMissing]:
+    """The conditions of the models the preflight skips for a missing key: a dry run without
+    keys still shows what going live would take (calls, tokens, USD), never a silent $0."""
+    return [_KeyMissing(r.model, s) for r in plan.preflight
+            if r.mode == "skip" and r.credentials.startswith("missing")
+            for s in _strategies(plan)]
+
+
+def _strategies(plan: Any) -> list[str]:
+    """The plan's strategies (the plan keeps none when no model plays)."""
+    if plan.strategies:
+        return list(plan.strategies)
+    from harness.prompts import resolve_strategies
+
+    return list(resolve_strategies(plan.config.strategies, plan.templates))
 
 
 def _keys_of(plan: Any, model: str, template_hash: str) -> set[str]:

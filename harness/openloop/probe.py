@@ -62,6 +62,29 @@ def reachable_decisions(plan: Any, keyframe: dict[str, Any]) -> list[int]:
     return [i for i, s in enumerate(steps) if int(keyframe["frame"]) + s < end]
 
 
+def reachable_counts(plan: Any, keyframes: list[dict[str, Any]]) -> dict[str, int]:
+    """keyframe id -> how many decisions it can reach (:func:`reachable_decisions`, for many
+    keyframes at once)."""
+    import numpy as np
+
+    from harness.game.scoring import PED_FIRST, TIMEOUT, VEH_FIRST
+
+    if not keyframes:
+        return {}
+    cad = plan.cadence
+    steps = np.array([s for s in range(cad.horizon) if cad.decides_at(s)])
+    g = np.array([plan.dataset.index_of(k["game_id"]) for k in keyframes])
+    frame = np.array([int(k["frame"]) for k in keyframes])
+    veh = np.array([k["role"] == "vehicle" for k in keyframes])
+    outcome = plan.data.outcome[g].astype(int)
+    other_first = np.where(veh, PED_FIRST, VEH_FIRST)
+    bounded = (outcome == other_first) | (outcome == TIMEOUT)
+    end = plan.data.terminal[g].astype(int)
+    n = ((frame[:, None] + steps[None, :]) < end[:, None]).sum(axis=1)
+    n = np.where(bounded, n, len(steps))
+    return {k["keyframe_id"]: int(c) for k, c in zip(keyframes, n, strict=True)}
+
+
 class _ReadOnly:
     """The plan's cassettes, read only (the probe never records, never closes them)."""
 

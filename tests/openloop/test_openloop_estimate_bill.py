@@ -112,3 +112,42 @@ def test_a_cassette_from_another_endpoint_or_a_foreign_one(tmp_path, monkeypatch
         est, made = bill(srv, kw | {"cassettes": tmp_path / "cas2", "run_dir": tmp_path / "r2"})
         assert made[0] > 0
         bounded(est, made)
+
+
+def test_a_model_without_its_key_is_planned_as_live_never_a_silent_zero(tmp_path, monkeypatch):
+    """No key: the preflight skips the model, the dry run still gives its calls, tokens and
+    USD, marked "key missing"; and the decisions a keyframe can reach, counted at once, are
+    those counted one keyframe at a time."""
+    from typer.testing import CliRunner
+
+    from harness.cli import app
+    from harness.openloop.probe import reachable_counts, reachable_decisions
+
+    monkeypatch.delenv("MONEY_TEST_KEY", raising=False)
+    reg = tmp_path / "models.yaml"
+    reg.write_text("""models:
+  - name: keyed
+    litellm_model: openai/keyed
+    api_base: http://127.0.0.1:9/v1
+    api_key_env: MONEY_TEST_KEY
+    params: {temperature: 0.0, max_tokens: 64}
+    prices: {input: 10.0, output: 20.0}
+""")
+    kw = options(tmp_path, reg, models="keyed")
+    plan = harness.plan(**kw)
+    assert plan.conditions == [] and plan.preflight[0].mode == "skip"
+    est = plan.estimate()
+    assert [e.mode for e in est] == ["key missing"] * 2
+    counts = reachable_counts(plan, plan.keyframes)
+    assert counts == {k["keyframe_id"]: len(reachable_decisions(plan, k)) for k in plan.keyframes}
+    for e in est:
+        assert e.live_calls == sum(counts.values()) > 0 and e.prompt_tokens > 0
+        assert e.cost_usd[1] > e.cost_usd[0] > 0
+    res = CliRunner().invoke(app, [
+        "run", "--models", "keyed", "--strategies", "base,hsn", "--references", "none",
+        "--data", str(DEMO / "data"), "--keyframes-file", str(DEMO / "keyframes.csv"),
+        "--keyframes", "12", "--registry", str(reg), "--run-dir", str(tmp_path / "run"),
+        "--dry-run"])
+    assert res.exit_code == 0, res.output
+    assert "96 calls planned" in res.output and "key missing" in res.output
+    assert "est. $0.00" not in res.output
