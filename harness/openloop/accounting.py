@@ -48,6 +48,36 @@ def spent_of_budget(spent: float, max_cost: float | None) -> str:
             else f"run: {format_usd(spent)} / {max_cost:g} USD")
 
 
+def budget_reach(estimates: list[Any], max_cost: float | None, spent: float = 0.0, *,
+                 per_keyframe: int = 1, unit: str = "keyframes") -> str | None:
+    """Before the first live call: ``None`` unless the estimate's lower bound for the live
+    calls left exceeds what the budget has left (``max_cost - spent``); then the one line
+    that says how far the budget goes: its share of the estimate, the live calls, and the
+    ``unit`` (keyframes: ``calls / per_keyframe``) of each live condition it covers
+    (conditions are played side by side, so each gets about that share).
+
+    ``estimates``: :class:`~harness.openloop.estimate.Estimate` rows (``mode``,
+    ``live_calls``, ``cost_usd``, ``calls``, ``done``: the open loop's or the closed loop's).
+    Unknown prices are left out (``--max-cost`` refuses them unless ``--allow-unpriced``)."""
+    if max_cost is None:
+        return None
+    live = [e for e in estimates if e.mode == "live" and e.live_calls and e.cost_usd]
+    lo = sum(e.cost_usd[0] for e in live)
+    hi = sum(e.cost_usd[1] for e in live)
+    left = max(0.0, max_cost - spent)
+    if lo <= left:
+        return None
+    share = left / lo
+    calls = sum(e.live_calls for e in live)
+    todo = max((e.calls - e.done) // max(per_keyframe, 1) for e in live)
+    est = f"{lo:,.2f}" if lo == hi else f"{lo:,.2f}-{hi:,.2f}"
+    return (f"--max-cost {max_cost:g} USD ({format_usd(left)} USD left) is below the "
+            f"estimate of the live calls left ({est} USD for {calls:,} calls): it goes about "
+            f"{100 * share:.0f}% of the way (~{int(share * calls):,} live calls, ~"
+            f"{int(share * todo):,} of {todo:,} {unit} of each of {len(live)} live "
+            "condition(s)), then the run stops (exit 3; a larger --max-cost continues)")
+
+
 def spend_event(usd: float, live_calls: int) -> dict[str, Any]:
     """An ``events.jsonl`` line recording ``usd`` spent on ``live_calls`` live calls (failed
     attempts' cost included)."""

@@ -71,6 +71,14 @@ def execute_plan(plan: RunPlan, display: Display | None = None) -> Played:
                                                          for a, e in plan.entries.items()},
                     max_cost=cfg.max_cost, spent_before=spent_before)
     display.note(f"run directory: {rd.path}")
+    if cfg.max_cost is not None and plan.live:  # before the first live call (issue 31)
+        from harness.openloop.accounting import budget_check, budget_reach
+
+        short = None if budget_check(spent_before, cfg.max_cost) else budget_reach(
+            plan.estimate(), cfg.max_cost, spent_before,
+            per_keyframe=plan.cadence.n_decisions)  # (a spent budget: the stop says it)
+        if short:
+            display.warn(short)
     executor_name = None
     try:
         if plan.live and cfg.backend == "local":

@@ -76,3 +76,36 @@ def test_spent_in_run_reads_spend_events_and_old_directories(tmp_path):
     assert spent_in_run(old) == 0.375
     assert budget_check(0.1, None) is None and budget_check(0.1, 0.2) is None
     assert budget_check(0.2, 0.2).startswith("--max-cost 0.2 USD reached: 0.2000 USD spent")
+
+
+def test_a_budget_below_the_estimate_is_said_before_the_first_call(tmp_path, monkeypatch):
+    """--max-cost under the estimate's lower bound: one line before the first live call, how
+    far the budget goes; a budget above it says nothing."""
+    from harness.openloop.accounting import budget_reach
+    from harness.openloop.display import SilentDisplay
+
+    class Warnings(SilentDisplay):
+        def __init__(self):
+            self.lines = []
+
+        def warn(self, text):
+            self.lines.append(text)
+
+    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
+    with FakeServer() as srv:
+        reg = live_registry(tmp_path, srv.base_url, concurrency=2, input_price=PRICE)
+        kw = dict(models="mock-assertive", strategies="base", references="none",
+                  data=DEMO / "data", keyframes_file=DEMO / "keyframes.csv", registry=reg,
+                  cassettes=tmp_path / "cas", run_dir=tmp_path / "run", use_cache=False,
+                  workers=1, keyframes=12)
+        (est,) = harness.plan(**kw).estimate()
+        assert est.cost_usd[0] > 0.1
+        assert budget_reach([est], est.cost_usd[0] + 0.01) is None
+        shown = Warnings()
+        out = harness.run(max_cost=0.1, display=shown, **kw)
+        assert out.exit_code == exitcodes.BUDGET
+    (line,) = [w for w in shown.lines if "--max-cost" in w]
+    assert line == budget_reach([est], 0.1, per_keyframe=4) and "\n" not in line
+    share = 0.1 / est.cost_usd[0]
+    assert f"about {100 * share:.0f}% of the way" in line
+    assert f"~{int(share * 12):,} of 12 keyframes of each of 1 live condition(s)" in line
