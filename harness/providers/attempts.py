@@ -5,8 +5,11 @@ Backend`, each holding a slot of the model's limits (:mod:`.limits`: concurrency
 a 429's cool-down), retried through `tenacity <https://tenacity.readthedocs.io>`_ by the rules
 of :mod:`.retry`: exponential backoff with jitter, the server's Retry-After honoured (and
 cooling the whole model down), at most ``max_attempts`` attempts and ``max_wait_s`` of waiting
-per call, a per-run :class:`~harness.providers.retry.RetryBudget`, and a short bounded retry
-of a refused connection. A failure that ends a call becomes a harness error
+per call, a deadline over a call's attempts (``deadline_timeouts`` x ``timeout_s``), a per-run
+:class:`~harness.providers.retry.RetryBudget`, and a short bounded retry of a refused
+connection. A model whose first attempts all time out (``stall_attempts`` of them, no answer
+yet) is refused as stalled (:class:`~harness.providers.errors.EndpointStalledError`), every
+later call of it at once. A failure that ends a call becomes a harness error
 (:func:`failure`), naming the model with the provider's message scrubbed.
 """
 
@@ -22,6 +25,7 @@ from tenacity import AsyncRetrying, RetryCallState
 from harness.providers.backend import Answer, Backend
 from harness.providers.errors import (
     ContextLengthError,
+    EndpointStalledError,
     EndpointUnreachableError,
     ModelNotFoundError,
     ProviderAuthError,
@@ -63,10 +67,13 @@ class _Gated(Exception):
 class _CallRetries:
     """tenacity's ``retry`` / ``wait`` / ``stop`` of one call, and why it stopped."""
 
-    def __init__(self, policy: RetryPolicy, budget: RetryBudget) -> None:
+    def __init__(self, policy: RetryPolicy, budget: RetryBudget,
+                 deadline_s: float = float("inf")) -> None:
         self.policy, self.budget = policy, budget
         self.refused = 0  # refused connections so far
         self.why: str | None = None
+        self.deadline_s = deadline_s
+        self.attempt_s = 0.0  # time spent in attempts so far
 
     def retry(self, rs: RetryCallState) -> bool:
         exc = rs.outcome.exception() if rs.outcome is not None else None
@@ -86,6 +93,9 @@ class _CallRetries:
             self.why = f"{n} attempt(s), {self.refused} refused, the per-call maximum"
         elif n >= p.max_attempts:
             self.why = f"{n} attempt(s), the per-call maximum"
+        elif self.attempt_s >= self.deadline_s:
+            self.why = (f"{n} attempt(s) in {self.attempt_s:.0f} s, the per-call deadline "
+                        f"({p.deadline_timeouts:g} x timeout_s)")
         elif rs.idle_for + (rs.upcoming_sleep or 0.0) > p.max_wait_s:
             self.why = f"{n} attempt(s) and {rs.idle_for:.0f} s of backoff, the per-call cap"
         elif not budget.try_spend():
@@ -111,6 +121,27 @@ class LiveCaller:
         self.backend, self.limits = backend, limits
         self.policy, self.budget = policy, budget
         self.sleep = sleep
+        #: models that answered at least once; model -> timed-out attempts before that
+        self._answered: set[str] = set()
+        self._timeouts: dict[str, int] = {}
+        self._stalled: dict[str, str] = {}  # model -> why it was refused
+
+    def _stall(self, spec: ModelSpec, exc: BaseException) -> None:
+        """Count a timed-out attempt of a model that never answered; refuse the model once
+        ``stall_attempts`` of them are seen."""
+        from harness.providers.retry import failure_kind
+
+        if spec.name in self._answered or failure_kind(exc) != "timeout":
+            return
+        n = self._timeouts[spec.name] = self._timeouts.get(spec.name, 0) + 1
+        if n >= self.policy.stall_attempts and spec.name not in self._stalled:
+            where = f"model {spec.name!r} ({spec.litellm_model}"
+            where += f" at {scrub(spec.api_base)})" if spec.api_base else ")"
+            self._stalled[spec.name] = (
+                f"{where}: stalled: none of its first {n} attempts answered within "
+                f"timeout_s = {spec.timeout_s:g} s (the endpoint accepts connections but "
+                "does not answer); refused. Check the server, or raise timeout_s in the "
+                "registry if the model is that slow")
 
     async def call(self, spec: ModelSpec, messages: list[dict[str, Any]],
                    params: dict[str, Any], *, gate: Gate | None = None,
@@ -129,9 +160,11 @@ class LiveCaller:
         Raises:
             ProviderError: the mapped failure (:func:`failure`); what ``gate`` raised.
         """
+        if spec.name in self._stalled:  # refused: no attempt any more
+            raise EndpointStalledError(self._stalled[spec.name], model=spec.name)
         limiter = self.limits.for_model(spec)
         self.budget.started()
-        rules = _CallRetries(self.policy, self.budget)
+        rules = _CallRetries(self.policy, self.budget, self.policy.deadline_s(spec.timeout_s))
         retrying = AsyncRetrying(retry=rules.retry, wait=rules.wait, stop=rules.stop,
                                  sleep=self.sleep, reraise=True)
         t0 = time.perf_counter()
@@ -140,12 +173,24 @@ class LiveCaller:
             async for attempt in retrying:
                 with attempt:
                     attempts = attempt.retry_state.attempt_number
-                    answer = await self._attempt(spec, limiter, messages, params, gate, meter)
+                    if spec.name in self._stalled:
+                        raise EndpointStalledError(self._stalled[spec.name], model=spec.name,
+                                                   attempts=attempts - 1)
+                    answer = await self._attempt(spec, limiter, messages, params, gate,
+                                                 meter, rules)
+                    self._answered.add(spec.name)
                 outcome = attempt.retry_state.outcome
-                if observe is not None and outcome is not None and outcome.failed:
+                if outcome is not None and outcome.failed:
                     exc = outcome.exception()
-                    if isinstance(exc, Exception) and not isinstance(exc, _Gated):
-                        observe(exc, attempts)
+                    if isinstance(exc, Exception) and not isinstance(exc, _Gated
+                                                                      | EndpointStalledError):
+                        if not isinstance(exc, ProviderError):
+                            self._stall(spec, exc)
+                        if observe is not None:
+                            observe(exc, attempts)
+                    if spec.name in self._stalled:
+                        raise EndpointStalledError(self._stalled[spec.name], model=spec.name,
+                                                   attempts=attempts)
         except (asyncio.CancelledError, KeyboardInterrupt):
             raise
         except _Gated as g:
@@ -160,7 +205,8 @@ class LiveCaller:
         return out
 
     async def _attempt(self, spec: ModelSpec, limiter: ModelLimits, messages: list[dict[str, Any]],
-                       params: dict[str, Any], gate: Gate | None, meter: Meter | None) -> Answer:
+                       params: dict[str, Any], gate: Gate | None, meter: Meter | None,
+                       rules: _CallRetries | None = None) -> Answer:
         try:
             async with limiter.slot():
                 if gate is not None:
@@ -168,7 +214,14 @@ class LiveCaller:
                         gate(spec.name)
                     except Exception as exc:  # noqa: BLE001 - not a provider failure
                         raise _Gated(exc) from None
-                answer = await self.backend.generate(spec, messages, params)
+                if spec.name in self._stalled:  # refused while this attempt was queued
+                    raise EndpointStalledError(self._stalled[spec.name], model=spec.name)
+                t0 = time.perf_counter()  # the deadline counts time on the wire, not queued
+                try:
+                    answer = await self.backend.generate(spec, messages, params)
+                finally:
+                    if rules is not None:
+                        rules.attempt_s += time.perf_counter() - t0
                 if meter is not None:
                     meter(spec.name, answer.get("cost_usd"))
                 return answer

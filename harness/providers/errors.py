@@ -84,6 +84,17 @@ class EndpointUnreachableError(ProviderFatalError):
         self.attempts = attempts
 
 
+class EndpointStalledError(ProviderFatalError):
+    """The model's endpoint accepts connections but answered none of its first attempts
+    within ``timeout_s`` (a stalled server, a gateway that holds requests): the model is
+    refused at once instead of every call timing out for minutes (docs/providers.md,
+    "Retries"; issue 31)."""
+
+    def __init__(self, message: str, *, model: str | None = None, attempts: int = 0) -> None:
+        super().__init__(message, model=model)
+        self.attempts = attempts
+
+
 class CassetteDamagedError(ProviderFatalError):
     """A cassette file is damaged in its middle or is not a cassette: refused before any live
     call (going on would pay again for every record it lost, or append to a foreign file).

@@ -175,6 +175,13 @@ class RetryPolicy:
             does not resolve) before the model is stopped (3: a server restarting within a
             second is waited for; a dead port costs about a second, not 10 attempts).
         refused_initial_s: first backoff after a refused connection (s); then doubled.
+        deadline_timeouts: the deadline of one call over all its attempts, in the model's
+            ``timeout_s`` (3: a call whose attempts time out ends after about three of them,
+            whatever ``max_attempts``; time waiting between attempts is ``max_wait_s``'s).
+        stall_attempts: timed-out attempts of a model that has not answered once, after
+            which the model is refused as stalled (``EndpointStalledError``: its endpoint
+            accepts connections but answers nothing; issue 31). With the model's first calls
+            in parallel that is about one ``timeout_s`` after the first call.
     """
 
     max_attempts: int = 10
@@ -185,6 +192,13 @@ class RetryPolicy:
     max_wait_s: float = 900.0
     max_refused_attempts: int = 3
     refused_initial_s: float = 0.5
+    deadline_timeouts: float = 3.0
+    stall_attempts: int = 3
+
+    def deadline_s(self, timeout_s: float) -> float:
+        """Seconds one call's attempts may take in all (``deadline_timeouts`` x
+        ``timeout_s``)."""
+        return self.deadline_timeouts * timeout_s
 
     def backoff_s(self, retry: int, exc: BaseException | None = None,
                   rng: random.Random | None = None) -> float:

@@ -122,6 +122,9 @@ class FakeServer:
         token_counter: ``(model, messages) -> prompt tokens`` reported in ``usage`` (e.g. the
             model's tokenizer through ``litellm.token_counter``); default about four
             characters a token. A scripted reply's own ``prompt_tokens`` wins.
+        hang_chat: never answer a chat completion (the connection is held open until the
+            client gives up or the server stops) while ``GET /models`` answers: a stalled
+            endpoint.
         keep_requests: keep every request's body, arrival time and auth header in
             :attr:`stats` (tests read them); a long-running server (a benchmark's, thousands
             of 6 KB prompts) keeps counts only, so that its heap, and with it its garbage
@@ -132,9 +135,10 @@ class FakeServer:
                  policy: Callable[[list[dict[str, Any]]], Reply] | None = None,
                  require_key: str | None = None, host: str = "127.0.0.1",
                  keep_requests: bool = True, serve_models: bool = True,
-                 token_counter: Callable[[str, list[dict[str, Any]]], int] | None = None
-                 ) -> None:
+                 token_counter: Callable[[str, list[dict[str, Any]]], int] | None = None,
+                 hang_chat: bool = False) -> None:
         self.serve_models = serve_models
+        self.hang_chat = hang_chat
         self.host = host
         self.token_counter = token_counter
         self.keep_requests = keep_requests
@@ -297,6 +301,8 @@ class FakeServer:
             if self.require_key is not None and headers.get("authorization") != f"Bearer {self.require_key}":
                 await self._send(writer, 401, self._err(401, "Invalid API key provided.", "invalid_api_key"))
                 return True
+            if self.hang_chat:  # a stalled endpoint: hold the connection, never answer
+                await asyncio.Event().wait()
             if isinstance(item, Fault):
                 if self.latency_s:
                     await asyncio.sleep(self.latency_s)
