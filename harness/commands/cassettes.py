@@ -20,6 +20,10 @@ def _files(paths: list[Path]) -> list[Path]:
             names = {f.name.removesuffix(".gz").removesuffix(".jsonl")
                      for f in [*p.glob("*.jsonl.gz"), *p.glob("*.jsonl")]}
             out += [p / f"{n}.jsonl.gz" for n in sorted(names)]
+        elif not p.name.endswith((".jsonl.gz", ".jsonl")):
+            typer.echo(f"error: {p}: not a cassette (a cassette is MODEL.jsonl.gz, or a "
+                       "directory of them)", err=True)
+            raise typer.Exit(exitcodes.USAGE)
         elif p.exists() or p.with_name(p.name.removesuffix(".gz")).exists():
             out.append(p)
         else:

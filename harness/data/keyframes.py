@@ -268,6 +268,13 @@ def read_keyframes(path: str | Path, ds: Dataset | None = None) -> list[Keyframe
         raise DataFormatError(path, None, None, "file not found")
     out: list[Keyframe] = []
     seen: dict[str, int] = {}
+    data = path.read_bytes()
+    try:
+        data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:  # named by file and line, not a codec's bare message
+        raise DataFormatError(path, data[:e.start].count(b"\n") + 1, None,
+                              f"not UTF-8 text (byte 0x{data[e.start]:02x}); save the "
+                              "keyframes file as UTF-8") from None
     with path.open(newline="", encoding="utf-8-sig") as fh:
         r = csv.DictReader(fh)
         header = r.fieldnames or []

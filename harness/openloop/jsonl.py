@@ -219,6 +219,42 @@ def records(rows: list[tuple[int, dict[str, Any]]], cls: type[T], path: Path) ->
     return out
 
 
+def invalid_lines(rows: list[tuple[int, dict[str, Any]]], cls: type) -> list[int]:
+    """The line numbers of ``rows`` that parse but are not a valid ``cls`` record (a field of
+    the wrong type or out of range: :func:`records` would refuse them): damage to repair like
+    an unreadable line, never to resume over."""
+    bad = []
+    for ln, obj in rows:
+        try:
+            records([(ln, obj)], cls, Path("-"))
+        except ValueError:
+            bad.append(ln)
+    return bad
+
+
+def uncovered_results(rrows: list[tuple[int, dict[str, Any]]],
+                      drows: list[tuple[int, dict[str, Any]]], n_decisions: int) -> set[str]:
+    """The chunks holding a committed LLM result (``model/strategy``) whose decisions are not
+    all there: none at all (the first decision is always asked), or fewer than the cadence's
+    ``n_decisions`` for a keyframe whose game did not end inside its window (``outcome``
+    null: every decision point was reached). Decisions lost under committed results (a
+    truncated or damaged decisions.jsonl) show here; the chunk is replayed, never resumed
+    over."""
+    have: dict[tuple[Any, Any, Any], int] = {}
+    for _, d in drows:
+        k = (d.get("agent"), d.get("keyframe_id"), d.get("chunk"))
+        have[k] = have.get(k, 0) + 1
+    out: set[str] = set()
+    for _, r in rrows:
+        agent, chunk = r.get("agent"), r.get("chunk")
+        if not (isinstance(agent, str) and "/" in agent and isinstance(chunk, str)):
+            continue
+        n = have.get((agent, r.get("keyframe_id"), chunk), 0)
+        if n == 0 or (r.get("outcome") is None and n < n_decisions):
+            out.add(chunk)
+    return out
+
+
 def drop_lines(path: Path, lines: list[int], chunks: set[str] | None = None) -> Path:
     """Rewrite ``path`` without the given line numbers (and, with ``chunks``, without the
     lines of those chunk ids), atomically; the original is kept as ``PATH.damaged``."""

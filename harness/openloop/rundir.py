@@ -119,9 +119,9 @@ def read_run(run_dir: str | Path) -> RunRecords:
         dpath = d / DECISIONS
         decisions = records(read_numbered(dpath, strict=True)[0], DecisionRecord, dpath)
     except ValueError as exc:
-        raise ValueError(f"{exc} (run the same harness run command again to repair the "
-                         "directory: damaged lines are dropped and their keyframes replayed)"
-                         ) from None
+        raise ValueError(f"{exc}: `harness run` with the run's options repairs the directory "
+                         "(the damaged line's chunk is dropped, the original kept as "
+                         "*.damaged, and its keyframes are played again)") from None
     results, decisions = committed(results, decisions)
     return RunRecords(d, manifest, results, decisions, read_jsonl(d / EVENTS))
 
@@ -222,9 +222,22 @@ class RunDir:
         Raises:
             RunDirError: a line that parses but whose fields are wrong (file:line named).
         """
+        from harness.openloop.jsonl import invalid_lines, uncovered_results
+
         rrows, rbad = read_numbered(rpath)
         drows, dbad = read_numbered(dpath)
-        if dbad:  # a chunk's decisions are one block: the damaged line is a neighbour's
+        # lines that parse but hold a wrong value are damage too, and so are committed
+        # results whose decisions are gone (issue 31): repaired, never resumed over
+        dbad = sorted({*dbad, *invalid_lines(drows, DecisionRecord)})
+        rbad = sorted({*rbad, *invalid_lines(rrows, KeyframeResult)})
+        cad = self.manifest.cadence or {}
+        n_decisions = -(-int(cad.get("horizon", 40)) // int(cad.get("decision_interval", 10)))
+        lost = uncovered_results(rrows, drows, n_decisions)
+        if lost and not dbad:
+            self._repair(dpath, [], lost)
+            self._repair(rpath, rbad, lost)
+            rrows, _ = read_numbered(rpath)
+        elif dbad:  # a chunk's decisions are one block: the damaged line is a neighbour's
             import bisect
 
             numbered = [ln for ln, _ in drows]
@@ -234,6 +247,11 @@ class RunDir:
                 for j in (i - 1, i):
                     if 0 <= j < len(drows) and isinstance(c := drows[j][1].get("chunk"), str):
                         chunks.add(c)
+            chunks |= lost
+            for b in dbad:  # a line that parses names its own chunk
+                row = next((o for ln, o in drows if ln == b), None)
+                if row is not None and isinstance(c := row.get("chunk"), str):
+                    chunks.add(c)
             self._repair(dpath, dbad, chunks)
             self._repair(rpath, rbad, chunks)
             rrows, _ = read_numbered(rpath)

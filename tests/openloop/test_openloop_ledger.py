@@ -284,13 +284,16 @@ def test_a_wrong_field_is_refused_with_file_and_line(tmp_path):
     row["collision_probability"] = "high"
     lines[2] = json.dumps(row) + "\n"
     path.write_text("".join(lines))
-    with pytest.raises(RunDirError, match=r"results.jsonl:3: field collision_probability: "
-                                          r"expected a number in \[0, 1\], got 'high'"):
-        RunDir(run, toy_manifest(data))
-    row["collision_probability"] = float("nan")
-    lines[2] = json.dumps(row) + "\n"
-    path.write_text("".join(lines))
     from harness.openloop.rundir import read_run
 
-    with pytest.raises(ValueError, match=r"results.jsonl:3: field collision_probability"):
+    # reading only (the reports): refused, naming file, line and the remedy
+    with pytest.raises(ValueError, match=r"results.jsonl:3: field collision_probability: "
+                                         r"expected a number in \[0, 1\], got 'high'.*"
+                                         r"`harness run` with the run's options repairs"):
         read_run(run)
+    # resuming: repaired like an unreadable line (issue 31), the keyframe played again
+    with pytest.warns(UserWarning, match=r"results.jsonl: dropped unreadable line\(s\) 3"):
+        rd = RunDir(run, toy_manifest(data))
+    assert row["keyframe_id"] not in rd.done.get(row["agent"], set())
+    assert (run / "results.jsonl.damaged").exists()
+    rd.close()
