@@ -48,7 +48,8 @@ def run(
                                         "spend is not counted)."),
     max_failures: float = typer.Option(0.02, "--max-failures", help="Share of a condition's "
                                        "decisions that may fail (provider errors) before it "
-                                       "stops."),
+                                       "stops; a model whose first attempts all time out is "
+                                       "refused at once (stalled: about one timeout_s)."),
     run_dir: Path | None = typer.Option(None, "--run-dir", help="Run directory (default: "
                                         "derived from the configuration, so the same command "
                                         "resumes)."),

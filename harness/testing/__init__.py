@@ -11,7 +11,21 @@ Not part of the product: nothing in ``harness`` outside this package imports it
   ``mock-cautious``) that the server answers with.
 """
 
-from harness.testing.fake_policies import Reply
-from harness.testing.fake_server import FakeServer, Fault, ServerProcess, ServerStats
+from typing import Any
 
 __all__ = ["FakeServer", "Fault", "Reply", "ServerProcess", "ServerStats"]
+
+
+def __getattr__(name: str) -> Any:
+    """The package's names, imported on first use: ``python -m harness.testing.fake_server``
+    then runs the module without the package having imported it first (runpy's
+    RuntimeWarning "found in sys.modules after import of package", issue 31)."""
+    if name == "Reply":
+        from harness.testing.fake_policies import Reply
+
+        return Reply
+    if name in __all__:
+        from harness.testing import fake_server
+
+        return getattr(fake_server, name)
+    raise AttributeError(f"module 'harness.testing' has no attribute {name!r}")

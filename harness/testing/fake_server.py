@@ -253,6 +253,8 @@ class FakeServer:
                f"Content-Type: {ctype}", f"Content-Length: {len(body)}", "Connection: keep-alive"]
         for k, v in (extra or {}).items():
             hdr.append(f"{k}: {v}")
+        if writer.is_closing():  # the client hung up (a Ctrl-C'd run): nothing to send to,
+            return  # and no "socket.send() raised exception." per write
         writer.write(("\r\n".join(hdr) + "\r\n\r\n").encode() + body)
         await writer.drain()
 
