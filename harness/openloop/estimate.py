@@ -83,7 +83,7 @@ def estimates(plan: Any) -> list[Estimate]:
     """
     from harness.openloop.probe import probe_replay, reachable_counts
 
-    done = _done_keyframes(plan)
+    done, asked = _done_keyframes(plan)
     by_name = {s.name: s for s in plan.specs}
     prompts: dict[str, list] = {}  # strategy -> the sample's rendered prompts (every model's)
     conditions = [*plan.conditions, *_key_missing(plan)]
@@ -107,7 +107,7 @@ def estimates(plan: Any) -> list[Estimate]:
             if rec:
                 probe = probe_replay(plan, c, todo)
                 replayed, live = probe.replayed, probe.live
-                e.unmatched = int(rec["n"]) - len(probe.asked & _keys_of(plan, c.model, th))
+                e.unmatched = len(_keys_of(plan, c.model, th) - probe.asked - asked)
             else:
                 if not reach:
                     reach.update(reachable_counts(plan, plan.keyframes))
@@ -205,21 +205,23 @@ def complete_estimate(e: Estimate, spec: Any, rec: dict[str, float] | None,
     return e
 
 
-def _done_keyframes(plan: Any) -> dict[str, set[str]]:
-    """agent -> keyframe ids the run directory already holds without failed decisions."""
+def _done_keyframes(plan: Any) -> tuple[dict[str, set[str]], set[str]]:
+    """``(agent -> keyframe ids the run directory already holds without failed decisions,
+    the request keys its decisions asked)`` (a decision's ``prompt_hash`` is its request
+    key)."""
     from harness.openloop.rundir import read_run
 
     if not (plan.run_dir / "results.jsonl").exists():
-        return {}
+        return {}, set()
     try:
         rec = read_run(plan.run_dir)
     except (OSError, ValueError):  # another run, or damaged: the run itself will say so
-        return {}
+        return {}, set()
     out: dict[str, set[str]] = {}
     for r in rec.results:
         if not r.failed_decisions:
             out.setdefault(r.agent, set()).add(r.keyframe_id)
-    return out
+    return out, {d.prompt_hash for d in rec.decisions if d.prompt_hash}
 
 
 def recorded_usage(cassettes: Any, model: str) -> dict[str, dict[str, float]]:

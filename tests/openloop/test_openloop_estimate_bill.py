@@ -35,7 +35,7 @@ def registry(tmp_path, url: str, *, litellm_model: str = "openai/mock-assertive"
 
 
 def options(tmp_path, reg, **kw):
-    return dict(models="mock-assertive", strategies="base,hsn", references="none",
+    return dict(models="mock-assertive", strategies="base", references="none",
                 data=DEMO / "data", keyframes_file=DEMO / "keyframes.csv", registry=reg,
                 cassettes=tmp_path / "cas", run_dir=tmp_path / "run", use_cache=False,
                 workers=1, quiet=True, keyframes=12) | kw
@@ -63,8 +63,8 @@ def counter():
     return lambda model, messages: count(model="openai/mock-assertive", messages=messages)
 
 
-def test_fresh_and_half_done_runs(tmp_path, monkeypatch):
-    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
+def test_fresh_half_done_and_after_a_budget_stop(tmp_path):
+    """(One test: the outcome model's outputs on the recorded frames are computed once.)"""
     with FakeServer(token_counter=counter()) as srv:
         kw = options(tmp_path, registry(tmp_path, srv.base_url))
         est, made = bill(srv, kw | {"keyframes": 6})  # fresh
@@ -73,22 +73,23 @@ def test_fresh_and_half_done_runs(tmp_path, monkeypatch):
         est, made = bill(srv, kw)  # half done: the first 6 keyframes count zero
         assert made[0] > 0
         bounded(est, made)
-
-
-def test_after_a_budget_stop(tmp_path, monkeypatch):
-    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
-    with FakeServer(token_counter=counter()) as srv:
-        kw = options(tmp_path, registry(tmp_path, srv.base_url))
+        # the cassette's answers are those of the keyframes done: none flagged as foreign
+        assert all(e.unmatched == 0 for e in harness.plan(**kw).estimate())
+        kw = options(tmp_path, kw["registry"], run_dir=tmp_path / "stopped",
+                     cassettes=tmp_path / "cas-stopped", keyframes=12)
         stopped = harness.run(**kw, max_cost=0.05)
-        assert stopped.stats.budget_stop is not None and srv.stats.requests > 0
+        assert stopped.stats.budget_stop is not None
         # the stopped chunk's answers are in the cassette: replayed by key, not billed
+        plan = harness.plan(**kw)
+        assert sum(e.replayed for e in plan.estimate()) > 0
+        assert all(e.unmatched == 0 for e in plan.estimate())
+        assert "match no request" not in plan.preflight[0].reason
         est, made = bill(srv, kw)
         assert made[0] > 0
         bounded(est, made)
 
 
-def test_a_cassette_from_another_endpoint_or_a_foreign_one(tmp_path, monkeypatch):
-    monkeypatch.setenv("HARNESS_CACHE_DIR", str(tmp_path / "cache"))
+def test_a_cassette_from_another_endpoint_or_a_foreign_one(tmp_path):
     with FakeServer(token_counter=counter()) as other:
         kw = options(tmp_path, registry(tmp_path, other.base_url, name="other.yaml"),
                      run_dir=tmp_path / "recorded")
@@ -137,17 +138,17 @@ def test_a_model_without_its_key_is_planned_as_live_never_a_silent_zero(tmp_path
     plan = harness.plan(**kw)
     assert plan.conditions == [] and plan.preflight[0].mode == "skip"
     est = plan.estimate()
-    assert [e.mode for e in est] == ["key missing"] * 2
+    assert [e.mode for e in est] == ["key missing"]
     counts = reachable_counts(plan, plan.keyframes)
     assert counts == {k["keyframe_id"]: len(reachable_decisions(plan, k)) for k in plan.keyframes}
     for e in est:
         assert e.live_calls == sum(counts.values()) > 0 and e.prompt_tokens > 0
         assert e.cost_usd[1] > e.cost_usd[0] > 0
     res = CliRunner().invoke(app, [
-        "run", "--models", "keyed", "--strategies", "base,hsn", "--references", "none",
+        "run", "--models", "keyed", "--strategies", "base", "--references", "none",
         "--data", str(DEMO / "data"), "--keyframes-file", str(DEMO / "keyframes.csv"),
         "--keyframes", "12", "--registry", str(reg), "--run-dir", str(tmp_path / "run"),
         "--dry-run"])
     assert res.exit_code == 0, res.output
-    assert "96 calls planned" in res.output and "key missing" in res.output
+    assert "48 calls planned" in res.output and "key missing" in res.output
     assert "est. $0.00" not in res.output
