@@ -85,7 +85,10 @@ class RichDisplay:
             f"dry run: {len(plan.keyframes):,} keyframes x {plan.cadence.n_decisions} "
             f"decisions, run directory {plan.run_dir}", plan.estimate(),
             ("calls", "done"), lambda e: (f"{e.calls:,}", f"{e.done:,}"),
-            f"{plan.planned_calls():,} calls planned", ("second", "first"))
+            f"{sum(e.calls for e in plan.estimate()):,} calls planned"
+            + (" (models marked 'key missing' as if live: set their keys to play them)"
+               if any(e.mode == "key missing" for e in plan.estimate()) else ""),
+            ("second", "first"))
 
     def closed_loop_estimates(self, plan: Any) -> None:
         """The dry run of closed-loop play (a :class:`~harness.closedloop.llm.ClosedLoopPlan`)
@@ -190,6 +193,12 @@ class RichDisplay:
                  for name, c in rows]
         fitted = fit_table(USAGE_COLUMNS, cells, self.err.width, USAGE_STEPS, title="usage",
                            title_justify="left")
+        if getattr(stats, "max_cost", None) is not None or getattr(stats, "spent_before", 0):
+            from harness.openloop.accounting import spent_of_budget
+
+            run = spent_of_budget(stats.run_spent(), stats.max_cost)
+            fitted.table.caption = f"this invocation's calls; {run} over every invocation"
+            fitted.table.caption_justify = "left"
         self.err.print(fitted.table)
         note = left_out_line(fitted.dropped, self.err.width, "summary.json has every count")
         if note:
@@ -230,7 +239,7 @@ class RichDisplay:
             for a, task in tasks.items():
                 c = st.per_agent.get(a)
                 info = "" if c is None else progress_info(c, budget=budget, room=room,
-                                                          rate=rate, spent=st.cost_usd)
+                                                          rate=rate, spent=st.run_spent())
                 progress.update(task, completed=st.keyframes_done.get(a, 0), info=info)
 
         ledger.on_progress = on_progress

@@ -47,6 +47,8 @@ class Estimate:
         completion_tokens: per call, ``(low, high)``.
         cost_usd: ``(low, high)`` USD of the live calls, ``None`` when the price is unknown.
         time_s: seconds the live calls take at the model's limits.
+        unmatched: cassette records of the model and template this run never asks (another
+            endpoint, parameters or prompts): not replayed.
     """
 
     agent: str
@@ -62,39 +64,134 @@ class Estimate:
     completion_tokens: tuple[int, int] = (1, DEFAULT_MAX_TOKENS)
     cost_usd: tuple[float, float] | None = (0.0, 0.0)
     time_s: float = 0.0
+    unmatched: int = 0
 
 
 def estimates(plan: Any) -> list[Estimate]:
     """The :class:`Estimate` of every condition of ``plan``
-    (:class:`~harness.openloop.plan.RunPlan`)."""
-    done = _done_keyframes(plan)
+    (:class:`~harness.openloop.plan.RunPlan`).
+
+    Keyframes the run directory holds count zero. For a live condition, a call counts as
+    replayed only if the cassette holds its exact request key: the keyframes still to do are
+    played offline against the cassette (:func:`harness.openloop.probe.probe_replay`, the
+    run's own replay code) when the cassette has any answer of the model and template, and
+    each keyframe's live calls are the decisions it can still reach
+    (:func:`~harness.openloop.probe.reachable_decisions`) from its first miss on. Records of
+    the model and template that the run never asks (another endpoint, other parameters, a
+    foreign cassette) are counted in :attr:`Estimate.unmatched` and named in the preflight
+    row's reason.
+    """
+    from harness.openloop.probe import probe_replay, reachable_counts
+
+    done, asked = _done_keyframes(plan)
     by_name = {s.name: s for s in plan.specs}
     prompts: dict[str, list] = {}  # strategy -> the sample's rendered prompts (every model's)
-    recorded = {m: recorded_usage(plan.cassettes, m) for m in {c.model for c in plan.conditions}}
+    conditions = [*plan.conditions, *_key_missing(plan)]
+    recorded = {m: recorded_usage(plan.cassettes, m) for m in {c.model for c in conditions}}
+    reach: dict[str, int] = {}  # keyframe id -> decisions it can reach
     out = []
-    for c in plan.conditions:
+    for c in conditions:
         spec = by_name[c.model]
         mine = plan.keyframes_of(c.agent)
         n = plan.cadence.n_decisions
         e = Estimate(c.agent, c.model, c.strategy, c.mode, calls=len(mine) * n)
         have = done.get(c.agent, set())
-        e.done = sum(n for k in mine if k["keyframe_id"] in have)
-        rec = recorded[c.model].get(plan.templates.template_hash(c.strategy))
+        todo = [k for k in mine if k["keyframe_id"] not in have]
+        e.done = (len(mine) - len(todo)) * n
+        th = plan.templates.template_hash(c.strategy)
+        rec = recorded[c.model].get(th)
         if c.strategy not in prompts and not (rec and rec["prompt_tokens"]):
             prompts[c.strategy] = _sample_prompts(plan, c.strategy)
-        out.append(complete_estimate(e, spec, rec, prompts.get(c.strategy, [])))
+        replayed = live = None
+        if c.mode == "live":
+            if rec:
+                probe = probe_replay(plan, c, todo)
+                replayed, live = probe.replayed, probe.live
+                e.unmatched = len(_keys_of(plan, c.model, th) - probe.asked - asked)
+            else:
+                if not reach:
+                    reach.update(reachable_counts(plan, plan.keyframes))
+                replayed, live = 0, sum(reach[k["keyframe_id"]] for k in todo)
+        out.append(complete_estimate(e, spec, rec, prompts.get(c.strategy, []),
+                                     replayed=replayed, live=live))
+        if getattr(c, "key_missing", False):
+            e.mode = KEY_MISSING
+    _flag_unmatched(plan, out)
     return out
 
 
+#: The mode column of a condition whose model has no key: estimated as if live.
+KEY_MISSING = "key missing"
+
+
+@dataclass(frozen=True)
+class _KeyMissing:
+    """A condition of a model skipped for its missing key, estimated as if live."""
+
+    model: str
+    strategy: str
+    mode: str = "live"
+    key_missing: bool = True
+
+    @property
+    def agent(self) -> str:
+        return f"{self.model}/{self.strategy}"
+
+
+def _key_missing(plan: Any) -> list[_KeyMissing]:
+    """The conditions of the models the preflight skips for a missing key: a dry run without
+    keys still shows what going live would take (calls, tokens, USD), never a silent $0."""
+    return [_KeyMissing(r.model, s) for r in plan.preflight
+            if r.mode == "skip" and r.credentials.startswith("missing")
+            for s in _strategies(plan)]
+
+
+def _strategies(plan: Any) -> list[str]:
+    """The plan's strategies (the plan keeps none when no model plays)."""
+    if plan.strategies:
+        return list(plan.strategies)
+    from harness.prompts import resolve_strategies
+
+    return list(resolve_strategies(plan.config.strategies, plan.templates))
+
+
+def _keys_of(plan: Any, model: str, template_hash: str) -> set[str]:
+    """The request keys of ``model``'s cassette recorded with ``template_hash``."""
+    return {k for k, r in plan.cassettes.cassette(model).index.items()
+            if (r.get("template_hash") or "") == template_hash}
+
+
+def _flag_unmatched(plan: Any, estimates_: list[Estimate]) -> None:
+    """Name, in the preflight row of each live model, the cassette records the run will not
+    replay (recorded through another endpoint, with other parameters or prompts: a foreign
+    or mismatched cassette)."""
+    per_model: dict[str, int] = {}
+    for e in estimates_:
+        if e.unmatched:
+            per_model[e.model] = per_model.get(e.model, 0) + e.unmatched
+    for r in plan.preflight:
+        n = per_model.get(r.model)
+        if n and "not replayed" not in r.reason:
+            note = (f"cassette: {n:,} record(s) match no request of this run (another "
+                    "endpoint, parameters or prompts): not replayed")
+            r.reason = f"{r.reason}; {note}" if r.reason else note
+
+
 def complete_estimate(e: Estimate, spec: Any, rec: dict[str, float] | None,
-                      prompts: list[list[dict[str, str]]]) -> Estimate:
+                      prompts: list[list[dict[str, str]]], *, replayed: int | None = None,
+                      live: int | None = None) -> Estimate:
     """Fill in what ``e`` (its calls and done set) will take: replayed and live calls, tokens,
     USD and time, from the recorded answers ``rec`` of its model and template
-    (:func:`recorded_usage`) or the rendered sample ``prompts``. Shared by the open loop and
-    the closed loop (:mod:`harness.closedloop.llm`)."""
+    (:func:`recorded_usage`) or the rendered sample ``prompts``. ``replayed`` and ``live``,
+    when given, are the calls counted by request key (:func:`estimates`); else at most the
+    recorded answers replay. Shared by the open loop and the closed loop
+    (:mod:`harness.closedloop.llm`)."""
     left = e.calls - e.done
-    e.replayed = min(left, rec["n"]) if rec else 0
-    e.live_calls = left - e.replayed if e.mode == "live" else 0
+    e.replayed = replayed if replayed is not None else (min(left, rec["n"]) if rec else 0)
+    if live is not None:
+        e.live_calls = live if e.mode == "live" else 0
+    else:
+        e.live_calls = left - e.replayed if e.mode == "live" else 0
     if rec and rec["prompt_tokens"]:
         e.prompt_tokens, e.prompt_source = rec["prompt_tokens"], "recorded"
     else:
@@ -108,21 +205,23 @@ def complete_estimate(e: Estimate, spec: Any, rec: dict[str, float] | None,
     return e
 
 
-def _done_keyframes(plan: Any) -> dict[str, set[str]]:
-    """agent -> keyframe ids the run directory already holds without failed decisions."""
+def _done_keyframes(plan: Any) -> tuple[dict[str, set[str]], set[str]]:
+    """``(agent -> keyframe ids the run directory already holds without failed decisions,
+    the request keys its decisions asked)`` (a decision's ``prompt_hash`` is its request
+    key)."""
     from harness.openloop.rundir import read_run
 
     if not (plan.run_dir / "results.jsonl").exists():
-        return {}
+        return {}, set()
     try:
         rec = read_run(plan.run_dir)
     except (OSError, ValueError):  # another run, or damaged: the run itself will say so
-        return {}
+        return {}, set()
     out: dict[str, set[str]] = {}
     for r in rec.results:
         if not r.failed_decisions:
             out.setdefault(r.agent, set()).add(r.keyframe_id)
-    return out
+    return out, {d.prompt_hash for d in rec.decisions if d.prompt_hash}
 
 
 def recorded_usage(cassettes: Any, model: str) -> dict[str, dict[str, float]]:

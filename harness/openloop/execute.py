@@ -61,12 +61,24 @@ def execute_plan(plan: RunPlan, display: Display | None = None) -> Played:
         from harness.paths import cache_dir
 
         cache = reference_cache(cache_dir() / "reference-results", reference_key(plan.identity))
+    from harness.openloop.accounting import spent_in_run
+
+    spent_before = spent_in_run(rd.path)  # the budget is the run's: under the lock
     ledger = Ledger(rd, plan.keyframes, references=plan.references,
                     conditions=plan.conditions, chunk_size=plan.chunk_size(),
                     max_failures=cfg.max_failures, reference_cache=cache,
                     shard=cfg.shard_spec(), identities={a: e["identity"]
-                                                         for a, e in plan.entries.items()})
+                                                         for a, e in plan.entries.items()},
+                    max_cost=cfg.max_cost, spent_before=spent_before)
     display.note(f"run directory: {rd.path}")
+    if cfg.max_cost is not None and plan.live:  # before the first live call (issue 31)
+        from harness.openloop.accounting import budget_check, budget_reach
+
+        short = None if budget_check(spent_before, cfg.max_cost) else budget_reach(
+            plan.estimate(), cfg.max_cost, spent_before,
+            per_keyframe=plan.cadence.n_decisions)  # (a spent budget: the stop says it)
+        if short:
+            display.warn(short)
     executor_name = None
     try:
         if plan.live and cfg.backend == "local":
@@ -79,11 +91,15 @@ def execute_plan(plan: RunPlan, display: Display | None = None) -> Played:
             executor = make_executor(cfg.backend, workers=cfg.effective_workers(),
                                      units=len(units), address=cfg.address,
                                      cassettes=plan.cassettes)
-            execute(executor, plan.player_spec(), ledger,
+            spec = plan.player_spec()
+            if spec.llm is not None:
+                spec.llm.spent_before = spent_before
+            execute(executor, spec, ledger,
                     chunks_in_flight=plan.chunks_in_flight(),
                     display=lambda: display.playing(plan, ledger))
             executor_name = executor.description
     finally:
+        ledger.settle()
         write_summary(rd.path / "summary.json", ledger.stats)
         rd.close()
         plan.cassettes.close()
