@@ -81,12 +81,14 @@ class PairingResult:
     def dataset(self, name: str | None = None, synthetic: bool = True,
                 config: GameConfig = DEFAULT_CONFIG) -> Dataset:
         """The games in the documented data format (``harness data verify`` re-simulates
-        them exactly)."""
+        them exactly: a target-speed player's targets are kept with its actions, since a frame
+        that lands on a target is no key press)."""
         ep, i = self.episode, self.initial
         return dataset_from_actions(i[:, 0], i[:, 1], i[:, 2], i[:, 3], ep.ped_actions,
                                     ep.veh_actions, game_id=self.game_id, meta=self.meta,
                                     name=name or f"closed loop: {self.ped} vs {self.veh}",
-                                    synthetic=synthetic, config=config)
+                                    synthetic=synthetic, config=config,
+                                    ped_targets=ep.ped_targets, veh_targets=ep.veh_targets)
 
     def summary(self) -> dict[str, float]:
         """Means over the games: scores, total, collision and timeout shares, duration (s)."""

@@ -13,6 +13,7 @@ import typer
 
 from harness.closedloop.llm import LLMOptions
 from harness.commands.common import choice, print_error
+from harness.exitcodes import FAILED as EXIT_FAILED
 from harness.exitcodes import USAGE as EXIT_USAGE
 from harness.locks import DirLock, locked_dir
 
@@ -87,6 +88,18 @@ def _fail(exc: BaseException) -> typer.Exit:
     return typer.Exit(EXIT_USAGE)
 
 
+def _discard_if_empty(d: Path) -> None:
+    """Remove a directory this command created when it holds nothing but its lock file and
+    empty directories (a failed or refused command leaves nothing behind)."""
+    from harness.locks import LOCK_NAME
+
+    if not d.is_dir() or any(p.is_file() and p.name != LOCK_NAME for p in d.rglob("*")):
+        return
+    for p in sorted(d.rglob("*"), key=lambda p: len(p.parts), reverse=True):
+        p.unlink() if p.is_file() else p.rmdir()
+    d.rmdir()
+
+
 def _slug(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("_") or "policy"
 
@@ -145,6 +158,8 @@ def match(
     for col in ("pedestrian", "vehicle", "games", "ped score", "veh score", "total",
                 "collisions", "timeouts", "ped first"):
         table.add_column(col)
+    created = out is not None and not out.exists()
+    playing = False
     try:
         a, b = canonical_names([ped, veh], opts)
         pairs = [(a, b)] + ([(b, a)] if swap else [])
@@ -154,7 +169,13 @@ def match(
         with closed_loop_policies([ped, veh], opts) as s:
             pols = s.policies
             pairs = [(pols[0], pols[1])] + ([(pols[1], pols[0])] if swap else [])
+            for pa, pb in pairs if out is not None else ():  # checked before any play
+                note = _match_dir_state(_assignment_dir(out, pa, pb),
+                                        _match_key(pa, pb, games, seed, conditions))
+                if note:
+                    display.err.print(note)
             try:
+                playing = True
                 with display.games(len(pairs) * games, s.stats) as update:
                     for k, (pa, pb) in enumerate(pairs):
                         _play_assignment(pa, pb, games, seed, conditions, out, s.predictor,
@@ -168,10 +189,24 @@ def match(
             display.usage(s.stats)
         _console().print(table)
     except (ValueError, KeyError, FileNotFoundError) as exc:
-        raise _fail(exc) from None
+        if not playing:
+            raise _fail(exc) from None
+        print_error(exc)  # the play failed: exit 1, as a failed condition of `harness run`
+        raise typer.Exit(EXIT_FAILED) from None
     finally:
         if hold is not None:
             hold.release()
+        if created:
+            _discard_if_empty(out)
+
+
+def _match_key(a, b, games: int, seed: int, conditions: str) -> dict:
+    return {"ped": a.name, "veh": b.name, "games": games, "seed": seed,
+            "conditions": conditions}
+
+
+def _assignment_dir(out: Path | None, a, b) -> Path | None:
+    return None if out is None else out / f"{_slug(a.name)}--{_slug(b.name)}"
 
 
 def _play_assignment(a, b, games: int, seed: int, conditions: str, out: Path | None,
@@ -181,12 +216,8 @@ def _play_assignment(a, b, games: int, seed: int, conditions: str, out: Path | N
     from harness.closedloop.matches import play_pairing
     from harness.data.io import write_dataset
 
-    key = {"ped": a.name, "veh": b.name, "games": games, "seed": seed,
-           "conditions": conditions}
-    sub = None if out is None else out / f"{_slug(a.name)}--{_slug(b.name)}"
-    note = None if sub is None else _match_dir_state(sub, key)  # before playing
-    if note:
-        err.print(note)
+    key = _match_key(a, b, games, seed, conditions)
+    sub = _assignment_dir(out, a, b)
     res = asyncio.run(play_pairing(a, b, games, seed=seed, conditions=conditions,
                                    predictor=predictor,
                                    on_step=lambda _s, running: update(int((~running).sum()))))

@@ -23,6 +23,8 @@ GAME_OPTIONAL: tuple[str, ...] = (
 #: Required and optional columns of frames.csv.
 FRAME_COLUMNS: tuple[str, ...] = ("game_id", "frame", "ped_action", "veh_action")
 FRAME_OPTIONAL: tuple[str, ...] = ("ped_x", "ped_v", "veh_y", "veh_v")
+#: Optional target-speed columns of frames.csv (closed-loop games of target-speed players).
+TARGET_COLUMNS: tuple[str, ...] = ("ped_target", "veh_target")
 
 
 @dataclass
@@ -37,6 +39,9 @@ class Dataset:
         offsets: (N + 1,) int64 frame-row offsets.
         ped_action, veh_action: (M,) int8 action codes (ACC 1, HOLD 0, DEC -1) per frame row.
         recorded: optional recorded states per frame row: keys ``ped_x, ped_v, veh_y, veh_v``.
+        targets: optional tracked target speeds per frame row, keys ``ped_target,
+            veh_target`` (NaN where the player pressed keys): a target-speed player (an LLM)
+            lands exactly on its target, which the action codes alone cannot replay.
         name: a label for reports (e.g. "synthetic-v1 (seed 0)").
         synthetic: whether the games come from the synthetic human-proxy population.
         info: the rest of ``dataset.json`` (description, generator, seed, ...).
@@ -52,6 +57,7 @@ class Dataset:
     veh_action: np.ndarray
     meta: dict[str, np.ndarray] = field(default_factory=dict)
     recorded: dict[str, np.ndarray] = field(default_factory=dict)
+    targets: dict[str, np.ndarray] = field(default_factory=dict)
     name: str = "dataset"
     synthetic: bool = False
     info: dict[str, Any] = field(default_factory=dict)
@@ -101,6 +107,21 @@ class Dataset:
         va[rows, cols] = self.veh_action
         return pa, va
 
+    def padded_targets(self) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """(N, T_max) ped and veh target speeds, NaN-padded (``None, None`` without targets)."""
+        if not self.targets:
+            return None, None
+        n, lens = len(self), self.n_frames
+        t_max = int(lens.max()) if n else 0
+        rows = np.repeat(np.arange(n), lens)
+        cols = self.frame_index()
+        out = []
+        for k in TARGET_COLUMNS:
+            a = np.full((n, t_max), np.nan)
+            a[rows, cols] = self.targets[k]
+            out.append(a)
+        return out[0], out[1]
+
     def simulate(self, config: GameConfig = DEFAULT_CONFIG):
         """Re-simulate every game from its initial state and actions (cached).
 
@@ -114,8 +135,9 @@ class Dataset:
             mask = np.arange(pa.shape[1])[None, :] >= (lens[:, None] - 1)
             pa = np.where(mask, 0, pa)
             va = np.where(mask, 0, va)
+            pt, vt = self.padded_targets()
             self._sim = simulate_actions(self.ped_x0, self.veh_y0, self.ped_v0, self.veh_v0,
-                                         pa, va, config)
+                                         pa, va, config, ped_targets=pt, veh_targets=vt)
         return self._sim
 
     def states(self, config: GameConfig = DEFAULT_CONFIG) -> np.ndarray:
@@ -139,6 +161,7 @@ class Dataset:
             ped_action=self.ped_action[rows], veh_action=self.veh_action[rows],
             meta={k: v[idx] for k, v in self.meta.items()},
             recorded={k: v[rows] for k, v in self.recorded.items()},
+            targets={k: v[rows] for k, v in self.targets.items()},
             name=self.name, synthetic=self.synthetic, info=dict(self.info),
         )
 
@@ -151,24 +174,34 @@ class Dataset:
         h.update(np.ascontiguousarray(self.offsets, dtype=np.int64).tobytes())
         h.update(np.ascontiguousarray(self.ped_action, dtype=np.int8).tobytes())
         h.update(np.ascontiguousarray(self.veh_action, dtype=np.int8).tobytes())
+        for k in sorted(self.targets):  # absent for key-press games: their hash is unchanged
+            h.update(np.ascontiguousarray(self.targets[k], dtype=np.float64).tobytes())
         return h.hexdigest()
 
 
 def dataset_from_actions(ped_x0, veh_y0, ped_v0, veh_v0, ped_actions, veh_actions, *,
                          game_id=None, meta: dict[str, np.ndarray] | None = None,
                          name: str = "dataset", synthetic: bool = False,
-                         config: GameConfig = DEFAULT_CONFIG) -> Dataset:
+                         config: GameConfig = DEFAULT_CONFIG, ped_targets=None,
+                         veh_targets=None) -> Dataset:
     """Build a :class:`Dataset` from initial states and (N, T) action arrays.
 
     Each game is simulated and cut at its terminal frame (frames 0..terminal are kept; the
-    action on the terminal frame is kept as given but never applied).
+    action on the terminal frame is kept as given but never applied). ``ped_targets`` /
+    ``veh_targets``: (N, T) tracked target speeds of target-speed players (NaN elsewhere),
+    kept as the data set's ``targets`` and honoured by the simulation.
 
     Raises:
         ValueError: if a game has not ended within the T frames given (naming it).
     """
     pa = np.asarray(ped_actions, dtype=np.int8)
     va = np.asarray(veh_actions, dtype=np.int8)
-    sim = simulate_actions(ped_x0, veh_y0, ped_v0, veh_v0, pa, va, config, record=False)
+    tg = None if ped_targets is None and veh_targets is None else [
+        np.full(pa.shape, np.nan) if t is None else np.asarray(t, float)
+        for t in (ped_targets, veh_targets)]
+    sim = simulate_actions(ped_x0, veh_y0, ped_v0, veh_v0, pa, va, config, record=False,
+                           ped_targets=None if tg is None else tg[0],
+                           veh_targets=None if tg is None else tg[1])
     n = pa.shape[0]
     ids = np.array([f"g{i:05d}" for i in range(n)] if game_id is None else
                    [str(g) for g in game_id], dtype=object)
@@ -181,6 +214,8 @@ def dataset_from_actions(ped_x0, veh_y0, ped_v0, veh_v0, ped_actions, veh_action
         extra = int(term.max()) + 1 - pa.shape[1]
         pa = np.pad(pa, ((0, 0), (0, extra)))
         va = np.pad(va, ((0, 0), (0, extra)))
+        if tg is not None:
+            tg = [np.pad(t, ((0, 0), (0, extra)), constant_values=np.nan) for t in tg]
     lens = term + 1
     mask = np.arange(pa.shape[1])[None, :] < lens[:, None]
     return Dataset(
@@ -192,6 +227,8 @@ def dataset_from_actions(ped_x0, veh_y0, ped_v0, veh_v0, ped_actions, veh_action
         offsets=np.concatenate([[0], np.cumsum(lens)]).astype(np.int64),
         ped_action=pa[mask], veh_action=va[mask],
         meta={k: np.asarray(v, dtype=object) for k, v in (meta or {}).items()},
+        targets={} if tg is None else dict(zip(TARGET_COLUMNS, (t[mask] for t in tg),
+                                               strict=True)),
         name=name, synthetic=synthetic,
     )
 

@@ -37,6 +37,8 @@ class FrameColumns:
         frame: (n,) int64 frame numbers.
         ped_action, veh_action: (n,) int8 action codes.
         recorded: optional recorded-state columns present in the file, (n,) float64 each.
+        targets: optional target-speed columns present in the file, (n,) float64 each, NaN
+            where the field is empty.
     """
 
     path: Path
@@ -46,6 +48,7 @@ class FrameColumns:
     ped_action: np.ndarray
     veh_action: np.ndarray
     recorded: dict[str, np.ndarray] = field(default_factory=dict)
+    targets: dict[str, np.ndarray] = field(default_factory=dict)
 
     def line(self, i: int) -> int:
         """1-based file line of data row ``i``."""
@@ -204,6 +207,21 @@ def _numbers(f: _Fields, j: int, col: str, columns: FrameColumns, *, integer: bo
     return out
 
 
+def _optional_numbers(f: _Fields, j: int, col: str, columns: FrameColumns) -> np.ndarray:
+    """Column ``j`` as floats, NaN where a field is empty (a target-speed column)."""
+    out, plain = _decimals(f, j, integer=False)
+    for i in np.flatnonzero(~plain).tolist():
+        text = f.text(i, j)
+        if text.strip() == "":
+            out[i] = np.nan
+            continue
+        try:
+            out[i] = parse_number(text)
+        except ValueError as exc:
+            columns.fail(i, col, str(exc))
+    return out
+
+
 def _actions(f: _Fields, j: int, col: str, columns: FrameColumns) -> np.ndarray:
     n = f.n
     code = np.full(n, 99, np.int8)
@@ -245,13 +263,15 @@ def _games(f: _Fields, j: int, index: dict[str, int], games_file: str, columns: 
 
 
 def read_frames(path: Path, required: tuple[str, ...], optional: tuple[str, ...],
-                index: dict[str, int], games_file: str) -> FrameColumns:
+                index: dict[str, int], games_file: str,
+                targets: tuple[str, ...] = ()) -> FrameColumns:
     """Read and type-check frames.csv.
 
     Args:
         path: the file.
         required: the required columns (``game_id``, ``frame``, the two actions).
         optional: the recorded-state columns read when present.
+        targets: the target-speed columns read when present (empty fields: NaN).
         index: game_id -> games.csv row.
         games_file: name of games.csv, for messages.
 
@@ -281,4 +301,8 @@ def read_frames(path: Path, required: tuple[str, ...], optional: tuple[str, ...]
     columns.ped_action = _actions(f, col["ped_action"], "ped_action", columns)
     columns.veh_action = _actions(f, col["veh_action"], "veh_action", columns)
     columns.recorded = {c: _numbers(f, col[c], c, columns, integer=False) for c in optional if c in col}
+    columns.targets = {c: _optional_numbers(f, col[c], c, columns) for c in targets if c in col}
+    if columns.targets and len(columns.targets) != len(targets):
+        raise DataFormatError(path, 1, None, f"target-speed columns come together: "
+                              f"{', '.join(targets)}")
     return columns

@@ -26,6 +26,7 @@ from harness.data.dataset import (
     FRAME_COLUMNS,
     FRAME_OPTIONAL,
     GAME_COLUMNS,
+    TARGET_COLUMNS,
     Dataset,
 )
 from harness.data.errors import DataFormatError, read_bytes
@@ -92,7 +93,8 @@ def load_dataset(path: str | Path, *, config: GameConfig = DEFAULT_CONFIG,
     init = {c: g.floats(c) for c in GAME_COLUMNS[1:]}
     meta = {c: g.text(c, required=False) for c in g.header if c not in GAME_COLUMNS}
     index = {gid: i for i, gid in enumerate(ids)}
-    f = read_frames(path / FRAMES_FILE, FRAME_COLUMNS, FRAME_OPTIONAL, index, GAMES_FILE)
+    f = read_frames(path / FRAMES_FILE, FRAME_COLUMNS, FRAME_OPTIONAL, index, GAMES_FILE,
+                    TARGET_COLUMNS)
     starts, ends = frame_blocks(f, g, ids)
     check_initial_states(g, init, config)
     check_recorded_states(f, config)
@@ -101,16 +103,18 @@ def load_dataset(path: str | Path, *, config: GameConfig = DEFAULT_CONFIG,
     # frame rows into games.csv order
     lens = ends - starts
     ped_action, veh_action, recorded = f.ped_action, f.veh_action, f.recorded
+    targets = f.targets
     if len(starts) > 1 and np.any(starts[1:] < starts[:-1]):
         order = np.concatenate([np.arange(a, b) for a, b in zip(starts.tolist(), ends.tolist(), strict=True)])
         ped_action, veh_action = ped_action[order], veh_action[order]
         recorded = {k: v[order] for k, v in recorded.items()}
+        targets = {k: v[order] for k, v in targets.items()}
     return Dataset(
         game_id=np.array(ids, dtype=object), ped_x0=init["ped_x0"], veh_y0=init["veh_y0"],
         ped_v0=init["ped_v0"], veh_v0=init["veh_v0"],
         offsets=np.concatenate([[0], np.cumsum(lens)]).astype(np.int64),
         ped_action=ped_action.astype(np.int8), veh_action=veh_action.astype(np.int8),
-        meta=meta, recorded=recorded,
+        meta=meta, recorded=recorded, targets=targets,
         name=str(info.get("name", path.resolve().name)),
         synthetic=bool(info.get("synthetic", False)),
         info={k: v for k, v in info.items() if k not in ("name", "synthetic")},
@@ -183,6 +187,10 @@ def write_dataset(ds: Dataset, path: str | Path, *, include_states: bool = True,
             cols.append(st[:, k].tolist())
             header.append(c)
             fmt += "," + STATE_FORMAT
+    for c in TARGET_COLUMNS if ds.targets else ():  # exact round trip; empty: keys pressed
+        cols.append(["" if np.isnan(v) else repr(v) for v in ds.targets[c].tolist()])
+        header.append(c)
+        fmt += ",%s"
     with (path / FRAMES_FILE).open("w", newline="", encoding="utf-8") as fh:
         fh.write(",".join(header) + "\n")
         if gid:

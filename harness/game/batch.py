@@ -103,6 +103,9 @@ class EpisodeResult:
         ped_actions, veh_actions: (B, steps + 1) chosen actions per step, the last one never
             applied (``record``; HOLD at the last step when the horizon stopped play).
         states: (B, steps + 1, 4) states per step (``record``).
+        ped_targets, veh_targets: (B, steps + 1) tracked target speeds per step, NaN where
+            the slot's player chose an action (``record`` with a target-speed player; else
+            ``None``): the actions alone cannot replay a frame that lands on a target.
         cum_entropy: cumulative entropy at the last step (bit·s), with an outcome model.
     """
 
@@ -119,3 +122,5 @@ class EpisodeResult:
     veh_actions: np.ndarray | None = None
     states: np.ndarray | None = None
     cum_entropy: np.ndarray | None = None
+    ped_targets: np.ndarray | None = None
+    veh_targets: np.ndarray | None = None

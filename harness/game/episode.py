@@ -143,7 +143,7 @@ class Episode:
         if keep_probs:
             self._keep = np.zeros((b, horizon + 1, 3))
             self._keep[:, 0] = loop.ring.probs[:, loop.ring.index(0)]
-        self._rec: tuple[list, list, list] = ([], [], [])
+        self._rec: tuple[list, list, list, list, list] = ([], [], [], [], [])
         self.step_no = 0
         self.finished = False
 
@@ -227,6 +227,9 @@ class Episode:
             self._rec[0].append(pa)
             self._rec[1].append(va)
             self._rec[2].append(state)
+            if pt is not None:
+                self._rec[3].append(pt)
+                self._rec[4].append(vt)
         game, loop = self.game, self._loop
         if game.done:
             self.finished = True
@@ -273,14 +276,19 @@ class Episode:
                            game.ped_change_frames.copy(), game.veh_change_frames.copy(), ps, vs,
                            probs)
         if self.record:
-            pa, va, st = (list(x) for x in self._rec)
+            pa, va, st, pt, vt = (list(x) for x in self._rec)
             if len(st) == step:  # stopped by the horizon: the last state had no decision
                 st.append(game.state())
                 pa.append(np.zeros(len(self.batch), np.int8))
                 va.append(np.zeros(len(self.batch), np.int8))
+                if self._any_target:
+                    pt.append(np.full(len(self.batch), np.nan))
+                    vt.append(np.full(len(self.batch), np.nan))
             ep.ped_actions = np.stack(pa, 1)
             ep.veh_actions = np.stack(va, 1)
             ep.states = np.stack(st, 1)
+            if self._any_target:
+                ep.ped_targets, ep.veh_targets = np.stack(pt, 1), np.stack(vt, 1)
         if loop.scored:
             ep.cum_entropy = loop.ring.cum[:, loop.ring.index(step)].copy()
         return ep

@@ -221,18 +221,27 @@ class BatchResult:
 
 
 def simulate_actions(ped_x0, veh_y0, ped_v0, veh_v0, ped_actions, veh_actions,
-                     config: GameConfig = DEFAULT_CONFIG, record: bool = True) -> BatchResult:
+                     config: GameConfig = DEFAULT_CONFIG, record: bool = True, *,
+                     ped_targets=None, veh_targets=None) -> BatchResult:
     """Replay action sequences for N games in lockstep.
 
     Args:
         ped_x0, veh_y0, ped_v0, veh_v0: (N,) initial states.
         ped_actions, veh_actions: (N, T) int action codes; frames after a game's end are ignored.
         record: keep the (N, T + 1, 4) states (else ``states`` holds only the final state).
+        ped_targets, veh_targets: optional (N, T) target speeds of a target-speed player (NaN
+            where none): where finite the frame is tracked as :meth:`BatchGame.step` does,
+            landing exactly on the target, so a closed-loop game of an LLM replays exactly.
     """
     pa = np.asarray(ped_actions)
     va = np.asarray(veh_actions)
     if pa.ndim != 2 or pa.shape != va.shape:
         raise ValueError("ped_actions and veh_actions must both have shape (N, T)")
+    pt = None if ped_targets is None else np.asarray(ped_targets, float)
+    vt = None if veh_targets is None else np.asarray(veh_targets, float)
+    for t, what in ((pt, "ped_targets"), (vt, "veh_targets")):
+        if t is not None and t.shape != pa.shape:
+            raise ValueError(f"{what} must have the actions' shape {pa.shape}")
     g = BatchGame(ped_x0, veh_y0, ped_v0, veh_v0, config, record=record)
     for f in range(pa.shape[1]):
         if g.done:
@@ -240,7 +249,8 @@ def simulate_actions(ped_x0, veh_y0, ped_v0, veh_v0, ped_actions, veh_actions,
             if record:
                 g._hist.append(g._hist[-1])
             continue
-        g.step(pa[:, f], va[:, f])
+        g.step(pa[:, f], va[:, f], None if pt is None else pt[:, f],
+               None if vt is None else vt[:, f])
     states = g.trajectory().transpose(1, 0, 2) if record else g.state()[:, None, :]
     ps, vs = g.scores()
     return BatchResult(states, g.outcome.copy(), g.terminal_frame.copy(),

@@ -9,6 +9,7 @@ import json
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -186,3 +187,41 @@ def test_library_tournament_plays_llm_policies_and_replays_them_from_cassettes(t
                  (tmp_path / "replay" / "decisions.jsonl").read_text().splitlines()]
     assert len(decisions) == calls and {d["source"] for d in decisions} == {"cassette"}
     assert rec.usages[0].calls == calls and rec.usages[0].live_calls == 0
+
+
+def test_match_out_with_an_llm_policy_writes_its_games(tmp_path):
+    # issue 30 item 4: `match robot-neutral llm:... --out DIR` against the fake server failed
+    # after its calls ("game 'g00000' has not ended within 112 frames", exit 2, empty
+    # directories): the written key presses could not replay a speed landed on a target
+    from harness.data.io import load_dataset
+
+    reg = tmp_path / "models.yaml"
+    with FakeServer() as srv:
+        reg.write_text(f"""models:
+  - name: fake-mini
+    litellm_model: openai/fake-mini
+    api_base: {srv.base_url}
+    api_key_env: null
+    params: {{temperature: 0.0, max_tokens: 64}}
+    concurrency: 8
+    timeout_s: 10
+    mock: true
+""")
+        base = ["match", "robot-neutral", "llm:fake-mini/hsn", "--games", "2", "--registry",
+                reg, "--cassettes", tmp_path / "cas", "--conditions", "paper"]
+        shown = _cli(*base)  # the played games, as the table reports them
+        out = tmp_path / "games"
+        r = _cli(*base, "--out", out, "--offline")  # the same games, replayed and written
+    assert shown.exit_code == 0 and r.exit_code == 0, r.output
+    row = next(ln for ln in shown.output.splitlines() if ln.startswith("│ robot-neutral"))
+    assert row in r.output  # the same games
+    ds = load_dataset(out / "robot-neutral--llm_fake-mini_hsn")
+    sim = ds.simulate()
+    cells = [c.strip() for c in row.strip("│ ").split("│")]
+    assert len(ds) == 2
+    assert float(cells[3]) == pytest.approx(sim.ped_score.mean(), abs=0.005)
+    assert float(cells[4]) == pytest.approx(sim.veh_score.mean(), abs=0.005)
+    # the fake server's constant model answers 1.0 m/s: played, the vehicle lands on it
+    # exactly, which no whole number of 0.05 s key presses from its initial speed reaches
+    assert np.any(ds.states()[:, 3] == 1.0)
+    assert set(ds.targets) == {"ped_target", "veh_target"}
