@@ -134,11 +134,33 @@ def read_games(path: Path) -> TournamentGames:
         raise TournamentError(f"{path}: bad number: {exc}") from exc
 
 
-def _open_dir(out: Path, config: TournamentConfig) -> None:
+def pairing_identities(config: TournamentConfig, policies: Sequence[Policy],
+                       game_config: GameConfig = DEFAULT_CONFIG
+                       ) -> tuple[dict[str, dict], dict[str, str]]:
+    """``(policy name -> policy identity, "ped|veh" -> pairing identity)`` of every pairing
+    (:mod:`harness.closedloop.identity`: policies, initial conditions, seeds, game, code)."""
+    from harness.closedloop.identity import pairing_identity, policy_identity
+
+    pols = {p.name: policy_identity(p) for p in policies}
+    pairs = {f"{a}|{b}": pairing_identity(pols[a], pols[b], games=config.games,
+                                          seed=config.seed, policy_seed=config.seed
+                                          + 1000 * (k + 1), conditions=config.conditions,
+                                          config=game_config)
+             for k, (a, b) in enumerate(config.pairings())}
+    return pols, pairs
+
+
+def _open_dir(out: Path, config: TournamentConfig, policies: dict[str, dict] | None = None,
+              pairings: dict[str, str] | None = None,
+              log: Callable[[str], None] | None = None) -> None:
+    """Create or reopen the directory; the games of pairings whose identity changed (a
+    policy's template, model, weights; the game or the code) are dropped, to be played again.
+    """
     out.mkdir(parents=True, exist_ok=True)
     man = out / MANIFEST_FILE
     want = {"kind": "tournament", "config": config.model_dump(mode="json"),
-            "identity": config.identity(), "code_version": __version__}
+            "identity": config.identity(), "code_version": __version__,
+            "policies": policies or {}, "pairings": pairings or {}}
     if man.exists():
         try:
             have = json.loads(man.read_text())
@@ -148,12 +170,57 @@ def _open_dir(out: Path, config: TournamentConfig) -> None:
             raise TournamentError(
                 f"{out} holds another tournament ({have.get('config')}); use another --out "
                 "or delete it")
-        return
+        if pairings is None:
+            return
+        _drop_changed(out, have, want, log)
+        want["created"] = have.get("created")
+    else:
+        want["created"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+        (out / GAMES_FILE).write_text(",".join(GAME_FIELDS) + "\n")
     tmp = man.with_suffix(".tmp")
-    tmp.write_text(json.dumps({**want, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")},
-                              indent=2) + "\n")
+    tmp.write_text(json.dumps(want, indent=2) + "\n")
     os.replace(tmp, man)
-    (out / GAMES_FILE).write_text(",".join(GAME_FIELDS) + "\n")
+
+
+def _drop_changed(out: Path, have: dict, want: dict, log: Callable[[str], None] | None
+                  ) -> None:
+    """Remove the games (and decisions) of the pairings whose identity is not the one
+    recorded; say which and why."""
+    from harness.closedloop.identity import describe_change
+
+    old = have.get("pairings") or {}
+    stale = {k for k, v in want["pairings"].items() if old.get(k) != v}
+    games = read_games(out / GAMES_FILE)
+    played = {f"{a}|{b}" for a, b in zip(games.ped.tolist(), games.veh.tolist(), strict=True)}
+    stale &= played
+    if not stale:
+        return
+    names = sorted({n for k in stale for n in k.split("|")})
+    why = "; ".join(f"{n}: {describe_change(have.get('policies', {}).get(n), want['policies'][n])}"
+                    for n in names if (have.get("policies") or {}).get(n)
+                    != want["policies"].get(n))
+    if log is not None:
+        log(f"{out}: {len(stale)} pairing(s) changed since they were played ("
+            f"{why or 'the game or the code'}): their games are played again")
+    path = out / GAMES_FILE
+    lines = path.read_text(encoding="utf-8").splitlines()
+    keep = [ln for ln in lines[1:] if "|".join(next(csv.reader([ln]))[:2]) not in stale]
+    path.write_text("\n".join([lines[0], *keep]) + "\n")
+    dec = out / DECISIONS_FILE
+    if dec.exists():
+        order = list(want["pairings"])  # pairing k's game ids start with p{k:03d}-
+        rows = [ln for ln in dec.read_text(encoding="utf-8").splitlines()
+                if ln.strip() and _decision_pairing(ln, order) not in stale]
+        dec.write_text("".join(r + "\n" for r in rows))
+
+
+def _decision_pairing(line: str, order: list[str]) -> str:
+    """``ped|veh`` of a decision record, from its game id (``p{k:03d}-g...``)."""
+    try:
+        k = int(str(json.loads(line).get("game_id", ""))[1:4])
+    except (ValueError, AttributeError):
+        return ""
+    return order[k] if 0 <= k < len(order) else ""
 
 
 def _append(path: Path, res: PairingResult) -> None:
@@ -243,7 +310,8 @@ async def run_tournament(config: TournamentConfig, policies: Sequence[Policy], o
         raise ValueError(f"backend {backend!r}: expected local or ray")
     if [p.name for p in policies] != list(config.policies):
         raise ValueError("policies must be given in the order of config.policies")
-    _open_dir(out, config)
+    pols, pairs = pairing_identities(config, policies, game_config)
+    _open_dir(out, config, pols, pairs, log)
     path = out / GAMES_FILE
     games = read_games(path)
     done = _done_pairings(games, config.games)

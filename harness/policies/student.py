@@ -392,7 +392,15 @@ class StudentPlayer:
 
 # --- registry ------------------------------------------------------------------------------
 
-_MODELS: dict[str, StudentModel] = {}
+_MODELS: dict[tuple, StudentModel] = {}
+
+
+def _stamp(p: Path) -> tuple[int, int]:
+    try:
+        st = p.stat()
+    except OSError:
+        return (0, 0)
+    return (st.st_mtime_ns, st.st_size)
 
 
 def _student(rest: str, ctx: PolicyContext) -> StudentPolicy:
@@ -403,7 +411,8 @@ def _student(rest: str, ctx: PolicyContext) -> StudentPolicy:
         d = student_dir(rest)
     except FileNotFoundError as exc:
         raise UnknownPolicy(str(exc)) from None
-    key = str(d.resolve())
+    # keyed by the files' state too: a student retrained in place is loaded again
+    key = (str(d.resolve()), *(_stamp(d / f) for f in (WEIGHTS_FILE, SCALER_FILE)))
     if key not in _MODELS:
         _MODELS[key] = load_student(d, ctx.config)
     name = rest.strip().lower().rstrip(".") if d.parent == SHIPPED_DIR else rest.strip()

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from harness.providers.attempts import LiveCaller
-from harness.providers.backend import Backend, LiteLLMBackend
+from harness.providers.backend import Backend
 from harness.providers.backend import api_key as _api_key
 from harness.providers.cache import ResponseCache, request_key
 from harness.providers.cassette import (
@@ -70,8 +70,9 @@ class ProviderClient:
             whose one writer is the coordinating process).
         router: serve models that list several ``deployments`` through litellm's Router
             (:mod:`harness.providers.routing`); ``False`` calls the first deployment only.
-        backend: what sends one attempt (default :class:`~harness.providers.backend.
-            LiteLLMBackend`); ``router`` configures the default one only.
+        backend: what sends one attempt (default :class:`~harness.providers.backends.
+            ModelBackends`: each model's backend by the name its entry gives, ``litellm`` by
+            default); ``router`` configures the default one only.
 
     Attributes:
         gate: ``gate(model)`` is called when an attempt holds its slot, right before it
@@ -104,7 +105,11 @@ class ProviderClient:
                                          else LocalCassettes(self.cassette_dir, fsync=fsync))
         self.limits: Limits = limits if limits is not None else LocalLimits()
         self.use_router = router
-        self.backend: Backend = backend if backend is not None else LiteLLMBackend(router=router)
+        if backend is None:  # each model's backend by the name its entry gives (litellm)
+            from harness.providers.backends import ModelBackends
+
+            backend = ModelBackends(router=router)
+        self.backend: Backend = backend
         self.live = LiveCaller(self.backend, self.limits, self.retry, self.retry_budget)
         self.gate: Any = None
         self.meter: Any = None

@@ -140,6 +140,8 @@ class ModelSpec(BaseModel):
             keys and condition identities do not depend on them (they serve one model).
         routing: the Router's strategy (:data:`ROUTING_STRATEGIES`).
         cooldown_s: how long a failing deployment is left out (s).
+        backend: the name of the backend that sends its requests (``litellm``, the default;
+            others are registered by name: :mod:`harness.providers.backends`).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
@@ -160,6 +162,8 @@ class ModelSpec(BaseModel):
     deployments: list[Deployment] = Field(default_factory=list, max_length=64)
     routing: str = "simple-shuffle"
     cooldown_s: float = Field(default=30.0, ge=0, le=3600)
+    backend: str = Field(default="litellm", min_length=1, max_length=100,
+                         pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
     @field_validator("litellm_model")
     @classmethod
@@ -283,6 +287,8 @@ class ModelSpec(BaseModel):
                                "params": d["params"]}
         if self.headers:
             out["headers"] = {k: header_fingerprint(h) for k, h in sorted(self.headers.items())}
+        if self.backend != "litellm":  # another backend answers otherwise (litellm: as before)
+            out["backend"] = self.backend
         return out
 
     def describe(self) -> dict[str, Any]:
@@ -313,6 +319,8 @@ class ModelSpec(BaseModel):
             "mock": self.mock,
             "description": self.description,
         }
+        if self.backend != "litellm":
+            out["backend"] = self.backend
         if self.deployments:
             out["routing"] = self.routing
             out["deployments"] = [
