@@ -7,16 +7,18 @@ stays cheap):
 * ``harness.run(config)`` — the open-loop evaluation (``harness run``);
 * ``harness.plan(config)`` — the same run planned, not played (``harness run --dry-run``);
 * ``harness.tournament(config)`` — the round robin of Methods 4.4 (``harness tournament``);
+* ``harness.match(ped, veh)`` — complete games between two policies (``harness match``);
 * ``harness.load_run(dir)`` — a run directory as pandas DataFrames (results, decisions).
 """
 
 from harness.version import __version__ as __version__  # defined once, imports nothing
 
-_API = ("run", "plan", "tournament", "load_run", "RunConfig", "TournamentConfig")
+_API = ("run", "plan", "tournament", "match", "load_run", "RunConfig", "TournamentConfig",
+        "LLMConfig")
 
 
 def __getattr__(name: str):
-    if name in ("run", "plan", "tournament", "load_run"):
+    if name in ("run", "plan", "tournament", "match", "load_run"):
         from harness import api
 
         return getattr(api, name)
@@ -24,6 +26,10 @@ def __getattr__(name: str):
         from harness.openloop.config import RunConfig
 
         return RunConfig
+    if name == "LLMConfig":
+        from harness.runs.llm import LLMConfig
+
+        return LLMConfig
     if name == "TournamentConfig":
         from harness.closedloop.tournament import TournamentConfig
 

@@ -12,7 +12,6 @@ Like ``cli.py`` this module only wires the stages together; it is imported lazil
 
 from __future__ import annotations
 
-import asyncio
 import os
 import shlex
 import sys
@@ -230,76 +229,13 @@ def load_run(run_dir: str | Path):
     return results, decisions
 
 
-def tournament(config, *, out: str | Path | None = None, console=None, backend: str = "local",
-               address: str | None = None, llm=None, display=None):
-    """Play (or resume) a round-robin tournament (Methods 4.4) and return its report.
-
-    Args:
-        config: a :class:`~harness.closedloop.tournament.TournamentConfig` (policy names are
-            resolved by the registry, ``llm:<model>/<strategy>`` included).
-        out: the output directory (default: derived from the configuration).
-        console: a rich console for the preflight, progress and usage (``None``: silent);
-            ``display`` (a :class:`~harness.openloop.display.Display`) instead, if given.
-        backend, address: ``ray`` plays every pairing as a Ray task (on the cluster at
-            ``address``; see :func:`~harness.closedloop.tournament.run_tournament`).
-        llm: how ``llm:`` policies reach their models: a
-            :class:`~harness.closedloop.llm.LLMOptions` or a dict of its fields (registry,
-            cassettes, offline, record_mode, max_cost, allow_unpriced, ...).
-
-    Returns:
-        ``(report, games)``: the :class:`~harness.report.closedloop.ClosedLoopReport` (also
-        written as report.{md,csv,json,html}) and every game.
-
-    Raises:
-        LLMSkipped: an ``llm:`` policy can neither call its model nor replay it (nothing is
-            played).
-        BudgetExceeded: ``llm.max_cost`` was reached: the pairings played are kept in the
-            directory's games.csv (the same call resumes); no report is written.
-    """
-    from harness.closedloop.llm import (
-        LLMOptions,
-        canonical_names,
-        closed_loop_policies,
-        preflight_play,
-    )
-    from harness.closedloop.matches import initial_conditions
-    from harness.closedloop.tournament import pairings_left, run_tournament
-    from harness.openloop.accounting import BudgetExceeded
-    from harness.openloop.display import SilentDisplay
-    from harness.paths import runs_dir
-    from harness.report.closedloop import build_report, synthetic_note, write_reports
-
-    opts = LLMOptions(**llm) if isinstance(llm, dict) else (llm or LLMOptions())
-    if display is None and console is not None:
-        from harness.commands.display import RichDisplay
-
-        display = RichDisplay(console)
-    display = display or SilentDisplay()
-    config = config.model_copy(update={"policies": tuple(canonical_names(config.policies,
-                                                                         opts))})
-    d = Path(out) if out is not None else runs_dir() / f"tournament-{config.identity()}"
-    left = pairings_left(config, d)
-    preflight_play(left, config.games, opts, what="tournament", display=display,
-                   initial=initial_conditions(config.conditions, config.games, config.seed))
-    with closed_loop_policies(config.policies, opts) as s:
-        try:
-            with display.games(len(config.pairings()) * config.games, s.stats) as update:
-                games = asyncio.run(run_tournament(
-                    config, s.policies, d, predictor=s.predictor, backend=backend,
-                    address=address, on_games=lambda done, _total: update(done)))
-        except BudgetExceeded as exc:
-            s.stats.budget_stop = str(exc)
-            raise
-        finally:
-            display.usage(s.stats)
-        pols = s.policies
-    names = config.policies
-    rep = build_report("Round-robin tournament (Methods 4.4)",
-                       "Closed-loop games between policies in simulation. "
-                       + synthetic_note(pols),
-                       {"games per ordered pairing": config.games, "seed": config.seed,
-                        "initial conditions": config.conditions, "directory": str(d)},
-                       names, games.ped, games.veh, games.ped_score, games.veh_score,
-                       games.outcome)
-    write_reports(rep, d)
-    return rep, games
+from harness.api_closedloop import (  # noqa: E402 - the closed loop's orchestrators
+    HumanAIOutcome as HumanAIOutcome,
+)
+from harness.api_closedloop import MatchOutcome as MatchOutcome  # noqa: E402
+from harness.api_closedloop import PlayFailed as PlayFailed  # noqa: E402
+from harness.api_closedloop import TournamentOutcome as TournamentOutcome  # noqa: E402
+from harness.api_closedloop import humanai as humanai  # noqa: E402
+from harness.api_closedloop import match as match  # noqa: E402
+from harness.api_closedloop import tournament as tournament  # noqa: E402
+from harness.api_closedloop import tournament_dir as tournament_dir  # noqa: E402

@@ -32,6 +32,7 @@ from harness.game import DEFAULT_CONFIG, GameConfig
 from harness.openloop.estimate import Estimate
 from harness.openloop.preflight import PreflightRow
 from harness.policies.reference import DECISION_INTERVAL
+from harness.runs.llm import LLM_FIELDS, LLMConfig
 
 LLM_PREFIX = "llm:"
 #: Initial conditions whose first 20 frames are rendered to count prompt tokens.
@@ -42,36 +43,23 @@ class LLMSkipped(ValueError):
     """An ``llm:`` policy can neither call its model nor replay it (no key, no cassette)."""
 
 
-@dataclass
-class LLMOptions:
-    """How ``llm:`` policies reach their models (ignored when none is named).
+class LLMOptions(LLMConfig):
+    """How ``llm:`` policies reach their models in closed-loop play: the one
+    :class:`~harness.runs.llm.LLMConfig` (registry, templates, cassettes, cache, record mode,
+    offline, concurrency, rpm/tpm, ``max_cost``, strict protocol, endpoint check, backend),
+    with what the closed loop's prompts need besides (ignored when no ``llm:`` policy plays).
 
     Attributes:
-        registry: model registry YAML (default: scenarios/models.yaml, ``HARNESS_MODELS``).
-        templates: an extra template directory.
-        cassettes: the cassette directory (default: the user's, the shipped ones read too).
-        record_mode: ``none | once | new_episodes | all``.
-        offline: cassettes only, no network call.
         outcome_model: the outcome model directory (the snapshot's cumulative entropy).
         paper_threshold: render the paper's entropy threshold 5.27.
-        max_cost: stop live calls once this many USD are spent (``BudgetExceeded``).
-        allow_unpriced: with ``max_cost``, play a live model whose price is unknown anyway.
     """
 
-    registry: Path | None = None
-    templates: Path | None = None
-    cassettes: Path | None = None
-    record_mode: str = "new_episodes"
-    offline: bool = False
     outcome_model: Path | None = None
     paper_threshold: bool = False
-    max_cost: float | None = None
-    allow_unpriced: bool = False
 
-    def cassette_dir(self) -> Path:
-        from harness.providers.cassette import default_cassette_dir
-
-        return Path(self.cassettes) if self.cassettes else default_cassette_dir()
+    def llm_config(self) -> LLMConfig:
+        """The :class:`~harness.runs.llm.LLMConfig` part."""
+        return LLMConfig(**{k: getattr(self, k) for k in LLM_FIELDS})
 
 
 def is_llm(name: str) -> bool:
@@ -164,9 +152,8 @@ def canonical_names(names: Sequence[str], opts: LLMOptions | None = None) -> lis
         if is_llm(n):
             if reg is None:
                 from harness.prompts import load_registry as load_templates
-                from harness.providers.registry import load_registry
 
-                reg, templates = load_registry(opts.registry), load_templates(opts.templates)
+                reg, templates = opts.load_registry(), load_templates(opts.templates)
             out.append(parse_llm(n, reg, templates)[0])
         else:
             out.append(resolve(n, PolicyContext()).name)
@@ -176,7 +163,7 @@ def canonical_names(names: Sequence[str], opts: LLMOptions | None = None) -> lis
 def plan_llm(seats: dict[str, int], games: int, opts: LLMOptions, *, what: str,
              initial: dict[str, np.ndarray] | None = None,
              pairings: dict[str, int] | None = None,
-             config: GameConfig = DEFAULT_CONFIG) -> ClosedLoopPlan:
+             config: GameConfig = DEFAULT_CONFIG, check: bool = False) -> ClosedLoopPlan:
     """The preflight and the estimates of closed-loop play; no provider is called.
 
     Args:
@@ -190,10 +177,13 @@ def plan_llm(seats: dict[str, int], games: int, opts: LLMOptions, *, what: str,
             a decision point waits for its answers, so the time is at least one latency per
             decision point of each.
         config: game constants (the time limit).
+        check: check each live model's endpoint and key (``opts.check_endpoints``; as
+            ``harness run`` does, :func:`harness.openloop.preflight.check_endpoints`).
 
     Raises:
         LLMSkipped: a model can neither be called nor replayed (one line: the policy, why, and
             how to enable it).
+        PreflightRefused: a live model's endpoint is unreachable or rejects its key.
         ValueError: ``max_cost`` cannot bound a live model whose price is unknown (unless
             ``allow_unpriced``); an unknown model or template.
     """
@@ -206,9 +196,8 @@ def plan_llm(seats: dict[str, int], games: int, opts: LLMOptions, *, what: str,
     )
     from harness.prompts import load_registry as load_templates
     from harness.providers.limits import LocalCassettes
-    from harness.providers.registry import load_registry
 
-    reg, templates = load_registry(opts.registry), load_templates(opts.templates)
+    reg, templates = opts.load_registry(), load_templates(opts.templates)
     dpg = decisions_per_game(config)
     plan = ClosedLoopPlan(what, games, dict(seats), dpg)
     parsed = {n: parse_llm(n, reg, templates)[1:] for n in seats}
@@ -245,6 +234,10 @@ def plan_llm(seats: dict[str, int], games: int, opts: LLMOptions, *, what: str,
             raise ValueError(f"{unpriced_message(opts.max_cost, unbounded)}; {UNPRICED_FIX}")
         if unbounded:
             plan.warnings.append(unpriced_message(opts.max_cost, unbounded))
+    if check and opts.check_endpoints and not opts.offline:
+        from harness.openloop.preflight import check_endpoints
+
+        check_endpoints(plan.preflight, [reg.get(m) for m in models])
     return plan
 
 
@@ -339,17 +332,13 @@ def closed_loop_policies(names: Sequence[str], opts: LLMOptions | None = None,
             from harness.openloop.accounting import LLMSetup
             from harness.openloop.session import make_predictor
             from harness.prompts import load_registry as load_templates
-            from harness.providers.cassette import normalize_mode
-            from harness.providers.client import ProviderClient
-            from harness.providers.registry import load_registry
 
             model = load_outcome_model(opts.outcome_model)
-            mode = "none" if opts.offline else normalize_mode(opts.record_mode)
-            client = ProviderClient(load_registry(opts.registry), cassette_dir=opts.cassette_dir(),
-                                    record_mode=mode, offline=opts.offline)
+            client = opts.client()
             ctx.llm = session.setup = LLMSetup.for_model(
                 load_templates(opts.templates), client, model, config=config,
-                paper_threshold=opts.paper_threshold, max_cost=opts.max_cost)
+                paper_threshold=opts.paper_threshold, max_cost=opts.max_cost,
+                strict_protocol=opts.strict_protocol)
             session.predictor = make_predictor(model)
         session.policies = [resolve(n, ctx) for n in names]
         for p in session.policies:
@@ -367,7 +356,8 @@ def closed_loop_policies(names: Sequence[str], opts: LLMOptions | None = None,
 
 def preflight_play(pairs: Sequence[tuple[str, str]], games: int, opts: LLMOptions | None, *,
                    what: str, initial: dict[str, np.ndarray] | None, display: Any = None,
-                   config: GameConfig = DEFAULT_CONFIG) -> ClosedLoopPlan | None:
+                   config: GameConfig = DEFAULT_CONFIG, check: bool = True
+                   ) -> ClosedLoopPlan | None:
     """The preflight of closed-loop play, shown on ``display``: ``None`` when no ``llm:``
     policy plays. ``pairs`` (canonical names, :func:`canonical_names`) are the batches played
     one after the other, ``games`` games each.
@@ -380,7 +370,7 @@ def preflight_play(pairs: Sequence[tuple[str, str]], games: int, opts: LLMOption
         return None
     batches = {n: sum(n in ab for ab in pairs) for n in seats}
     plan = plan_llm(seats, len(pairs) * games, opts or LLMOptions(), what=what,
-                    initial=initial, pairings=batches, config=config)
+                    initial=initial, pairings=batches, config=config, check=check)
     if display is not None:
         display.preflight(plan)
         for w in plan.warnings:

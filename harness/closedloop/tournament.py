@@ -310,8 +310,7 @@ async def run_tournament(config: TournamentConfig, policies: Sequence[Policy], o
         raise ValueError(f"backend {backend!r}: expected local or ray")
     if [p.name for p in policies] != list(config.policies):
         raise ValueError("policies must be given in the order of config.policies")
-    pols, pairs = pairing_identities(config, policies, game_config)
-    _open_dir(out, config, pols, pairs, log)
+    _open_dir(out, config, *pairing_identities(config, policies, game_config), log)
     path = out / GAMES_FILE
     games = read_games(path)
     done = _done_pairings(games, config.games)

@@ -11,6 +11,7 @@ from pathlib import Path
 import typer
 
 from harness import exitcodes
+from harness.commands import llmopts as llm
 
 
 def run(
@@ -33,16 +34,11 @@ def run(
     seed: int = typer.Option(0, "--seed", help="Seed of keyframe extraction and order."),
     data: Path | None = typer.Option(None, "--data", help="Data set directory (default: the "
                                      "synthetic population, generated once)."),
-    concurrency: int | None = typer.Option(None, "--concurrency", help="Requests in flight "
-                                           "per model (default: the registry's)."),
-    record_mode: str = typer.Option("new_episodes", "--record-mode", help="Cassette mode: "
-                                    "none | once | new_episodes | all."),
-    offline: bool = typer.Option(False, "--offline", help="Cassettes only: no network call."),
-    max_cost: float | None = typer.Option(None, "--max-cost", help="Stop live calls beyond "
-                                          "this many USD (results so far are kept)."),
-    allow_unpriced: bool = typer.Option(False, "--allow-unpriced", help="With --max-cost, "
-                                        "play live models whose price is unknown anyway (their "
-                                        "spend is not counted)."),
+    concurrency: int | None = llm.CONCURRENCY,
+    record_mode: str = llm.RECORD_MODE,
+    offline: bool = llm.OFFLINE,
+    max_cost: float | None = llm.MAX_COST,
+    allow_unpriced: bool = llm.ALLOW_UNPRICED,
     max_failures: float = typer.Option(0.02, "--max-failures", help="Share of a condition's "
                                        "decisions that may fail (provider errors) before it "
                                        "stops."),
@@ -50,24 +46,19 @@ def run(
                                         "derived from the configuration, so the same command "
                                         "resumes)."),
     strict: bool = typer.Option(False, "--strict", help="A skipped model is an error."),
-    strict_protocol: bool = typer.Option(False, "--strict-protocol", help="Read only bare "
-                                         "numbers (the paper's output protocol, Fig. S8)."),
+    strict_protocol: bool = llm.STRICT_PROTOCOL,
     references: str = typer.Option("all", "--references", help="Reference agents: 'all', "
                                    "'none' or names (human, hold, robot-aggressive, "
                                    "robot-neutral, robot-yielding)."),
-    templates: Path | None = typer.Option(None, "--templates", help="Extra template "
-                                          "directory (also HARNESS_TEMPLATES)."),
-    cassettes: Path | None = typer.Option(None, "--cassettes", help="Cassette directory "
-                                          "(default: the user's, with the shipped ones read too; "
-                                          "new recordings never go into the package)."),
-    registry: Path | None = typer.Option(None, "--registry", help="Model registry YAML "
-                                         "(default: scenarios/models.yaml; HARNESS_MODELS)."),
+    templates: Path | None = llm.TEMPLATES,
+    cassettes: Path | None = llm.CASSETTES,
+    registry: Path | None = llm.REGISTRY,
     outcome_model: Path | None = typer.Option(None, "--outcome-model", help="Outcome model "
                                               "directory (default: the shipped one)."),
     paper_threshold: bool = typer.Option(False, "--paper-threshold", help="Render the "
                                          "paper's entropy threshold 5.27 instead of the "
                                          "outcome model's recomputed one."),
-    no_cache: bool = typer.Option(False, "--no-cache", help="Do not use the response cache."),
+    no_cache: bool = llm.NO_CACHE,
     include_incomplete: bool = typer.Option(False, "--include-incomplete", help="Test "
                                             "conditions with missing keyframes too."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress display (errors are "
@@ -89,10 +80,8 @@ def run(
                                           "the agent's decisions (Methods 4.2: 10 = 0.5 s)."),
     horizon: int = typer.Option(40, "--horizon", help="Frames played and scored after each "
                                 "keyframe (Methods 4.2: 40 = 2 s)."),
-    no_check: bool = typer.Option(False, "--no-check", help="Do not check each live model's "
-                                  "endpoint and key before playing (by default: GET /models "
-                                  "with its credentials, or one 1-token call; an unreachable "
-                                  "endpoint or a rejected key refuses the run, exit 2)."),
+    no_check: bool = llm.NO_CHECK,
+    llm_backend: str | None = llm.LLM_BACKEND,
     dry_run: bool = typer.Option(False, "--dry-run", help="Plan only: per model x strategy "
                                  "the calls, what is done and what replays, tokens, USD and "
                                  "time; no provider call, nothing played."),
@@ -104,15 +93,17 @@ def run(
     values = {
         "models": models, "strategies": strategies, "keyframes": keyframes,
         "keyframes_file": keyframes_file, "seed": seed, "data": data,
-        "concurrency": concurrency, "record_mode": record_mode, "offline": offline,
-        "max_cost": max_cost, "allow_unpriced": allow_unpriced, "max_failures": max_failures, "run_dir": run_dir,
-        "strict": strict, "strict_protocol": strict_protocol, "references": references,
-        "templates": templates, "cassettes": cassettes, "registry": registry,
-        "outcome_model": outcome_model, "paper_threshold": paper_threshold,
-        "use_cache": not no_cache, "include_incomplete": include_incomplete, "quiet": quiet,
-        "workers": workers, "shard": shard, "backend": backend, "address": address,
-        "game": game, "decision_interval": decision_interval, "horizon": horizon,
-        "check_endpoints": not no_check,
+        "max_failures": max_failures, "run_dir": run_dir, "strict": strict,
+        "references": references, "outcome_model": outcome_model,
+        "paper_threshold": paper_threshold, "include_incomplete": include_incomplete,
+        "quiet": quiet, "workers": workers, "shard": shard, "backend": backend,
+        "address": address, "game": game, "decision_interval": decision_interval,
+        "horizon": horizon,
+        **llm.llm_values(registry=registry, templates=templates, cassettes=cassettes,
+                         record_mode=record_mode, offline=offline, no_cache=no_cache,
+                         concurrency=concurrency, max_cost=max_cost,
+                         allow_unpriced=allow_unpriced, strict_protocol=strict_protocol,
+                         no_check=no_check, llm_backend=llm_backend),
     }
     err = console(stderr=True)
     try:

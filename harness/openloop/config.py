@@ -105,6 +105,16 @@ class RunConfig(BaseModel):
             /models with its credentials, or one 1-token call) and refuse the run if one
             cannot be reached or is not authorised (``--no-check`` turns it off; it is not
             part of the run's identity).
+        rpm, tpm: requests / tokens per minute per model (default: the registry's).
+        llm_backend: the backend every model is sent through (default: each registry
+            entry's ``backend``, ``litellm``).
+
+    The fields that say how the models are reached (registry, templates, cassettes,
+    record_mode, offline, use_cache, concurrency, rpm, tpm, max_cost, allow_unpriced,
+    strict_protocol, check_endpoints, llm_backend) are the run's
+    :class:`~harness.runs.llm.LLMConfig` (:attr:`llm`), the one every experiment embeds; a
+    configuration may give them as ``llm: {...}`` (an ``LLMConfig`` or a mapping of its
+    fields) or flat, as here.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -141,6 +151,39 @@ class RunConfig(BaseModel):
     decision_interval: int = Field(10, ge=1, le=1200)
     horizon: int = Field(40, ge=1, le=1200)
     check_endpoints: bool = True
+    rpm: int | None = Field(None, ge=1, le=10_000_000)
+    tpm: int | None = Field(None, ge=1, le=10_000_000_000)
+    llm_backend: str | None = Field(None, min_length=1, max_length=100)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _embedded_llm(cls, values: Any) -> Any:
+        """``llm=LLMConfig(...)`` (or a mapping): its fields onto the flat ones (a flat field
+        given as well must agree)."""
+        if not isinstance(values, dict) or "llm" not in values:
+            return values
+        from harness.runs.llm import LLMConfig
+
+        llm = values["llm"]
+        if isinstance(llm, dict):
+            llm = LLMConfig(**llm)
+        if not isinstance(llm, LLMConfig):
+            raise ValueError("llm: expected an LLMConfig or a mapping of its fields")
+        out = {k: v for k, v in values.items() if k != "llm"}
+        for k in llm.model_fields_set:
+            flat = _LLM_FLAT.get(k, k)
+            v = getattr(llm, k)
+            if flat in out and out[flat] != v:
+                raise ValueError(f"llm.{k} and {flat} disagree ({v!r}, {out[flat]!r})")
+            out[flat] = v
+        return out
+
+    @property
+    def llm(self):
+        """The run's :class:`~harness.runs.llm.LLMConfig` (a view of the flat fields)."""
+        from harness.runs.llm import LLMConfig
+
+        return LLMConfig(**{k: getattr(self, _LLM_FLAT.get(k, k)) for k in LLMConfig.model_fields})
 
     @field_validator("shard")
     @classmethod
@@ -209,6 +252,10 @@ class RunConfig(BaseModel):
         if self.keyframes is None and self.keyframes_file is None:
             return DEFAULT_KEYFRAMES
         return self.keyframes
+
+
+#: LLMConfig field -> RunConfig's flat name (where they differ: ``backend`` is the executor's).
+_LLM_FLAT: dict[str, str] = {"backend": "llm_backend"}
 
 
 def _explain(exc: ValidationError, where: str) -> str:

@@ -105,7 +105,7 @@ class RunPlan:
             cfg = self.config
             llm = LLMSpec(self.registry, self.templates, self.cassette_dir,
                           cfg.effective_record_mode(), cfg.offline, cfg.use_cache, cfg.max_cost,
-                          cfg.strict_protocol, cfg.templates)
+                          cfg.strict_protocol, cfg.templates, config=cfg.llm)
         return PlayerSpec(self.data, self.outcome_model, list(self.references), llm)
 
     def close(self) -> None:
@@ -214,8 +214,11 @@ def plan(cfg: RunConfig, display: Display | None = None, *, command: str | None 
         store.close()
         raise
     registry = sel["registry"]
-    if cfg.concurrency is not None:
-        registry = registry.with_overrides(concurrency=cfg.concurrency)
+    try:  # the run's concurrency, rate limits, backend: the one place they are applied
+        registry = cfg.llm.apply(registry)
+    except (ValueError, KeyError) as exc:
+        store.close()
+        raise ConfigError(str(exc).strip("'\"")) from None
     p = RunPlan(cfg, game, data.cadence, dataset, data_path, model, data, kfs,
                 sel["references"], registry, sel["templates"], sel["strategies"], sel["specs"],
                 rows, conditions, skipped, ident, entries, manifest, run_dir, cassette_dir,

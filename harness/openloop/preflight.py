@@ -97,6 +97,8 @@ def preflight_row(spec, template_hashes, planned: int, prompt_tokens: int, *,
     names = spec.env_names()
     if spec.deployments:
         cred_ok, cred = _deployments_ready(spec, endpoint_up)
+    elif not names and spec.backend != "litellm":  # another backend: no HTTP endpoint here
+        cred_ok, cred = True, f"not needed (backend {spec.backend})"
     elif not names:
         cred_ok, cred = endpoint_up(spec.api_base), "not needed"
         if not cred_ok:
@@ -180,7 +182,8 @@ def check_endpoints(rows: list[PreflightRow], specs) -> None:
     from harness.providers.live_check import check_models, refusal, summarize
 
     live = {r.model for r in rows if r.mode == "live"}
-    checks = check_models([s for s in specs if s.name in live])
+    # the endpoint check speaks HTTP through litellm; another backend is its own
+    checks = check_models([s for s in specs if s.name in live and s.backend == "litellm"])
     refused = {}
     for r in rows:
         if r.model in checks:

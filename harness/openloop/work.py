@@ -98,6 +98,7 @@ class LLMSpec:
     max_cost: float | None
     strict_protocol: bool
     templates_dir: Path | None = None  # the run's extra template directory
+    config: Any = None  # the run's LLMConfig (harness.runs.llm): it builds the client
 
     def __getstate__(self) -> dict[str, Any]:
         return {**self.__dict__, "templates": None}
@@ -114,13 +115,16 @@ class LLMSpec:
         """A :class:`~harness.providers.client.ProviderClient` for these options (``kw``:
         the executor's limits and cassettes). The registry is rebuilt here, so that a spawned
         process registers its secrets too."""
-        from harness.providers.client import ProviderClient
         from harness.providers.registry import registry_from_dict
+        from harness.runs.llm import LLMConfig
 
         reg = registry_from_dict({"models": [m.model_dump() for m in self.registry.models]},
                                  source=self.registry.source or "registry")
-        return ProviderClient(reg, cassette_dir=self.cassette_dir, record_mode=self.record_mode,
-                              offline=self.offline, use_cache=self.use_cache, **kw)
+        cfg = self.config if self.config is not None else LLMConfig(
+            offline=self.offline, use_cache=self.use_cache, strict_protocol=self.strict_protocol,
+            record_mode="none" if self.offline else self.record_mode)
+        # the cassette directory the plan resolved (the config's default is the same one)
+        return cfg.model_copy(update={"cassettes": self.cassette_dir}).client(reg, **kw)
 
 
 @dataclass

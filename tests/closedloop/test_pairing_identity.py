@@ -89,3 +89,52 @@ def test_resume_replays_only_the_pairings_of_a_changed_template_or_student(tmp_p
     assert third[(llm, "hold")] == second[(llm, "hold")]  # the LLM's pairings with hold kept
     assert third[("hold", llm)] == second[("hold", llm)]
     assert sum(len(v) for v in third.values()) == 12
+
+
+def test_cli_and_python_resume_each_others_tournament(tmp_path, monkeypatch):
+    # the same experiment, the same default directory: a tournament started by the command
+    # is resumed (nothing played again) by harness.tournament(), and the other way round
+    import harness
+    from harness.api import tournament_dir
+    from harness.cli import app
+    from harness.closedloop.tournament import TournamentConfig
+
+    monkeypatch.setenv("HARNESS_RUNS_DIR", str(tmp_path / "runs"))
+    args = ["tournament", "hold", "robot-neutral", "--games", "3", "--quiet"]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.output
+    cfg = TournamentConfig(policies=("hold", "robot-neutral"), games=3)
+    d = tournament_dir(cfg)
+    assert d.parent == tmp_path / "runs" and (d / "games.csv").is_file()
+    games = (d / "games.csv").read_text()
+    logs: list[str] = []
+    res = harness.tournament(cfg, log=logs.append)
+    assert res.out == d and any("complete" in m for m in logs)
+    assert (d / "games.csv").read_text() == games and len(res.games) == 12
+    cfg2 = TournamentConfig(policies=("hold", "robot-yielding"), games=2)
+    harness.tournament(cfg2)
+    r = CliRunner().invoke(app, ["tournament", "hold", "robot-yielding", "--games", "2"])
+    assert r.exit_code == 0, r.output
+    assert f"{tournament_dir(cfg2)}: complete" in r.output.replace("\n", "")
+
+
+def test_match_out_refuses_games_of_a_retrained_student_naming_it(tmp_path):
+    from harness.cli import app
+
+    student = tmp_path / "student"
+    shutil.copytree(REPO / "harness" / "resources" / "students" / "h1-2", student)
+    out = tmp_path / "m"
+    args = ["match", f"student:{student}", "hold", "--games", "2", "--out", str(out)]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.output
+    frames = next(p for p in out.iterdir() if p.is_dir()) / "frames.csv"
+    before = frames.read_text()
+    w = np.load(student / "weights.npz")
+    state = {k: w[k].copy() for k in w.files}
+    state[sorted(state)[0]].flat[0] += 0.5
+    np.savez(student / "weights.npz", **state)
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 2, r.output
+    line = r.output.strip().splitlines()[-1]
+    assert line.startswith("error: ") and f"student:{student}: weights" in line
+    assert frames.read_text() == before  # nothing overwritten

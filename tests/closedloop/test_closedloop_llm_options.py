@@ -1,0 +1,86 @@
+"""Every closed-loop command has ``harness run``'s LLM options (issue 30): the endpoint check
+(``--no-check``), ``--no-cache``, ``--strict-protocol``, ``--concurrency``, against the fake
+server on loopback."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from harness import exitcodes
+from harness.testing.fake_server import FakeServer, Reply
+
+KEY_ENV = "HARNESS_TEST_CLOSEDLOOP_KEY"
+
+
+def _registry(path: Path, base_url: str, key_env: str | None = None) -> Path:
+    path.write_text(f"""models:
+  - name: fake-a
+    litellm_model: openai/fake-a
+    api_base: {base_url}
+    api_key_env: {key_env or "null"}
+    params: {{temperature: 0.0, max_tokens: 64}}
+    prices: {{input: 1.0, output: 2.0}}
+    concurrency: 8
+    timeout_s: 10
+    mock: true
+""")
+    return path
+
+
+def _cli(*args):
+    from harness.cli import app
+
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
+def test_a_rejected_key_refuses_every_closed_loop_command_before_any_game(tmp_path,
+                                                                          monkeypatch):
+    monkeypatch.setenv(KEY_ENV, "sk-wrong-key-123456")
+    with FakeServer(require_key="sk-right-key-123456") as srv:
+        reg = _registry(tmp_path / "models.yaml", srv.base_url, KEY_ENV)
+        common = ["--registry", reg, "--cassettes", tmp_path / "cas"]
+        for args in (["match", "llm:fake-a/base", "hold", "--games", "1"],
+                     ["tournament", "llm:fake-a/base", "hold", "--games", "1", "--out",
+                      tmp_path / "t"],
+                     ["humanai", "llm:fake-a/base", "--out", tmp_path / "h"]):
+            r = _cli(*args, *common)
+            assert r.exit_code == exitcodes.USAGE, r.output
+            assert "key rejected" in r.output and "sk-wrong" not in r.output
+        chats = srv.stats.by_model.get("fake-a", 0)
+        assert chats == 0  # the check lists /models only: no game, no paid call
+        assert not (tmp_path / "t").exists() and not (tmp_path / "h").exists()
+        # --no-check: no endpoint check; the game's calls fail on the key instead
+        r = _cli("match", "llm:fake-a/base", "hold", "--games", "1", "--no-check", *common)
+        assert "key rejected" not in r.output
+
+
+def _decisions(out: Path) -> list[dict]:
+    return [json.loads(x) for x in (out / "decisions.jsonl").read_text().splitlines()]
+
+
+def test_no_cache_strict_protocol_and_concurrency_reach_the_closed_loop(tmp_path):
+    with FakeServer(policy=lambda _m: Reply("I will go at 1.5 m/s.")) as srv:
+        reg = _registry(tmp_path / "models.yaml", srv.base_url)
+        base = ["tournament", "llm:fake-a/base", "hold", "--games", "2", "--no-self-play",
+                "--conditions", "paper", "--registry", reg, "--quiet",
+                "--concurrency", "1"]
+        r = _cli(*base, "--out", tmp_path / "a", "--cassettes", tmp_path / "c1")
+        assert r.exit_code == 0, r.output
+        calls = srv.stats.requests
+        assert calls > 0 and srv.stats.max_in_flight == 1  # --concurrency 1 held
+        loose = _decisions(tmp_path / "a")
+        assert loose and all(d["target_speed"] == 1.5 for d in loose)
+        # the same prompts again: the response cache answers them ...
+        r = _cli(*base, "--out", tmp_path / "b", "--cassettes", tmp_path / "c2")
+        assert r.exit_code == 0, r.output
+        assert srv.stats.requests == calls
+        # ... unless --no-cache; --strict-protocol reads only bare numbers
+        r = _cli(*base, "--out", tmp_path / "c", "--cassettes", tmp_path / "c3", "--no-cache",
+                 "--strict-protocol")
+        assert r.exit_code == 0, r.output
+        assert srv.stats.requests > calls
+    strict = _decisions(tmp_path / "c")
+    assert strict and all(d["target_speed"] is None and d["violation"] for d in strict)
