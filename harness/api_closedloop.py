@@ -6,9 +6,29 @@ commands parse options and hand in a display (docs/closedloop.md).
 from __future__ import annotations
 
 import asyncio
+import contextlib
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+
+@contextlib.contextmanager
+def _writing(d: Path | None, what: str) -> Iterator[None]:
+    """One writer of ``d`` for the block (:class:`~harness.locks.DirLock`); a directory the
+    block created and left empty (a refusal, a failed play) is removed."""
+    from harness.closedloop.matchdir import discard_if_empty
+    from harness.locks import DirLock
+
+    created = d is not None and not d.exists()
+    hold = None if d is None else DirLock(d, what)
+    try:
+        yield
+    finally:
+        if hold is not None:
+            hold.release()
+        if created:
+            discard_if_empty(d)
 
 
 @dataclass
@@ -91,7 +111,6 @@ def tournament(config, *, out: str | Path | None = None, backend: str = "local",
     )
     from harness.closedloop.matches import initial_conditions
     from harness.closedloop.tournament import pairings_left, run_tournament
-    from harness.locks import DirLock
     from harness.openloop.accounting import BudgetExceeded
     from harness.openloop.display import SilentDisplay
 
@@ -109,7 +128,7 @@ def tournament(config, *, out: str | Path | None = None, backend: str = "local",
         display.closed_loop_estimates(plan or ClosedLoopPlan(
             "tournament", len(left) * config.games, {}, decisions_per_game()))
         return TournamentOutcome(d, plan=plan, config=config)
-    with DirLock(d, "tournament directory"), closed_loop_policies(config.policies, opts) as s:
+    with _writing(d, "tournament directory"), closed_loop_policies(config.policies, opts) as s:
         log(f"tournament directory: {d}")
         try:
             with display.games(len(config.pairings()) * config.games, s.stats) as update:
@@ -189,9 +208,7 @@ def match(ped: str, veh: str, *, games: int = 100, seed: int = 0, conditions: st
         decisions_per_game,
         preflight_play,
     )
-    from harness.closedloop.matchdir import discard_if_empty
     from harness.closedloop.matches import initial_conditions
-    from harness.locks import DirLock
     from harness.openloop.display import SilentDisplay
 
     opts = LLMOptions(**llm) if isinstance(llm, dict) else (llm or LLMOptions())
@@ -207,17 +224,9 @@ def match(ped: str, veh: str, *, games: int = 100, seed: int = 0, conditions: st
                                                              decisions_per_game()))
         return res
     d = None if out is None else Path(out)
-    created = d is not None and not d.exists()
-    hold = None if d is None else DirLock(d, "match directory")  # one writer
-    try:
-        with closed_loop_policies([ped, veh], opts) as s:
-            res.stats = s.stats
-            _play_match(s, swap, games, seed, conditions, d, display, log, res)
-    finally:
-        if hold is not None:
-            hold.release()
-        if created:
-            discard_if_empty(d)
+    with _writing(d, "match directory"), closed_loop_policies([ped, veh], opts) as s:
+        res.stats = s.stats
+        _play_match(s, swap, games, seed, conditions, d, display, log, res)
     return res
 
 
@@ -293,10 +302,9 @@ def humanai(policies, *, seed: int = 0, data: str | Path | None = None,
         decisions_per_game,
         preflight_play,
     )
-    from harness.closedloop.matchdir import discard_if_empty, humanai_dir_state
+    from harness.closedloop.matchdir import humanai_dir_state
     from harness.closedloop.matches import initial_conditions
     from harness.data.io import load_dataset
-    from harness.locks import DirLock
     from harness.openloop.accounting import BudgetExceeded
     from harness.openloop.display import SilentDisplay
     from harness.openloop.session import default_data_path, ensure_default_data
@@ -313,9 +321,7 @@ def humanai(policies, *, seed: int = 0, data: str | Path | None = None,
             "humanai", per_policy * len(names), {}, decisions_per_game()))
         return HumanAIOutcome(plan=plan)
     d = None if out is None else Path(out)
-    created = d is not None and not d.exists()
-    hold = None if d is None else DirLock(d, "humanai directory")  # one writer
-    try:
+    with _writing(d, "humanai directory"):
         if data is None:
             if not (default_data_path() / "frames.csv").exists():
                 log("generating the default synthetic population (seed 0) ...")
@@ -337,11 +343,6 @@ def humanai(policies, *, seed: int = 0, data: str | Path | None = None,
                 display.usage(s.stats)
         rep, paths, d = _humanai_report(pols, res, ds, seed, d)
         return HumanAIOutcome(rep, paths, d, s.stats, plan)
-    finally:
-        if hold is not None:
-            hold.release()
-        if created:
-            discard_if_empty(d)
 
 
 def _humanai_report(pols, res, ds, seed: int, d: Path | None):

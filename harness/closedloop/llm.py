@@ -188,12 +188,7 @@ def plan_llm(seats: dict[str, int], games: int, opts: LLMOptions, *, what: str,
             ``allow_unpriced``); an unknown model or template.
     """
     from harness.openloop.estimate import complete_estimate, recorded_usage
-    from harness.openloop.preflight import (
-        UNPRICED_FIX,
-        preflight_row,
-        unpriced_live,
-        unpriced_message,
-    )
+    from harness.openloop.preflight import preflight_row, price_check
     from harness.prompts import load_registry as load_templates
     from harness.providers.limits import LocalCassettes
 
@@ -228,12 +223,8 @@ def plan_llm(seats: dict[str, int], games: int, opts: LLMOptions, *, what: str,
             plan.estimates.append(e)
     finally:
         store.close()
-    if opts.max_cost is not None:
-        unbounded = unpriced_live([reg.get(m) for m in models], plan.preflight)
-        if unbounded and not opts.allow_unpriced:
-            raise ValueError(f"{unpriced_message(opts.max_cost, unbounded)}; {UNPRICED_FIX}")
-        if unbounded:
-            plan.warnings.append(unpriced_message(opts.max_cost, unbounded))
+    plan.warnings += price_check(opts.max_cost, opts.allow_unpriced,
+                                 [reg.get(m) for m in models], plan.preflight)
     if check and opts.check_endpoints and not opts.offline:
         from harness.openloop.preflight import check_endpoints
 

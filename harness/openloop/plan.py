@@ -385,17 +385,13 @@ def _manifest(cfg, command, dataset, model, kfs, ident, entries, skipped, data_p
 
 
 def _warnings(p: RunPlan) -> list[str]:
-    out = []
-    if p.config.max_cost is not None:  # docs/openloop.md "Preflight"
-        from harness.openloop.preflight import UNPRICED_FIX, unpriced_live, unpriced_message
+    from harness.openloop.preflight import price_check
 
-        unbounded = unpriced_live(p.specs, p.preflight)
-        why = unpriced_message(p.config.max_cost, unbounded)
-        if unbounded and not p.config.allow_unpriced:
-            p.close()
-            raise ConfigError(f"{why}; {UNPRICED_FIX}")
-        if unbounded:
-            out.append(why)
+    try:  # docs/openloop.md "Preflight"
+        out = price_check(p.config.max_cost, p.config.allow_unpriced, p.specs, p.preflight)
+    except ConfigError:
+        p.close()
+        raise
     if p.dataset.synthetic:
         out.append(f"data: synthetic human-proxy population ({p.dataset.name}); figures are "
                    "not the paper's human data.")

@@ -145,6 +145,29 @@ def unpriced_message(max_cost: float, names: list[str]) -> str:
 
 
 #: What the refusal of an unpriced live model under ``--max-cost`` adds to the message.
+def price_check(max_cost: float | None, allow_unpriced: bool, specs,
+                rows: list[PreflightRow]) -> list[str]:
+    """The one "price unknown" rule of every experiment (docs/openloop.md "Preflight"): with
+    ``max_cost``, a live model whose price is unknown is refused unless ``allow_unpriced``
+    (then the warning is returned). Open loop (:mod:`harness.openloop.plan`) and closed loop
+    (:mod:`harness.closedloop.llm`) both call it.
+
+    Raises:
+        ConfigError: ``max_cost`` cannot bound a live model (the message says the fix).
+    """
+    if max_cost is None:
+        return []
+    unbounded = unpriced_live(specs, rows)
+    if not unbounded:
+        return []
+    why = unpriced_message(max_cost, unbounded)
+    if not allow_unpriced:
+        from harness.openloop.config import ConfigError
+
+        raise ConfigError(f"{why}; {UNPRICED_FIX}")
+    return [why]
+
+
 UNPRICED_FIX = ("add `prices` to the registry entry, or pass --allow-unpriced to play it "
                 "unbounded")
 
