@@ -155,6 +155,8 @@ class RichDisplay:
             TimeElapsedColumn,
         )
 
+        if budget is None:  # the run's --max-cost, carried by its counters
+            budget = getattr(stats, "max_cost", None)
         width = self.err.width
         bar_w = 24 if width >= 160 else 10
         room = width - 6 - bar_w - 2 * len(f"{total}") - 1 - 7 - 4
@@ -169,7 +171,7 @@ class RichDisplay:
             if stats is not None:
                 usd = "$?" if stats.cost_unknown else f"${stats.cost_usd:.4f}"
                 if budget is not None:
-                    usd += f"/${budget:,.2f}"
+                    usd += f" · {_budget_item(stats.run_spent(), budget)}"
                 info = _fit_items([usd, f"calls {stats.calls:,}", "tokens "
                                    f"{stats.prompt_tokens + stats.completion_tokens:,}"], room)
             progress.update(task, completed=done, info=info)

@@ -105,7 +105,7 @@ class RunPlan:
             cfg = self.config
             llm = LLMSpec(self.registry, self.templates, self.cassette_dir,
                           cfg.effective_record_mode(), cfg.offline, cfg.use_cache, cfg.max_cost,
-                          cfg.strict_protocol, cfg.templates)
+                          cfg.strict_protocol, cfg.templates, config=cfg.llm)
         return PlayerSpec(self.data, self.outcome_model, list(self.references), llm)
 
     def close(self) -> None:
@@ -214,8 +214,11 @@ def plan(cfg: RunConfig, display: Display | None = None, *, command: str | None 
         store.close()
         raise
     registry = sel["registry"]
-    if cfg.concurrency is not None:
-        registry = registry.with_overrides(concurrency=cfg.concurrency)
+    try:  # the run's concurrency, rate limits, backend: the one place they are applied
+        registry = cfg.llm.apply(registry)
+    except (ValueError, KeyError) as exc:
+        store.close()
+        raise ConfigError(str(exc).strip("'\"")) from None
     p = RunPlan(cfg, game, data.cadence, dataset, data_path, model, data, kfs,
                 sel["references"], registry, sel["templates"], sel["strategies"], sel["specs"],
                 rows, conditions, skipped, ident, entries, manifest, run_dir, cassette_dir,
@@ -389,17 +392,13 @@ def _manifest(cfg, command, dataset, model, kfs, ident, entries, skipped, data_p
 
 
 def _warnings(p: RunPlan) -> list[str]:
-    out = []
-    if p.config.max_cost is not None:  # docs/openloop.md "Preflight"
-        from harness.openloop.preflight import UNPRICED_FIX, unpriced_live, unpriced_message
+    from harness.openloop.preflight import price_check
 
-        unbounded = unpriced_live(p.specs, p.preflight)
-        why = unpriced_message(p.config.max_cost, unbounded)
-        if unbounded and not p.config.allow_unpriced:
-            p.close()
-            raise ConfigError(f"{why}; {UNPRICED_FIX}")
-        if unbounded:
-            out.append(why)
+    try:  # docs/openloop.md "Preflight"
+        out = price_check(p.config.max_cost, p.config.allow_unpriced, p.specs, p.preflight)
+    except ConfigError:
+        p.close()
+        raise
     if p.dataset.synthetic:
         out.append(f"data: synthetic human-proxy population ({p.dataset.name}); figures are "
                    "not the paper's human data.")

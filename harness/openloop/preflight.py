@@ -97,6 +97,8 @@ def preflight_row(spec, template_hashes, planned: int, prompt_tokens: int, *,
     names = spec.env_names()
     if spec.deployments:
         cred_ok, cred = _deployments_ready(spec, endpoint_up)
+    elif not names and spec.backend != "litellm":  # another backend: no HTTP endpoint here
+        cred_ok, cred = True, f"not needed (backend {spec.backend})"
     elif not names:
         cred_ok, cred = endpoint_up(spec.api_base), "not needed"
         if not cred_ok:
@@ -143,6 +145,29 @@ def unpriced_message(max_cost: float, names: list[str]) -> str:
 
 
 #: What the refusal of an unpriced live model under ``--max-cost`` adds to the message.
+def price_check(max_cost: float | None, allow_unpriced: bool, specs,
+                rows: list[PreflightRow]) -> list[str]:
+    """The one "price unknown" rule of every experiment (docs/openloop.md "Preflight"): with
+    ``max_cost``, a live model whose price is unknown is refused unless ``allow_unpriced``
+    (then the warning is returned). Open loop (:mod:`harness.openloop.plan`) and closed loop
+    (:mod:`harness.closedloop.llm`) both call it.
+
+    Raises:
+        ConfigError: ``max_cost`` cannot bound a live model (the message says the fix).
+    """
+    if max_cost is None:
+        return []
+    unbounded = unpriced_live(specs, rows)
+    if not unbounded:
+        return []
+    why = unpriced_message(max_cost, unbounded)
+    if not allow_unpriced:
+        from harness.openloop.config import ConfigError
+
+        raise ConfigError(f"{why}; {UNPRICED_FIX}")
+    return [why]
+
+
 UNPRICED_FIX = ("add `prices` to the registry entry, or pass --allow-unpriced to play it "
                 "unbounded")
 
@@ -180,7 +205,8 @@ def check_endpoints(rows: list[PreflightRow], specs) -> None:
     from harness.providers.live_check import check_models, refusal, summarize
 
     live = {r.model for r in rows if r.mode == "live"}
-    checks = check_models([s for s in specs if s.name in live])
+    # the endpoint check speaks HTTP through litellm; another backend is its own
+    checks = check_models([s for s in specs if s.name in live and s.backend == "litellm"])
     refused = {}
     for r in rows:
         if r.model in checks:
