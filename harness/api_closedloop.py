@@ -128,13 +128,15 @@ def tournament(config, *, out: str | Path | None = None, backend: str = "local",
         display.closed_loop_estimates(plan or ClosedLoopPlan(
             "tournament", len(left) * config.games, {}, decisions_per_game()))
         return TournamentOutcome(d, plan=plan, config=config)
-    with _writing(d, "tournament directory"), closed_loop_policies(config.policies, opts) as s:
+    with _writing(d, "tournament directory"), closed_loop_policies(config.policies, opts,
+                                                                   run_dir=d) as s:
         log(f"tournament directory: {d}")
         try:
             with display.games(len(config.pairings()) * config.games, s.stats) as update:
                 games = asyncio.run(run_tournament(
                     config, s.policies, d, predictor=s.predictor, backend=backend,
-                    address=address, log=log, on_games=lambda done, _total: update(done)))
+                    address=address, log=log,
+                    on_games=lambda done, _total: (update(done), s.flush_spend())))
         except BudgetExceeded as exc:
             if s.stats is not None:
                 s.stats.budget_stop = str(exc)
@@ -224,7 +226,8 @@ def match(ped: str, veh: str, *, games: int = 100, seed: int = 0, conditions: st
                                                              decisions_per_game()))
         return res
     d = None if out is None else Path(out)
-    with _writing(d, "match directory"), closed_loop_policies([ped, veh], opts) as s:
+    with _writing(d, "match directory"), closed_loop_policies([ped, veh], opts,
+                                                              run_dir=d) as s:
         res.stats = s.stats
         _play_match(s, swap, games, seed, conditions, d, display, log, res)
     return res
@@ -250,8 +253,9 @@ def _play_match(s, swap: bool, games: int, seed: int, conditions: str, d: Path |
             for k, ((pa, pb), key) in enumerate(zip(pairs, keys, strict=True)):
                 r = asyncio.run(play_pairing(
                     pa, pb, games, seed=seed, conditions=conditions, predictor=s.predictor,
-                    on_step=lambda _s, running, k=k: update(k * games
-                                                            + int((~running).sum()))))
+                    on_step=lambda _s, running, k=k: (update(k * games
+                                                             + int((~running).sum())),
+                                                      s.flush_spend())))
                 res.results.append(r)
                 if d is not None:
                     sub = write_dataset(r.dataset(), assignment_dir(d, pa.name, pb.name), info={
@@ -327,15 +331,16 @@ def humanai(policies, *, seed: int = 0, data: str | Path | None = None,
                 log("generating the default synthetic population (seed 0) ...")
             data = ensure_default_data()
         ds = load_dataset(data)
-        with closed_loop_policies(names, opts) as s:
+        with closed_loop_policies(names, opts, run_dir=d) as s:
             pols = s.policies
             note = None if d is None else humanai_dir_state(d, [p.name for p in pols], seed)
             if note:
                 log(note)
             try:
                 with display.games(humanai_games(len(pols)), s.stats) as update:
-                    res = asyncio.run(run_humanai(pols, seed=seed, predictor=s.predictor,
-                                                  on_games=lambda done, _n: update(done)))
+                    res = asyncio.run(run_humanai(
+                        pols, seed=seed, predictor=s.predictor,
+                        on_games=lambda done, _n: (update(done), s.flush_spend())))
             except BudgetExceeded as exc:
                 s.stats.budget_stop = str(exc)
                 raise

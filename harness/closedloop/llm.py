@@ -322,18 +322,32 @@ class LLMSession:
     policies: list
     predictor: Any = None
     setup: Any = None
+    record: Any = None  # SpendRecord of the output directory (the budget is the run's)
 
     @property
     def stats(self):
         """The run's counters (``None`` without ``llm:`` policies)."""
         return None if self.setup is None else self.setup.stats
 
+    def flush_spend(self) -> None:
+        """Record the live spend so far in the output directory's events.jsonl (with an
+        output directory and ``llm:`` policies; else nothing)."""
+        if self.record is not None:
+            self.record.flush()
+
 
 @contextlib.contextmanager
 def closed_loop_policies(names: Sequence[str], opts: LLMOptions | None = None,
-                         config: GameConfig = DEFAULT_CONFIG) -> Iterator[LLMSession]:
+                         config: GameConfig = DEFAULT_CONFIG, run_dir: Path | None = None
+                         ) -> Iterator[LLMSession]:
     """Resolve policy names; set up the provider client, accounting and outcome model only
     when an ``llm:`` policy is named (closed when the block ends).
+
+    With ``run_dir`` (the experiment's output directory) the budget is the directory's, as
+    a run directory's (docs/openloop.md "Budget"): what it spent in earlier invocations
+    (:func:`~harness.openloop.accounting.spent_in_run`) counts against ``opts.max_cost``,
+    and this invocation's live spend is appended to its events.jsonl as it is counted
+    (:meth:`LLMSession.flush_spend`) and when the block ends.
 
     Raises:
         ValueError: a policy that replays a recording (closed-loop games have none), an
@@ -359,6 +373,13 @@ def closed_loop_policies(names: Sequence[str], opts: LLMOptions | None = None,
                 paper_threshold=opts.paper_threshold, max_cost=opts.max_cost,
                 strict_protocol=opts.strict_protocol)
             session.predictor = make_predictor(model)
+            if run_dir is not None:
+                from harness.openloop.accounting import SpendRecord, spent_in_run
+
+                spent = spent_in_run(run_dir)
+                session.setup.spent_before = session.setup.stats.spent_before = spent
+                session.record = SpendRecord(run_dir, session.setup.stats)
+            session.setup.stats.max_cost = opts.max_cost
         session.policies = [resolve(n, ctx) for n in names]
         for p in session.policies:
             if getattr(p, "reproduces_recording", False):
@@ -368,6 +389,7 @@ def closed_loop_policies(names: Sequence[str], opts: LLMOptions | None = None,
             session.setup.stats.start_play()
         yield session
     finally:
+        session.flush_spend()
         if client is not None:
             client.close()
 

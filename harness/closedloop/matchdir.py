@@ -89,7 +89,7 @@ def humanai_dir_state(d: Path, names: list[str], seed: int) -> str | None:
     Raises:
         ValueError: ``d`` holds another evaluation's report or another command's output.
     """
-    known = {LOCK_NAME, "report.md", "report.csv", "report.json", "report.html"}
+    known = {LOCK_NAME, "events.jsonl", "report.md", "report.csv", "report.json", "report.html"}
     present = {p.name for p in d.iterdir()} if d.is_dir() else set()
     if present - known:
         raise ValueError(f"{d} holds another command's output "

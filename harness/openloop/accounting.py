@@ -131,6 +131,35 @@ def _committed_live_cost(path: Path) -> float:
     return total
 
 
+class SpendRecord:
+    """The ``spend`` events of a directory written outside a ledger (closed-loop play:
+    ``match --out``, ``tournament``, ``humanai --out``): :meth:`flush` appends what ``stats``
+    (a :class:`~harness.openloop.counters.RunStats`) spent live since the last flush to
+    ``run_dir/events.jsonl``, flushed and fsync'd, so :func:`spent_in_run` reads it back in
+    the next invocation, after a budget stop, Ctrl-C or kill -9 (what a kill cuts short is
+    at most the calls since the last flush)."""
+
+    def __init__(self, run_dir: str | Path, stats: RunStats) -> None:
+        self.path = Path(run_dir) / "events.jsonl"
+        self.stats = stats
+        self._recorded = (stats.cost_usd, stats.live_calls)
+
+    def flush(self) -> None:
+        """Append the spend counted since the last flush (nothing when there is none)."""
+        from harness.openloop.jsonl import JsonlWriter
+
+        usd, calls = self._recorded
+        d_usd, d_calls = self.stats.cost_usd - usd, self.stats.live_calls - calls
+        if d_usd <= 0 and d_calls <= 0:
+            return
+        w = JsonlWriter(self.path)
+        try:
+            w.write_many([spend_event(d_usd, d_calls)])
+        finally:
+            w.close()
+        self._recorded = (self.stats.cost_usd, self.stats.live_calls)
+
+
 def budget_check(spent: float, max_cost: float | None) -> str | None:
     """``None`` while ``spent`` (USD, the run's total: :func:`spent_in_run` plus this
     invocation's) is under ``max_cost`` (``None``: no budget); else the one line that says the

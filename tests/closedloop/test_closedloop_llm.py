@@ -225,3 +225,35 @@ def test_match_out_with_an_llm_policy_writes_its_games(tmp_path):
     # exactly, which no whole number of 0.05 s key presses from its initial speed reaches
     assert np.any(ds.states()[:, 3] == 1.0)
     assert set(ds.targets) == {"ped_target", "veh_target"}
+
+
+def test_the_budget_is_the_tournament_directory_s_over_every_invocation(tmp_path):
+    """issue 31: ``--max-cost`` caps the directory's total. The second invocation with the
+    same budget makes no live call and stops again (exit 3); its spend is the first's, read
+    back from events.jsonl; a larger budget continues from there."""
+    from harness.openloop.accounting import spent_in_run
+
+    out = tmp_path / "t"
+    with FakeServer() as srv:
+        reg = _registry(tmp_path / "models.yaml", srv.base_url)
+        args = ["tournament", "hold", LLM, "--games", "2", "--no-self-play", "--conditions",
+                "paper", "--registry", reg, "--cassettes", tmp_path / "cas", "--out", out,
+                "--no-cache"]
+        r = _cli(*args, "--max-cost", "0.001")
+        assert r.exit_code == exitcodes.BUDGET, r.output
+        first = srv.stats.requests
+        spent = spent_in_run(out)
+        assert first > 0 and spent >= 0.001
+        events = [json.loads(ln) for ln in (out / "events.jsonl").read_text().splitlines()]
+        assert sum(e["live_calls"] for e in events if e["event"] == "spend") > 0
+        r = _cli(*args, "--max-cost", "0.001")
+        assert r.exit_code == exitcodes.BUDGET, r.output
+        assert "stopped:" in r.output and "spent in this run" in r.output
+        # no request reached the server; the cassette may replay what the first one recorded
+        assert srv.stats.requests == first
+        assert spent_in_run(out) == pytest.approx(spent)
+        r = _cli(*args, "--max-cost", "5")  # a larger budget continues and completes
+        assert r.exit_code == 0, r.output
+        assert srv.stats.requests > first
+    assert spent_in_run(out) > spent
+    assert json.loads((out / "report.json").read_text())["ranking"]
