@@ -9,21 +9,19 @@ other games is refused in one line naming what changed (never a silent mix).
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 from typing import Any
 
 from harness.locks import LOCK_NAME
 
 
-def slug(name: str) -> str:
-    """A policy name as a directory name."""
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("_") or "policy"
-
-
 def assignment_dir(out: Path, ped: str, veh: str) -> Path:
-    """The directory of one role assignment under ``out``."""
-    return out / f"{slug(ped)}--{slug(veh)}"
+    """The directory of one role assignment under ``out``: the policies' names, readable and
+    reversible (:func:`harness.policies.registry.path_name`: ``student:hum`` ->
+    ``student~hum``)."""
+    from harness.policies.registry import path_name
+
+    return out / f"{path_name(ped)}--{path_name(veh)}"
 
 
 def match_key(ped: Any, veh: Any, games: int, seed: int, conditions: str) -> dict[str, Any]:

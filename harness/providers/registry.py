@@ -72,7 +72,27 @@ ROUTING_STRATEGIES: tuple[str, ...] = ("simple-shuffle", "least-busy", "usage-ba
                                        "latency-based-routing")
 
 
-class Deployment(BaseModel):
+class _Endpoint(BaseModel):
+    """The checks of an endpoint's fields, shared by :class:`Deployment` and
+    :class:`ModelSpec`: a ``provider/model`` id, a URL, header names."""
+
+    @field_validator("litellm_model", check_fields=False)
+    @classmethod
+    def _has_provider(cls, v: str | None) -> str | None:
+        return v if v is None else provider_model(v)
+
+    @field_validator("api_base", check_fields=False)
+    @classmethod
+    def _url(cls, v: str | None) -> str | None:
+        return check_url(v)
+
+    @field_validator("headers", check_fields=False)
+    @classmethod
+    def _header_names(cls, v: dict[str, Any] | None) -> dict[str, Any] | None:
+        return v if v is None else check_header_names(v)
+
+
+class Deployment(_Endpoint):
     """One place that serves a model (a vLLM server, or the same model at another provider).
 
     Unset fields take the model's own value (``litellm_model``, ``api_base``,
@@ -103,23 +123,8 @@ class Deployment(BaseModel):
     tpm: int | None = Field(default=None, ge=1, le=10_000_000_000)
     max_parallel: int | None = Field(default=None, ge=1, le=4096)
 
-    @field_validator("litellm_model")
-    @classmethod
-    def _has_provider(cls, v: str | None) -> str | None:
-        return v if v is None else provider_model(v)
 
-    @field_validator("api_base")
-    @classmethod
-    def _url(cls, v: str | None) -> str | None:
-        return check_url(v)
-
-    @field_validator("headers")
-    @classmethod
-    def _header_names(cls, v: dict[str, Any] | None) -> dict[str, Any] | None:
-        return v if v is None else check_header_names(v)
-
-
-class ModelSpec(BaseModel):
+class ModelSpec(_Endpoint):
     """One model of the registry.
 
     Attributes:
@@ -165,21 +170,6 @@ class ModelSpec(BaseModel):
     cooldown_s: float = Field(default=30.0, ge=0, le=3600)
     backend: str = Field(default="litellm", min_length=1, max_length=100,
                          pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
-
-    @field_validator("litellm_model")
-    @classmethod
-    def _has_provider(cls, v: str) -> str:
-        return provider_model(v)
-
-    @field_validator("api_base")
-    @classmethod
-    def _url(cls, v: str | None) -> str | None:
-        return check_url(v)
-
-    @field_validator("headers")
-    @classmethod
-    def _header_names(cls, v: dict[str, Any]) -> dict[str, Any]:
-        return check_header_names(v)
 
     @field_validator("routing")
     @classmethod

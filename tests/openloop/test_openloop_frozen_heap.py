@@ -30,6 +30,7 @@ def test_a_heap_frozen_by_the_caller_is_left_alone():
         before = gc.get_freeze_count()
         with frozen_heap():
             pass
-        assert gc.get_freeze_count() == before  # not unfrozen by the run
+        # not unfrozen by the run (">=": another thread of the test process may freeze more)
+        assert before > 0 and gc.get_freeze_count() >= before
     finally:
         gc.unfreeze()

@@ -102,7 +102,7 @@ def test_a_minimal_backend_plays_harness_match_end_to_end(tmp_path):
              "--registry", reg, "--cassettes", tmp_path / "cas", "--out", out, "--no-cache")
     assert r.exit_code == 0, r.output
     assert re.search(r"fixed/base\s*│\s*\d+", r.output)  # the usage table counts its calls
-    ds = load_dataset(out / "llm_fixed_base--hold")
+    ds = load_dataset(out / "llm~fixed+base--hold")
     assert len(ds) == 2
     # the pedestrian tracked the backend's answer: it reaches 1.2 m/s exactly
     assert (ds.states()[:, 1] == SPEED).any()
