@@ -1,6 +1,8 @@
 """Every closed-loop command has ``harness run``'s LLM options (issue 30): the endpoint check
-(``--no-check``), ``--no-cache``, ``--strict-protocol``, ``--concurrency``, against the fake
-server on loopback."""
+(``--no-check``), ``--no-cache``, ``--strict-protocol``, ``--concurrency`` and the dry run,
+against the fake server on loopback. ``humanai`` plays 432 games per LLM policy (about 100 s
+against the fake server at one request in flight), too slow for the suite three times over: it
+is tested for the endpoint check, the dry run and ``--concurrency`` (the plan's time) only."""
 
 from __future__ import annotations
 
@@ -84,3 +86,69 @@ def test_no_cache_strict_protocol_and_concurrency_reach_the_closed_loop(tmp_path
         assert srv.stats.requests > calls
     strict = _decisions(tmp_path / "c")
     assert strict and all(d["target_speed"] is None and d["violation"] for d in strict)
+
+
+def _targets(games_dir: Path) -> set[str]:
+    """The pedestrian's target speeds of a ``match --out`` data set (frames.csv)."""
+    import csv
+
+    with (games_dir / "frames.csv").open() as f:
+        return {r["ped_target"] for r in csv.DictReader(f)}
+
+
+def test_no_cache_strict_protocol_concurrency_and_dry_run_reach_match(tmp_path):
+    with FakeServer(policy=lambda _m: Reply("I will go at 1.5 m/s.")) as srv:
+        reg = _registry(tmp_path / "models.yaml", srv.base_url)
+        base = ["match", "llm:fake-a/base", "hold", "--games", "1", "--registry", reg,
+                "--concurrency", "1"]
+        r = _cli(*base, "--dry-run", "--out", tmp_path / "dry", "--cassettes", tmp_path / "c0")
+        assert r.exit_code == 0, r.output
+        assert srv.stats.requests == 0 and not (tmp_path / "dry").exists()
+        assert not (tmp_path / "c0").exists()  # the dry run writes nothing
+        # one seat, at most 120 decisions (0.5 s to the 60 s limit)
+        assert "1 games planned, at most 120 LLM calls" in r.output
+        r = _cli(*base, "--out", tmp_path / "a", "--cassettes", tmp_path / "c1")
+        assert r.exit_code == 0, r.output
+        calls = srv.stats.requests
+        assert calls > 0 and srv.stats.max_in_flight == 1  # --concurrency 1 held
+        assert _targets(tmp_path / "a" / "llm_fake-a_base--hold") == {"1.5"}
+        # the same prompts again: the response cache answers them ...
+        r = _cli(*base, "--out", tmp_path / "b", "--cassettes", tmp_path / "c2")
+        assert r.exit_code == 0, r.output
+        assert srv.stats.requests == calls
+        # ... unless --no-cache; --strict-protocol reads only bare numbers, so the
+        # pedestrian keeps its initial speed's target instead of 1.5
+        r = _cli(*base, "--out", tmp_path / "c", "--cassettes", tmp_path / "c3", "--no-cache",
+                 "--strict-protocol")
+        assert r.exit_code == 0, r.output
+        assert srv.stats.requests > calls
+    assert "1.5" not in _targets(tmp_path / "c" / "llm_fake-a_base--hold")
+
+
+def test_dry_run_and_concurrency_reach_humanai(tmp_path):
+    from harness.closedloop.humanai import humanai_games
+
+    with FakeServer() as srv:
+        reg = _registry(tmp_path / "models.yaml", srv.base_url)
+        base = ["humanai", "llm:fake-a/base", "--registry", reg, "--cassettes",
+                tmp_path / "cas", "--out", tmp_path / "h", "--dry-run"]
+        r = _cli(*base)
+        assert r.exit_code == 0, r.output
+        games = humanai_games(1)
+        assert f"{games} games planned, at most {games * 120:,} LLM calls" in r.output
+        wide = r.output
+        r = _cli(*base, "--concurrency", "1")
+        assert r.exit_code == 0, r.output
+        assert srv.stats.requests == 0
+    assert not (tmp_path / "h").exists() and not (tmp_path / "cas").exists()
+    # the plan's time is the calls over the requests in flight: one at a time is slower
+    assert _est_time(r.output) > _est_time(wide)
+
+
+def _est_time(output: str) -> float:
+    """The dry run's estimated time of the llm: condition, in seconds."""
+    import re
+
+    line = next(ln for ln in output.splitlines() if ln.startswith("│ llm:fake-a/base"))
+    value, unit = re.findall(r"([\d.]+) (s|min|h)\s*│", line)[-1]
+    return float(value) * {"s": 1, "min": 60, "h": 3600}[unit]
