@@ -47,3 +47,13 @@ def test_the_one_client_applies_the_overrides(tmp_path):
         client.close()
     with pytest.raises(UnknownBackend, match="unknown backend 'nope'"):
         LLMConfig(backend="nope").load_registry()
+
+
+@pytest.mark.parametrize("kw, mode, effective", [
+    ({"record_mode": "new"}, "new_episodes", "new_episodes"),
+    ({"record_mode": "all"}, "all", "all"),
+    ({"record_mode": "once", "offline": True}, "once", "none"),
+])
+def test_run_config_and_llm_config_read_the_record_mode_alike(kw, mode, effective):
+    for cfg in (harness.RunConfig(**kw), LLMConfig(**kw), LLMOptions(**kw)):
+        assert cfg.record_mode == mode and cfg.effective_record_mode() == effective

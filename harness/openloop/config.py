@@ -21,9 +21,10 @@ from pydantic import (
     model_validator,
 )
 
+from harness.runs.llm import RecordMode, record_mode_alias
+
 #: Methods 4.2: the paper evaluated 6,924 keyframes.
 DEFAULT_KEYFRAMES = 6924
-RecordMode = Literal["none", "once", "new_episodes", "all"]
 Backend = Literal["local", "ray"]
 #: Most worker processes the default picks (each holds the data and a provider client).
 MAX_DEFAULT_WORKERS = 8
@@ -242,11 +243,11 @@ class RunConfig(BaseModel):
     @field_validator("record_mode", mode="before")
     @classmethod
     def _mode(cls, v: Any) -> Any:
-        return "new_episodes" if v == "new" else v
+        return record_mode_alias(v)
 
     def effective_record_mode(self) -> str:
-        """``none`` when offline, else the record mode."""
-        return "none" if self.offline else self.record_mode
+        """The cassette mode of the run's :attr:`llm` (``none`` when offline)."""
+        return self.llm.effective_record_mode()
 
     def game_path(self) -> Path | None:
         """The game scenario to load: ``game``, else the repository's scenarios/game.yaml

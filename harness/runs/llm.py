@@ -20,6 +20,12 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 RecordMode = Literal["none", "once", "new_episodes", "all"]
 
 
+def record_mode_alias(value: Any) -> Any:
+    """``new`` is short for ``new_episodes``; every other value as given (the validator of
+    every configuration that takes a record mode)."""
+    return "new_episodes" if value == "new" else value
+
+
 class LLMConfig(BaseModel):
     """How LLM policies reach their models (every field has the project's default).
 
@@ -60,7 +66,7 @@ class LLMConfig(BaseModel):
     @field_validator("record_mode", mode="before")
     @classmethod
     def _mode(cls, v: Any) -> Any:
-        return "new_episodes" if v == "new" else v
+        return record_mode_alias(v)
 
     def effective_record_mode(self) -> str:
         """``none`` when offline, else the record mode."""
@@ -115,4 +121,4 @@ class LLMConfig(BaseModel):
 #: The LLMConfig fields, for the configurations that embed it.
 LLM_FIELDS: tuple[str, ...] = tuple(LLMConfig.model_fields)
 
-__all__ = ["LLM_FIELDS", "LLMConfig", "RecordMode"]
+__all__ = ["LLM_FIELDS", "LLMConfig", "RecordMode", "record_mode_alias"]
