@@ -31,6 +31,30 @@ def _writing(d: Path | None, what: str) -> Iterator[None]:
             discard_if_empty(d)
 
 
+def _setup(llm, display, log):
+    """An orchestrator's ``(options, display, log)``: ``llm`` as
+    :class:`~harness.closedloop.llm.LLMOptions` (a dict of its fields; ``None``: the
+    defaults), a silent display and a log that drops its lines where none is given."""
+    from harness.closedloop.llm import LLMOptions
+    from harness.openloop.display import SilentDisplay
+
+    opts = LLMOptions(**llm) if isinstance(llm, dict) else (llm or LLMOptions())
+    return opts, display or SilentDisplay(), log or (lambda _msg: None)
+
+
+def _preflight(what: str, pairs: list, games: int, opts, display, initial, dry_run: bool):
+    """The ``llm:`` policies' plan of ``games`` games per pairing (the preflight on
+    ``display``, the endpoint check unless ``dry_run``); a dry run shows its estimates."""
+    from harness.closedloop.llm import ClosedLoopPlan, decisions_per_game, preflight_play
+
+    plan = preflight_play(pairs, games, opts, what=what, display=display, initial=initial,
+                          check=not dry_run)
+    if dry_run:
+        display.closed_loop_estimates(plan or ClosedLoopPlan(
+            what, len(pairs) * games, {}, decisions_per_game()))
+    return plan
+
+
 @dataclass
 class TournamentOutcome:
     """What :func:`tournament` returns.
@@ -101,32 +125,19 @@ def tournament(config, *, out: str | Path | None = None, backend: str = "local",
         TournamentError, DirectoryLocked: the directory holds another tournament, or another
             process writes it.
     """
-    from harness.closedloop.llm import (
-        ClosedLoopPlan,
-        LLMOptions,
-        canonical_names,
-        closed_loop_policies,
-        decisions_per_game,
-        preflight_play,
-    )
+    from harness.closedloop.llm import canonical_names, closed_loop_policies
     from harness.closedloop.matches import initial_conditions
     from harness.closedloop.tournament import pairings_left, run_tournament
     from harness.openloop.accounting import BudgetExceeded
-    from harness.openloop.display import SilentDisplay
 
-    opts = LLMOptions(**llm) if isinstance(llm, dict) else (llm or LLMOptions())
-    display = display or SilentDisplay()
-    log = log or (lambda _msg: None)
+    opts, display, log = _setup(llm, display, log)
     config = config.model_copy(update={"policies": tuple(canonical_names(config.policies,
                                                                          opts))})
     d = Path(out) if out is not None else tournament_dir(config)
     left = pairings_left(config, d)
-    plan = preflight_play(left, config.games, opts, what="tournament", display=display,
-                          initial=initial_conditions(config.conditions, config.games,
-                                                     config.seed), check=not dry_run)
+    plan = _preflight("tournament", left, config.games, opts, display, initial_conditions(
+        config.conditions, config.games, config.seed), dry_run)
     if dry_run:
-        display.closed_loop_estimates(plan or ClosedLoopPlan(
-            "tournament", len(left) * config.games, {}, decisions_per_game()))
         return TournamentOutcome(d, plan=plan, config=config)
     with _writing(d, "tournament directory"), closed_loop_policies(config.policies, opts) as s:
         log(f"tournament directory: {d}")
@@ -200,28 +211,16 @@ def match(ped: str, veh: str, *, games: int = 100, seed: int = 0, conditions: st
         DirectoryLocked: another process writes ``out``.
         PlayFailed: the play failed (the directories this call created are removed).
     """
-    from harness.closedloop.llm import (
-        ClosedLoopPlan,
-        LLMOptions,
-        canonical_names,
-        closed_loop_policies,
-        decisions_per_game,
-        preflight_play,
-    )
+    from harness.closedloop.llm import canonical_names, closed_loop_policies
     from harness.closedloop.matches import initial_conditions
-    from harness.openloop.display import SilentDisplay
 
-    opts = LLMOptions(**llm) if isinstance(llm, dict) else (llm or LLMOptions())
-    display, log = display or SilentDisplay(), log or (lambda _msg: None)
+    opts, display, log = _setup(llm, display, log)
     a, b = canonical_names([ped, veh], opts)
     pairs = [(a, b)] + ([(b, a)] if swap else [])
-    plan = preflight_play(pairs, games, opts, what="match", display=display,
-                          initial=initial_conditions(conditions, games, seed),
-                          check=not dry_run)
+    plan = _preflight("match", pairs, games, opts, display,
+                      initial_conditions(conditions, games, seed), dry_run)
     res = MatchOutcome(plan=plan, planned=len(pairs))
     if dry_run:
-        display.closed_loop_estimates(plan or ClosedLoopPlan("match", len(pairs) * games, {},
-                                                             decisions_per_game()))
         return res
     d = None if out is None else Path(out)
     with _writing(d, "match directory"), closed_loop_policies([ped, veh], opts) as s:
@@ -294,31 +293,19 @@ def humanai(policies, *, seed: int = 0, data: str | Path | None = None,
             is written; the answers so far are in the cassettes).
     """
     from harness.closedloop.humanai import humanai_games, run_humanai
-    from harness.closedloop.llm import (
-        ClosedLoopPlan,
-        LLMOptions,
-        canonical_names,
-        closed_loop_policies,
-        decisions_per_game,
-        preflight_play,
-    )
+    from harness.closedloop.llm import canonical_names, closed_loop_policies
     from harness.closedloop.matchdir import humanai_dir_state
     from harness.closedloop.matches import initial_conditions
     from harness.data.io import load_dataset
     from harness.openloop.accounting import BudgetExceeded
-    from harness.openloop.display import SilentDisplay
     from harness.openloop.session import default_data_path, ensure_default_data
 
-    opts = LLMOptions(**llm) if isinstance(llm, dict) else (llm or LLMOptions())
-    display, log = display or SilentDisplay(), log or (lambda _msg: None)
+    opts, display, log = _setup(llm, display, log)
     names = list(policies)
     per_policy = humanai_games(1)  # every participant x role x 3 x 3 conditions
-    plan = preflight_play([(n, "participant") for n in canonical_names(names, opts)],
-                          per_policy, opts, what="humanai", display=display,
-                          initial=initial_conditions("paper", 9, seed), check=not dry_run)
+    plan = _preflight("humanai", [(n, "participant") for n in canonical_names(names, opts)],
+                      per_policy, opts, display, initial_conditions("paper", 9, seed), dry_run)
     if dry_run:
-        display.closed_loop_estimates(plan or ClosedLoopPlan(
-            "humanai", per_policy * len(names), {}, decisions_per_game()))
         return HumanAIOutcome(plan=plan)
     d = None if out is None else Path(out)
     with _writing(d, "humanai directory"):
