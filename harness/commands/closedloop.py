@@ -35,6 +35,42 @@ _PAPER_THR = typer.Option(False, "--paper-threshold", help="Render the paper's 5
 _DRY_RUN = typer.Option(False, "--dry-run", help="Plan only: games, LLM calls (an upper "
                         "bound), tokens, USD and time; nothing played, nothing written.")
 _QUIET = typer.Option(False, "--quiet", help="No preflight, progress or usage table.")
+#: A command's ``llm`` parameter: :func:`_with_llm_options` puts these options in its place.
+_LLM = None
+#: The options of the one LLM configuration (:mod:`harness.commands.llmopts`) and the prompts'
+#: outcome model: ``(name, type, typer option)``, declared once for every closed-loop command.
+_LLM_PARAMS = (
+    ("registry", Path | None, llmopts.REGISTRY), ("templates", Path | None, llmopts.TEMPLATES),
+    ("cassettes", Path | None, llmopts.CASSETTES), ("record_mode", str, llmopts.RECORD_MODE),
+    ("offline", bool, llmopts.OFFLINE), ("no_cache", bool, llmopts.NO_CACHE),
+    ("concurrency", int | None, llmopts.CONCURRENCY),
+    ("max_cost", float | None, llmopts.MAX_COST),
+    ("allow_unpriced", bool, llmopts.ALLOW_UNPRICED),
+    ("strict_protocol", bool, llmopts.STRICT_PROTOCOL), ("no_check", bool, llmopts.NO_CHECK),
+    ("llm_backend", str | None, llmopts.LLM_BACKEND),
+    ("outcome_model", Path | None, _OUTCOME), ("paper_threshold", bool, _PAPER_THR),
+)
+
+
+def _with_llm_options(fn):
+    """The command ``fn`` with :data:`_LLM_PARAMS` as options in place of its ``llm``
+    parameter, which receives the :class:`LLMOptions` they make (typer reads the signature)."""
+    import functools
+    import inspect
+
+    sig = inspect.signature(fn, eval_str=True)
+    params = [p for p in sig.parameters.values() if p.name != "llm"]
+    params += [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=opt,
+                                 annotation=ann) for name, ann, opt in _LLM_PARAMS]
+
+    @functools.wraps(fn)
+    def command(*args, **kw):
+        llm_kw = {name: kw.pop(name) for name, _ann, _opt in _LLM_PARAMS}
+        return fn(*args, llm=_llm_opts(**llm_kw), **kw)
+
+    command.__signature__ = sig.replace(parameters=params)
+    command.__annotations__ = {p.name: p.annotation for p in params}
+    return command
 
 
 def _display(quiet: bool):
@@ -57,6 +93,7 @@ def _fail(exc: BaseException) -> typer.Exit:
     return typer.Exit(EXIT_USAGE)
 
 
+@_with_llm_options
 def match(
     ped: str = typer.Argument(..., help="The pedestrian's policy (e.g. robot-neutral)."),
     veh: str = typer.Argument(..., help="The vehicle's policy."),
@@ -67,14 +104,7 @@ def match(
     swap: bool = typer.Option(False, "--swap", help="Also play the swapped role assignment."),
     out: Path | None = typer.Option(None, "--out", help="Write the games as data sets here "
                                     "(one directory per assignment)."),
-    registry: Path | None = llmopts.REGISTRY, templates: Path | None = llmopts.TEMPLATES,
-    cassettes: Path | None = llmopts.CASSETTES, record_mode: str = llmopts.RECORD_MODE,
-    offline: bool = llmopts.OFFLINE, no_cache: bool = llmopts.NO_CACHE,
-    concurrency: int | None = llmopts.CONCURRENCY, max_cost: float | None = llmopts.MAX_COST,
-    allow_unpriced: bool = llmopts.ALLOW_UNPRICED,
-    strict_protocol: bool = llmopts.STRICT_PROTOCOL, no_check: bool = llmopts.NO_CHECK,
-    llm_backend: str | None = llmopts.LLM_BACKEND,
-    outcome_model: Path | None = _OUTCOME, paper_threshold: bool = _PAPER_THR,
+    llm: LLMOptions = _LLM,
     dry_run: bool = _DRY_RUN, quiet: bool = _QUIET,
 ) -> None:
     """Play A (pedestrian) against B (vehicle): complete games, written in the data format."""
@@ -84,15 +114,10 @@ def match(
     from harness.locks import DirectoryLocked
 
     conditions = choice("--conditions", conditions, tuple(CONDITION_SETS))
-    opts = _llm_opts(outcome_model, paper_threshold, registry=registry, templates=templates,
-                     cassettes=cassettes, record_mode=record_mode, offline=offline,
-                     no_cache=no_cache, concurrency=concurrency, max_cost=max_cost,
-                     allow_unpriced=allow_unpriced, strict_protocol=strict_protocol,
-                     no_check=no_check, llm_backend=llm_backend)
     display = _display(quiet)
     try:
         res = play_match(ped, veh, games=games, seed=seed, conditions=conditions, swap=swap,
-                         out=out, llm=opts, display=display, dry_run=dry_run,
+                         out=out, llm=llm, display=display, dry_run=dry_run,
                          log=display.err.print)
     except PlayFailed as exc:  # the play failed: exit 1, as a failed condition of `harness run`
         print_error(exc)
@@ -125,6 +150,7 @@ def _match_table(results, conditions: str, seed: int):
     return table
 
 
+@_with_llm_options
 def tournament(
     policies: list[str] = typer.Argument(..., help="Policies (registry names)."),
     games: int = typer.Option(1000, "--games", min=1, help="Games per ordered pairing "
@@ -135,14 +161,7 @@ def tournament(
     out: Path | None = typer.Option(None, "--out", help="Output directory (default: derived "
                                     "from the configuration, so the same command resumes)."),
     quiet: bool = _QUIET,
-    registry: Path | None = llmopts.REGISTRY, templates: Path | None = llmopts.TEMPLATES,
-    cassettes: Path | None = llmopts.CASSETTES, record_mode: str = llmopts.RECORD_MODE,
-    offline: bool = llmopts.OFFLINE, no_cache: bool = llmopts.NO_CACHE,
-    concurrency: int | None = llmopts.CONCURRENCY, max_cost: float | None = llmopts.MAX_COST,
-    allow_unpriced: bool = llmopts.ALLOW_UNPRICED,
-    strict_protocol: bool = llmopts.STRICT_PROTOCOL, no_check: bool = llmopts.NO_CHECK,
-    llm_backend: str | None = llmopts.LLM_BACKEND,
-    outcome_model: Path | None = _OUTCOME, paper_threshold: bool = _PAPER_THR,
+    llm: LLMOptions = _LLM,
     dry_run: bool = _DRY_RUN,
     backend: str = typer.Option("local", "--backend", help="local | ray: every pairing a Ray "
                                 "task (pip install 'harness[ray]'; not for LLM policies)."),
@@ -162,16 +181,11 @@ def tournament(
     conditions = choice("--conditions", conditions, tuple(CONDITION_SETS))
     backend = choice("--backend", backend, ("local", "ray"))
     names = [p for n in policies for p in n.split(",") if p.strip()]
-    opts = _llm_opts(outcome_model, paper_threshold, registry=registry, templates=templates,
-                     cassettes=cassettes, record_mode=record_mode, offline=offline,
-                     no_cache=no_cache, concurrency=concurrency, max_cost=max_cost,
-                     allow_unpriced=allow_unpriced, strict_protocol=strict_protocol,
-                     no_check=no_check, llm_backend=llm_backend)
     display = _display(quiet)
     try:
         cfg = TournamentConfig(policies=tuple(names), games=games, seed=seed,
                                conditions=conditions, self_play=not no_self_play)
-        res = play_tournament(cfg, out=out, backend=backend, address=address, llm=opts,
+        res = play_tournament(cfg, out=out, backend=backend, address=address, llm=llm,
                               display=display, dry_run=dry_run, log=display.err.print)
     except ValidationError as exc:
         raise _fail(ValueError("; ".join(
@@ -190,20 +204,14 @@ def tournament(
     display.err.print("reports: " + ", ".join(res.paths))
 
 
+@_with_llm_options
 def humanai(
     policies: list[str] = typer.Argument(..., help="Policies (registry names)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the participants and trial orders."),
     data: Path | None = typer.Option(None, "--data", help="Data set of the human-human "
                                      "baseline Hum. (default: the synthetic population)."),
     out: Path | None = typer.Option(None, "--out", help="Output directory."),
-    registry: Path | None = llmopts.REGISTRY, templates: Path | None = llmopts.TEMPLATES,
-    cassettes: Path | None = llmopts.CASSETTES, record_mode: str = llmopts.RECORD_MODE,
-    offline: bool = llmopts.OFFLINE, no_cache: bool = llmopts.NO_CACHE,
-    concurrency: int | None = llmopts.CONCURRENCY, max_cost: float | None = llmopts.MAX_COST,
-    allow_unpriced: bool = llmopts.ALLOW_UNPRICED,
-    strict_protocol: bool = llmopts.STRICT_PROTOCOL, no_check: bool = llmopts.NO_CHECK,
-    llm_backend: str | None = llmopts.LLM_BACKEND,
-    outcome_model: Path | None = _OUTCOME, paper_threshold: bool = _PAPER_THR,
+    llm: LLMOptions = _LLM,
     dry_run: bool = _DRY_RUN, quiet: bool = _QUIET,
 ) -> None:
     """Simulated human-AI evaluation (Fig. 4a): 24 new synthetic participants play every
@@ -214,14 +222,9 @@ def humanai(
     from harness.report.closedloop import to_rich_table
 
     names = [p for n in policies for p in n.split(",") if p.strip()]
-    opts = _llm_opts(outcome_model, paper_threshold, registry=registry, templates=templates,
-                     cassettes=cassettes, record_mode=record_mode, offline=offline,
-                     no_cache=no_cache, concurrency=concurrency, max_cost=max_cost,
-                     allow_unpriced=allow_unpriced, strict_protocol=strict_protocol,
-                     no_check=no_check, llm_backend=llm_backend)
     display = _display(quiet)
     try:
-        res = play_humanai(names, seed=seed, data=data, out=out, llm=opts, display=display,
+        res = play_humanai(names, seed=seed, data=data, out=out, llm=llm, display=display,
                            dry_run=dry_run, log=display.err.print)
     except BudgetExceeded as exc:
         raise _stopped(display, exc, "the evaluation plays as one batch: no trial was "
