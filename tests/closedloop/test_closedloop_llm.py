@@ -215,7 +215,7 @@ def test_match_out_with_an_llm_policy_writes_its_games(tmp_path):
     assert shown.exit_code == 0 and r.exit_code == 0, r.output
     row = next(ln for ln in shown.output.splitlines() if ln.startswith("│ robot-neutral"))
     assert row in r.output  # the same games
-    ds = load_dataset(out / "robot-neutral--llm_fake-mini_hsn")
+    ds = load_dataset(out / "robot-neutral--llm~fake-mini+hsn")
     sim = ds.simulate()
     cells = [c.strip() for c in row.strip("│ ").split("│")]
     assert len(ds) == 2

@@ -111,7 +111,7 @@ def test_no_cache_strict_protocol_concurrency_and_dry_run_reach_match(tmp_path):
         assert r.exit_code == 0, r.output
         calls = srv.stats.requests
         assert calls > 0 and srv.stats.max_in_flight == 1  # --concurrency 1 held
-        assert _targets(tmp_path / "a" / "llm_fake-a_base--hold") == {"1.5"}
+        assert _targets(tmp_path / "a" / "llm~fake-a+base--hold") == {"1.5"}
         # the same prompts again: the response cache answers them ...
         r = _cli(*base, "--out", tmp_path / "b", "--cassettes", tmp_path / "c2")
         assert r.exit_code == 0, r.output
@@ -122,7 +122,7 @@ def test_no_cache_strict_protocol_concurrency_and_dry_run_reach_match(tmp_path):
                  "--strict-protocol")
         assert r.exit_code == 0, r.output
         assert srv.stats.requests > calls
-    assert "1.5" not in _targets(tmp_path / "c" / "llm_fake-a_base--hold")
+    assert "1.5" not in _targets(tmp_path / "c" / "llm~fake-a+base--hold")
 
 
 def test_dry_run_and_concurrency_reach_humanai(tmp_path):
