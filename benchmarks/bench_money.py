@@ -42,18 +42,10 @@ DEMO = REPO / "cassettes" / "demo"
 
 def registry(d: Path, url: str, name: str, *, litellm_model: str = "openai/mock-assertive",
              timeout_s: float = 10, concurrency: int = 8) -> Path:
-    p = d / name
-    p.write_text(f"""models:
-  - name: mock-assertive
-    litellm_model: {litellm_model}
-    api_base: {url}
-    api_key_env: null
-    params: {{temperature: 0.0, max_tokens: 64}}
-    prices: {{input: 10.0, output: 20.0}}
-    concurrency: {concurrency}
-    timeout_s: {timeout_s}
-""")
-    return p
+    from harness.testing.registry import write_registry
+
+    return write_registry(d / name, url, litellm_model=litellm_model, prices=(10.0, 20.0),
+                          concurrency=concurrency, timeout_s=timeout_s, mock=False)
 
 
 def counter():

@@ -378,7 +378,7 @@ def closed_loop_policies(names: Sequence[str], opts: LLMOptions | None = None,
 
                 spent = spent_in_run(run_dir)
                 session.setup.spent_before = session.setup.stats.spent_before = spent
-                session.record = SpendRecord(run_dir, session.setup.stats)
+                session.record = SpendRecord.to_file(run_dir, session.setup.stats)
             session.setup.stats.max_cost = opts.max_cost
         session.policies = [resolve(n, ctx) for n in names]
         for p in session.policies:

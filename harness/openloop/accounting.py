@@ -132,31 +132,43 @@ def _committed_live_cost(path: Path) -> float:
 
 
 class SpendRecord:
-    """The ``spend`` events of a directory written outside a ledger (closed-loop play:
-    ``match --out``, ``tournament``, ``humanai --out``): :meth:`flush` appends what ``stats``
-    (a :class:`~harness.openloop.counters.RunStats`) spent live since the last flush to
-    ``run_dir/events.jsonl``, flushed and fsync'd, so :func:`spent_in_run` reads it back in
-    the next invocation, after a budget stop, Ctrl-C or kill -9 (what a kill cuts short is
-    at most the calls since the last flush)."""
+    """The ``spend`` events of a run: :meth:`flush` appends what ``stats`` (a
+    :class:`~harness.openloop.counters.RunStats`) spent live since the last flush, one
+    :func:`spend_event`, through ``append`` (a list of events -> the directory's
+    events.jsonl, flushed and fsync'd), so :func:`spent_in_run` reads it back in the next
+    invocation, after a budget stop, Ctrl-C or kill -9 (what a kill cuts short is at most the
+    calls since the last flush). The open loop's ledger appends through its run directory;
+    closed-loop play (``match --out``, ``tournament``, ``humanai --out``) through
+    :meth:`to_file`."""
 
-    def __init__(self, run_dir: str | Path, stats: RunStats) -> None:
-        self.path = Path(run_dir) / "events.jsonl"
+    def __init__(self, stats: RunStats, append: Any) -> None:
         self.stats = stats
+        self.append = append
         self._recorded = (stats.cost_usd, stats.live_calls)
+
+    @classmethod
+    def to_file(cls, run_dir: str | Path, stats: RunStats) -> SpendRecord:
+        """A record appending to ``run_dir/events.jsonl`` (opened per flush)."""
+        path = Path(run_dir) / "events.jsonl"
+
+        def append(events: list[dict[str, Any]]) -> None:
+            from harness.openloop.jsonl import JsonlWriter
+
+            w = JsonlWriter(path)
+            try:
+                w.write_many(events)
+            finally:
+                w.close()
+
+        return cls(stats, append)
 
     def flush(self) -> None:
         """Append the spend counted since the last flush (nothing when there is none)."""
-        from harness.openloop.jsonl import JsonlWriter
-
         usd, calls = self._recorded
         d_usd, d_calls = self.stats.cost_usd - usd, self.stats.live_calls - calls
         if d_usd <= 0 and d_calls <= 0:
             return
-        w = JsonlWriter(self.path)
-        try:
-            w.write_many([spend_event(d_usd, d_calls)])
-        finally:
-            w.close()
+        self.append([spend_event(d_usd, d_calls)])
         self._recorded = (self.stats.cost_usd, self.stats.live_calls)
 
 

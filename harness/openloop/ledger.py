@@ -85,8 +85,9 @@ class Ledger:
         self._stopping: set[str] = set()
         self._budget_seen = False
         self.stats.spent_before, self.stats.max_cost = spent_before, max_cost
-        self._recorded = (0.0, 0)  # the spend and live calls written as spend events
-        from harness.openloop.accounting import budget_check
+        from harness.openloop.accounting import SpendRecord, budget_check
+
+        self._spend = SpendRecord(self.stats, self.run_dir.append_events)  # spend events
 
         why = budget_check(spent_before, max_cost)
         if why and any(c.mode == "live" for c in self.conditions):
@@ -161,7 +162,7 @@ class Ledger:
         """
         if outcome is not None:
             merge_counters(self.stats, outcome.counters)
-            self._record_spend()
+            self._spend.flush()
             self._write_events()
             if outcome.kind == "budget":
                 self._budget_seen = True
@@ -178,18 +179,8 @@ class Ledger:
         """Counter changes reported outside a unit's outcome (calls that finished while a
         player drained)."""
         merge_counters(self.stats, counters)
-        self._record_spend()
+        self._spend.flush()
         self._write_events()
-
-    def _record_spend(self) -> None:
-        """Append the live spend counted since the last ``spend`` event (if any)."""
-        from harness.openloop.accounting import spend_event
-
-        usd, calls = self._recorded
-        d_usd, d_calls = self.stats.cost_usd - usd, self.stats.live_calls - calls
-        if d_usd > 0 or d_calls > 0:
-            self.run_dir.append_events([spend_event(d_usd, d_calls)])
-            self._recorded = (self.stats.cost_usd, self.stats.live_calls)
 
     def _write_events(self) -> None:
         """The failure events reported so far (each failed attempt, each failed decision;
@@ -249,7 +240,7 @@ class Ledger:
         one figure, the summary's)."""
         from harness.openloop.accounting import budget_check
 
-        self._record_spend()
+        self._spend.flush()
         if self.stats.budget_stop is not None:
             self.stats.budget_stop = (budget_check(self.stats.run_spent(), self.stats.max_cost)
                                       or self.stats.budget_stop)

@@ -9,6 +9,8 @@ Not part of the product: nothing in ``harness`` outside this package imports it
   scripted answers and faults (``python -m harness.testing.fake_server --port 18765``);
 - :mod:`harness.testing.fake_policies`: the mock models' game policies (``mock-assertive``,
   ``mock-cautious``) that the server answers with.
+- :mod:`harness.testing.registry`: a model registry file whose model the server serves
+  (``write_registry``).
 """
 
 __all__ = ["FakeServer", "Fault", "Reply", "ServerProcess", "ServerStats"]

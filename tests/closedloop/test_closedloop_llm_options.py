@@ -13,23 +13,14 @@ from typer.testing import CliRunner
 
 from harness import exitcodes
 from harness.testing.fake_server import FakeServer, Reply
+from harness.testing.registry import write_registry
 
 KEY_ENV = "HARNESS_TEST_CLOSEDLOOP_KEY"
 
 
 def _registry(path: Path, base_url: str, key_env: str | None = None) -> Path:
-    path.write_text(f"""models:
-  - name: fake-a
-    litellm_model: openai/fake-a
-    api_base: {base_url}
-    api_key_env: {key_env or "null"}
-    params: {{temperature: 0.0, max_tokens: 64}}
-    prices: {{input: 1.0, output: 2.0}}
-    concurrency: 8
-    timeout_s: 10
-    mock: true
-""")
-    return path
+    return write_registry(path, base_url, name="fake-a", litellm_model="openai/fake-a",
+                          prices=(1.0, 2.0), key_env=key_env)
 
 
 def _cli(*args):

@@ -11,22 +11,13 @@ import numpy as np
 from typer.testing import CliRunner
 
 from harness.testing.fake_server import FakeServer
+from harness.testing.registry import write_registry
 
 REPO = Path(__file__).resolve().parents[2]
 
 
 def _registry(path: Path, base_url: str) -> Path:
-    path.write_text(f"""models:
-  - name: fake-a
-    litellm_model: openai/fake-a
-    api_base: {base_url}
-    api_key_env: null
-    params: {{temperature: 0.0, max_tokens: 64}}
-    concurrency: 8
-    timeout_s: 10
-    mock: true
-""")
-    return path
+    return write_registry(path, base_url, name="fake-a", litellm_model="openai/fake-a")
 
 
 def _rows(out: Path) -> dict[tuple[str, str], list[list[str]]]:

@@ -12,6 +12,7 @@ from openloop_helpers import DEMO, NEEDS_DEMO
 import harness
 from harness.openloop.accounting import spent_in_run
 from harness.testing.fake_server import FakeServer
+from harness.testing.registry import write_registry
 
 pytestmark = NEEDS_DEMO
 
@@ -19,19 +20,8 @@ pytestmark = NEEDS_DEMO
 def registry(tmp_path, url: str, *, litellm_model: str = "openai/mock-assertive",
              name: str = "models.yaml"):
     """mock-assertive served by the fake server at ``url``, priced in and out."""
-    p = tmp_path / name
-    p.write_text(f"""models:
-  - name: mock-assertive
-    litellm_model: {litellm_model}
-    api_base: {url}
-    api_key_env: null
-    params: {{temperature: 0.0, max_tokens: 64}}
-    prices: {{input: 10.0, output: 20.0}}
-    concurrency: 4
-    timeout_s: 10
-    mock: true
-""")
-    return p
+    return write_registry(tmp_path / name, url, litellm_model=litellm_model,
+                          prices=(10.0, 20.0), concurrency=4)
 
 
 def options(tmp_path, reg, **kw):

@@ -19,20 +19,12 @@ from harness.policies.registry import (
     validate_name,
 )
 from harness.testing.fake_server import FakeServer
+from harness.testing.registry import write_registry
 
 
 def _registry(path: Path, base_url: str) -> Path:
-    path.write_text(f"""models:
-  - name: fake-mini
-    litellm_model: openai/mock-cautious
-    api_base: {base_url}
-    api_key_env: null
-    params: {{temperature: 0.0, max_tokens: 64}}
-    prices: {{input: 1.0, output: 2.0}}
-    timeout_s: 10
-    mock: true
-""")
-    return path
+    return write_registry(path, base_url, name="fake-mini", litellm_model="openai/mock-cautious",
+                          prices=(1.0, 2.0), concurrency=None)
 
 
 def _cli(*args):
